@@ -1,0 +1,257 @@
+"""The ``cmapsfm`` command line: a thin layer over the stage functions.
+
+Each command resolves its options (defaults < config file < environment < flags), opens the
+workspace, calls one stage function and prints a summary on stderr (``--json``: one object on
+stdout). Errors become one line on stderr and the exit code of their type (see errors.py).
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import logging
+import sys
+import time
+import traceback
+import typing
+from pathlib import Path
+from typing import Any, Callable
+
+import click
+
+from . import __version__, errors, options, progress
+from .errors import CmapsfmError
+
+log = logging.getLogger("cmapsfm")
+
+
+# -- shared plumbing -----------------------------------------------------------------------------
+class Context:
+    """What every command gets: config table, output mode, verbosity."""
+
+    def __init__(self, config: Path | None, as_json: bool, verbose: bool, quiet: bool) -> None:
+        self.config = options.load_config(config)
+        self.as_json = as_json
+        self.verbose = verbose
+        self.quiet = quiet
+
+    def resolve(self, stage: str, **flags: Any) -> Any:
+        return options.resolve(stage, self.config, flags)
+
+    def workspace(self, images: Path | None, workspace: Path):
+        from .workspace import Workspace
+
+        return Workspace.create(workspace, images) if images is not None \
+            else Workspace.open(workspace)
+
+    def emit(self, summary: dict, message: str) -> None:
+        """Machine-readable ``summary`` on stdout with ``--json``, else ``message`` on stderr."""
+        if self.as_json:
+            click.echo(json.dumps(summary))
+        elif not self.quiet:
+            click.echo(message, err=True)
+
+
+def _setup_logging(verbose: bool, quiet: bool) -> None:
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("cmapsfm: %(message)s"))
+    root = logging.getLogger("cmapsfm")
+    root.handlers[:] = [handler]
+    root.setLevel(logging.DEBUG if verbose else logging.WARNING if quiet else logging.INFO)
+    root.propagate = False
+
+
+def command(group: click.Group, name: str, **kwargs: Any) -> Callable:
+    """A subcommand with the common flags and the error-to-exit-code mapping."""
+
+    def decorate(fn: Callable) -> Callable:
+        @group.command(name, **kwargs)
+        @click.option("-c", "--config", type=click.Path(path_type=Path, dir_okay=False),
+                      help="Config file (TOML or YAML): one table per stage.")
+        @click.option("--json", "as_json", is_flag=True,
+                      help="Print one JSON object with the results on stdout.")
+        @click.option("-v", "--verbose", is_flag=True,
+                      help="More detail; COLMAP's log and tracebacks on stderr.")
+        @click.option("-q", "--quiet", is_flag=True, help="Only warnings and errors.")
+        @functools.wraps(fn)
+        def wrapper(config, as_json, verbose, quiet, **kw):
+            _setup_logging(verbose, quiet)
+            progress.set_enabled(not quiet and not as_json)
+            try:
+                ctx = Context(config, as_json, verbose, quiet)
+                return fn(ctx, **kw)
+            except CmapsfmError as err:
+                if verbose:
+                    traceback.print_exc()
+                click.echo(f"cmapsfm: error: {err}", err=True)
+                sys.exit(err.exit_code)
+            except BrokenPipeError:  # e.g. piped into `head`: not an error
+                sys.stderr.close()
+                sys.exit(errors.OK)
+            except KeyboardInterrupt:
+                click.echo("cmapsfm: interrupted; rerun the same command to resume", err=True)
+                sys.exit(errors.INTERRUPTED)
+            except Exception as err:  # a bug: say so, show the traceback only with -v
+                if verbose:
+                    traceback.print_exc()
+                click.echo(f"cmapsfm: internal error: {type(err).__name__}: {err} "
+                           "(rerun with -v for the traceback)", err=True)
+                sys.exit(errors.INTERNAL)
+
+        return wrapper
+
+    return decorate
+
+
+def flag(cls: type, key: str, *decls: str) -> Callable:
+    """A click option for ``cls.key``: help text and choices come from the options dataclass."""
+    hint = typing.get_type_hints(cls)[key]
+    if typing.get_origin(hint) is typing.Literal:
+        kind: Any = click.Choice(typing.get_args(hint))
+    else:
+        kind = {int: int, float: float, str: str}.get(hint, str)
+    return click.option(*(decls or ("--" + key.replace("_", "-"),)), key, type=kind,
+                        default=None, help=options.help_of(cls, key))
+
+
+def workspace_args(fn: Callable) -> Callable:
+    fn = click.option("-w", "--workspace", required=True,
+                      type=click.Path(path_type=Path, file_okay=False),
+                      help="Output folder (made if missing).")(fn)
+    return click.argument("images", required=False,
+                          type=click.Path(path_type=Path))(fn)
+
+
+def _enhance_flags(fn: Callable) -> Callable:
+    for key in reversed(("stretch", "low_percentile", "high_percentile", "clahe_clip_limit",
+                         "clahe_tiles", "clahe_space", "jpeg_quality")):
+        fn = flag(options.EnhanceOptions, key)(fn)
+    return fn
+
+
+def _batch_flags(cls: type) -> Callable:
+    def decorate(fn: Callable) -> Callable:
+        fn = flag(cls, "on_error")(fn)
+        return flag(cls, "jobs", "-j", "--jobs")(fn)
+    return decorate
+
+
+def _batch_message(verb: str, result) -> str:
+    text = (f"{verb} {result.images} images: {result.written} written, {result.skipped} "
+            f"already done, {result.failed} failed, in {result.seconds:.1f} s -> "
+            f"{result.output_dir}")
+    return text
+
+
+# -- commands ------------------------------------------------------------------------------------
+@click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
+@click.version_option(__version__, prog_name="cmapsfm")
+def main() -> None:
+    """Structure-from-Motion for hard imagery (underwater, murky, low contrast).
+
+    Features are found on enhanced or colormapped images; the model is built from the originals.
+    Inputs are never modified. Exit codes: 0 ok, 1 internal error, 2 usage/options, 3 bad input
+    image or folder, 4 workspace problem, 5 too few matches, 130 interrupted.
+    """
+
+
+@command(main, "enhance")
+@workspace_args
+@_enhance_flags
+@_batch_flags(options.EnhanceOptions)
+def enhance_cmd(ctx: Context, images: Path | None, workspace: Path, **flags: Any) -> None:
+    """Enhance every image: per-channel RGB stretch, then CLAHE (4x4 tiles, clip 2).
+
+    Writes WS/enhanced/<name> in the input's format, EXIF copied. A rerun skips finished images.
+    """
+    from .enhance import enhance
+
+    opts = ctx.resolve("enhance", **flags)
+    ws = ctx.workspace(images, workspace)
+    result = enhance(ws, opts)
+    ctx.emit(result.summary(), _batch_message("enhanced", result))
+
+
+@main.group("colormap")
+def colormap_group() -> None:
+    """The 22 OpenCV colormaps: list them, apply one, preview all on one image."""
+
+
+@command(colormap_group, "list")
+def colormap_list(ctx: Context) -> None:
+    """List the colormaps and their gray tone curves.
+
+    'folds (N)': the curve turns back by N gray levels, creating extra edges for SIFT.
+    """
+    from .colormaps import describe
+
+    rows = describe()
+    if ctx.as_json:
+        click.echo(json.dumps(rows))
+        return
+    click.echo(f"{'name':<17} {'tone curve':<16} gray range")
+    for row in rows:
+        shape = f"folds ({row['fold_depth']})" if row["folds"] else "monotonic"
+        click.echo(f"{row['name']:<17} {shape:<16} {row['gray_min']:>3}..{row['gray_max']}")
+
+
+@command(colormap_group, "apply")
+@click.argument("names", nargs=-1, required=True)
+@click.option("-w", "--workspace", required=True, type=click.Path(path_type=Path, file_okay=False),
+              help="Workspace (made by 'cmapsfm enhance IMAGES -w WS', or pass --images).")
+@click.option("--images", type=click.Path(path_type=Path),
+              help="Input images folder, when the workspace is new.")
+@flag(options.ColormapOptions, "source")
+@flag(options.ColormapOptions, "jpeg_quality")
+@_batch_flags(options.ColormapOptions)
+def colormap_apply(ctx: Context, names: tuple[str, ...], workspace: Path, images: Path | None,
+                   **flags: Any) -> None:
+    """Write colormapped copies under WS/colormapped/NAME/ (NAME may be 'all')."""
+    from .colormap_stage import apply_colormap_stage
+    from .colormaps import COLORMAPS, check_name
+
+    chosen = list(COLORMAPS) if names == ("all",) else [check_name(n) for n in names]
+    opts = ctx.resolve("colormap", **flags)
+    enhance_opts = ctx.resolve("enhance", jobs=opts.jobs, on_error=opts.on_error)
+    ws = ctx.workspace(images, workspace)
+    summaries = {}
+    for name in chosen:
+        result = apply_colormap_stage(ws, name, opts, enhance_opts)
+        summaries[name] = result.summary()
+        if not ctx.as_json and not ctx.quiet:
+            click.echo(_batch_message(f"colormap {name}:", result), err=True)
+    if ctx.as_json:
+        click.echo(json.dumps(summaries[chosen[0]] if len(chosen) == 1 else summaries))
+
+
+@command(colormap_group, "preview")
+@click.argument("image", type=click.Path(path_type=Path, dir_okay=False))
+@click.option("-o", "--output", required=True, type=click.Path(path_type=Path, dir_okay=False),
+              help="Contact sheet to write (.png or .jpg).")
+@click.option("--tile-size", default=320, show_default=True, type=click.IntRange(64, 2000),
+              help="Tile width in pixels.")
+@click.option("--max-size", default=1024, show_default=True, type=click.IntRange(64, 100000),
+              help="Long side the keypoints are counted at.")
+@click.option("--no-count", is_flag=True, help="Skip the SIFT keypoint counts (faster).")
+def colormap_preview(ctx: Context, image: Path, output: Path, tile_size: int, max_size: int,
+                     no_count: bool) -> None:
+    """Draw all 22 maps on one (enhanced) image, each tile with its SIFT keypoint count."""
+    from .colormap_stage import preview_sheet
+    from .imageio import read_image, write_image
+
+    start = time.perf_counter()
+    if output.resolve().parent == image.resolve().parent and output.exists():
+        raise errors.OptionsError("refusing to overwrite a file in the input's folder", output)
+    sheet, counts = preview_sheet(read_image(image), tile_size=tile_size, max_size=max_size,
+                                  enhance_opts=ctx.resolve("enhance"),
+                                  count_keypoints=not no_count)
+    write_image(output, sheet)
+    summary = {"output": str(output), "keypoints": counts,
+               "seconds": round(time.perf_counter() - start, 3)}
+    best = max(counts, key=counts.get) if counts else None
+    ctx.emit(summary, f"wrote {output}" + (f"; most keypoints: {best} ({counts[best]})"
+                                           if best else ""))
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

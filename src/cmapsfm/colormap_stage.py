@@ -1,0 +1,121 @@
+"""``colormap apply``: colormapped copies of the enhanced (or original) images, and the
+``colormap preview`` contact sheet."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from .batch import BatchResult, run_batch
+from .colormaps import COLORMAPS, check_name, colmap_gray, colormap_image
+from .enhance import enhance, pixel_signature
+from .options import ColormapOptions, EnhanceOptions
+from .workspace import Workspace
+
+
+def apply_colormap_stage(ws: Workspace, name: str, opts: ColormapOptions | None = None,
+                         enhance_opts: EnhanceOptions | None = None) -> BatchResult:
+    """Write ``C(gray(image))`` for every image into ``ws.colormapped_dir(name)``.
+
+    With ``opts.source == "enhanced"`` the enhanced images are brought up to date first (finished
+    ones are skipped). Outputs keep the names, formats and EXIF of the originals.
+    """
+    check_name(name)
+    opts = opts or ColormapOptions()
+    enhance_opts = enhance_opts or EnhanceOptions(jobs=opts.jobs, on_error=opts.on_error)
+    if opts.source == "enhanced":
+        enhance(ws, enhance_opts)
+        pixels_from = ws.enhanced_dir
+        upstream = pixel_signature(enhance_opts)
+    else:
+        pixels_from = ws.source
+        upstream = "original"
+    ws.save_options("colormap", opts)
+    task = _ColormapTask(name, pixels_from, opts.jpeg_quality, upstream)
+    return run_batch(ws, stage=f"colormap-{name}", task=task, output_dir=ws.colormapped_dir(name),
+                     output_path=lambda n: ws.colormapped_path(name, n), jobs=opts.jobs,
+                     on_error=opts.on_error, progress_label=f"colormap {name}")
+
+
+class _ColormapTask:
+    """Picklable per-image work: pixels from ``pixels_from``, EXIF from the original."""
+
+    def __init__(self, name: str, pixels_from: Path, jpeg_quality: int, upstream: str) -> None:
+        self.name = name
+        self.pixels_from = pixels_from
+        self.jpeg_quality = jpeg_quality
+        self.signature = f"colormap:{name},{jpeg_quality},{upstream}"
+
+    def __call__(self, name: str, src: Path, dst: Path) -> None:
+        from .imageio import read_exif, read_image, write_image
+
+        img = read_image(self.pixels_from / name)
+        write_image(dst, colormap_image(img, self.name), jpeg_quality=self.jpeg_quality,
+                    exif=read_exif(src), full_chroma=True)
+
+
+def preview_sheet(img: np.ndarray, *, tile_size: int = 320, max_size: int = 1024,
+                  enhance_opts: EnhanceOptions | None = None, count_keypoints: bool = True
+                  ) -> tuple[np.ndarray, dict[str, int]]:
+    """A contact sheet of all 22 maps on ``img``, each tile labelled with map and keypoints.
+
+    The image is enhanced first (as the method does). Tiles "original" and "enhanced" lead the
+    sheet for comparison. Keypoints are counted with pycolmap's SIFT on the tile's gray image at
+    ``max_size`` (the tournament's default size).
+
+    Parameters
+    ----------
+    img : ndarray, shape (H, W), (H, W, 3) RGB or (H, W, 4) RGBA, dtype uint8 or uint16
+
+    Returns
+    -------
+    sheet : ndarray, shape (rows * h, 6 * tile_size, 3), dtype uint8, RGB
+    counts : dict of name -> keypoint count (empty when ``count_keypoints`` is false)
+    """
+    from .enhance import enhance_image
+    from .sift import SiftExtractor, resize_long_side
+
+    if tile_size < 64:
+        raise ValueError(f"tile_size must be >= 64, got {tile_size}")
+    small = resize_long_side(img, max_size)
+    enhanced_gray = colmap_gray(enhance_image(small, enhance_opts))
+    tiles: list[tuple[str, np.ndarray, np.ndarray]] = [
+        ("original", _as_rgb8(small), colmap_gray(small)),
+        ("enhanced", _as_rgb8(enhance_image(small, enhance_opts)), enhanced_gray),
+    ]
+    for name in COLORMAPS:
+        rgb = colormap_image(enhanced_gray, name)
+        tiles.append((name, rgb, colmap_gray(rgb)))
+    counts: dict[str, int] = {}
+    if count_keypoints:
+        extractor = SiftExtractor(first_octave=0)
+        counts = {name: len(extractor.extract(gray)) for name, _, gray in tiles}
+    h, w = small.shape[:2]
+    tile_h = max(1, round(tile_size * h / w))
+    cols = 6
+    rows = -(-len(tiles) // cols)
+    sheet = np.full((rows * tile_h, cols * tile_size, 3), 255, np.uint8)
+    for i, (name, rgb, _) in enumerate(tiles):
+        r, c = divmod(i, cols)
+        tile = cv2.resize(rgb, (tile_size, tile_h), interpolation=cv2.INTER_AREA)
+        label = f"{name}  {counts[name]} kp" if counts else name
+        _label(tile, label)
+        sheet[r * tile_h:(r + 1) * tile_h, c * tile_size:(c + 1) * tile_size] = tile
+    return sheet, counts
+
+
+def _as_rgb8(img: np.ndarray) -> np.ndarray:
+    if img.dtype == np.uint16:
+        img = (img // 257).astype(np.uint8)
+    if img.ndim == 2:
+        return cv2.cvtColor(img, cv2.COLOR_GRAY2RGB)
+    return np.ascontiguousarray(img[..., :3])
+
+
+def _label(tile: np.ndarray, text: str) -> None:
+    font, scale, thick = cv2.FONT_HERSHEY_SIMPLEX, 0.45, 1
+    (tw, th), base = cv2.getTextSize(text, font, scale, thick)
+    cv2.rectangle(tile, (0, 0), (tw + 8, th + base + 6), (0, 0, 0), -1)
+    cv2.putText(tile, text, (4, th + 4), font, scale, (255, 255, 255), thick, cv2.LINE_AA)

@@ -1,0 +1,52 @@
+"""Exception types and the exit codes they map to.
+
+Every error a user can cause is a :class:`CmapsfmError` subclass carrying its exit code; the CLI
+prints its one-line message and exits with that code. Anything else is a bug (``INTERNAL``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+#: Exit codes: the documented contract (README, "Exit codes").
+OK = 0
+INTERNAL = 1
+USAGE = 2
+BAD_INPUT = 3
+WORKSPACE = 4
+TOO_FEW_MATCHES = 5
+INTERRUPTED = 130
+
+
+class CmapsfmError(Exception):
+    """A problem the user can fix; ``str(err)`` is one line naming the file and the problem."""
+
+    exit_code = INTERNAL
+
+    def __init__(self, message: str, path: str | Path | None = None) -> None:
+        self.path = Path(path) if path is not None else None
+        super().__init__(f"{path}: {message}" if path is not None else message)
+
+
+class OptionsError(CmapsfmError):
+    """Bad option value, unknown config key, unreadable config file."""
+
+    exit_code = USAGE
+
+
+class InputError(CmapsfmError):
+    """Unreadable, corrupt or unsupported input image, or an unusable input folder."""
+
+    exit_code = BAD_INPUT
+
+
+class WorkspaceError(CmapsfmError):
+    """The workspace cannot be used: read-only, inside the input, or made for other images."""
+
+    exit_code = WORKSPACE
+
+
+class TooFewMatchesError(CmapsfmError):
+    """The images do not overlap enough to go on."""
+
+    exit_code = TOO_FEW_MATCHES

@@ -1,0 +1,212 @@
+"""Typed options for every stage, and how a config file, the environment and flags override them.
+
+Precedence, lowest first: the dataclass defaults, the config file (TOML or YAML, one table per
+stage), environment variables ``CMAPSFM_<STAGE>_<KEY>`` and command-line flags. Unknown stages or
+keys and values of the wrong type are :class:`~cmapsfm.errors.OptionsError`. The resolved options
+are saved beside the outputs (``Workspace.options_path``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Mapping
+
+from .errors import OptionsError
+
+
+def option(default: Any, help: str) -> Any:
+    """A dataclass field with its documentation kept in metadata (used by the CLI and docs)."""
+    return field(default=default, metadata={"help": help})
+
+
+@dataclass(frozen=True)
+class EnhanceOptions:
+    """Options of ``enhance``: per-channel RGB stretch, then CLAHE (method.md §1)."""
+
+    stretch: Literal["minmax", "percentile"] = option(
+        "minmax", "RGB stretch range: the channel's min/max (the paper) or percentiles."
+    )
+    low_percentile: float = option(0.5, "Lower clip percentile for --stretch percentile.")
+    high_percentile: float = option(99.5, "Upper clip percentile for --stretch percentile.")
+    clahe_clip_limit: float = option(2.0, "CLAHE clip limit (the paper: 2).")
+    clahe_tiles: int = option(4, "CLAHE tile grid, N x N (the paper: 4).")
+    clahe_space: Literal["lab", "channels"] = option(
+        "lab", "CLAHE on the L channel of Lab (keeps hues) or on each channel."
+    )
+    jpeg_quality: int = option(95, "Quality of JPEG outputs (1-100).")
+    jobs: int = option(0, "Worker processes; 0 means one per CPU core.")
+    on_error: Literal["fail", "skip"] = option(
+        "fail", "On a bad image: stop with an error, or report it and go on."
+    )
+
+    def __post_init__(self) -> None:
+        _check(0 <= self.low_percentile < self.high_percentile <= 100,
+               "enhance.low_percentile/high_percentile must satisfy 0 <= low < high <= 100")
+        _check(self.clahe_clip_limit > 0, "enhance.clahe_clip_limit must be > 0")
+        _check(1 <= self.clahe_tiles <= 64, "enhance.clahe_tiles must be in 1..64")
+        _check(1 <= self.jpeg_quality <= 100, "enhance.jpeg_quality must be in 1..100")
+        _check(self.jobs >= 0, "enhance.jobs must be >= 0")
+
+
+@dataclass(frozen=True)
+class ColormapOptions:
+    """Options of ``colormap apply``."""
+
+    source: Literal["enhanced", "original"] = option(
+        "enhanced", "Colormap the enhanced images (the method) or the originals."
+    )
+    jpeg_quality: int = option(95, "Quality of JPEG outputs (1-100).")
+    jobs: int = option(0, "Worker processes; 0 means one per CPU core.")
+    on_error: Literal["fail", "skip"] = option("fail", "On a bad image: stop, or report and go on.")
+
+    def __post_init__(self) -> None:
+        _check(1 <= self.jpeg_quality <= 100, "colormap.jpeg_quality must be in 1..100")
+        _check(self.jobs >= 0, "colormap.jobs must be >= 0")
+
+
+#: The config-file table of each stage.
+STAGES: dict[str, type] = {"enhance": EnhanceOptions, "colormap": ColormapOptions}
+
+
+def _check(condition: bool, message: str) -> None:
+    if not condition:
+        raise OptionsError(message)
+
+
+def load_config(path: str | Path | None) -> dict[str, dict[str, Any]]:
+    """Read a TOML (``.toml``) or YAML (``.yaml``/``.yml``) config file into ``{stage: {key: value}}``.
+
+    Unknown stages are an error here; unknown keys are caught by :func:`resolve`.
+    """
+    if path is None:
+        return {}
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as err:
+        raise OptionsError(f"cannot read config file: {err.strerror}", path) from None
+    try:
+        if path.suffix.lower() == ".toml":
+            data = tomllib.loads(text)
+        elif path.suffix.lower() in (".yaml", ".yml"):
+            import yaml
+
+            data = yaml.safe_load(text) or {}
+        else:
+            raise OptionsError("config file must end in .toml, .yaml or .yml", path)
+    except (tomllib.TOMLDecodeError, ValueError) as err:
+        raise OptionsError(f"not valid {path.suffix[1:].upper()}: {err}", path) from None
+    except Exception as err:  # yaml.YAMLError, without importing yaml up front
+        if type(err).__module__.startswith("yaml"):
+            raise OptionsError(f"not valid YAML: {str(err).splitlines()[0]}", path) from None
+        raise
+    if not isinstance(data, dict):
+        raise OptionsError("config file must hold one table per stage", path)
+    for stage, table in data.items():
+        if stage not in STAGES:
+            raise OptionsError(f"unknown stage [{stage}] (known: {', '.join(STAGES)})", path)
+        if not isinstance(table, dict):
+            raise OptionsError(f"[{stage}] must be a table of key = value", path)
+    return data
+
+
+def resolve(
+    stage: str,
+    config: Mapping[str, Mapping[str, Any]] | None = None,
+    flags: Mapping[str, Any] | None = None,
+    environ: Mapping[str, str] | None = None,
+) -> Any:
+    """Build the options of ``stage``: defaults < config table < environment < flags.
+
+    ``flags`` entries whose value is ``None`` (a flag not given) are ignored.
+    """
+    cls = STAGES[stage]
+    values: dict[str, Any] = {}
+    for source, table in (
+        (f"config [{stage}]", (config or {}).get(stage, {})),
+        ("environment", _from_environ(stage, cls, os.environ if environ is None else environ)),
+        ("flag", {k: v for k, v in (flags or {}).items() if v is not None}),
+    ):
+        for key, value in table.items():
+            values[key] = _coerce(cls, key, value, source)
+    return cls(**values)
+
+
+def _from_environ(stage: str, cls: type, environ: Mapping[str, str]) -> dict[str, str]:
+    prefix = f"CMAPSFM_{stage.upper()}_"
+    out = {}
+    for name, value in environ.items():
+        if name.startswith(prefix):
+            key = name[len(prefix):].lower()
+            if key not in _fields(cls):
+                raise OptionsError(f"unknown option in environment variable {name}")
+            out[key] = value
+    return out
+
+
+def _fields(cls: type) -> dict[str, dataclasses.Field]:
+    return {f.name: f for f in dataclasses.fields(cls)}
+
+
+def _coerce(cls: type, key: str, value: Any, source: str) -> Any:
+    """Check ``value`` against the field's type; strings (environment) are parsed."""
+    fields = _fields(cls)
+    if key not in fields:
+        raise OptionsError(
+            f"unknown option {key!r} in {source} (known: {', '.join(fields)})"
+        )
+    kind = typing.get_type_hints(cls)[key]
+    where = f"{source} {key}"
+    if typing.get_origin(kind) is Literal:
+        choices = typing.get_args(kind)
+        if value not in choices:
+            raise OptionsError(f"{where} must be one of {', '.join(map(str, choices))}, not {value!r}")
+        return value
+    if typing.get_origin(kind) in (types.UnionType, typing.Union):  # Optional[X]
+        if value is None or (isinstance(value, str) and value.lower() in ("", "none")):
+            return None
+        kind = next(a for a in typing.get_args(kind) if a is not type(None))
+    if kind is bool:
+        if isinstance(value, str) and value.lower() in ("1", "true", "yes", "on", "0", "false", "no", "off"):
+            return value.lower() in ("1", "true", "yes", "on")
+        if isinstance(value, bool):
+            return value
+    elif kind is int:
+        if isinstance(value, str):
+            try:
+                return int(value)
+            except ValueError:
+                pass
+        elif isinstance(value, int) and not isinstance(value, bool):
+            return value
+    elif kind is float:
+        if isinstance(value, str):
+            try:
+                return float(value)
+            except ValueError:
+                pass
+        elif isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value)
+    elif kind is str:
+        if isinstance(value, str):
+            return value
+    else:  # pragma: no cover - a field type this module does not know is a programming error
+        raise TypeError(f"unsupported option type {kind} for {cls.__name__}.{key}")
+    raise OptionsError(f"{where} must be {kind.__name__}, not {value!r}")
+
+
+def to_dict(opts: Any) -> dict[str, Any]:
+    """Plain ``{key: value}`` of an options object, in field order (TOML-safe: no ``None``)."""
+    return {k: v for k, v in dataclasses.asdict(opts).items() if v is not None}
+
+
+def help_of(cls: type, key: str) -> str:
+    """The documented meaning and default of one option, for ``--help``."""
+    f = _fields(cls)[key]
+    return f"{f.metadata['help']} [default: {f.default}]"

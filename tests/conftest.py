@@ -1,0 +1,34 @@
+import zlib  # noqa: F401  (before anything imports pycolmap; see src/cmapsfm/__init__.py)
+import hashlib
+import shutil
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SAMPLES = ROOT / "data" / "samples" / "images"
+DATASETS = ROOT.parent / "shared" / "datasets"
+
+
+def digest_tree(folder: Path) -> dict[str, str]:
+    """sha256 of every file below ``folder`` (the 'input unchanged' check)."""
+    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture
+def sample_images(tmp_path: Path) -> Path:
+    """A private copy of the first 4 sample frames (fast end-to-end runs)."""
+    dst = tmp_path / "images"
+    dst.mkdir()
+    for src in sorted(SAMPLES.glob("*.jpg"))[:4]:
+        shutil.copy2(src, dst / src.name)
+    return dst
+
+
+def dataset(name: str) -> Path:
+    """A shared dataset's images folder, or skip the test with a message."""
+    path = DATASETS / name / "images"
+    if not path.is_dir():
+        pytest.skip(f"dataset {name} not found at {path}")
+    return path
