@@ -61,6 +61,18 @@ def test_colormap_image_keeps_alpha_and_handles_16bit():
     np.testing.assert_array_equal(out[..., 3], (rgba[..., 3] // 257).astype(np.uint8))
 
 
+@pytest.mark.parametrize("dtype", [np.uint8, np.uint16])
+def test_colormap_image_is_the_map_of_colmap_gray(dtype):
+    # The one-pass kernel must equal the two-step definition C(gray(img)) on real pixels.
+    img = read_image(SAMPLES / "frame_00_00_21.000.jpg")
+    if dtype == np.uint16:
+        low_bits = np.random.default_rng(2).integers(0, 256, img.shape)
+        img = (img.astype(np.uint16) * 256 + low_bits).astype(np.uint16)
+    for name in ("jet", "bone", "deepgreen"):
+        np.testing.assert_array_equal(colormap_image(img, name),
+                                      apply_colormap(colmap_gray(img), name))
+
+
 def test_unknown_names_and_bad_arrays():
     with pytest.raises(OptionsError, match="unknown colormap 'jett'"):
         check_name("jett")

@@ -128,3 +128,16 @@ def test_bad_parameters_raise_value_error():
         clahe(img, clip_limit=0)
     with pytest.raises(ValueError, match="space"):
         clahe(img, space="hsv")
+
+
+@pytest.mark.parametrize("dtype", [np.uint8, np.uint16])
+def test_percentile_limits_match_numpy(dtype):
+    from cmapsfm.enhance import _percentiles
+
+    rng = np.random.default_rng(5)
+    top = np.iinfo(dtype).max
+    plane = rng.integers(0, top // 3, (97, 131)).astype(dtype)
+    plane[:3, :3] = top  # a few outliers the percentile clip should ignore
+    for low, high in [(0.5, 99.5), (0.0, 100.0), (2.0, 98.0), (10.0, 90.0)]:
+        np.testing.assert_allclose(_percentiles(plane, low, high),
+                                   np.percentile(plane, (low, high)), rtol=0, atol=1e-9)

@@ -61,10 +61,9 @@ def colmap_gray(img: np.ndarray) -> np.ndarray:
         return np.floor(plane.astype(np.float32) * scale + np.float32(0.5)).astype(np.uint8)
     if img.ndim != 3 or img.shape[2] not in (3, 4):
         raise ValueError(f"expected (H, W), (H, W, 3) or (H, W, 4), got shape {img.shape}")
-    r, g, b = (img[..., i].astype(np.float32) for i in range(3))
-    luma = (_LUMA[0] * scale) * r + (_LUMA[1] * scale) * g + (_LUMA[2] * scale) * b \
-        if img.dtype == np.uint16 else _LUMA[0] * r + _LUMA[1] * g + _LUMA[2] * b
-    return np.floor(luma + np.float32(0.5)).astype(np.uint8)
+    from .kernels import luma_rgb
+
+    return luma_rgb(img, _LUMA, scale)
 
 
 def apply_colormap(gray: np.ndarray, name: str) -> np.ndarray:
@@ -83,6 +82,17 @@ def apply_colormap(gray: np.ndarray, name: str) -> np.ndarray:
     if gray.dtype != np.uint8 or gray.ndim != 2:
         raise ValueError(f"expected a (H, W) uint8 gray image, got {gray.dtype} {gray.shape}")
     return cv2.cvtColor(cv2.applyColorMap(gray, COLORMAPS[name]), cv2.COLOR_BGR2RGB)
+
+
+def colour_table(name: str) -> np.ndarray:
+    """The map's 256 colours: ``table[v]`` is the RGB colour of gray level ``v``.
+
+    Returns
+    -------
+    ndarray, shape (256, 3), dtype uint8
+    """
+    levels = np.arange(256, dtype=np.uint8).reshape(1, 256)
+    return apply_colormap(levels, name).reshape(256, 3)
 
 
 def tone_curve(name: str) -> np.ndarray:
@@ -117,7 +127,14 @@ def colormap_image(img: np.ndarray, name: str) -> np.ndarray:
     -------
     ndarray, shape (H, W, 3) or (H, W, 4), dtype uint8
     """
-    out = apply_colormap(colmap_gray(img), name)
+    check_name(name)
+    if img.ndim == 3 and img.shape[2] in (3, 4) and img.dtype in (np.uint8, np.uint16):
+        from .kernels import luma_lookup_rgb
+
+        scale = np.float32(1.0 if img.dtype == np.uint8 else 255.0 / 65535.0)
+        out = luma_lookup_rgb(img, _LUMA, scale, colour_table(name))
+    else:
+        out = apply_colormap(colmap_gray(img), name)
     if img.ndim == 3 and img.shape[2] == 4:
         alpha = img[..., 3] if img.dtype == np.uint8 else (img[..., 3] // 257).astype(np.uint8)
         out = np.dstack([out, alpha])
