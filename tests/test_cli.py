@@ -137,3 +137,26 @@ def test_real_subprocess_and_png_after_pycolmap(sample_images, tmp_path):
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
                           timeout=60)
     assert proc.returncode == 0 and proc.stdout.strip() == "ok", proc.stderr
+
+
+def test_select_colormap_json_in_parallel_and_single_image_error(sample_images, tmp_path):
+    ws = tmp_path / "ws"
+    out = run("select-colormap", sample_images, "-w", ws, "--json", "-j", "2", "--max-size", "400",
+              "--candidates", "original,enhanced,bone,jet", "--seed", "5")
+    assert out.exit_code == 0, out.output
+    summary = json.loads(out.stdout)
+    assert set(summary) == {"winner", "ranking", "rounds", "seconds"}
+    assert summary["rounds"] == 3 and summary["winner"] == summary["ranking"][0]["name"]
+    assert [r["name"] for r in summary["ranking"]][-1] == "jet"
+    record = json.loads((ws / "selection" / "ranking.json").read_text())
+    assert record["options"]["seed"] == 5 and record["winner"] == summary["winner"]
+    assert "[select]" in (ws / "options.toml").read_text()
+
+    single = tmp_path / "single"
+    single.mkdir()
+    (single / "a.jpg").write_bytes(next(sample_images.iterdir()).read_bytes())
+    bad = run("select-colormap", single, "-w", tmp_path / "ws1")
+    assert bad.exit_code == errors.BAD_INPUT
+    assert "need at least 2 images to compare colormaps, found 1" in bad.stderr
+    usage = run("select-colormap", "-w", ws, "--candidates", "bone,jett")
+    assert usage.exit_code == errors.USAGE and "unknown colormap 'jett'" in usage.stderr

@@ -253,5 +253,37 @@ def colormap_preview(ctx: Context, image: Path, output: Path, tile_size: int, ma
                                            if best else ""))
 
 
+@command(main, "select-colormap")
+@workspace_args
+@flag(options.SelectOptions, "seed")
+@flag(options.SelectOptions, "drop")
+@flag(options.SelectOptions, "keep")
+@flag(options.SelectOptions, "repeats")
+@flag(options.SelectOptions, "max_size")
+@flag(options.SelectOptions, "score")
+@flag(options.SelectOptions, "candidates")
+@flag(options.SelectOptions, "order")
+@flag(options.SelectOptions, "max_features")
+@flag(options.SelectOptions, "first_octave")
+@flag(options.SelectOptions, "jobs", "-j", "--jobs")
+def select_cmd(ctx: Context, images: Path | None, workspace: Path, **flags: Any) -> None:
+    """Pick the colormap (or none) that gives the most reliable matches: a tournament.
+
+    Each round scores every remaining candidate on a random image and its successor and drops
+    the worst running total. Writes WS/selection/ (rounds.txt, rounds.json, ranking.json,
+    tournament.png); 'reconstruct' takes the winner.
+    """
+    from .selection import select_colormap
+
+    opts = ctx.resolve("select", **flags)
+    ws = ctx.workspace(images, workspace)
+    result = select_colormap(ws, opts, ctx.resolve("enhance"))
+    top = ", ".join(f"{r['name']} ({r['score']})" for r in result.ranking[:5])
+    ctx.emit(result.summary(),
+             f"winner: {result.winner}\n{result.verdict}\nranking: {top}, ...\n"
+             f"{result.summary()['rounds']} rounds in {result.seconds:.1f} s -> "
+             f"{result.ranking_path.parent}")
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()

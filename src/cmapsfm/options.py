@@ -70,8 +70,42 @@ class ColormapOptions:
         _check(self.jobs >= 0, "colormap.jobs must be >= 0")
 
 
+@dataclass(frozen=True)
+class SelectOptions:
+    """Options of ``select-colormap``: the elimination tournament (method.md §3)."""
+
+    candidates: str = option(
+        "all", "Comma-separated candidates: colormap names, 'enhanced' (no colormap), "
+        "'original' (no processing); 'all' is the 22 maps plus both.")
+    seed: int = option(0, "Random seed of the first tournament; the same seed gives the same result.")
+    drop: int = option(1, "Candidates dropped per round (the worst totals).")
+    keep: int = option(1, "Stop when this many remain (1 ranks every candidate).")
+    repeats: int = option(1, "Tournaments to run, with seeds seed, seed+1, ...; reports agreement.")
+    max_size: int = option(1024, "Long side the images are downscaled to before enhancing.")
+    score: Literal["inliers", "matches"] = option(
+        "inliers", "Count geometrically verified inlier matches, or ratio-test matches (the paper).")
+    order: str = option(
+        "", "Text file listing image names in sequence order, one per line (default: names in "
+        "natural sort order).")
+    max_features: int = option(8192, "Most SIFT features per image.")
+    first_octave: int = option(
+        0, "SIFT's first octave: 0 starts at the image's size, -1 (COLMAP's default) doubles it "
+        "first (4x slower).")
+    jobs: int = option(0, "Worker processes; 0 means one per CPU core.")
+
+    def __post_init__(self) -> None:
+        _check(self.drop >= 1, "select.drop must be >= 1")
+        _check(self.keep >= 1, "select.keep must be >= 1")
+        _check(self.repeats >= 1, "select.repeats must be >= 1")
+        _check(self.max_size >= 64, "select.max_size must be >= 64")
+        _check(self.max_features >= 16, "select.max_features must be >= 16")
+        _check(self.first_octave in (-1, 0, 1), "select.first_octave must be -1, 0 or 1")
+        _check(self.jobs >= 0, "select.jobs must be >= 0")
+
+
 #: The config-file table of each stage.
-STAGES: dict[str, type] = {"enhance": EnhanceOptions, "colormap": ColormapOptions}
+STAGES: dict[str, type] = {"enhance": EnhanceOptions, "colormap": ColormapOptions,
+                           "select": SelectOptions}
 
 
 def _check(condition: bool, message: str) -> None:

@@ -17,17 +17,37 @@ from .colmap import pycolmap
 
 @dataclass(frozen=True)
 class Features:
-    """Keypoints ``(N, 2)`` float32 pixel coordinates and unit descriptors ``(N, 128)`` float32."""
+    """SIFT features of one image, in COLMAP's own layout.
 
-    xy: np.ndarray
+    ``keypoints``: ``(N, 6)`` float32 rows ``x, y, a11, a12, a21, a22`` (affine shape), pixel
+    coordinates with the centre of the top-left pixel at (0.5, 0.5). ``descriptors``: ``(N, 128)``
+    uint8, as COLMAP stores them (4x smaller than floats, which matters for the caches).
+    """
+
+    keypoints: np.ndarray
     descriptors: np.ndarray
 
     def __len__(self) -> int:
-        return len(self.xy)
+        return len(self.keypoints)
+
+    @property
+    def xy(self) -> np.ndarray:
+        """``(N, 2)`` float64 keypoint positions."""
+        return self.keypoints[:, :2].astype(np.float64)
+
+    def unit_descriptors(self) -> np.ndarray:
+        """``(N, 128)`` float32 descriptors scaled to unit length (for angles by dot product)."""
+        d = self.descriptors.astype(np.float32)
+        d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), np.float32(1e-12))
+        return d
 
 
 class SiftExtractor:
-    """pycolmap SIFT on ``uint8`` gray arrays, one thread (parallelism comes from processes)."""
+    """pycolmap SIFT on ``uint8`` gray arrays, one thread (parallelism comes from processes).
+
+    ``first_octave=-1`` (COLMAP's default) doubles the image first and finds ~4x the keypoints
+    at ~4x the cost; ``0`` starts at the image's own resolution.
+    """
 
     def __init__(self, max_num_features: int = 8192, first_octave: int = -1) -> None:
         opts = pycolmap.FeatureExtractionOptions()
@@ -46,41 +66,39 @@ class SiftExtractor:
 
         Returns
         -------
-        Features in the pixel coordinates of ``gray`` (COLMAP's convention: centre of the
-        top-left pixel at (0.5, 0.5)).
+        Features in the pixel coordinates of ``gray``.
         """
         if gray.dtype != np.uint8 or gray.ndim != 2:
             raise ValueError(f"expected a (H, W) uint8 gray image, got {gray.dtype} {gray.shape}")
         keypoints, descriptors = self._extractor.extract_from_uint8_array(
             np.ascontiguousarray(gray))
-        kp = np.asarray(keypoints.data if hasattr(keypoints, "data") else keypoints)
-        desc = np.asarray(descriptors.data if hasattr(descriptors, "data") else descriptors)
-        xy = _keypoint_xy(keypoints, kp)
-        d = desc.reshape(len(xy), -1).astype(np.float32)
-        d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
-        return Features(xy=xy, descriptors=d)
-
-
-def _keypoint_xy(keypoints, array: np.ndarray) -> np.ndarray:
-    if array.ndim == 2 and array.shape[1] >= 2:
-        return np.ascontiguousarray(array[:, :2], dtype=np.float32)
-    return np.array([[k.x, k.y] for k in keypoints], dtype=np.float32).reshape(-1, 2)
+        kp = np.array([(k.x, k.y, k.a11, k.a12, k.a21, k.a22) for k in keypoints],
+                      dtype=np.float32).reshape(-1, 6)
+        desc = np.ascontiguousarray(np.asarray(descriptors.data), dtype=np.uint8)
+        return Features(keypoints=kp, descriptors=desc.reshape(len(kp), 128))
 
 
 def match(a: Features, b: Features, max_ratio: float = 0.8, max_distance: float = 0.7,
           cross_check: bool = True) -> np.ndarray:
     """Ratio-test matches between two feature sets, as COLMAP's matcher selects them.
 
+    A match is the nearest descriptor by angle, kept when that angle is at most ``max_distance``
+    radians and less than ``max_ratio`` times the second-nearest; with ``cross_check`` only
+    mutual nearest neighbours (each passing the tests in its direction) are kept.
+
     Returns
     -------
     ndarray, shape (M, 2), dtype uint32: index pairs into ``a`` and ``b``.
     """
+    from .kernels import best_two
+
     if len(a) < 2 or len(b) < 2:
         return np.zeros((0, 2), np.uint32)
-    sim = a.descriptors @ b.descriptors.T  # cosine of the angle between unit descriptors
-    ab = _one_way(sim, max_ratio, max_distance)
+    sim = a.unit_descriptors() @ b.unit_descriptors().T  # cosines of descriptor angles
+    row_best, row_first, row_second, col_best, col_first, col_second = best_two(sim)
+    ab = _passing(row_best, row_first, row_second, max_ratio, max_distance)
     if cross_check:
-        ba = _one_way(sim.T, max_ratio, max_distance)
+        ba = _passing(col_best, col_first, col_second, max_ratio, max_distance)
         keep = (ab >= 0) & (ba[np.maximum(ab, 0)] == np.arange(len(ab)))
     else:
         keep = ab >= 0
@@ -88,18 +106,12 @@ def match(a: Features, b: Features, max_ratio: float = 0.8, max_distance: float 
     return np.stack([idx, ab[idx]], axis=1).astype(np.uint32)
 
 
-def _one_way(sim: np.ndarray, max_ratio: float, max_distance: float) -> np.ndarray:
-    """Best column per row of ``sim``, or -1 where the distance or ratio test fails."""
-    rows = np.arange(sim.shape[0])
-    best = np.argmax(sim, axis=1)
-    first = sim[rows, best]
-    sim = sim.copy()
-    sim[rows, best] = -np.inf
-    second = sim.max(axis=1)
+def _passing(best: np.ndarray, first: np.ndarray, second: np.ndarray, max_ratio: float,
+             max_distance: float) -> np.ndarray:
+    """``best`` where the distance and ratio tests pass, else -1."""
     d1 = np.arccos(np.clip(first, -1.0, 1.0))
     d2 = np.arccos(np.clip(second, -1.0, 1.0))
-    ok = (d1 <= max_distance) & (d1 < max_ratio * d2)
-    return np.where(ok, best, -1)
+    return np.where((d1 <= max_distance) & (d1 < max_ratio * d2), best, -1)
 
 
 def verified_inliers(a: Features, b: Features, matches: np.ndarray,
@@ -111,11 +123,12 @@ def verified_inliers(a: Features, b: Features, matches: np.ndarray,
     """
     if len(matches) < 15:  # COLMAP's default min_num_inliers
         return 0
-    cams = [pycolmap.Camera.create(0, pycolmap.CameraModelId.SIMPLE_RADIAL,
+    cams = [pycolmap.Camera.create_from_model_id(0, pycolmap.CameraModelId.SIMPLE_RADIAL,
                                    1.2 * max(w, h), w, h) for w, h in (size_a, size_b)]
     options = pycolmap.TwoViewGeometryOptions()
+    options.ransac.random_seed = 0  # COLMAP's default (-1) seeds from the clock: not repeatable
     geometry = pycolmap.estimate_two_view_geometry(
-        cams[0], a.xy.astype(np.float64), cams[1], b.xy.astype(np.float64),
+        cams[0], a.xy, cams[1], b.xy,
         matches.astype(np.uint32), options)
     return int(len(geometry.inlier_matches))
 

@@ -1,0 +1,428 @@
+"""``select-colormap``: run the elimination tournament on real images and record its verdict.
+
+Every image a round touches is decoded, downscaled (long side ``max_size``) and enhanced once;
+a colormap is applied as its 256-entry tone curve on the enhanced gray image, which is exactly
+the gray image COLMAP's extractor would see in the colormapped file (see
+:func:`cmapsfm.colormaps.tone_curve`). Features are pycolmap's SIFT, matches follow COLMAP's
+matcher and inliers COLMAP's two-view verification: the same tools the reconstruction uses.
+Features of an image seen in an earlier round, and scores of a pair already played, are reused;
+the candidates of a round run in parallel processes. Scores of finished pairs are kept in the
+workspace, so an interrupted selection resumes without redoing them.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import json
+import logging
+import multiprocessing
+import re
+import time
+from collections import OrderedDict
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from . import atomic, progress
+from .batch import resolve_jobs
+from .colormaps import COLORMAPS, check_name, colmap_gray, tone_curve
+from .enhance import enhance_image, pixel_signature
+from .errors import InputError, OptionsError
+from .imageio import read_image, scan_images
+from .options import EnhanceOptions, SelectOptions, to_dict
+from .tournament import PairScore, Round, Tournament, agreement, run_tournament
+from .workspace import Workspace
+
+log = logging.getLogger(__name__)
+
+#: Candidates that are not colormaps: the enhanced image as it is, and the untouched original.
+NO_COLORMAP = ("original", "enhanced")
+
+#: Memory the feature cache may use before it forgets the least recently used feature sets.
+FEATURE_CACHE_BYTES = 1 << 30
+
+
+def parse_candidates(spec: str) -> list[str]:
+    """``"all"`` or a comma-separated list of colormap names, ``original`` and ``enhanced``."""
+    if spec.strip() == "all":
+        return [*NO_COLORMAP, *COLORMAPS]
+    names = [s.strip() for s in spec.split(",") if s.strip()]
+    for name in names:
+        if name not in NO_COLORMAP:
+            check_name(name)
+    if len(names) < 2:
+        raise OptionsError(f"need at least 2 candidates to compare, got {spec!r}")
+    return names
+
+
+def natural_key(name: str) -> list:
+    """Sort key that orders ``frame_2`` before ``frame_10``."""
+    return [int(p) if p.isdigit() else p.lower() for p in re.split(r"(\d+)", name)]
+
+
+def sequence_order(names: list[str], order_file: str | Path | None) -> list[str]:
+    """The images in sequence order: as listed in ``order_file``, else natural name order."""
+    if not order_file:
+        return sorted(names, key=natural_key)
+    path = Path(order_file)
+    try:
+        listed = [ln.strip() for ln in path.read_text(encoding="utf-8").splitlines()]
+    except OSError as err:
+        raise InputError(f"cannot read order file: {err.strerror}", path) from None
+    listed = [n for n in listed if n and not n.startswith("#")]
+    known = set(names)
+    unknown = [n for n in listed if n not in known]
+    if unknown:
+        raise InputError(f"order file names {len(unknown)} image(s) not in the input folder, "
+                         f"first {unknown[0]!r}", path)
+    return list(dict.fromkeys(listed))
+
+
+@dataclass
+class Timing:
+    """Seconds spent per stage: wall time in this process, CPU time summed over workers."""
+
+    prepare: float = 0.0
+    extract: float = 0.0
+    match: float = 0.0
+    verify: float = 0.0
+    extractions: int = 0
+    pairs_scored: int = 0
+    pairs_reused: int = 0
+
+    def to_dict(self) -> dict:
+        return {k: round(v, 3) if isinstance(v, float) else v for k, v in vars(self).items()}
+
+
+@dataclass
+class SelectionResult:
+    """What ``select-colormap`` decided and where it wrote it (``ranking_path``)."""
+
+    ranking_path: Path
+    winner: str
+    ranking: list[dict]
+    tournaments: list[Tournament]
+    verdict: str
+    seconds: float
+    timing: Timing = field(default_factory=Timing)
+
+    def summary(self) -> dict:
+        """The ``--json`` object."""
+        out = {"winner": self.winner, "ranking": self.ranking,
+               "rounds": sum(len(t.rounds) for t in self.tournaments),
+               "seconds": round(self.seconds, 3)}
+        if len(self.tournaments) > 1:
+            out["agreement"] = agreement(self.tournaments)["agreement"]
+        return out
+
+
+# -- the stage -------------------------------------------------------------------------------------
+def select_colormap(ws: Workspace, opts: SelectOptions | None = None,
+                    enhance_opts: EnhanceOptions | None = None) -> SelectionResult:
+    """Run ``opts.repeats`` tournaments on ``ws.source``; write ``ws.selection_dir``.
+
+    Writes ``rounds.txt`` (appended round by round), ``rounds.json``, ``ranking.json`` and
+    ``tournament.png``.
+
+    Raises
+    ------
+    InputError
+        Fewer than 2 images, an unreadable image in a chosen pair, or a bad order file.
+    OptionsError
+        Unknown candidates, or ``keep`` not below the number of candidates.
+    """
+    opts = opts or SelectOptions()
+    enhance_opts = enhance_opts or EnhanceOptions()
+    start = time.perf_counter()
+    candidates = parse_candidates(opts.candidates)
+    if opts.keep >= len(candidates):
+        raise OptionsError(f"keep ({opts.keep}) must be less than the number of candidates "
+                           f"({len(candidates)})")
+    scan = scan_images(ws.source)
+    for name, why in scan.rejected:
+        log.warning("ignored: %s", InputError(why, ws.source / name))
+    if len(scan.names) < 2:
+        raise InputError(f"need at least 2 images to compare colormaps, found {len(scan.names)}",
+                         ws.source)
+    names = sequence_order(scan.names, opts.order)
+    ws.save_options("enhance", enhance_opts)
+    ws.save_options("select", opts)
+
+    rounds_txt = ws.selection_file("rounds.txt")
+    atomic.write_text(rounds_txt, _header(opts, candidates, names))
+    rounds_total = opts.repeats * _round_count(len(candidates), opts.drop, opts.keep)
+    tournaments: list[Tournament] = []
+    with PairScorer(ws, opts, enhance_opts) as scorer, \
+            progress.bar("select-colormap", rounds_total) as advance:
+        for r in range(opts.repeats):
+            seed = opts.seed + r
+
+            def record(rnd: Round, seed: int = seed) -> None:
+                _append(rounds_txt, _round_text(rnd, seed, opts.score))
+                advance(1)
+
+            tournaments.append(run_tournament(
+                names, candidates, scorer.evaluate, seed=seed, drop=opts.drop, keep=opts.keep,
+                score=opts.score, on_round=record))
+        timing = scorer.timing
+
+    ranking = _overall_ranking(tournaments)
+    winner = ranking[0]["name"]
+    verdict = _verdict(tournaments, winner, opts.score)
+    seconds = time.perf_counter() - start
+    _append(rounds_txt, f"\nwinner: {winner}\n{verdict}\n")
+    atomic.write_text(ws.selection_file("rounds.json"),
+                      json.dumps([t.to_dict() for t in tournaments], indent=1) + "\n")
+    record = {"winner": winner, "verdict": verdict, "score": opts.score, "ranking": ranking,
+              "images": len(names), "seconds": round(seconds, 3), "timing": timing.to_dict(),
+              "options": to_dict(opts), "enhance": to_dict(enhance_opts)}
+    if len(tournaments) > 1:
+        record["repeats"] = agreement(tournaments)
+    ranking_path = ws.selection_file("ranking.json")
+    from .tournament_plot import draw_tournament
+
+    draw_tournament(tournaments, ranking, ws.selection_file("tournament.png"))
+    atomic.write_text(ranking_path, json.dumps(record, indent=1) + "\n")
+    return SelectionResult(ranking_path=ranking_path, winner=winner, ranking=ranking,
+                           tournaments=tournaments, verdict=verdict, seconds=seconds,
+                           timing=timing)
+
+
+def read_winner(ws: Workspace) -> str | None:
+    """The winner recorded by the last ``select-colormap`` in ``ws``, or ``None``."""
+    path = ws.selection_file("ranking.json")
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))["winner"]
+    except (OSError, ValueError, KeyError):
+        return None
+
+
+def _round_count(n: int, drop: int, keep: int) -> int:
+    rounds = 0
+    while n > keep:
+        n -= min(drop, n - keep)
+        rounds += 1
+    return rounds
+
+
+def _overall_ranking(tournaments: list[Tournament]) -> list[dict]:
+    """One tournament: its ranking with totals. Several: by first places, top-4, mean place."""
+    if len(tournaments) == 1:
+        return [{"name": s.name, "score": s.score} for s in tournaments[0].ranking]
+    stats = agreement(tournaments)["candidates"]
+    places: dict[str, list[int]] = {}
+    for t in tournaments:
+        for place, s in enumerate(t.ranking, 1):
+            places.setdefault(s.name, []).append(place)
+    rows = [{"name": d["name"], "score": d["first"], "top4": d["top4"],
+             "mean_place": round(float(np.mean(places[d["name"]])), 2)} for d in stats]
+    rows.sort(key=lambda d: (-d["score"], -d["top4"], d["mean_place"]))
+    return rows
+
+
+def _verdict(tournaments: list[Tournament], winner: str, score: str) -> str:
+    """One plain sentence: does the winner beat using no colormap, and by how much."""
+    what = "verified inlier matches" if score == "inliers" else "ratio-test matches"
+    if winner in NO_COLORMAP:
+        kind = "the original images" if winner == "original" else "the enhanced images"
+        return f"No colormap wins: {kind} gave the most {what}; reconstruct from them."
+    parts = []
+    for base in NO_COLORMAP:
+        if base not in tournaments[0].candidates:
+            continue
+        won = lost = rounds = 0
+        for t in tournaments:
+            a, b, n = t.head_to_head(winner, base)
+            won, lost, rounds = won + a, lost + b, rounds + n
+        if rounds and lost:
+            parts.append(f"{(won / lost - 1) * 100:+.1f}% {what} against {base} over the "
+                         f"{rounds} round(s) both played")
+        elif rounds:
+            parts.append(f"{won} {what} against none for {base}")
+    if not parts:
+        return f"{winner} wins among colormaps only (no 'original' or 'enhanced' candidate)."
+    return f"{winner} wins: " + "; ".join(parts) + "."
+
+
+def _header(opts: SelectOptions, candidates: list[str], names: list[str]) -> str:
+    return (f"cmapsfm select-colormap: {len(names)} images, {len(candidates)} candidates, "
+            f"score {opts.score}, drop {opts.drop}, keep {opts.keep}, seed {opts.seed}, "
+            f"repeats {opts.repeats}, max size {opts.max_size}\n")
+
+
+def _round_text(rnd: Round, seed: int, score: str) -> str:
+    lines = [f"\nseed {seed} round {rnd.index}: {rnd.pair[0]} + {rnd.pair[1]}",
+             f"  {'candidate':<18}{'matches':>9}{'inliers':>9}{'total':>10}"]
+    for c in sorted(rnd.totals, key=lambda c: -rnd.totals[c]):
+        s = rnd.scores[c]
+        lines.append(f"  {c:<18}{s.matches:>9}{s.inliers:>9}{rnd.totals[c]:>10}")
+    lines.append(f"  dropped: {', '.join(rnd.dropped)}")
+    return "\n".join(lines) + "\n"
+
+
+def _append(path: Path, text: str) -> None:
+    with open(path, "a", encoding="utf-8") as f:
+        f.write(text)
+
+
+# -- scoring -----------------------------------------------------------------------------------------
+@dataclass
+class _Prepared:
+    """One image at the tournament's size: COLMAP gray of the original and of the enhanced."""
+
+    original: np.ndarray
+    enhanced: np.ndarray
+    size: tuple[int, int]  # (width, height)
+    stamp: str             # source file size and mtime: part of the resume key
+
+
+class PairScorer:
+    """Scores candidates on image pairs, with caches, in parallel; a context manager.
+
+    ``evaluate(pair, candidates)`` is the callback :func:`run_tournament` needs.
+    """
+
+    def __init__(self, ws: Workspace, opts: SelectOptions, enhance_opts: EnhanceOptions) -> None:
+        self.ws = ws
+        self.opts = opts
+        self.enhance_opts = enhance_opts
+        self.timing = Timing()
+        self._images: dict[str, _Prepared] = {}
+        self._features: OrderedDict[tuple[str, str], object] = OrderedDict()
+        self._feature_bytes = 0
+        self._curves = {c: tone_curve(c) for c in COLORMAPS}
+        self._signature = (f"select:{opts.max_size},{opts.max_features},{opts.first_octave},"
+                           f"{pixel_signature(enhance_opts)}")
+        self._ledger = ws.ledger("select")
+        self._scores: dict[str, PairScore] = {
+            key: PairScore(rec["matches"], rec["inliers"])
+            for key, rec in self._ledger.load().items()}
+        self._pool: cf.ProcessPoolExecutor | None = None
+        workers = resolve_jobs(opts.jobs)
+        if workers > 1:
+            self._pool = cf.ProcessPoolExecutor(
+                workers, mp_context=multiprocessing.get_context("forkserver"),
+                initializer=_init_worker, initargs=(opts.max_features, opts.first_octave))
+        else:
+            _init_worker(opts.max_features, opts.first_octave)
+
+    def __enter__(self) -> "PairScorer":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+
+    def evaluate(self, pair: tuple[str, str], candidates: list[str]) -> dict[str, PairScore]:
+        a, b = (self._prepare(n) for n in pair)
+        out: dict[str, PairScore] = {}
+        todo = []
+        for c in candidates:
+            key = self._key(pair, a, b, c)
+            if key in self._scores:
+                out[c] = self._scores[key]
+                self.timing.pairs_reused += 1
+                continue
+            inputs = [self._features.get((n, c)) for n in pair]
+            inputs = [f if f is not None else self._gray(img, c)
+                      for f, img in zip(inputs, (a, b))]
+            todo.append((c, key, (c, inputs[0], inputs[1], a.size, b.size)))
+        if self._pool is None:
+            results = [_score(args) for _, _, args in todo]
+        else:
+            results = list(self._pool.map(_score, [args for _, _, args in todo]))
+        records = []
+        for (c, key, _), res in zip(todo, results):
+            new_features, score, times, extracted = res
+            for name, feats in zip(pair, new_features):
+                if feats is not None:
+                    self._remember((name, c), feats)
+            self.timing.extract += times[0]
+            self.timing.match += times[1]
+            self.timing.verify += times[2]
+            self.timing.extractions += extracted
+            self.timing.pairs_scored += 1
+            self._scores[key] = out[c] = score
+            records.append({"key": key, "matches": score.matches, "inliers": score.inliers})
+        self._ledger.append(records)
+        return out
+
+    def _key(self, pair, a: _Prepared, b: _Prepared, candidate: str) -> str:
+        return f"{self._signature}|{pair[0]}:{a.stamp}|{pair[1]}:{b.stamp}|{candidate}"
+
+    def _prepare(self, name: str) -> _Prepared:
+        if name in self._images:
+            return self._images[name]
+        t0 = time.perf_counter()
+        path = self.ws.source / name
+        st = path.stat()
+        img = read_image(path)
+        small = _downscale(img, self.opts.max_size)
+        prepared = _Prepared(original=colmap_gray(small),
+                             enhanced=colmap_gray(enhance_image(small, self.enhance_opts)),
+                             size=(small.shape[1], small.shape[0]),
+                             stamp=f"{st.st_size}-{st.st_mtime_ns}")
+        self._images[name] = prepared
+        self.timing.prepare += time.perf_counter() - t0
+        return prepared
+
+    def _gray(self, img: _Prepared, candidate: str) -> np.ndarray:
+        if candidate == "original":
+            return img.original
+        if candidate == "enhanced":
+            return img.enhanced
+        return cv2.LUT(img.enhanced, self._curves[candidate])
+
+    def _remember(self, key: tuple[str, str], feats) -> None:
+        if key in self._features:
+            self._features.move_to_end(key)
+            return
+        self._features[key] = feats
+        self._feature_bytes += feats.keypoints.nbytes + feats.descriptors.nbytes
+        while self._feature_bytes > FEATURE_CACHE_BYTES and len(self._features) > 1:
+            _, old = self._features.popitem(last=False)
+            self._feature_bytes -= old.keypoints.nbytes + old.descriptors.nbytes
+
+
+def _downscale(img: np.ndarray, max_size: int) -> np.ndarray:
+    """Long side at most ``max_size`` (area interpolation), 16-bit kept; never upscaled."""
+    from .sift import resize_long_side
+
+    return resize_long_side(img, max_size)
+
+
+_EXTRACTOR = None
+
+
+def _init_worker(max_features: int, first_octave: int) -> None:
+    global _EXTRACTOR
+    from .sift import SiftExtractor
+
+    cv2.setNumThreads(1)
+    _EXTRACTOR = SiftExtractor(max_features, first_octave)
+
+
+def _score(args):
+    """Worker: features of both images (extracting those not given), matches and inliers.
+
+    Returns the newly extracted features (``None`` for those given), the score, the seconds of
+    extraction, matching and verification, and how many extractions it ran.
+    """
+    from .sift import Features, match, verified_inliers
+
+    candidate, in_a, in_b, size_a, size_b = args
+    t0 = time.perf_counter()
+    feats, new = [], []
+    for item in (in_a, in_b):
+        fresh = None if isinstance(item, Features) else _EXTRACTOR.extract(item)
+        feats.append(item if fresh is None else fresh)
+        new.append(fresh)
+    t1 = time.perf_counter()
+    matches = match(feats[0], feats[1])
+    t2 = time.perf_counter()
+    inliers = verified_inliers(feats[0], feats[1], matches, size_a, size_b)
+    t3 = time.perf_counter()
+    return (new, PairScore(int(len(matches)), int(inliers)), (t1 - t0, t2 - t1, t3 - t2),
+            sum(f is not None for f in new))

@@ -1,0 +1,167 @@
+"""The elimination tournament of method.md §3 (the paper's Algorithm 1), apart from any pixels.
+
+Each round takes a random image and its successor in sequence order, scores every remaining
+candidate on that pair, adds the scores to running totals and drops the ``drop`` worst totals,
+until ``keep`` remain. Scoring is a callback, so the same logic serves the real stage and tests.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import asdict, dataclass, field
+from typing import Callable, Sequence
+
+import numpy as np
+
+from .errors import OptionsError
+
+
+@dataclass(frozen=True)
+class PairScore:
+    """One candidate on one pair: ratio-test matches and the inliers among them."""
+
+    matches: int
+    inliers: int
+
+    def get(self, score: str) -> int:
+        return self.inliers if score == "inliers" else self.matches
+
+
+@dataclass
+class Round:
+    """One round: the pair, each remaining candidate's scores, totals after it, who was dropped."""
+
+    index: int
+    pair: tuple[str, str]
+    scores: dict[str, PairScore]
+    totals: dict[str, int]
+    dropped: list[str]
+
+    def to_dict(self) -> dict:
+        return {"round": self.index, "pair": list(self.pair),
+                "scores": {c: asdict(s) for c, s in self.scores.items()},
+                "totals": dict(self.totals), "dropped": list(self.dropped)}
+
+
+@dataclass
+class Standing:
+    """A candidate's final place: its total and how many rounds it played."""
+
+    name: str
+    score: int
+    rounds: int
+    eliminated_in: int | None  # round it was dropped in; None for the survivors
+
+
+@dataclass
+class Tournament:
+    """A finished tournament: its rounds and the ranking, best first."""
+
+    seed: int
+    score: str
+    candidates: list[str]
+    rounds: list[Round] = field(default_factory=list)
+    ranking: list[Standing] = field(default_factory=list)
+
+    @property
+    def winner(self) -> str:
+        return self.ranking[0].name
+
+    def head_to_head(self, a: str, b: str) -> tuple[int, int, int]:
+        """Scores of ``a`` and ``b`` summed over the rounds both played, and how many those were."""
+        sa = sb = n = 0
+        for r in self.rounds:
+            if a in r.scores and b in r.scores:
+                sa += r.scores[a].get(self.score)
+                sb += r.scores[b].get(self.score)
+                n += 1
+        return sa, sb, n
+
+    def to_dict(self) -> dict:
+        return {"seed": self.seed, "score": self.score, "candidates": self.candidates,
+                "winner": self.winner,
+                "ranking": [asdict(s) for s in self.ranking],
+                "rounds": [r.to_dict() for r in self.rounds]}
+
+
+class PairSchedule:
+    """Random consecutive pairs ``(i, i+1)``: each pair once, in random order, before any repeats."""
+
+    def __init__(self, names: Sequence[str], rng: np.random.Generator) -> None:
+        if len(names) < 2:
+            raise ValueError("a tournament needs at least 2 images")
+        self._names = list(names)
+        self._rng = rng
+        self._queue: list[int] = []
+
+    def next(self) -> tuple[str, str]:
+        if not self._queue:
+            self._queue = list(self._rng.permutation(len(self._names) - 1))
+        i = int(self._queue.pop(0))
+        return self._names[i], self._names[i + 1]
+
+
+def run_tournament(names: Sequence[str], candidates: Sequence[str],
+                   evaluate: Callable[[tuple[str, str], list[str]], dict[str, PairScore]], *,
+                   seed: int = 0, drop: int = 1, keep: int = 1, score: str = "inliers",
+                   on_round: Callable[[Round], None] | None = None) -> Tournament:
+    """Run one tournament over ``names`` (in sequence order).
+
+    ``evaluate(pair, remaining)`` returns each remaining candidate's :class:`PairScore` on the
+    pair. Ties in the totals are broken by candidate order: the one listed earlier stays (so
+    listing ``original`` and ``enhanced`` first makes ties favour no colormap). The ranking lists
+    survivors by total, then the eliminated, the last dropped first.
+    """
+    candidates = list(candidates)
+    if len(set(candidates)) != len(candidates):
+        raise OptionsError("candidates are listed twice: " + ", ".join(
+            c for c, n in Counter(candidates).items() if n > 1))
+    if keep >= len(candidates):
+        raise OptionsError(f"keep ({keep}) must be less than the number of candidates "
+                           f"({len(candidates)}): there is nothing to eliminate")
+    if score not in ("inliers", "matches"):
+        raise OptionsError(f"score must be 'inliers' or 'matches', not {score!r}")
+    order = {c: i for i, c in enumerate(candidates)}
+    schedule = PairSchedule(names, np.random.default_rng(seed))
+    result = Tournament(seed=seed, score=score, candidates=candidates)
+    totals = {c: 0 for c in candidates}
+    played = {c: 0 for c in candidates}
+    eliminated: list[Standing] = []
+    remaining = list(candidates)
+    while len(remaining) > keep:
+        pair = schedule.next()
+        scores = evaluate(pair, list(remaining))
+        for c in remaining:
+            totals[c] += scores[c].get(score)
+            played[c] += 1
+        worst_first = sorted(remaining, key=lambda c: (totals[c], -order[c]))
+        dropped = worst_first[:min(drop, len(remaining) - keep)]
+        index = len(result.rounds) + 1
+        rnd = Round(index=index, pair=pair, scores={c: scores[c] for c in remaining},
+                    totals={c: totals[c] for c in remaining}, dropped=dropped)
+        result.rounds.append(rnd)
+        # Worst first here; the ranking reverses the list, so later and better rank higher.
+        eliminated += [Standing(c, totals[c], played[c], index) for c in dropped]
+        remaining = [c for c in remaining if c not in dropped]
+        if on_round is not None:
+            on_round(rnd)
+    survivors = sorted(remaining, key=lambda c: (-totals[c], order[c]))
+    result.ranking = [Standing(c, totals[c], played[c], None) for c in survivors]
+    result.ranking += list(reversed(eliminated))
+    return result
+
+
+def agreement(tournaments: Sequence[Tournament], top: int = 4) -> dict:
+    """How often each candidate finished first and in the top ``top`` over several tournaments.
+
+    ``agreement`` is the share of tournaments won by the most frequent winner (1.0: all agree).
+    """
+    n = len(tournaments)
+    firsts = Counter(t.winner for t in tournaments)
+    tops = Counter(s.name for t in tournaments for s in t.ranking[:top])
+    names = list(tournaments[0].candidates) if tournaments else []
+    per = [{"name": c, "first": firsts.get(c, 0), f"top{top}": tops.get(c, 0)} for c in names]
+    per.sort(key=lambda d: (-d["first"], -d[f"top{top}"], names.index(d["name"])))
+    modal, wins = firsts.most_common(1)[0] if n else (None, 0)
+    return {"tournaments": n, "most_frequent_winner": modal,
+            "agreement": round(wins / n, 3) if n else 0.0, "candidates": per}

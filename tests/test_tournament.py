@@ -1,0 +1,85 @@
+"""The tournament's logic with hand-made scores whose right answers are known."""
+
+import numpy as np
+import pytest
+
+from cmapsfm.errors import OptionsError
+from cmapsfm.tournament import PairSchedule, PairScore, agreement, run_tournament
+
+NAMES = [f"f{i:02d}.jpg" for i in range(6)]
+
+
+def fixed(strength: dict[str, int]):
+    """Each candidate scores its own strength on every pair (inliers = strength, matches 2x)."""
+    calls = []
+
+    def evaluate(pair, remaining):
+        calls.append((pair, list(remaining)))
+        return {c: PairScore(2 * strength[c], strength[c]) for c in remaining}
+
+    evaluate.calls = calls
+    return evaluate
+
+
+def test_drops_the_worst_each_round_and_ranks_everyone():
+    strength = {"a": 5, "b": 9, "c": 1, "d": 7}
+    t = run_tournament(NAMES, list(strength), fixed(strength), seed=3)
+    assert [r.dropped for r in t.rounds] == [["c"], ["a"], ["d"]]
+    assert [s.name for s in t.ranking] == ["b", "d", "a", "c"]
+    # Totals accumulate: b played all 3 rounds, c only the first.
+    assert [(s.score, s.rounds, s.eliminated_in) for s in t.ranking] == [
+        (27, 3, None), (21, 3, 3), (10, 2, 2), (1, 1, 1)]
+    assert t.rounds[0].totals == strength
+
+
+def test_drop_k_keep_n_and_the_order_inside_a_round():
+    strength = {c: v for c, v in zip("abcdefg", (3, 8, 1, 6, 2, 7, 5))}
+    t = run_tournament(NAMES, list(strength), fixed(strength), drop=2, keep=3)
+    assert [sorted(r.dropped) for r in t.rounds] == [["c", "e"], ["a", "g"]]
+    names = [s.name for s in t.ranking]
+    assert names[:3] == ["b", "f", "d"]          # survivors by total
+    assert names[3:] == ["g", "a", "e", "c"]     # last dropped first, the better of a round first
+    assert len(t.rounds) == 2
+
+
+def test_ties_keep_the_candidate_listed_first():
+    t = run_tournament(NAMES, ["original", "enhanced", "jet"],
+                       fixed({"original": 0, "enhanced": 0, "jet": 0}))
+    assert [s.name for s in t.ranking] == ["original", "enhanced", "jet"]
+
+
+def test_scores_use_the_chosen_count():
+    strength = {"a": 5, "b": 9}
+    t = run_tournament(NAMES, ["a", "b"], fixed(strength), score="matches")
+    assert t.ranking[0].score == 18
+
+
+def test_same_seed_same_pairs_and_pairs_do_not_repeat_before_all_are_used():
+    def pairs(seed, n=5):
+        s = PairSchedule(NAMES, np.random.default_rng(seed))
+        return [s.next() for _ in range(n)]
+
+    assert pairs(1) == pairs(1) and pairs(1) != pairs(2)
+    first = pairs(4, 5)
+    assert sorted(first) == [(NAMES[i], NAMES[i + 1]) for i in range(5)]  # each once
+    assert all(NAMES.index(b) == NAMES.index(a) + 1 for a, b in pairs(7, 12))
+
+
+def test_bad_settings_are_clear_errors():
+    ev = fixed({"a": 1, "b": 2})
+    with pytest.raises(OptionsError, match="nothing to eliminate"):
+        run_tournament(NAMES, ["a", "b"], ev, keep=2)
+    with pytest.raises(OptionsError, match="listed twice: a"):
+        run_tournament(NAMES, ["a", "b", "a"], ev)
+    with pytest.raises(ValueError, match="at least 2 images"):
+        run_tournament(NAMES[:1], ["a", "b"], ev)
+
+
+def test_agreement_counts_first_places_and_top_places():
+    runs = [run_tournament(NAMES, list("abcde"), fixed(s), seed=i) for i, s in enumerate([
+        dict(a=9, b=8, c=1, d=2, e=3), dict(a=9, b=8, c=1, d=2, e=3),
+        dict(a=1, b=9, c=2, d=3, e=4)])]
+    stats = agreement(runs, top=2)
+    assert stats["most_frequent_winner"] == "a" and stats["agreement"] == pytest.approx(0.667)
+    by_name = {d["name"]: d for d in stats["candidates"]}
+    assert (by_name["a"]["first"], by_name["b"]["first"], by_name["b"]["top2"]) == (2, 1, 3)
