@@ -160,3 +160,31 @@ def test_select_colormap_json_in_parallel_and_single_image_error(sample_images, 
     assert "need at least 2 images to compare colormaps, found 1" in bad.stderr
     usage = run("select-colormap", "-w", ws, "--candidates", "bone,jett")
     assert usage.exit_code == errors.USAGE and "unknown colormap 'jett'" in usage.stderr
+
+
+@pytest.mark.slow
+def test_run_end_to_end_on_the_samples_then_resume(tmp_path):
+    from conftest import SAMPLES
+
+    config = tmp_path / "small.toml"
+    config.write_text('[select]\nmax_size = 400\ncandidates = "original,enhanced,bone,jet"\n')
+    ws = tmp_path / "ws"
+    before = digest_tree(SAMPLES)
+    out = run("run", SAMPLES, "-w", ws, "-c", config, "--max-image-size", "640", "--json")
+    assert out.exit_code == 0, out.output
+    summary = json.loads(out.stdout)
+    assert set(summary) >= {"images", "registered_images", "models", "points3D",
+                            "features_per_image", "inlier_matches", "mean_track_length",
+                            "mean_reprojection_error", "seconds", "variant"}
+    assert summary["images"] == 12 and summary["registered_images"] >= 3
+    assert summary["models"][0] == summary["registered_images"]
+    assert summary["variant"] == json.loads((ws / "selection/ranking.json").read_text())["winner"]
+    assert (ws / "sparse/0/points3D.ply").exists() and (ws / "reports/report.md").exists()
+    assert (ws / "logs/colmap.log").resolve().is_file()
+    assert digest_tree(SAMPLES) == before
+
+    again = run("reconstruct", "-w", ws, "--max-image-size", "640", "--json")
+    assert again.exit_code == 0, again.output
+    report = json.loads((ws / "reports/report.json").read_text())
+    assert "mapping" not in report["stages"]  # resumed: the models were kept
+    assert json.loads(again.stdout)["points3D"] == summary["points3D"]

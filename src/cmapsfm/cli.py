@@ -106,6 +106,10 @@ def command(group: click.Group, name: str, **kwargs: Any) -> Callable:
 def flag(cls: type, key: str, *decls: str) -> Callable:
     """A click option for ``cls.key``: help text and choices come from the options dataclass."""
     hint = typing.get_type_hints(cls)[key]
+    if hint is bool:
+        name = key.replace("_", "-")
+        return click.option(f"--{name}/--no-{name}", key, default=None,
+                            help=options.help_of(cls, key))
     if typing.get_origin(hint) is typing.Literal:
         kind: Any = click.Choice(typing.get_args(hint))
     else:
@@ -283,6 +287,76 @@ def select_cmd(ctx: Context, images: Path | None, workspace: Path, **flags: Any)
              f"winner: {result.winner}\n{result.verdict}\nranking: {top}, ...\n"
              f"{result.summary()['rounds']} rounds in {result.seconds:.1f} s -> "
              f"{result.ranking_path.parent}")
+
+
+_RECONSTRUCT_FLAGS = ("variant", "matcher", "sequential_overlap", "loop_detection",
+                      "spatial_max_distance", "vocab_tree", "max_num_matches", "mapper",
+                      "camera_model", "camera_mode", "max_image_size", "max_features",
+                      "first_octave", "min_model_size", "seed")
+
+
+def _reconstruct_flags(fn: Callable) -> Callable:
+    for key in reversed(_RECONSTRUCT_FLAGS):
+        fn = flag(options.ReconstructOptions, key)(fn)
+    return flag(options.ReconstructOptions, "jobs", "-j", "--jobs")(fn)
+
+
+def _reconstruct_message(result) -> str:
+    r = result.report
+    lines = [f"warning: {w}" for w in r["warnings"]]
+    lines.append(
+        f"features from '{result.variant}': {r['registered_images']}/{r['images']} images "
+        f"registered, {r['points3D']} points, {len(r['models'])} model(s), "
+        f"{r['inlier_matches']} inlier matches, track length {r['mean_track_length']:.2f}, "
+        f"reprojection error {r['mean_reprojection_error']:.3f} px, {r['seconds']:.1f} s")
+    lines.append(f"model: {result.model_dir}  report: {result.report_path}")
+    return "\n".join(lines)
+
+
+@command(main, "reconstruct")
+@workspace_args
+@_reconstruct_flags
+def reconstruct_cmd(ctx: Context, images: Path | None, workspace: Path, **flags: Any) -> None:
+    """Sparse SfM: features from the chosen variant, cameras and colours from the originals.
+
+    Writes WS/database.db, WS/sparse/<k>/ (largest model first: binary, text/, points3D.ply) and
+    WS/reports/report.json + report.md. COLMAP's log goes to WS/logs/colmap.log unless -v.
+    """
+    from .reconstruct import reconstruct
+
+    opts = ctx.resolve("reconstruct", **flags)
+    ws = ctx.workspace(images, workspace)
+    result = reconstruct(ws, opts, ctx.resolve("enhance"), ctx.resolve("select", jobs=opts.jobs),
+                         verbose=ctx.verbose)
+    ctx.emit(result.summary(), _reconstruct_message(result))
+
+
+@command(main, "run")
+@click.argument("images", type=click.Path(path_type=Path))
+@click.option("-w", "--workspace", required=True, type=click.Path(path_type=Path, file_okay=False),
+              help="Output folder (made if missing).")
+@_reconstruct_flags
+def run_cmd(ctx: Context, images: Path, workspace: Path, **flags: Any) -> None:
+    """The whole pipeline: enhance, select-colormap, reconstruct. A rerun resumes.
+
+    Options of each stage come from the config file's tables ([enhance], [select],
+    [reconstruct]); the flags here are reconstruct's.
+    """
+    from .enhance import enhance
+    from .reconstruct import reconstruct
+    from .selection import select_colormap
+
+    opts = ctx.resolve("reconstruct", **flags)
+    enhance_opts = ctx.resolve("enhance", jobs=opts.jobs)
+    select_opts = ctx.resolve("select", jobs=opts.jobs)
+    ws = ctx.workspace(images, workspace)
+    enhanced = enhance(ws, enhance_opts)
+    log.info("%s", _batch_message("enhanced", enhanced))
+    if opts.variant == "auto":
+        selection = select_colormap(ws, select_opts, enhance_opts)
+        log.info("selected: %s. %s", selection.winner, selection.verdict)
+    result = reconstruct(ws, opts, enhance_opts, select_opts, verbose=ctx.verbose)
+    ctx.emit({**result.summary(), "variant": result.variant}, _reconstruct_message(result))
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -8,7 +8,7 @@ from pathlib import Path
 import cmapsfm  # noqa: F401  (imports zlib and cv2 first)
 import pycolmap
 
-__all__ = ["pycolmap", "quiet_logs", "logs_to"]
+__all__ = ["pycolmap", "quiet_logs", "logs_to", "link_latest_log"]
 
 
 def quiet_logs() -> None:
@@ -18,7 +18,11 @@ def quiet_logs() -> None:
 
 
 def logs_to(path: Path | None, verbose: bool = False) -> None:
-    """Send COLMAP's own log to ``path`` (or to stderr when ``verbose``)."""
+    """Send COLMAP's own log beside ``path`` (or to stderr when ``verbose``).
+
+    glog adds a timestamp and process id to every log file's name (``colmap-<time>.<pid>``);
+    :func:`link_latest_log` then points ``path`` at the newest.
+    """
     if verbose or path is None:
         pycolmap.logging.minloglevel = 0 if verbose else 2
         pycolmap.logging.logtostderr = True
@@ -28,7 +32,19 @@ def logs_to(path: Path | None, verbose: bool = False) -> None:
     pycolmap.logging.alsologtostderr = False
     pycolmap.logging.stderrthreshold = 2
     pycolmap.logging.minloglevel = 0
-    pycolmap.logging.set_log_destination(pycolmap.logging.INFO, str(path))
+    pycolmap.logging.set_log_destination(pycolmap.logging.INFO,
+                                         str(path.with_name(path.stem + "-")))
+
+
+def link_latest_log(path: Path) -> None:
+    """Make ``path`` a symlink to the newest glog file beside it (if there is one)."""
+    logs = sorted(path.parent.glob(path.stem + "-*"), key=lambda p: p.stat().st_mtime_ns)
+    if not logs:
+        return
+    tmp = path.with_name(f".tmp-{path.name}")
+    tmp.unlink(missing_ok=True)
+    tmp.symlink_to(logs[-1].name)
+    tmp.replace(path)
 
 
 quiet_logs()  # until a stage says where the log goes

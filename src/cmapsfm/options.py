@@ -103,9 +103,52 @@ class SelectOptions:
         _check(self.jobs >= 0, "select.jobs must be >= 0")
 
 
+@dataclass(frozen=True)
+class ReconstructOptions:
+    """Options of ``reconstruct``: features on the variant's pixels, the model from originals."""
+
+    variant: str = option(
+        "auto", "Pixels features are found on: 'auto' (select-colormap's winner, selecting first "
+        "if needed), 'original', 'enhanced' or a colormap name.")
+    matcher: Literal["exhaustive", "sequential", "spatial", "vocabtree"] = option(
+        "exhaustive", "Pairs to match: all, neighbours in sequence (video), EXIF GPS neighbours, "
+        "or a vocabulary tree (--vocab-tree).")
+    sequential_overlap: int = option(10, "Sequential matcher: neighbours matched each side.")
+    loop_detection: bool = option(
+        False, "Sequential matcher: also find loop closures (needs --vocab-tree).")
+    spatial_max_distance: float = option(
+        100.0, "Spatial matcher: largest GPS distance between matched images, metres.")
+    vocab_tree: str = option(
+        "", "Vocabulary tree file for --matcher vocabtree or loop detection (never downloaded).")
+    max_num_matches: int = option(32768, "Most matches per image pair.")
+    mapper: Literal["incremental", "global"] = option(
+        "incremental", "Incremental SfM (COLMAP) or global SfM (GLOMAP).")
+    camera_model: str = option("SIMPLE_RADIAL", "COLMAP camera model of new cameras.")
+    camera_mode: Literal["auto", "single", "per-folder", "per-image"] = option(
+        "auto", "Cameras: COLMAP's automatic grouping, one for all images, one per sub-folder, "
+        "or one per image.")
+    max_image_size: int = option(3200, "Long side features are extracted at (COLMAP's default).")
+    max_features: int = option(8192, "Most SIFT features per image (COLMAP's default).")
+    first_octave: int = option(-1, "SIFT's first octave (COLMAP's default -1 doubles the image).")
+    min_model_size: int = option(10, "Smallest model kept, in registered images "
+                                     "(lowered to half the images for small sets).")
+    seed: int = option(0, "Random seed of RANSAC and the mapper, for repeatable models.")
+    jobs: int = option(0, "Worker processes and threads; 0 means one per CPU core.")
+
+    def __post_init__(self) -> None:
+        _check(self.sequential_overlap >= 1, "reconstruct.sequential_overlap must be >= 1")
+        _check(self.spatial_max_distance > 0, "reconstruct.spatial_max_distance must be > 0")
+        _check(self.max_num_matches >= 16, "reconstruct.max_num_matches must be >= 16")
+        _check(self.max_image_size >= 64, "reconstruct.max_image_size must be >= 64")
+        _check(self.max_features >= 16, "reconstruct.max_features must be >= 16")
+        _check(self.first_octave in (-1, 0, 1), "reconstruct.first_octave must be -1, 0 or 1")
+        _check(self.min_model_size >= 2, "reconstruct.min_model_size must be >= 2")
+        _check(self.jobs >= 0, "reconstruct.jobs must be >= 0")
+
+
 #: The config-file table of each stage.
 STAGES: dict[str, type] = {"enhance": EnhanceOptions, "colormap": ColormapOptions,
-                           "select": SelectOptions}
+                           "select": SelectOptions, "reconstruct": ReconstructOptions}
 
 
 def _check(condition: bool, message: str) -> None:

@@ -7,14 +7,14 @@ from pathlib import Path
 from . import atomic
 from .tournament import Tournament
 
-_BASELINES = {"original": "#000000", "enhanced": "#7f7f7f"}
+_BASELINES = {"original": "#000000", "enhanced": "#6b6b6b"}
 
 
 def draw_tournament(tournaments: list[Tournament], ranking: list[dict], path: Path) -> Path:
-    """Draw the first tournament's totals per round (left) and the overall ranking (right).
+    """Draw the first tournament's running totals (left) and the overall ranking (right).
 
-    The winner and the runners-up are coloured, ``original`` and ``enhanced`` are dashed black
-    and gray so "no colormap" is always easy to find, the others are thin gray lines.
+    The four best colormaps are coloured, ``original`` and ``enhanced`` are dashed black and
+    dark gray so "no colormap" is always easy to find, the others are thin light-gray lines.
     """
     import matplotlib
 
@@ -22,12 +22,14 @@ def draw_tournament(tournaments: list[Tournament], ranking: list[dict], path: Pa
     import matplotlib.pyplot as plt
 
     first = tournaments[0]
-    top = [r["name"] for r in ranking[:4]]
+    top = [r["name"] for r in ranking if r["name"] not in _BASELINES][:4]
     palette = dict(zip(top, ("#d62728", "#1f77b4", "#2ca02c", "#ff7f0e")))
     fig, (left, right) = plt.subplots(1, 2, figsize=(13, 6.5), width_ratios=(1.6, 1))
+    # Totals grow every round; shown against the round's leader they stay readable.
+    leader = {r.index: max(max(r.totals.values()), 1) for r in first.rounds}
     for c in first.candidates:
         xs = [r.index for r in first.rounds if c in r.totals]
-        ys = [r.totals[c] for r in first.rounds if c in r.totals]
+        ys = [100.0 * r.totals[c] / leader[r.index] for r in first.rounds if c in r.totals]
         if c in palette:
             left.plot(xs, ys, color=palette[c], lw=2.2, label=c, zorder=3)
         elif c in _BASELINES:
@@ -38,8 +40,8 @@ def draw_tournament(tournaments: list[Tournament], ranking: list[dict], path: Pa
             left.plot(xs[-1], ys[-1], "o", ms=3, color=palette.get(c, _BASELINES.get(c, "#a0a0a0")))
     what = "verified inliers" if first.score == "inliers" else "ratio-test matches"
     left.set_xlabel("round")
-    left.set_ylabel(f"running total of {what}")
-    left.set_title(f"tournament (seed {first.seed}): totals until each candidate is dropped")
+    left.set_ylabel(f"running total of {what}, % of the round's leader")
+    left.set_title(f"tournament (seed {first.seed}): each line ends where it was dropped")
     left.legend(loc="upper left", fontsize=8, frameon=False)
     left.grid(alpha=0.3)
 

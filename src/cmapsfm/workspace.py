@@ -8,9 +8,10 @@ Layout (all below the workspace root)::
     colormapped/<map>/<name>  colormapped copies
     selection/                tournament records (rounds.txt, rounds.json, ranking.json, ...)
     database.db               the COLMAP database
-    sparse/<k>/               sparse models, largest first
+    sparse/<k>/               sparse models, largest first (text/ and points3D.ply inside)
     dense/                    undistorted images, depth maps, fused cloud, mesh
     reports/                  report.json, report.md
+    compare/<variant>/        database.db, sparse/, reports/ of each variant 'compare' ran
     logs/                     colmap.log
     state/<stage>.jsonl       records of finished work, for resuming
 
@@ -128,16 +129,25 @@ class Workspace:
         """``rounds.txt``, ``rounds.json``, ``ranking.json``, ``tournament.png``, ..."""
         return self.selection_dir / filename
 
+    def models(self, variant: str | None = None) -> "ModelPaths":
+        """Where a reconstruction lives: the main one at the root, a compared variant's under
+        ``compare/<variant>/``."""
+        return ModelPaths(self.root if variant is None else self.compare_dir / variant)
+
     @property
     def database_path(self) -> Path:
-        return self.root / "database.db"
+        return self.models().database_path
 
     @property
     def sparse_dir(self) -> Path:
-        return self.root / "sparse"
+        return self.models().sparse_dir
 
     def sparse_model_dir(self, index: int) -> Path:
-        return self.sparse_dir / str(index)
+        return self.models().model_dir(index)
+
+    @property
+    def compare_dir(self) -> Path:
+        return self.root / "compare"
 
     @property
     def dense_dir(self) -> Path:
@@ -146,6 +156,12 @@ class Workspace:
     @property
     def reports_dir(self) -> Path:
         return self.root / "reports"
+
+    @property
+    def measurements_path(self) -> Path:
+        """Registered images and points of every variant reconstructed here (for the safety
+        check: do the originals do better?)."""
+        return self.reports_dir / "measurements.json"
 
     @property
     def logs_dir(self) -> Path:
@@ -177,6 +193,53 @@ class Workspace:
 
     def ledger(self, stage: str) -> "Ledger":
         return Ledger(self.state_path(stage))
+
+
+class ModelPaths:
+    """The files of one reconstruction: database, models, reports and its resume state."""
+
+    def __init__(self, root: Path) -> None:
+        self.root = root
+
+    @property
+    def database_path(self) -> Path:
+        return self.root / "database.db"
+
+    @property
+    def sparse_dir(self) -> Path:
+        return self.root / "sparse"
+
+    def model_dir(self, index: int) -> Path:
+        """``sparse/<index>``: COLMAP binary model; ``text/`` and ``points3D.ply`` inside."""
+        return self.sparse_dir / str(index)
+
+    def model_text_dir(self, index: int) -> Path:
+        return self.model_dir(index) / "text"
+
+    def model_ply(self, index: int) -> Path:
+        return self.model_dir(index) / "points3D.ply"
+
+    @property
+    def reports_dir(self) -> Path:
+        return self.root / "reports"
+
+    @property
+    def report_json(self) -> Path:
+        return self.reports_dir / "report.json"
+
+    @property
+    def report_md(self) -> Path:
+        return self.reports_dir / "report.md"
+
+    @property
+    def state_file(self) -> Path:
+        """What the database and models were made from (a changed recipe starts them over)."""
+        return self.root / "state" / "reconstruct.json"
+
+    def remove_database(self) -> None:
+        """Delete the database with its SQLite journal files (all three go together)."""
+        for suffix in ("", "-wal", "-shm", "-journal"):
+            Path(str(self.database_path) + suffix).unlink(missing_ok=True)
 
 
 class Ledger:

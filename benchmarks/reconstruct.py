@@ -1,0 +1,90 @@
+"""Wall time of ``cmapsfm reconstruct`` against plain pycolmap on the same images, one run.
+
+Plain pycolmap: ``import_images`` + ``extract_features`` on the original files, exhaustive
+matching, incremental mapping, with the same options (threads, SIFT, seeds). cmapsfm: the same
+images through ``reconstruct`` with ``--variant original`` (pure overhead: in-memory extraction,
+resume bookkeeping, reports) and with a colormap (adds enhancement and the tone curve).
+
+    python benchmarks/reconstruct.py [IMAGES] [--variants original bone] [--max-image-size 3200]
+
+Target (issue 4): cmapsfm / plain <= 1.15 for the same variant of pixels (original).
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+from cmapsfm.batch import resolve_jobs
+from cmapsfm.colmap import pycolmap
+from cmapsfm.matching import verification_options
+from cmapsfm.options import ReconstructOptions
+from cmapsfm.reconstruct import build_model
+from cmapsfm.options import EnhanceOptions
+from cmapsfm.workspace import Workspace
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def plain_pycolmap(images: Path, out: Path, opts: ReconstructOptions) -> tuple[float, dict]:
+    threads = resolve_jobs(opts.jobs)
+    start = time.perf_counter()
+    db = out / "database.db"
+    pycolmap.Database.open(str(db)).close()
+    reader = pycolmap.ImageReaderOptions()
+    reader.camera_model = opts.camera_model
+    pycolmap.import_images(db, images, pycolmap.CameraMode.AUTO, options=reader)
+    extraction = pycolmap.FeatureExtractionOptions()
+    extraction.num_threads = threads
+    extraction.max_image_size = opts.max_image_size
+    extraction.sift.max_num_features = opts.max_features
+    extraction.sift.first_octave = opts.first_octave
+    pycolmap.extract_features(db, images, reader_options=reader, extraction_options=extraction,
+                              device=pycolmap.Device.cpu)
+    matching = pycolmap.FeatureMatchingOptions()
+    matching.num_threads = threads
+    pycolmap.match_exhaustive(db, matching_options=matching,
+                              verification_options=verification_options(opts),
+                              device=pycolmap.Device.cpu)
+    mapping = pycolmap.IncrementalPipelineOptions()
+    mapping.num_threads = threads
+    mapping.random_seed = opts.seed
+    n = len(list(images.iterdir()))
+    mapping.min_model_size = max(2, min(opts.min_model_size, n // 2))
+    (out / "sparse").mkdir()
+    models = pycolmap.incremental_mapping(db, images, out / "sparse", mapping)
+    seconds = time.perf_counter() - start
+    best = max(models.values(), key=lambda r: r.num_reg_images()) if models else None
+    return seconds, {"registered": best.num_reg_images() if best else 0,
+                     "points3D": best.num_points3D() if best else 0}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("images", nargs="?", type=Path, default=ROOT / "data/samples/images")
+    parser.add_argument("--variants", nargs="+", default=["original", "bone"])
+    parser.add_argument("--max-image-size", type=int, default=3200)
+    args = parser.parse_args()
+    opts = ReconstructOptions(max_image_size=args.max_image_size)
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        plain_dir = Path(tmp) / "plain"
+        plain_dir.mkdir()
+        base, stats = plain_pycolmap(args.images.resolve(), plain_dir, opts)
+        rows.append(("plain pycolmap", base, stats["registered"], stats["points3D"]))
+        for variant in args.variants:
+            ws = Workspace.create(Path(tmp) / f"ws-{variant}", args.images)
+            start = time.perf_counter()
+            result = build_model(ws, ws.models(), variant, opts, EnhanceOptions())
+            rows.append((f"cmapsfm {variant}", time.perf_counter() - start,
+                         result.report["registered_images"], result.report["points3D"]))
+    print(f"{args.images}, max image size {args.max_image_size}, {resolve_jobs(0)} threads")
+    print(f"{'pipeline':<22}{'wall s':>9}{'ratio':>8}{'registered':>12}{'points3D':>10}")
+    for name, seconds, reg, pts in rows:
+        print(f"{name:<22}{seconds:>9.1f}{seconds / base:>8.2f}{reg:>12}{pts:>10}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,209 @@
+"""Features for the reconstruction: cameras from the originals, SIFT on the variant's pixels.
+
+``import_images`` reads every camera (size, EXIF focal length) from the ORIGINAL files. The
+variant's gray image is then made in memory from the same original, exactly as COLMAP would see
+the enhanced or colormapped file (a colormap is its tone curve on the enhanced gray, see
+:func:`cmapsfm.colormaps.tone_curve`), so nothing is written to disk and nothing is lost to JPEG.
+Keypoints are stored in original-image coordinates, as COLMAP does when it downscales.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import logging
+import multiprocessing
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from . import progress
+from .batch import resolve_jobs
+from .colmap import pycolmap
+from .colormaps import COLORMAPS, colmap_gray, tone_curve
+from .enhance import enhance_image
+from .errors import InputError, OptionsError
+from .imageio import read_image
+from .options import EnhanceOptions, ReconstructOptions
+from .report import WorkerCost, own_peak_memory_mb
+
+log = logging.getLogger(__name__)
+
+VARIANTS_WITHOUT_COLORMAP = ("original", "enhanced")
+
+_CAMERA_MODES = {"auto": "AUTO", "single": "SINGLE", "per-folder": "PER_FOLDER",
+                 "per-image": "PER_IMAGE"}
+
+
+def check_variant(variant: str) -> str:
+    """``original``, ``enhanced`` or a colormap name; anything else is an OptionsError."""
+    if variant not in VARIANTS_WITHOUT_COLORMAP and variant not in COLORMAPS:
+        raise OptionsError(f"unknown variant {variant!r}: use original, enhanced or a colormap "
+                           "name (see 'cmapsfm colormap list')")
+    return variant
+
+
+def variant_gray(img: np.ndarray, variant: str,
+                 enhance_opts: EnhanceOptions | None = None) -> np.ndarray:
+    """The gray image COLMAP's extractor sees for ``variant`` of ``img``.
+
+    Parameters
+    ----------
+    img : ndarray, shape (H, W), (H, W, 3) RGB or (H, W, 4) RGBA, dtype uint8 or uint16
+    variant : ``original``, ``enhanced`` or a colormap name
+
+    Returns
+    -------
+    ndarray, shape (H, W), dtype uint8
+    """
+    check_variant(variant)
+    if variant == "original":
+        return colmap_gray(img)
+    gray = colmap_gray(enhance_image(img, enhance_opts))
+    return gray if variant == "enhanced" else cv2.LUT(gray, tone_curve(variant))
+
+
+@dataclass
+class ExtractionResult:
+    images: int
+    extracted: int
+    skipped: int
+    keypoints: int
+    seconds: float
+
+
+def import_cameras(database: Path, source: Path, names: list[str],
+                   opts: ReconstructOptions) -> None:
+    """Add the images not yet in ``database`` with cameras read from the original files."""
+    reader = pycolmap.ImageReaderOptions()
+    reader.camera_model = _check_camera_model(opts.camera_model)
+    mode = getattr(pycolmap.CameraMode, _CAMERA_MODES[opts.camera_mode])
+    database.parent.mkdir(parents=True, exist_ok=True)
+    with pycolmap.Database.open(str(database)) as db:  # creates an empty one
+        known = {im.name for im in db.read_all_images()}
+    missing = [n for n in names if n not in known]
+    if missing:
+        pycolmap.import_images(database, source, mode, image_names=missing, options=reader)
+    with pycolmap.Database.open(str(database)) as db:
+        found = {im.name for im in db.read_all_images()}
+    absent = [n for n in names if n not in found]
+    if absent:  # import_images only logs a warning for a file it cannot read
+        raise InputError("COLMAP could not read this image", source / absent[0])
+
+
+def _check_camera_model(name: str) -> str:
+    models = [m for m in pycolmap.CameraModelId.__members__ if m != "INVALID"]
+    if name not in models:
+        raise OptionsError(f"unknown camera model {name!r} (one of {', '.join(models)})")
+    return name
+
+
+def extract_variant_features(database: Path, source: Path, variant: str,
+                             opts: ReconstructOptions, enhance_opts: EnhanceOptions,
+                             workers_cost: WorkerCost | None = None) -> ExtractionResult:
+    """SIFT of ``variant``'s pixels for every image in ``database`` that has no keypoints yet.
+
+    Images run in parallel worker processes; the database is written by this process only.
+    The workers' CPU time and peak memory are added to ``workers_cost``.
+    """
+    workers_cost = workers_cost if workers_cost is not None else WorkerCost()
+    start = time.perf_counter()
+    with pycolmap.Database.open(str(database)) as db:
+        images = db.read_all_images()
+        todo = [(im.image_id, im.name) for im in images if not db.exists_keypoints(im.image_id)]
+    task = _ExtractTask(source, variant, enhance_opts, opts.max_image_size, opts.max_features,
+                        opts.first_octave)
+    workers = min(resolve_jobs(opts.jobs), len(todo))
+    total = 0
+    with progress.bar(f"features ({variant})", len(todo)) as advance:
+        if workers <= 1:
+            _init_worker(task)
+            results = (_extract_one((image_id, name)) for image_id, name in todo)
+            total = _store(database, results, advance, None)
+        else:
+            ctx = multiprocessing.get_context("forkserver")
+            with cf.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
+                                        initargs=(task,)) as pool:
+                try:
+                    total = _store(database, pool.map(_extract_one, todo), advance,
+                                   workers_cost)
+                except BaseException:
+                    pool.shutdown(wait=True, cancel_futures=True)
+                    raise
+    return ExtractionResult(images=len(images), extracted=len(todo),
+                            skipped=len(images) - len(todo), keypoints=total,
+                            seconds=time.perf_counter() - start)
+
+
+def _store(database: Path, results, advance, workers_cost: WorkerCost | None) -> int:
+    total = 0
+    with pycolmap.Database.open(str(database)) as db:
+        for image_id, keypoints, descriptors, (cpu, peak) in results:
+            if workers_cost is not None:
+                workers_cost.add(cpu, peak)
+            # Descriptors first: an image counts as done once its keypoints exist.
+            db.write_descriptors(image_id, pycolmap.FeatureDescriptors(
+                pycolmap.FeatureExtractorType.SIFT, descriptors))
+            db.write_keypoints(image_id, keypoints)
+            total += len(keypoints)
+            advance(1)
+    return total
+
+
+class _ExtractTask:
+    """Picklable settings of the per-image extraction."""
+
+    def __init__(self, source: Path, variant: str, enhance_opts: EnhanceOptions,
+                 max_image_size: int, max_features: int, first_octave: int) -> None:
+        self.source = source
+        self.variant = check_variant(variant)
+        self.enhance_opts = enhance_opts
+        self.max_image_size = max_image_size
+        self.max_features = max_features
+        self.first_octave = first_octave
+
+
+_TASK: _ExtractTask | None = None
+_EXTRACTOR = None
+
+
+def _init_worker(task: _ExtractTask) -> None:
+    global _TASK, _EXTRACTOR
+    cv2.setNumThreads(1)
+    opts = pycolmap.FeatureExtractionOptions()
+    opts.num_threads = 1
+    opts.max_image_size = 1 << 20  # we resize, so keypoints can be rescaled as COLMAP does
+    opts.sift.max_num_features = task.max_features
+    opts.sift.first_octave = task.first_octave
+    _TASK, _EXTRACTOR = task, pycolmap.FeatureExtractor.create(opts)
+
+
+def _extract_one(item: tuple[int, str]):
+    """``(image_id, keypoints (N, 6) float32, descriptors (N, 128) uint8, (cpu s, peak MB))``."""
+    cpu_start = time.process_time()
+    image_id, name = item
+    path = _TASK.source / name
+    img = read_image(path)
+    gray = variant_gray(img, _TASK.variant, _TASK.enhance_opts)
+    h, w = gray.shape
+    scale = _TASK.max_image_size / max(h, w)
+    if scale < 1:
+        small = cv2.resize(gray, (max(1, round(w * scale)), max(1, round(h * scale))),
+                           interpolation=cv2.INTER_AREA)
+    else:
+        small = gray
+    keypoints, descriptors = _EXTRACTOR.extract_from_uint8_array(np.ascontiguousarray(small))
+    sx, sy = w / small.shape[1], h / small.shape[0]
+    rows = []
+    for k in keypoints:
+        if small is not gray:
+            k.rescale(sx, sy)
+        rows.append((k.x, k.y, k.a11, k.a12, k.a21, k.a22))
+    kp = np.array(rows, dtype=np.float32).reshape(-1, 6)
+    desc = np.ascontiguousarray(np.asarray(descriptors.data), dtype=np.uint8).reshape(len(kp), 128)
+    if len(kp) == 0:
+        log.warning("no features in %s (%s)", path, _TASK.variant)
+    return image_id, kp, desc, (time.process_time() - cpu_start, own_peak_memory_mb())
+

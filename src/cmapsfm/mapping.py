@@ -1,0 +1,87 @@
+"""Sparse mapping with pycolmap (incremental COLMAP or global GLOMAP); models written largest first.
+
+The mapper reads pixels only to colour the points, and it reads them from the ORIGINAL images.
+Models are built in a temporary folder and moved into ``sparse/<k>`` only when complete.
+"""
+
+from __future__ import annotations
+
+import logging
+import shutil
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from . import progress
+from .colmap import pycolmap
+from .options import ReconstructOptions
+from .workspace import ModelPaths
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class MappingResult:
+    models: list = field(default_factory=list)  # pycolmap.Reconstruction, largest first
+    seconds: float = 0.0
+
+
+def map_sparse(paths: ModelPaths, source: Path, opts: ReconstructOptions, threads: int,
+               num_images: int) -> MappingResult:
+    """Run the mapper on ``paths.database_path``; write every model to ``paths.model_dir(k)``."""
+    start = time.perf_counter()
+    min_size = max(2, min(opts.min_model_size, num_images // 2))
+    paths.sparse_dir.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix=".tmp-mapping-", dir=paths.sparse_dir) as tmp:
+        if opts.mapper == "incremental":
+            options = pycolmap.IncrementalPipelineOptions()
+            options.num_threads = threads
+            options.min_model_size = min_size
+            options.random_seed = opts.seed
+            with progress.bar("mapping (registered images)", num_images) as advance:
+                models = pycolmap.incremental_mapping(
+                    paths.database_path, source, tmp, options,
+                    next_image_callback=lambda: advance(1))
+        else:
+            options = pycolmap.GlobalPipelineOptions()
+            options.num_threads = threads
+            options.min_model_size = min_size
+            options.random_seed = opts.seed
+            models = pycolmap.global_mapping(paths.database_path, source, tmp, options)
+    ordered = sorted(models.values(), key=lambda r: (-r.num_reg_images(), -r.num_points3D()))
+    for rec in ordered:
+        rec.extract_colors_for_all_images(str(source))  # colours from the originals, always
+    write_models(paths, ordered)
+    return MappingResult(models=ordered, seconds=time.perf_counter() - start)
+
+
+def write_models(paths: ModelPaths, models: list) -> None:
+    """Replace ``sparse/`` with ``models``: binary, text and a coloured PLY each, largest first."""
+    for old in paths.sparse_dir.glob("[0-9]*"):
+        if old.is_dir() and old.name.isdigit() and int(old.name) >= len(models):
+            shutil.rmtree(old)
+    for k, rec in enumerate(models):
+        final = paths.model_dir(k)
+        staging = Path(tempfile.mkdtemp(prefix=f".tmp-{k}-", dir=paths.sparse_dir))
+        try:
+            rec.write(str(staging))
+            (staging / "text").mkdir()
+            rec.write_text(str(staging / "text"))
+            rec.export_PLY(str(staging / "points3D.ply"))
+            if final.exists():
+                shutil.rmtree(final)
+            staging.rename(final)
+        except BaseException:
+            shutil.rmtree(staging, ignore_errors=True)
+            raise
+
+
+def read_models(paths: ModelPaths) -> list:
+    """The models in ``sparse/``, in order (``sparse/0`` the largest)."""
+    models = []
+    k = 0
+    while (paths.model_dir(k) / "images.bin").exists():
+        models.append(pycolmap.Reconstruction(str(paths.model_dir(k))))
+        k += 1
+    return models

@@ -1,0 +1,173 @@
+"""reconstruct on pycolmap's synthetic scenes (known cameras) and on hand-made failures."""
+
+import json
+
+import numpy as np
+import pytest
+
+from cmapsfm import errors
+from cmapsfm.colmap import pycolmap
+from cmapsfm.errors import TooFewMatchesError
+from cmapsfm.features import variant_gray
+from cmapsfm.imageio import read_image, write_image
+from cmapsfm.mapping import read_models
+from cmapsfm.options import EnhanceOptions, ReconstructOptions
+from cmapsfm.reconstruct import _better_measured, build_model
+from cmapsfm.workspace import Workspace
+
+OPTS = ReconstructOptions(max_image_size=1024, jobs=2)
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    """10 rendered views of 100 points with their true cameras (pycolmap's synthetic scene)."""
+    root = tmp_path_factory.mktemp("scene")
+    options = pycolmap.SyntheticDatasetOptions()
+    options.num_rigs = 1
+    options.num_cameras_per_rig = 1
+    options.num_frames_per_rig = 10
+    truth = pycolmap.synthesize_dataset(options)
+    (root / "images").mkdir()
+    pycolmap.synthesize_images(pycolmap.SyntheticImageOptions(), truth, root / "images")
+    return root / "images", truth
+
+
+@pytest.fixture(scope="module")
+def original_run(scene, tmp_path_factory):
+    images, truth = scene
+    ws = Workspace.create(tmp_path_factory.mktemp("ws") / "ws", images)
+    return ws, build_model(ws, ws.models(), "original", OPTS, EnhanceOptions())
+
+
+def centre_errors(model, truth) -> np.ndarray:
+    """Camera-centre errors after a similarity alignment of ``model`` onto ``truth``."""
+    est = {im.name: im.projection_center() for im in model.images.values() if im.has_pose}
+    ref = {im.name: im.projection_center() for im in truth.images.values()}
+    names = sorted(est)
+    a = np.array([est[n] for n in names])
+    b = np.array([ref[n] for n in names])
+    # Umeyama: scale, rotation, translation taking a onto b.
+    ma, mb = a.mean(0), b.mean(0)
+    u, s, vt = np.linalg.svd((b - mb).T @ (a - ma))
+    d = np.diag([1, 1, np.sign(np.linalg.det(u @ vt))])
+    rot = u @ d @ vt
+    scale = np.trace(np.diag(s) @ d) / ((a - ma) ** 2).sum()
+    return np.linalg.norm(scale * (a - ma) @ rot.T + mb - b, axis=1)
+
+
+def test_all_views_registered_with_accurate_cameras_and_true_counts(scene, original_run):
+    images, truth = scene
+    ws, result = original_run
+    report = result.report
+    assert report["images"] == 10 and report["registered_images"] == 10
+    model = read_models(ws.models())[0]
+    extent = np.ptp(np.array([im.projection_center() for im in truth.images.values()]), 0).max()
+    assert centre_errors(model, truth).max() < 0.01 * extent
+    # Counts are the database's and the model's own.
+    with pycolmap.Database.open(str(ws.database_path)) as db:
+        assert report["features"] == db.num_keypoints()
+        assert report["inlier_matches"] == db.num_inlier_matches()
+    assert report["points3D"] == model.num_points3D() > 100
+    assert report["mean_track_length"] == pytest.approx(model.compute_mean_track_length(), 1e-3)
+    # Binary, text and a coloured PLY with one vertex per point.
+    model_dir = ws.sparse_model_dir(0)
+    assert (model_dir / "text" / "points3D.txt").exists()
+    ply = (model_dir / "points3D.ply").read_bytes()
+    assert f"element vertex {model.num_points3D()}".encode() in ply[:400]
+    md = ws.models().report_md.read_text()
+    assert "| registered images (largest model) | 10 |" in md
+
+
+def test_variant_features_but_original_cameras_and_colours(scene, tmp_path):
+    images, _ = scene
+    # A "photo" with EXIF focal length: its camera must come from that, not from the variant.
+    from cmapsfm.imageio import encode_image
+    import piexif
+
+    src = tmp_path / "images"
+    src.mkdir()
+    exif = piexif.dump({"0th": {piexif.ImageIFD.Make: b"Reef", piexif.ImageIFD.Model: b"Cam"},
+                        "Exif": {piexif.ExifIFD.FocalLength: (24, 1),
+                                 piexif.ExifIFD.FocalLengthIn35mmFilm: 24}})[6:]
+    for p in sorted(images.iterdir()):
+        (src / (p.stem + ".jpg")).write_bytes(
+            encode_image(read_image(p), ".jpg", jpeg_quality=98, exif=exif))
+    ws = Workspace.create(tmp_path / "ws", src)
+    result = build_model(ws, ws.models(), "bone", OPTS, EnhanceOptions())
+    assert result.report["registered_images"] >= 8
+
+    plain_db = tmp_path / "plain.db"
+    pycolmap.Database.open(str(plain_db)).close()
+    pycolmap.import_images(plain_db, src, pycolmap.CameraMode.AUTO)
+    with pycolmap.Database.open(str(plain_db)) as db:
+        expected = {im.name: db.read_camera(im.camera_id) for im in db.read_all_images()}
+    with pycolmap.Database.open(str(ws.database_path)) as db:
+        got = {im.name: (db.read_camera(im.camera_id), im.image_id) for im in db.read_all_images()}
+        name = sorted(got)[0]
+        stored = db.read_keypoints(got[name][1])
+    for n, cam in expected.items():
+        assert (got[n][0].width, got[n][0].height) == (cam.width, cam.height)
+        np.testing.assert_allclose(got[n][0].params, cam.params)
+    # COLMAP took the focal length from EXIF (24 mm in 35 mm terms, scaled by the diagonal),
+    # not its default guess of 1.2 x the longer side.
+    diagonal = np.hypot(cam.width, cam.height)
+    assert got[name][0].params[0] == pytest.approx(24 / np.hypot(36, 24) * diagonal, rel=1e-3)
+
+    # Keypoints are the variant's: pycolmap SIFT on bone's gray of the original.
+    extraction = pycolmap.FeatureExtractionOptions()
+    extraction.num_threads = 1
+    extractor = pycolmap.FeatureExtractor.create(extraction)
+    kp, _ = extractor.extract_from_uint8_array(
+        variant_gray(read_image(src / name), "bone", EnhanceOptions()))
+    assert len(kp) == len(stored)
+
+    # Colours are the originals' pixels at the observations.
+    model = read_models(ws.models())[0]
+    img = read_image(src / name)
+    image = next(im for im in model.images.values() if im.name == name)
+    checked = 0
+    for p2d in image.points2D:
+        if p2d.has_point3D():
+            x, y = (int(v) for v in p2d.xy)  # COLMAP: pixel centres at +0.5
+            colour = model.points3D[p2d.point3D_id].color
+            assert np.abs(colour.astype(int) - img[y, x].astype(int)).max() <= 60
+            checked += 1
+    assert checked > 20
+
+
+def test_rerun_resumes_and_a_changed_matcher_rematches(scene, original_run):
+    images, _ = scene
+    ws, first = original_run
+    again = build_model(ws, ws.models(), "original", OPTS, EnhanceOptions())
+    assert "mapping" not in again.report["stages"]  # the finished models were kept
+    assert again.report["registered_images"] == first.report["registered_images"]
+    assert again.report["features"] == first.report["features"]
+    sequential = ReconstructOptions(max_image_size=1024, jobs=2, matcher="sequential",
+                                    sequential_overlap=3)
+    redone = build_model(ws, ws.models(), "original", sequential, EnhanceOptions())
+    assert "mapping" in redone.report["stages"]
+    assert redone.report["matched_pairs"] < first.report["matched_pairs"]  # 3 neighbours, not all
+
+
+def test_unrelated_images_fail_with_too_few_matches(tmp_path):
+    rng = np.random.default_rng(1)
+    src = tmp_path / "noise"
+    src.mkdir()
+    for i in range(3):
+        write_image(src / f"n{i}.png", rng.integers(0, 256, (240, 320, 3)).astype(np.uint8))
+    ws = Workspace.create(tmp_path / "ws", src)
+    with pytest.raises(TooFewMatchesError) as err:
+        build_model(ws, ws.models(), "original", OPTS, EnhanceOptions())
+    assert err.value.exit_code == errors.TOO_FEW_MATCHES
+
+
+def test_auto_falls_back_when_the_originals_measured_better(tmp_path, sample_images):
+    ws = Workspace.create(tmp_path / "ws", sample_images)
+    recipe = {"matching": {"matcher": "exhaustive"}, "mapping": {"mapper": "incremental"}}
+    ws.reports_dir.mkdir(parents=True)
+    ws.measurements_path.write_text(json.dumps({
+        "original": {"registered_images": 70, "points3D": 9000, "images": 70, "recipe": recipe},
+        "jet": {"registered_images": 48, "points3D": 9500, "images": 70, "recipe": recipe}}))
+    better = _better_measured(ws, "jet", ReconstructOptions())
+    assert better[0] == "original" and "70 registered images" in better[1]
+    assert _better_measured(ws, "jet", ReconstructOptions(mapper="global")) is None
