@@ -171,3 +171,33 @@ def test_auto_falls_back_when_the_originals_measured_better(tmp_path, sample_ima
     better = _better_measured(ws, "jet", ReconstructOptions())
     assert better[0] == "original" and "70 registered images" in better[1]
     assert _better_measured(ws, "jet", ReconstructOptions(mapper="global")) is None
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kill_after", [1.5, 4.0, 7.0])
+def test_killed_reconstruct_resumes_to_the_same_model(scene, original_run, tmp_path, kill_after):
+    """SIGKILL the whole process group part-way (features, matching or mapping), then rerun."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    images, _ = scene
+    _, reference = original_run
+    ws = tmp_path / "ws"
+    cmd = [sys.executable, "-m", "cmapsfm.cli", "reconstruct", str(images), "-w", str(ws),
+           "--variant", "original", "--max-image-size", "1024", "-j", "2", "-q"]
+    proc = subprocess.Popen(cmd, start_new_session=True, stderr=subprocess.PIPE)
+    time.sleep(kill_after)
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    done = subprocess.run(cmd + ["--json"], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    got = json.loads(done.stdout)
+    want = reference.summary()
+    for key in ("images", "registered_images", "points3D", "inlier_matches",
+                "features_per_image"):
+        assert got[key] == want[key], key
+    assert not list(ws.rglob(".tmp-*"))  # no partial file left looking finished

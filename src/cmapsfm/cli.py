@@ -359,5 +359,31 @@ def run_cmd(ctx: Context, images: Path, workspace: Path, **flags: Any) -> None:
     ctx.emit({**result.summary(), "variant": result.variant}, _reconstruct_message(result))
 
 
+@command(main, "compare")
+@workspace_args
+@click.option("--variants", default="original,enhanced,top3", show_default=True,
+              help="Comma-separated: original, enhanced, colormap names, topN (the selection's "
+                   "best N colormaps).")
+@click.option("--gt", type=click.Path(path_type=Path, exists=True),
+              help="Ground-truth cameras: a COLMAP model folder, a folder of Strecha .camera "
+                   "files, or a Middlebury *_par.txt.")
+@_reconstruct_flags
+def compare_cmd(ctx: Context, images: Path | None, workspace: Path, variants: str,
+                gt: Path | None, **flags: Any) -> None:
+    """Reconstruct each variant with the same options; one table row each (Markdown, CSV).
+
+    Writes WS/compare/<variant>/ and WS/reports/compare.md, compare.csv, compare.json.
+    """
+    from .compare import compare, expand_variants
+
+    opts = ctx.resolve("reconstruct", **flags)
+    enhance_opts = ctx.resolve("enhance")
+    ws = ctx.workspace(images, workspace)
+    chosen = expand_variants(ws, variants, ctx.resolve("select", jobs=opts.jobs), enhance_opts)
+    result = compare(ws, chosen, opts, enhance_opts, gt, verbose=ctx.verbose)
+    ctx.emit(result.summary(), f"{result.verdict}\n\n" + result.markdown_path.read_text()
+             .split("\n\n", 1)[1] + f"-> {result.markdown_path}, {result.csv_path}")
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()

@@ -33,6 +33,8 @@ def map_sparse(paths: ModelPaths, source: Path, opts: ReconstructOptions, thread
     start = time.perf_counter()
     min_size = max(2, min(opts.min_model_size, num_images // 2))
     paths.sparse_dir.mkdir(parents=True, exist_ok=True)
+    for stale in paths.sparse_dir.glob(".tmp-*"):  # left by a killed run; never a finished model
+        shutil.rmtree(stale, ignore_errors=True)
     with tempfile.TemporaryDirectory(prefix=".tmp-mapping-", dir=paths.sparse_dir) as tmp:
         if opts.mapper == "incremental":
             options = pycolmap.IncrementalPipelineOptions()

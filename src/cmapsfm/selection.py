@@ -190,13 +190,19 @@ def select_colormap(ws: Workspace, opts: SelectOptions | None = None,
                            timing=timing)
 
 
-def read_winner(ws: Workspace) -> str | None:
-    """The winner recorded by the last ``select-colormap`` in ``ws``, or ``None``."""
+def read_ranking(ws: Workspace) -> list[dict] | None:
+    """The ranking recorded by the last ``select-colormap`` in ``ws`` (best first), or ``None``."""
     path = ws.selection_file("ranking.json")
     try:
-        return json.loads(path.read_text(encoding="utf-8"))["winner"]
+        return json.loads(path.read_text(encoding="utf-8"))["ranking"]
     except (OSError, ValueError, KeyError):
         return None
+
+
+def read_winner(ws: Workspace) -> str | None:
+    """The winner recorded by the last ``select-colormap`` in ``ws``, or ``None``."""
+    ranking = read_ranking(ws)
+    return ranking[0]["name"] if ranking else None
 
 
 def _round_count(n: int, drop: int, keep: int) -> int:
