@@ -6,7 +6,7 @@ import pytest
 from cmapsfm.colmap import pycolmap
 from cmapsfm.compare import compare
 from cmapsfm.errors import InputError
-from cmapsfm.groundtruth import accuracy, load_ground_truth, similarity
+from cmapsfm.groundtruth import load_ground_truth, similarity
 from cmapsfm.options import ReconstructOptions
 from cmapsfm.workspace import Workspace
 

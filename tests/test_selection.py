@@ -15,7 +15,7 @@ from cmapsfm.imageio import read_image, write_image
 from cmapsfm.options import EnhanceOptions, SelectOptions
 from cmapsfm.selection import (natural_key, parse_candidates, select_colormap, sequence_order,
                                PairScorer)
-from cmapsfm.sift import SiftExtractor, match, resize_long_side
+from cmapsfm.sift import match, resize_long_side
 from cmapsfm.workspace import Workspace
 
 from conftest import SAMPLES

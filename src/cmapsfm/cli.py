@@ -316,7 +316,10 @@ def _reconstruct_message(result) -> str:
 @command(main, "reconstruct")
 @workspace_args
 @_reconstruct_flags
-def reconstruct_cmd(ctx: Context, images: Path | None, workspace: Path, **flags: Any) -> None:
+@click.option("--dense/--no-dense", "with_dense", default=False,
+              help="Also run 'dense' (options from the config file's [dense] table).")
+def reconstruct_cmd(ctx: Context, images: Path | None, workspace: Path, with_dense: bool,
+                    **flags: Any) -> None:
     """Sparse SfM: features from the chosen variant, cameras and colours from the originals.
 
     Writes WS/database.db, WS/sparse/<k>/ (largest model first: binary, text/, points3D.ply) and
@@ -328,7 +331,19 @@ def reconstruct_cmd(ctx: Context, images: Path | None, workspace: Path, **flags:
     ws = ctx.workspace(images, workspace)
     result = reconstruct(ws, opts, ctx.resolve("enhance"), ctx.resolve("select", jobs=opts.jobs),
                          verbose=ctx.verbose)
-    ctx.emit(result.summary(), _reconstruct_message(result))
+    ctx.emit(*_with_dense(ctx, ws, result, with_dense, opts.jobs))
+
+
+def _with_dense(ctx: Context, ws, result, with_dense: bool, jobs: int) -> tuple[dict, str]:
+    summary, message = result.summary(), _reconstruct_message(result)
+    if with_dense:
+        from .dense import dense
+
+        dense_result = dense(ws, ctx.resolve("dense", jobs=jobs), verbose=ctx.verbose)
+        summary["dense_points"] = dense_result.dense_points
+        message += (f"\ndense: {dense_result.dense_points} points -> "
+                    f"{dense_result.fused_path}")
+    return summary, message
 
 
 @command(main, "run")
@@ -336,11 +351,13 @@ def reconstruct_cmd(ctx: Context, images: Path | None, workspace: Path, **flags:
 @click.option("-w", "--workspace", required=True, type=click.Path(path_type=Path, file_okay=False),
               help="Output folder (made if missing).")
 @_reconstruct_flags
-def run_cmd(ctx: Context, images: Path, workspace: Path, **flags: Any) -> None:
-    """The whole pipeline: enhance, select-colormap, reconstruct. A rerun resumes.
+@click.option("--dense/--no-dense", "with_dense", default=False,
+              help="Finish with 'dense' (options from the config file's [dense] table).")
+def run_cmd(ctx: Context, images: Path, workspace: Path, with_dense: bool, **flags: Any) -> None:
+    """The whole pipeline: enhance, select-colormap, reconstruct (and dense). A rerun resumes.
 
     Options of each stage come from the config file's tables ([enhance], [select],
-    [reconstruct]); the flags here are reconstruct's.
+    [reconstruct], [dense]); the flags here are reconstruct's.
     """
     from .enhance import enhance
     from .reconstruct import reconstruct
@@ -356,7 +373,44 @@ def run_cmd(ctx: Context, images: Path, workspace: Path, **flags: Any) -> None:
         selection = select_colormap(ws, select_opts, enhance_opts)
         log.info("selected: %s. %s", selection.winner, selection.verdict)
     result = reconstruct(ws, opts, enhance_opts, select_opts, verbose=ctx.verbose)
-    ctx.emit({**result.summary(), "variant": result.variant}, _reconstruct_message(result))
+    summary, message = _with_dense(ctx, ws, result, with_dense, opts.jobs)
+    ctx.emit({**summary, "variant": result.variant}, message)
+
+
+@command(main, "dense")
+@click.option("-w", "--workspace", required=True, type=click.Path(path_type=Path, file_okay=False),
+              help="Workspace with a sparse model (from 'cmapsfm reconstruct').")
+@flag(options.DenseOptions, "quality")
+@flag(options.DenseOptions, "max_image_size")
+@flag(options.DenseOptions, "num_sources")
+@flag(options.DenseOptions, "num_planes")
+@flag(options.DenseOptions, "window")
+@flag(options.DenseOptions, "min_score")
+@flag(options.DenseOptions, "min_num_pixels")
+@flag(options.DenseOptions, "max_reproj_error")
+@flag(options.DenseOptions, "max_depth_error")
+@flag(options.DenseOptions, "max_normal_error")
+@flag(options.DenseOptions, "mesh")
+@flag(options.DenseOptions, "mesh_depth")
+@flag(options.DenseOptions, "mesh_trim")
+@flag(options.DenseOptions, "jobs", "-j", "--jobs")
+def dense_cmd(ctx: Context, workspace: Path, **flags: Any) -> None:
+    """Dense point cloud on the CPU from the sparse model and the ORIGINAL images.
+
+    Writes WS/dense/ (undistorted images, stereo/depth_maps, normal_maps, fused.ply and, with
+    --mesh, mesh.ply). A rerun skips finished depth maps.
+    """
+    from .dense import dense
+
+    opts = ctx.resolve("dense", **flags)
+    ws = ctx.workspace(None, workspace)
+    result = dense(ws, opts, verbose=ctx.verbose)
+    text = (f"{result.dense_points} dense points from {result.depth_maps} depth maps "
+            f"({result.depth_maps_skipped} already done) in {result.seconds:.1f} s -> "
+            f"{result.fused_path}")
+    if result.mesh_path is not None:
+        text += f"\nmesh: {result.mesh_vertices} vertices -> {result.mesh_path}"
+    ctx.emit(result.summary(), text)
 
 
 @command(main, "compare")

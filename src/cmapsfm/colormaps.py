@@ -7,7 +7,6 @@ the reconstruction apply maps as these curves.
 
 from __future__ import annotations
 
-from pathlib import Path
 
 import cv2
 import numpy as np

@@ -146,9 +146,46 @@ class ReconstructOptions:
         _check(self.jobs >= 0, "reconstruct.jobs must be >= 0")
 
 
+@dataclass(frozen=True)
+class DenseOptions:
+    """Options of ``dense``: CPU multi-view stereo on the undistorted originals, fusion, mesh."""
+
+    quality: Literal["fast", "quality"] = option(
+        "fast", "fast: a plane sweep; quality: twice the planes, a wider window and a "
+        "geometric-consistency check against the neighbours' maps (not PatchMatch).")
+    max_image_size: int = option(1200, "Long side of the undistorted images depth is computed at.")
+    num_sources: int = option(4, "Source views per reference image (by shared sparse points).")
+    num_planes: int = option(0, "Depth planes of the sweep; 0: 80 (fast) or 160 (quality).")
+    window: int = option(7, "NCC window side in pixels (odd).")
+    min_score: float = option(0.5, "Lowest NCC (mean of the best 2 sources) a depth keeps.")
+    min_num_pixels: int = option(
+        3, "Fusion: fewest views of a fused point (COLMAP's 5 drops most points with few views).")
+    max_reproj_error: float = option(2.0, "Fusion: largest reprojection error, pixels.")
+    max_depth_error: float = option(0.02, "Fusion: largest relative depth difference.")
+    max_normal_error: float = option(
+        40.0, "Fusion: largest normal angle, degrees (COLMAP's 10 suits PatchMatch normals; "
+        "normals from a swept depth map are noisier).")
+    mesh: bool = option(False, "Also build a Poisson mesh (dense/mesh.ply).")
+    mesh_depth: int = option(9, "Poisson octree depth (COLMAP's 13 gave empty meshes here).")
+    mesh_trim: float = option(5.0, "Poisson trim value (0-10).")
+    jobs: int = option(0, "Worker processes; 0 means one per CPU core.")
+
+    def __post_init__(self) -> None:
+        _check(self.max_image_size >= 64, "dense.max_image_size must be >= 64")
+        _check(2 <= self.num_sources <= 16, "dense.num_sources must be in 2..16")
+        _check(self.num_planes == 0 or self.num_planes >= 8, "dense.num_planes must be 0 or >= 8")
+        _check(self.window >= 3 and self.window % 2 == 1, "dense.window must be odd and >= 3")
+        _check(-1 <= self.min_score < 1, "dense.min_score must be in [-1, 1)")
+        _check(self.min_num_pixels >= 2, "dense.min_num_pixels must be >= 2")
+        _check(5 <= self.mesh_depth <= 14, "dense.mesh_depth must be in 5..14")
+        _check(0 <= self.mesh_trim <= 10, "dense.mesh_trim must be in 0..10")
+        _check(self.jobs >= 0, "dense.jobs must be >= 0")
+
+
 #: The config-file table of each stage.
 STAGES: dict[str, type] = {"enhance": EnhanceOptions, "colormap": ColormapOptions,
-                           "select": SelectOptions, "reconstruct": ReconstructOptions}
+                           "select": SelectOptions, "reconstruct": ReconstructOptions,
+                           "dense": DenseOptions}
 
 
 def _check(condition: bool, message: str) -> None:

@@ -160,12 +160,16 @@ def render_markdown(report: dict) -> str:
             ("points3D", report["points3D"]),
             ("mean track length", report["mean_track_length"]),
             ("mean reprojection error (px)", report["mean_reprojection_error"])]
+    if "dense_points" in report:
+        rows.append(("dense points", report["dense_points"]))
     lines += [f"| {k} | {v} |" for k, v in rows]
     if len(report["models"]) > 1:
         lines += ["", "| model | registered images | points3D |", "|---:|---:|---:|"]
         lines += [f"| {k} | {m['registered_images']} | {m['points3D']} |"
                   for k, m in enumerate(report["models"])]
     lines += ["", "| stage | seconds | CPU seconds | peak memory (MB) |", "|---|---:|---:|---:|"]
+    stages = dict(report["stages"])
+    stages.update({f"dense: {k}": v for k, v in report.get("dense", {}).get("stages", {}).items()})
     lines += [f"| {k} | {v['seconds']} | {v['cpu_seconds']} | {v['peak_memory_mb']} |"
-              for k, v in report["stages"].items()]
+              for k, v in stages.items()]
     return "\n".join(lines) + "\n"

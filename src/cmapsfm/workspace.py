@@ -154,6 +154,10 @@ class Workspace:
         return self.root / "dense"
 
     @property
+    def dense_paths(self) -> "DensePaths":
+        return DensePaths(self.dense_dir)
+
+    @property
     def reports_dir(self) -> Path:
         return self.root / "reports"
 
@@ -240,6 +244,47 @@ class ModelPaths:
         """Delete the database with its SQLite journal files (all three go together)."""
         for suffix in ("", "-wal", "-shm", "-journal"):
             Path(str(self.database_path) + suffix).unlink(missing_ok=True)
+
+
+class DensePaths:
+    """The dense workspace, in COLMAP's layout so COLMAP's tools can read it too."""
+
+    def __init__(self, root: Path) -> None:
+        self.root = root
+
+    @property
+    def images(self) -> Path:
+        """Undistorted ORIGINAL images."""
+        return self.root / "images"
+
+    @property
+    def sparse(self) -> Path:
+        """The undistorted sparse model (PINHOLE cameras)."""
+        return self.root / "sparse"
+
+    @property
+    def stereo(self) -> Path:
+        return self.root / "stereo"
+
+    def depth_map(self, name: str, kind: str = "photometric") -> Path:
+        """COLMAP's names: ``photometric`` from the sweep, ``geometric`` after the
+        consistency check (quality, or COLMAP's PatchMatch)."""
+        return self.stereo / "depth_maps" / f"{name}.{kind}.bin"
+
+    def normal_map(self, name: str, kind: str = "photometric") -> Path:
+        return self.stereo / "normal_maps" / f"{name}.{kind}.bin"
+
+    @property
+    def fused(self) -> Path:
+        return self.root / "fused.ply"
+
+    @property
+    def mesh(self) -> Path:
+        return self.root / "mesh.ply"
+
+    @property
+    def state_file(self) -> Path:
+        return self.root / "state.json"
 
 
 class Ledger:

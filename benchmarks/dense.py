@@ -1,0 +1,85 @@
+"""Speed, memory and accuracy of ``dense`` on the ray-cast scene with known geometry, one run.
+
+The scene (:mod:`cmapsfm.synthetic`) is rendered at about 1 MP (1152 x 864 by default) with its
+exact sparse model; ``dense`` runs with each setting on a fresh workspace. Accuracy,
+completeness and F1 (ETH3D-style) of the fused cloud against the true surface at 2 cm, and at
+2% of the median scene depth.
+
+    python benchmarks/dense.py [--width 1152 --height 864 --views 6] [--jobs 2]
+
+Targets (issue 8), on 2 cores at 1 MP with 4 sources: fast <= 6 s and F1@2cm >= 0.92;
+quality <= 20 s and F1@2cm >= 0.94 (seconds per reference image).
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from cmapsfm.batch import resolve_jobs
+from cmapsfm.dense import dense
+from cmapsfm.options import DenseOptions
+from cmapsfm.ply import read_vertices
+from cmapsfm.synthetic import cloud_scores, make_scene, surface_samples
+from cmapsfm.workspace import Workspace
+
+SETTINGS = [("fast", 2), ("fast", 4), ("quality", 4)]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--width", type=int, default=1152)
+    parser.add_argument("--height", type=int, default=864)
+    parser.add_argument("--views", type=int, default=6)
+    parser.add_argument("--jobs", type=int, default=0, help="0: one per core")
+    args = parser.parse_args()
+    jobs = resolve_jobs(args.jobs)
+    megapixels = args.width * args.height / 1e6
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        images, model, views = make_scene(Path(tmp) / "scene", width=args.width,
+                                          height=args.height, views=args.views)
+        truth = surface_samples(views)
+        tau = 0.02 * float(np.median(np.concatenate([v.depth[v.depth > 0] for v in views])))
+        for quality, sources in SETTINGS:
+            ws = Workspace.create(Path(tmp) / f"ws-{quality}-{sources}", images)
+            shutil.copytree(model, ws.sparse_model_dir(0))
+            opts = DenseOptions(quality=quality, num_sources=sources, jobs=jobs,
+                                max_image_size=max(args.width, args.height))
+            start = time.perf_counter()
+            result = dense(ws, opts)
+            wall = time.perf_counter() - start
+            v = read_vertices(result.fused_path)
+            points = np.stack([v["x"], v["y"], v["z"]], axis=1)
+            depth = result.stages["depth maps"]
+            per_image = depth["seconds"] / result.depth_maps
+            rows.append({
+                "setting": f"{quality}, {sources} src", "s/image": per_image,
+                "cpu s/image": depth["cpu_seconds"] / result.depth_maps,
+                "s/MP": per_image / megapixels, "s/src": per_image / sources,
+                "fusion s": result.stages["fusion"]["seconds"], "total s": wall,
+                "peak MB": max(s["peak_memory_mb"] for s in result.stages.values()),
+                "points": result.dense_points,
+                "F1@2cm": cloud_scores(points, truth, 0.02),
+                "F1@2%": cloud_scores(points, truth, tau)})
+    print(f"scene {args.width}x{args.height} ({megapixels:.2f} MP), {args.views} views, "
+          f"{jobs} workers; s/image = depth-map stage wall / images; 2% depth = {tau:.3f} m")
+    head = (f"{'setting':<18}{'s/image':>8}{'cpu s/im':>9}{'s/MP':>7}{'s/src':>7}{'fusion':>8}"
+            f"{'total s':>8}{'peak MB':>8}{'points':>9}{'acc@2cm':>8}{'comp@2cm':>9}"
+            f"{'F1@2cm':>7}{'F1@2%':>7}")
+    print(head)
+    for r in rows:
+        a, b = r["F1@2cm"], r["F1@2%"]
+        print(f"{r['setting']:<18}{r['s/image']:>8.2f}{r['cpu s/image']:>9.2f}{r['s/MP']:>7.2f}"
+              f"{r['s/src']:>7.2f}{r['fusion s']:>8.1f}{r['total s']:>8.1f}{r['peak MB']:>8.0f}"
+              f"{r['points']:>9}{a['accuracy']:>8.3f}{a['completeness']:>9.3f}{a['f1']:>7.3f}"
+              f"{b['f1']:>7.3f}")
+
+
+if __name__ == "__main__":
+    main()

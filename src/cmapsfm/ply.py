@@ -1,0 +1,57 @@
+"""Reading the PLY point clouds COLMAP writes (binary little-endian or ASCII vertices)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+_TYPES = {"float": "f4", "float32": "f4", "double": "f8", "float64": "f8", "uchar": "u1",
+          "uint8": "u1", "char": "i1", "int8": "i1", "ushort": "u2", "uint16": "u2",
+          "short": "i2", "int16": "i2", "uint": "u4", "uint32": "u4", "int": "i4", "int32": "i4"}
+
+
+def _header(path: Path) -> tuple[str, int, list[tuple[str, str]], int]:
+    """(format, vertex count, vertex properties, header length in bytes)."""
+    with open(path, "rb") as f:
+        head = f.read(65536)
+    end = head.index(b"end_header") + len(b"end_header")
+    end += 2 if head[end:end + 2] == b"\r\n" else 1
+    fmt, count, props, in_vertex = "ascii", 0, [], False
+    for line in head[:end].decode("ascii", "replace").splitlines():
+        parts = line.split()
+        if not parts:
+            continue
+        if parts[0] == "format":
+            fmt = parts[1]
+        elif parts[0] == "element":
+            in_vertex = parts[1] == "vertex"
+            if in_vertex:
+                count = int(parts[2])
+        elif parts[0] == "property" and in_vertex and parts[1] != "list":
+            props.append((parts[2], _TYPES[parts[1]]))
+    return fmt, count, props, end
+
+
+def vertex_count(path: str | Path) -> int:
+    """Vertices declared in the header; 0 if the file is missing or not a PLY."""
+    try:
+        return _header(Path(path))[1]
+    except (OSError, ValueError, KeyError):
+        return 0
+
+
+def read_vertices(path: str | Path) -> np.ndarray:
+    """The vertex table as a structured array (fields ``x, y, z``, and colours if present)."""
+    path = Path(path)
+    fmt, count, props, offset = _header(path)
+    if fmt == "ascii":
+        header_lines = len(open(path, "rb").read(offset).splitlines())
+        table = np.loadtxt(path, skiprows=header_lines, max_rows=count, dtype=float, ndmin=2)
+        out = np.zeros(count, dtype=[(n, t) for n, t in props])
+        for k, (n, _) in enumerate(props):
+            out[n] = table[:, k]
+        return out
+    endian = "<" if fmt == "binary_little_endian" else ">"
+    dtype = np.dtype([(n, endian + t) for n, t in props])
+    return np.fromfile(path, dtype=dtype, count=count, offset=offset)
