@@ -131,7 +131,7 @@ def test_tone_curve_path_equals_extracting_from_written_colormapped_files(tmp_pa
     folder = tmp_path / "colormapped"
     folder.mkdir()
     for n in names:
-        small = resize_long_side(read_image(src / n), opts.max_size)
+        small = resize_long_side(read_image(src / n, at_least=opts.max_size), opts.max_size)
         write_image(folder / (n + ".png"), colormap_image(enhance_image(small), colormap))
     db_path = tmp_path / "db.db"
     extraction = pycolmap.FeatureExtractionOptions()

@@ -120,7 +120,7 @@ def flag(cls: type, key: str, *decls: str) -> Callable:
 
 def workspace_args(fn: Callable) -> Callable:
     fn = click.option("-w", "--workspace", required=True,
-                      type=click.Path(path_type=Path, file_okay=False),
+                      type=click.Path(path_type=Path),
                       help="Output folder (made if missing).")(fn)
     return click.argument("images", required=False,
                           type=click.Path(path_type=Path))(fn)
@@ -145,6 +145,12 @@ def _batch_message(verb: str, result) -> str:
             f"already done, {result.failed} failed, in {result.seconds:.1f} s -> "
             f"{result.output_dir}")
     return text
+
+
+def _exit_if_failed(failed: int) -> None:
+    """``--on-error skip`` goes on past bad images, but a script must still learn of them."""
+    if failed:
+        sys.exit(errors.BAD_INPUT)
 
 
 # -- commands ------------------------------------------------------------------------------------
@@ -174,6 +180,7 @@ def enhance_cmd(ctx: Context, images: Path | None, workspace: Path, **flags: Any
     ws = ctx.workspace(images, workspace)
     result = enhance(ws, opts)
     ctx.emit(result.summary(), _batch_message("enhanced", result))
+    _exit_if_failed(result.failed)
 
 
 @main.group("colormap")
@@ -201,7 +208,7 @@ def colormap_list(ctx: Context) -> None:
 
 @command(colormap_group, "apply")
 @click.argument("names", nargs=-1, required=True)
-@click.option("-w", "--workspace", required=True, type=click.Path(path_type=Path, file_okay=False),
+@click.option("-w", "--workspace", required=True, type=click.Path(path_type=Path),
               help="Workspace (made by 'cmapsfm enhance IMAGES -w WS', or pass --images).")
 @click.option("--images", type=click.Path(path_type=Path),
               help="Input images folder, when the workspace is new.")
@@ -226,6 +233,7 @@ def colormap_apply(ctx: Context, names: tuple[str, ...], workspace: Path, images
             click.echo(_batch_message(f"colormap {name}:", result), err=True)
     if ctx.as_json:
         click.echo(json.dumps(summaries[chosen[0]] if len(chosen) == 1 else summaries))
+    _exit_if_failed(max(s["failed"] for s in summaries.values()))
 
 
 @command(colormap_group, "preview")
@@ -348,7 +356,7 @@ def _with_dense(ctx: Context, ws, result, with_dense: bool, jobs: int) -> tuple[
 
 @command(main, "run")
 @click.argument("images", type=click.Path(path_type=Path))
-@click.option("-w", "--workspace", required=True, type=click.Path(path_type=Path, file_okay=False),
+@click.option("-w", "--workspace", required=True, type=click.Path(path_type=Path),
               help="Output folder (made if missing).")
 @_reconstruct_flags
 @click.option("--dense/--no-dense", "with_dense", default=False,
@@ -378,7 +386,7 @@ def run_cmd(ctx: Context, images: Path, workspace: Path, with_dense: bool, **fla
 
 
 @command(main, "dense")
-@click.option("-w", "--workspace", required=True, type=click.Path(path_type=Path, file_okay=False),
+@click.option("-w", "--workspace", required=True, type=click.Path(path_type=Path),
               help="Workspace with a sparse model (from 'cmapsfm reconstruct').")
 @flag(options.DenseOptions, "quality")
 @flag(options.DenseOptions, "max_image_size")
@@ -390,6 +398,7 @@ def run_cmd(ctx: Context, images: Path, workspace: Path, with_dense: bool, **fla
 @flag(options.DenseOptions, "max_reproj_error")
 @flag(options.DenseOptions, "max_depth_error")
 @flag(options.DenseOptions, "max_normal_error")
+@flag(options.DenseOptions, "fusion_threads")
 @flag(options.DenseOptions, "mesh")
 @flag(options.DenseOptions, "mesh_depth")
 @flag(options.DenseOptions, "mesh_trim")

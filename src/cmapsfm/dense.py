@@ -95,7 +95,8 @@ def dense(ws: Workspace, opts: DenseOptions | None = None, *, verbose: bool = Fa
                          "min_num_pixels": opts.min_num_pixels,
                          "max_reproj_error": opts.max_reproj_error,
                          "max_depth_error": opts.max_depth_error,
-                         "max_normal_error": opts.max_normal_error}
+                         "max_normal_error": opts.max_normal_error,
+                         "threads": opts.fusion_threads}
         if state.get("fusion") != recipe_fusion or not d.fused.exists():
             _fuse(d, names, opts)
             state["fusion"] = recipe_fusion
@@ -376,11 +377,16 @@ def _fuse(d: DensePaths, names: list[str], opts: DenseOptions) -> None:
     fusion.max_reproj_error = opts.max_reproj_error
     fusion.max_depth_error = opts.max_depth_error
     fusion.max_normal_error = opts.max_normal_error
-    fusion.num_threads = resolve_jobs(opts.jobs)
+    fusion.num_threads = resolve_jobs(opts.fusion_threads)
     fused = pycolmap.stereo_fusion(str(d.root / ".tmp-fused.ply"), str(d.root), "COLMAP",
                                    input_type=fusion_input(opts), options=fusion,
                                    output_type="PLY")
     del fused
+    # The visibility file (which images see each point; COLMAP's Delaunay mesher reads it)
+    # goes first: fused.ply is what marks fusion as finished.
+    vis = d.root / ".tmp-fused.ply.vis"
+    if vis.exists():
+        vis.replace(d.fused.with_name(d.fused.name + ".vis"))
     (d.root / ".tmp-fused.ply").replace(d.fused)
 
 

@@ -10,6 +10,7 @@ import io
 import logging
 import os
 import struct
+import warnings
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -112,8 +113,14 @@ def scan_images(folder: str | Path) -> ImageScan:
     return scan
 
 
-def read_image(path: str | Path) -> np.ndarray:
+def read_image(path: str | Path, *, at_least: int | None = None) -> np.ndarray:
     """Read an image's pixels as stored, ignoring EXIF orientation.
+
+    ``at_least``: the caller will downscale to this long side, so a JPEG may be decoded at
+    1/2, 1/4 or 1/8 size (libjpeg's DCT scaling) as long as its long side stays >= ``at_least``.
+    Memory then stays proportional to ``at_least``, not to the image: a 100 MP photo costs what
+    a 1.5 MP one does. The pixels differ slightly from a full decode followed by a resize, so
+    the features of a reconstruction never use it.
 
     Returns
     -------
@@ -128,10 +135,42 @@ def read_image(path: str | Path) -> np.ndarray:
     """
     path = Path(path)
     try:
-        data = np.fromfile(path, dtype=np.uint8)
+        with open(path, "rb") as f:  # not np.fromfile: it trusts st_size, which may be 0
+            data = np.frombuffer(f.read(), np.uint8)
     except OSError as err:
         raise InputError(f"cannot read: {err.strerror or err}", path) from None
+    if at_least is not None and data[:3].tobytes() == b"\xff\xd8\xff":
+        reduced = _decode_reduced_jpeg(data, at_least)
+        if reduced is not None:
+            return reduced
     return decode_image(data, path)
+
+
+_REDUCED = {2: (cv2.IMREAD_REDUCED_COLOR_2, cv2.IMREAD_REDUCED_GRAYSCALE_2),
+            4: (cv2.IMREAD_REDUCED_COLOR_4, cv2.IMREAD_REDUCED_GRAYSCALE_4),
+            8: (cv2.IMREAD_REDUCED_COLOR_8, cv2.IMREAD_REDUCED_GRAYSCALE_8)}
+
+
+def _decode_reduced_jpeg(data: np.ndarray, at_least: int) -> np.ndarray | None:
+    """A JPEG decoded at the smallest DCT scale keeping its long side >= ``at_least``; ``None``
+    when no reduction applies or the header cannot be read (the full decode then reports)."""
+    from PIL import Image
+
+    try:
+        with warnings.catch_warnings():  # only the header is read: no decompression bomb
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            with Image.open(io.BytesIO(data.tobytes())) as im:
+                (w, h), mode = im.size, im.mode
+    except Exception:
+        return None
+    factor = next((k for k in (8, 4, 2) if max(w, h) // k >= at_least), None)
+    if factor is None:
+        return None
+    color, gray = _REDUCED[factor]
+    img = cv2.imdecode(data, (gray if mode == "L" else color) | cv2.IMREAD_IGNORE_ORIENTATION)
+    if img is None or img.size == 0:
+        return None
+    return img if img.ndim == 2 else cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
 
 def decode_image(data: bytes | np.ndarray, path: str | Path) -> np.ndarray:
@@ -179,7 +218,10 @@ def encode_image(img: np.ndarray, suffix: str, *, jpeg_quality: int = 95,
     if not ok:
         raise InputError(f"cannot encode image as {suffix}")
     data = buf.tobytes()
-    if exif:
+    if exif and suffix in (".tif", ".tiff") and img.dtype != np.uint8 and img.ndim == 3:
+        # Pillow reads 16-bit colour TIFFs as 8-bit: re-saving through it would lose bits.
+        log.warning("EXIF is not copied into 16-bit colour TIFF images")
+    elif exif:
         data = _with_exif(data, suffix, exif)
     return data
 
@@ -204,11 +246,13 @@ def read_exif(path: str | Path) -> bytes | None:
     from PIL import Image
 
     try:
-        with Image.open(path) as im:
-            raw = im.info.get("exif")
-            if raw is None and im.format == "TIFF":
-                exif = im.getexif()
-                raw = exif.tobytes() if len(exif) else None
+        with warnings.catch_warnings():  # metadata only: no decompression bomb
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            with Image.open(path) as im:
+                raw = im.info.get("exif")
+                if raw is None and im.format == "TIFF":
+                    exif = im.getexif()
+                    raw = exif.tobytes() if len(exif) else None
     except Exception:  # Pillow cannot parse it: the pixel reader reports the real problem
         return None
     if not raw:
@@ -251,7 +295,7 @@ def _with_exif(data: bytes, suffix: str, exif: bytes) -> bytes:
 
 
 def _tiff_with_exif(data: bytes, exif: bytes) -> bytes:
-    """Re-save a TIFF with Pillow to carry EXIF; 16-bit colour TIFFs (Pillow cannot) keep none."""
+    """Re-save a TIFF (not 16-bit colour: see :func:`encode_image`) with Pillow to carry EXIF."""
     from PIL import Image
 
     with Image.open(io.BytesIO(data)) as im:

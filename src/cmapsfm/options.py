@@ -165,6 +165,9 @@ class DenseOptions:
     max_normal_error: float = option(
         40.0, "Fusion: largest normal angle, degrees (COLMAP's 10 suits PatchMatch normals; "
         "normals from a swept depth map are noisier).")
+    fusion_threads: int = option(
+        1, "Fusion threads; 0: one per core. With more than one, COLMAP's fusion visits pixels "
+        "in a varying order and the point count changes from run to run (by ~0.1%).")
     mesh: bool = option(False, "Also build a Poisson mesh (dense/mesh.ply).")
     mesh_depth: int = option(9, "Poisson octree depth (COLMAP's 13 gave empty meshes here).")
     mesh_trim: float = option(5.0, "Poisson trim value (0-10).")
@@ -177,6 +180,7 @@ class DenseOptions:
         _check(self.window >= 3 and self.window % 2 == 1, "dense.window must be odd and >= 3")
         _check(-1 <= self.min_score < 1, "dense.min_score must be in [-1, 1)")
         _check(self.min_num_pixels >= 2, "dense.min_num_pixels must be >= 2")
+        _check(self.fusion_threads >= 0, "dense.fusion_threads must be >= 0")
         _check(5 <= self.mesh_depth <= 14, "dense.mesh_depth must be in 5..14")
         _check(0 <= self.mesh_trim <= 10, "dense.mesh_trim must be in 0..10")
         _check(self.jobs >= 0, "dense.jobs must be >= 0")
@@ -242,13 +246,15 @@ def resolve(
     """
     cls = STAGES[stage]
     values: dict[str, Any] = {}
-    for source, table in (
-        (f"config [{stage}]", (config or {}).get(stage, {})),
-        ("environment", _from_environ(stage, cls, os.environ if environ is None else environ)),
-        ("flag", {k: v for k, v in (flags or {}).items() if v is not None}),
-    ):
-        for key, value in table.items():
-            values[key] = _coerce(cls, key, value, source)
+    for key, value in (config or {}).get(stage, {}).items():
+        values[key] = _coerce(cls, key, value, f"config [{stage}]", f"config [{stage}] {key}")
+    env = _from_environ(stage, cls, os.environ if environ is None else environ)
+    for key, value in env.items():
+        variable = f"CMAPSFM_{stage.upper()}_{key.upper()}"
+        values[key] = _coerce(cls, key, value, "environment", f"environment variable {variable}")
+    for key, value in (flags or {}).items():
+        if value is not None:
+            values[key] = _coerce(cls, key, value, "flag", f"flag {key}")
     return cls(**values)
 
 
@@ -268,7 +274,10 @@ def _fields(cls: type) -> dict[str, dataclasses.Field]:
     return {f.name: f for f in dataclasses.fields(cls)}
 
 
-def _coerce(cls: type, key: str, value: Any, source: str) -> Any:
+_BOOL_WORDS = ("1", "true", "yes", "on", "0", "false", "no", "off")
+
+
+def _coerce(cls: type, key: str, value: Any, source: str, where: str) -> Any:
     """Check ``value`` against the field's type; strings (environment) are parsed."""
     fields = _fields(cls)
     if key not in fields:
@@ -276,18 +285,18 @@ def _coerce(cls: type, key: str, value: Any, source: str) -> Any:
             f"unknown option {key!r} in {source} (known: {', '.join(fields)})"
         )
     kind = typing.get_type_hints(cls)[key]
-    where = f"{source} {key}"
     if typing.get_origin(kind) is Literal:
         choices = typing.get_args(kind)
         if value not in choices:
-            raise OptionsError(f"{where} must be one of {', '.join(map(str, choices))}, not {value!r}")
+            raise OptionsError(
+                f"{where} must be one of {', '.join(map(str, choices))}, not {value!r}")
         return value
     if typing.get_origin(kind) in (types.UnionType, typing.Union):  # Optional[X]
         if value is None or (isinstance(value, str) and value.lower() in ("", "none")):
             return None
         kind = next(a for a in typing.get_args(kind) if a is not type(None))
     if kind is bool:
-        if isinstance(value, str) and value.lower() in ("1", "true", "yes", "on", "0", "false", "no", "off"):
+        if isinstance(value, str) and value.lower() in _BOOL_WORDS:
             return value.lower() in ("1", "true", "yes", "on")
         if isinstance(value, bool):
             return value

@@ -17,7 +17,7 @@ from . import atomic
 from .batch import resolve_jobs
 from .colmap import link_latest_log, logs_to, pycolmap
 from .enhance import pixel_signature
-from .errors import TooFewMatchesError
+from .errors import InputError, TooFewMatchesError
 from .features import check_variant, extract_variant_features, import_cameras
 from .imageio import scan_images
 from .mapping import map_sparse, read_models
@@ -51,6 +51,7 @@ def reconstruct(ws: Workspace, opts: ReconstructOptions | None = None,
     """
     opts = opts or ReconstructOptions()
     enhance_opts = enhance_opts or EnhanceOptions()
+    _image_names(ws)  # a folder that cannot be reconstructed fails before any selection
     ws.save_options("reconstruct", opts)
     notes: list[str] = []
     variant = opts.variant
@@ -76,11 +77,18 @@ def reconstruct(ws: Workspace, opts: ReconstructOptions | None = None,
     return result
 
 
+def _image_names(ws: Workspace) -> list[str]:
+    names = scan_images(ws.source).names
+    if len(names) < 2:
+        raise InputError(f"need at least 2 images to reconstruct, found {len(names)}", ws.source)
+    return names
+
+
 def build_model(ws: Workspace, paths: ModelPaths, variant: str, opts: ReconstructOptions,
                 enhance_opts: EnhanceOptions, *, verbose: bool = False,
                 notes: list[str] | None = None) -> ReconstructResult:
     """Database, features, matches and models of one variant in ``paths``; report written."""
-    names = scan_images(ws.source).names
+    names = _image_names(ws)
     logs_to(ws.colmap_log, verbose)
     threads = resolve_jobs(opts.jobs)
     recipe = _recipes(ws, variant, opts, enhance_opts)
@@ -106,15 +114,15 @@ def build_model(ws: Workspace, paths: ModelPaths, variant: str, opts: Reconstruc
     _write_state(paths, state)
     if matched.pairs_verified == 0:
         raise TooFewMatchesError(
-            f"no image pair has enough verified matches with features from '{variant}' "
-            "(try --variant original, another colormap, or more overlap)", ws.source)
+            f"too few matches: no image pair has enough verified matches with features from "
+            f"'{variant}' (try --variant original, another colormap, or more overlap)", ws.source)
     models = read_models(paths) if state.get("mapping") == recipe["mapping"] else []
     if not models:
         with costs.stage("mapping"):
             models = map_sparse(paths, ws.source, opts, threads, len(names)).models
         if not models:
             raise TooFewMatchesError(
-                f"the mapper built no model from '{variant}' features "
+                f"too few matches: the mapper built no model from '{variant}' features "
                 f"({matched.pairs_verified} verified pairs)", ws.source)
         state["mapping"] = recipe["mapping"]
         _write_state(paths, state)

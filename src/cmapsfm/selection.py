@@ -364,7 +364,7 @@ class PairScorer:
         t0 = time.perf_counter()
         path = self.ws.source / name
         st = path.stat()
-        img = read_image(path)
+        img = read_image(path, at_least=self.opts.max_size)
         small = _downscale(img, self.opts.max_size)
         prepared = _Prepared(original=colmap_gray(small),
                              enhanced=colmap_gray(enhance_image(small, self.enhance_opts)),
