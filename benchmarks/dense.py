@@ -2,8 +2,8 @@
 
 The scene (:mod:`cmapsfm.synthetic`) is rendered at about 1 MP (1152 x 864 by default) with its
 exact sparse model; ``dense`` runs with each setting on a fresh workspace. Accuracy,
-completeness and F1 (ETH3D-style) of the fused cloud against the true surface at 2 cm, and at
-2% of the median scene depth.
+completeness and F1 (ETH3D-style) of the fused cloud against the true surface at 2 cm (and
+F1 at 1 cm), and at 2% of the median scene depth.
 
     python benchmarks/dense.py [--width 1152 --height 864 --views 6] [--jobs 2]
 
@@ -65,20 +65,21 @@ def main() -> None:
                 "fusion s": result.stages["fusion"]["seconds"], "total s": wall,
                 "peak MB": max(s["peak_memory_mb"] for s in result.stages.values()),
                 "points": result.dense_points,
+                "F1@1cm": cloud_scores(points, truth, 0.01),
                 "F1@2cm": cloud_scores(points, truth, 0.02),
                 "F1@2%": cloud_scores(points, truth, tau)})
     print(f"scene {args.width}x{args.height} ({megapixels:.2f} MP), {args.views} views, "
           f"{jobs} workers; s/image = depth-map stage wall / images; 2% depth = {tau:.3f} m")
     head = (f"{'setting':<18}{'s/image':>8}{'cpu s/im':>9}{'s/MP':>7}{'s/src':>7}{'fusion':>8}"
             f"{'total s':>8}{'peak MB':>8}{'points':>9}{'acc@2cm':>8}{'comp@2cm':>9}"
-            f"{'F1@2cm':>7}{'F1@2%':>7}")
+            f"{'F1@2cm':>7}{'F1@1cm':>7}{'F1@2%':>7}")
     print(head)
     for r in rows:
         a, b = r["F1@2cm"], r["F1@2%"]
         print(f"{r['setting']:<18}{r['s/image']:>8.2f}{r['cpu s/image']:>9.2f}{r['s/MP']:>7.2f}"
               f"{r['s/src']:>7.2f}{r['fusion s']:>8.1f}{r['total s']:>8.1f}{r['peak MB']:>8.0f}"
               f"{r['points']:>9}{a['accuracy']:>8.3f}{a['completeness']:>9.3f}{a['f1']:>7.3f}"
-              f"{b['f1']:>7.3f}")
+              f"{r['F1@1cm']['f1']:>7.3f}{b['f1']:>7.3f}")
 
 
 if __name__ == "__main__":

@@ -159,3 +159,46 @@ def test_dense_cli_json(scene, tmp_path):
     summary = json.loads(out.stdout)
     assert summary["depth_maps"] == 6
     assert summary["dense_points"] == vertex_count(ws.dense_paths.fused) > 5000
+
+
+def test_patchmatch_beats_the_sweep_on_depth_and_slant(scene):
+    """On a view with known depth: PatchMatch seeded by the half-resolution sweep has a much
+    smaller median depth error than the full-resolution sweep, and normals within a few
+    degrees of the true surface's."""
+    import cv2
+
+    from cmapsfm.patchmatch import sweep_then_patchmatch
+    from cmapsfm.stereo import SourceView, filter_depth, plane_sweep
+
+    def gray(view):
+        return cv2.cvtColor(view.image, cv2.COLOR_RGB2GRAY).astype(np.float32) / 255
+
+    def dense_K(K):  # COLMAP's MVS puts pixel centres at integer coordinates
+        return K - np.array([[0, 0, 0.5], [0, 0, 0.5], [0, 0, 0]])
+
+    views = scene["views"]
+    ref = views[2]
+    sources = []
+    for j in (1, 3, 0, 4):
+        R = views[j].R @ ref.R.T
+        sources.append(SourceView(gray(views[j]), dense_K(views[j].K), R,
+                                  views[j].t - R @ ref.t))
+    true = ref.depth
+    near, far = true[true > 0].min() * 0.8, true.max() * 1.25
+    swept, score = plane_sweep(gray(ref), dense_K(ref.K), sources,
+                               inverse_depth_planes(near, far, 80), window=7, best_k=2)
+    swept = filter_depth(swept, score)
+    depth, normals, pm_score = sweep_then_patchmatch(gray(ref), dense_K(ref.K), sources, near,
+                                                     far)
+    depth = filter_depth(depth, pm_score)
+
+    def median_error(d):
+        m = (d > 0) & (true > 0)
+        assert m.mean() > 0.5
+        return np.median(np.abs(d[m] - true[m]) / true[m])
+
+    assert median_error(depth) < median_error(swept) / 3
+    true_normals = normals_from_depth(true, dense_K(ref.K), smooth=0)
+    both = (depth > 0) & np.any(true_normals != 0, axis=-1)
+    cos = np.sum(normals[both] * true_normals[both], axis=-1)
+    assert np.median(np.degrees(np.arccos(np.clip(cos, -1, 1)))) < 5

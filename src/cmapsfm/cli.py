@@ -392,6 +392,7 @@ def run_cmd(ctx: Context, images: Path, workspace: Path, with_dense: bool, **fla
 @flag(options.DenseOptions, "max_image_size")
 @flag(options.DenseOptions, "num_sources")
 @flag(options.DenseOptions, "num_planes")
+@flag(options.DenseOptions, "patchmatch_iterations")
 @flag(options.DenseOptions, "window")
 @flag(options.DenseOptions, "min_score")
 @flag(options.DenseOptions, "min_num_pixels")

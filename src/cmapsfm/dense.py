@@ -1,10 +1,11 @@
 """``dense``: a dense point cloud on the CPU from the main sparse model and the ORIGINAL images.
 
 1. ``pycolmap.undistort_images`` writes the undistorted originals and model into ``WS/dense/``.
-2. A depth and a normal map per image by plane sweep (:mod:`cmapsfm.stereo`), in worker
-   processes, written in COLMAP's format under ``dense/stereo/``; ``quality`` adds a
-   geometric-consistency pass against the neighbours' maps. With a CUDA build of pycolmap,
-   COLMAP's own PatchMatch runs instead.
+2. A depth and a normal map per image, in worker processes, written in COLMAP's format under
+   ``dense/stereo/``: ``fast`` by plane sweep (:mod:`cmapsfm.stereo`); ``quality`` by
+   PatchMatch over slanted planes seeded by a half-resolution sweep (:mod:`cmapsfm.patchmatch`),
+   then a geometric-consistency pass against the neighbours' maps. With a CUDA build of
+   pycolmap, COLMAP's own PatchMatch runs instead.
 3. ``pycolmap.stereo_fusion`` fuses them into ``dense/fused.ply`` (colours from the originals);
    ``--mesh`` adds ``pycolmap.poisson_meshing`` -> ``dense/mesh.ply``.
 Finished depth maps are skipped on a rerun; fusion and mesh rerun only when their inputs change.
@@ -55,7 +56,8 @@ class DenseResult:
 
 
 def planes_of(opts: DenseOptions) -> int:
-    return opts.num_planes or (160 if opts.quality == "quality" else 80)
+    """Planes of the sweep (in ``quality``, of the half-resolution sweep that seeds PatchMatch)."""
+    return opts.num_planes or 80
 
 
 def dense(ws: Workspace, opts: DenseOptions | None = None, *, verbose: bool = False
@@ -81,6 +83,7 @@ def dense(ws: Workspace, opts: DenseOptions | None = None, *, verbose: bool = Fa
             _write_json(d.state_file, state)
     recipe_depth = {"undistort": recipe_undistort, "quality": opts.quality,
                     "planes": planes_of(opts), "sources": opts.num_sources,
+                    "patchmatch_iterations": opts.patchmatch_iterations,
                     "window": opts.window, "min_score": opts.min_score}
     if state.get("depth") != recipe_depth:
         shutil.rmtree(d.stereo / "depth_maps", ignore_errors=True)
@@ -278,12 +281,22 @@ class _DepthTask:
             sources.append(SourceView(image=_gray(self.images_dir / src.name), K=K, R=R_rel,
                                       t=t - R_rel @ t_ref))
         opts = self.opts
-        depths = inverse_depth_planes(plan["near"], plan["far"], planes_of(opts))
-        window = opts.window + (4 if opts.quality == "quality" else 0)
-        depth, score = plane_sweep(_gray(self.images_dir / ref.name), K_ref, sources, depths,
-                                   window=window, best_k=2)
-        depth = filter_depth(depth, score, min_score=opts.min_score)
-        normals = normals_from_depth(depth, K_ref)
+        image = _gray(self.images_dir / ref.name)
+        if opts.quality == "quality":
+            from .patchmatch import sweep_then_patchmatch
+
+            depth, normals, score = sweep_then_patchmatch(
+                image, K_ref, sources, plan["near"], plan["far"], planes=planes_of(opts),
+                sweep_window=opts.window, iterations=opts.patchmatch_iterations,
+                seed=plan["image_id"])
+            depth = filter_depth(depth, score, min_score=opts.min_score)
+            normals[depth == 0] = 0
+        else:
+            depths = inverse_depth_planes(plan["near"], plan["far"], planes_of(opts))
+            depth, score = plane_sweep(image, K_ref, sources, depths, window=opts.window,
+                                       best_k=2)
+            depth = filter_depth(depth, score, min_score=opts.min_score)
+            normals = normals_from_depth(depth, K_ref)
         depth[np.all(normals == 0, axis=-1)] = 0
         name = ref.name
         write_colmap_array(self.stereo_dir / "normal_maps" / f"{name}.photometric.bin", normals)

@@ -151,11 +151,12 @@ class DenseOptions:
     """Options of ``dense``: CPU multi-view stereo on the undistorted originals, fusion, mesh."""
 
     quality: Literal["fast", "quality"] = option(
-        "fast", "fast: a plane sweep; quality: twice the planes, a wider window and a "
-        "geometric-consistency check against the neighbours' maps (not PatchMatch).")
+        "fast", "fast: a plane sweep; quality: PatchMatch over slanted planes seeded by a "
+        "half-resolution sweep, then a geometric-consistency check against the neighbours' maps.")
     max_image_size: int = option(1200, "Long side of the undistorted images depth is computed at.")
     num_sources: int = option(4, "Source views per reference image (by shared sparse points).")
-    num_planes: int = option(0, "Depth planes of the sweep; 0: 80 (fast) or 160 (quality).")
+    num_planes: int = option(0, "Depth planes of the sweep (quality: of its seed); 0: 80.")
+    patchmatch_iterations: int = option(2, "quality: PatchMatch iterations (each two passes).")
     window: int = option(7, "NCC window side in pixels (odd).")
     min_score: float = option(0.5, "Lowest NCC (mean of the best 2 sources) a depth keeps.")
     min_num_pixels: int = option(
@@ -178,6 +179,7 @@ class DenseOptions:
         _check(2 <= self.num_sources <= 16, "dense.num_sources must be in 2..16")
         _check(self.num_planes == 0 or self.num_planes >= 8, "dense.num_planes must be 0 or >= 8")
         _check(self.window >= 3 and self.window % 2 == 1, "dense.window must be odd and >= 3")
+        _check(1 <= self.patchmatch_iterations <= 8, "dense.patchmatch_iterations must be 1..8")
         _check(-1 <= self.min_score < 1, "dense.min_score must be in [-1, 1)")
         _check(self.min_num_pixels >= 2, "dense.min_num_pixels must be >= 2")
         _check(self.fusion_threads >= 0, "dense.fusion_threads must be >= 0")
