@@ -312,6 +312,7 @@ def _reconstruct_flags(fn: Callable) -> Callable:
 def _reconstruct_message(result) -> str:
     r = result.report
     lines = [f"warning: {w}" for w in r["warnings"]]
+    lines += [f"split: {d}" for d in r.get("diagnosis", [])]
     lines.append(
         f"features from '{result.variant}': {r['registered_images']}/{r['images']} images "
         f"registered, {r['points3D']} points, {len(r['models'])} model(s), "

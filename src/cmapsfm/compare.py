@@ -26,6 +26,7 @@ from .workspace import Workspace
 log = logging.getLogger(__name__)
 
 COLUMNS = ("variant", "images", "features_per_image", "verified_pairs", "inlier_matches",
+           "weakest_link", "weakest_consecutive_link", "p10_consecutive_link",
            "models", "registered_images", "points3D", "mean_track_length",
            "mean_reprojection_error", "seconds")
 GT_COLUMNS = ("centre_error_median", "centre_error_max", "centre_error_median_fraction",

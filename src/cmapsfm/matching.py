@@ -69,11 +69,28 @@ def match_database(database: Path, opts: ReconstructOptions, threads: int) -> Ma
         pycolmap.match_vocabtree(database, pairing_options=pairing, **common)
     else:  # pragma: no cover - the options dataclass only allows the four
         raise OptionsError(f"unknown matcher {opts.matcher!r}")
-    with pycolmap.Database.open(str(database)) as db:
-        return MatchingResult(pairs_matched=db.num_matched_image_pairs(),
-                              pairs_verified=db.num_verified_image_pairs(),
-                              inlier_matches=db.num_inlier_matches(),
-                              seconds=time.perf_counter() - start)
+    matched, verified, inliers = pair_counts(database)
+    return MatchingResult(pairs_matched=matched, pairs_verified=verified,
+                          inlier_matches=inliers, seconds=time.perf_counter() - start)
+
+
+def pair_counts(database: Path) -> tuple[int, int, int]:
+    """(pairs with at least one match, pairs with verified inliers, inlier matches in all).
+
+    Not pycolmap's ``num_matched_image_pairs``/``num_verified_image_pairs``: they count every
+    pair that was tried, empty ones included (all 45 pairs of two unrelated 5-image scenes).
+    """
+    import sqlite3
+
+    con = sqlite3.connect(f"file:{database}?mode=ro", uri=True)
+    try:
+        matched = con.execute("SELECT COUNT(*) FROM matches WHERE rows > 0").fetchone()[0]
+        verified, inliers = con.execute(
+            "SELECT COUNT(*), COALESCE(SUM(rows), 0) FROM two_view_geometries WHERE rows > 0"
+        ).fetchone()
+    finally:
+        con.close()
+    return int(matched), int(verified), int(inliers)
 
 
 def _vocab_tree(opts: ReconstructOptions) -> Path:

@@ -92,14 +92,15 @@ def _peak_memory_mb() -> float:
 
 def database_counts(database: Path) -> dict:
     """Images, features and matches as stored in the COLMAP database."""
+    from .matching import pair_counts
+
     with pycolmap.Database.open(str(database)) as db:
         images = db.num_images()
         keypoints = db.num_keypoints()
-        return {"images": images, "features": keypoints,
-                "features_per_image": round(keypoints / images, 1) if images else 0.0,
-                "matched_pairs": db.num_matched_image_pairs(),
-                "verified_pairs": db.num_verified_image_pairs(),
-                "inlier_matches": db.num_inlier_matches()}
+    matched, verified, inliers = pair_counts(database)
+    return {"images": images, "features": keypoints,
+            "features_per_image": round(keypoints / images, 1) if images else 0.0,
+            "matched_pairs": matched, "verified_pairs": verified, "inlier_matches": inliers}
 
 
 def model_stats(rec) -> dict:
@@ -113,7 +114,10 @@ def model_stats(rec) -> dict:
 
 def build_report(variant: str, database: Path, models: list, costs: CostMeter,
                  warnings: list[str]) -> dict:
+    from .viewgraph import describe_breaks, view_graph_health
+
     counts = database_counts(database)
+    health = view_graph_health(database)
     stats = [model_stats(m) for m in models]
     main = stats[0] if stats else {"registered_images": 0, "points3D": 0,
                                    "mean_track_length": 0.0, "mean_reprojection_error": 0.0}
@@ -123,9 +127,18 @@ def build_report(variant: str, database: Path, models: list, costs: CostMeter,
         "mean_track_length": main["mean_track_length"],
         "mean_reprojection_error": main["mean_reprojection_error"],
         "models": stats, "warnings": warnings,
+        "diagnosis": describe_breaks(database, health, models),
+        "weakest_link": _weakest(health["spanning_tree"]),
+        "weakest_consecutive_link": _weakest(health["consecutive"]),
+        "p10_consecutive_link": health["consecutive"]["p10"],
+        "view_graph": health,
         "stages": {k: vars(v) for k, v in costs.stages.items()},
         "seconds": round(sum(v.seconds for v in costs.stages.values()), 3),
     }
+
+
+def _weakest(links: dict) -> int:
+    return links["weakest"][0]["inliers"] if links["weakest"] else 0
 
 
 def summary(report: dict) -> dict:
@@ -134,6 +147,8 @@ def summary(report: dict) -> dict:
             "models": [m["registered_images"] for m in report["models"]],
             "points3D": report["points3D"], "features_per_image": report["features_per_image"],
             "inlier_matches": report["inlier_matches"],
+            "weakest_link": report.get("weakest_link", 0),
+            "weakest_consecutive_link": report.get("weakest_consecutive_link", 0),
             "mean_track_length": report["mean_track_length"],
             "mean_reprojection_error": report["mean_reprojection_error"],
             "seconds": report["seconds"]}
@@ -148,6 +163,8 @@ def render_markdown(report: dict) -> str:
     lines = []
     for w in report["warnings"]:  # the first line says it when the originals did better
         lines.append(f"**Warning:** {w}\n")
+    for d in report.get("diagnosis", []):  # then where the model split, if it did
+        lines.append(f"**Split:** {d}\n")
     lines += [f"# Reconstruction report: features from `{report['variant']}`", "",
               "| measure | value |", "|---|---:|"]
     rows = [("images", report["images"]), ("features", report["features"]),
@@ -167,6 +184,17 @@ def render_markdown(report: dict) -> str:
         lines += ["", "| model | registered images | points3D |", "|---:|---:|---:|"]
         lines += [f"| {k} | {m['registered_images']} | {m['points3D']} |"
                   for k, m in enumerate(report["models"])]
+    if "view_graph" in report:
+        lines += ["", "## View graph (verified inlier matches per link)", "",
+                  "| links | count | median | 10th percentile | weakest (named) |",
+                  "|---|---:|---:|---:|---|"]
+        for key, label in (("consecutive", "consecutive in name order"),
+                           ("spanning_tree", "maximum spanning tree")):
+            g = report["view_graph"][key]
+            named = "; ".join(f"{w['images'][0]} - {w['images'][1]}: {w['inliers']}"
+                              for w in g["weakest"])
+            lines.append(f"| {label} | {g['links']} | {g['median']} | {g['p10']} | {named} |")
+        lines.append(f"\nConnected parts of the match graph: {report['view_graph']['components']}")
     lines += ["", "| stage | seconds | CPU seconds | peak memory (MB) |", "|---|---:|---:|---:|"]
     stages = dict(report["stages"])
     stages.update({f"dense: {k}": v for k, v in report.get("dense", {}).get("stages", {}).items()})
