@@ -83,3 +83,50 @@ def test_agreement_counts_first_places_and_top_places():
     assert stats["most_frequent_winner"] == "a" and stats["agreement"] == pytest.approx(0.667)
     by_name = {d["name"]: d for d in stats["candidates"]}
     assert (by_name["a"]["first"], by_name["b"]["first"], by_name["b"]["top2"]) == (2, 1, 3)
+
+
+def test_robust_scores_rank_a_broken_link_below_uniform_moderate_links():
+    """Like the wreck: 'broken' is strong on every link but one (0 inliers there), 'steady' is
+    moderate everywhere. The sum prefers 'broken'; log-inliers and weakest prefer 'steady'."""
+    names = [f"f{i:02d}.jpg" for i in range(10)]
+    hard = (names[6], names[7])
+    fillers = [f"filler{k}" for k in range(9)]
+
+    def evaluate(pair, remaining):
+        out = {}
+        for c in remaining:
+            if c == "broken":
+                n = 0 if pair == hard else 3400
+            elif c == "steady":
+                n = 1500
+            else:
+                n = 10 + fillers.index(c)
+            out[c] = PairScore(2 * n, n)
+        return out
+
+    def order(score):
+        t = run_tournament(names, ["broken", "steady", *fillers], evaluate, seed=0, score=score,
+                           keep=2)
+        assert len({r.pair for r in t.rounds}) == len(t.rounds) == 9  # every link, once
+        assert t.rounds[0].pair != hard  # (a hard first pair would sink 'broken' under any score)
+        ranked = [s.name for s in t.ranking]
+        return ranked.index("broken") < ranked.index("steady")
+
+    assert order("inliers") and order("matches")  # the sums are fooled
+    assert not order("log-inliers") and not order("weakest")
+
+
+def test_total_of_each_score():
+    from cmapsfm.tournament import total_of
+
+    values = [0, 100, 3000]
+    assert total_of(values, "inliers") == 3100 and isinstance(total_of(values, "inliers"), int)
+    assert total_of(values, "log-inliers") == pytest.approx(np.log1p(values).sum(), abs=1e-6)
+    low = np.percentile(values, 10, method="lower")  # 0: the minimum for so few
+    assert low <= total_of(values, "weakest") < low + 1
+    # Same weakest link: the stronger others break the tie.
+    assert total_of([20, 500], "weakest") < total_of([20, 900], "weakest")
+    # ... but never outweigh a stronger weakest link.
+    assert total_of([20, 900], "weakest") < total_of([21, 30], "weakest")
+    with pytest.raises(OptionsError):
+        run_tournament(NAMES, ["a", "b"], fixed({"a": 1, "b": 2}), score="median")

@@ -82,8 +82,10 @@ class SelectOptions:
     keep: int = option(1, "Stop when this many remain (1 ranks every candidate).")
     repeats: int = option(1, "Tournaments to run, with seeds seed, seed+1, ...; reports agreement.")
     max_size: int = option(1024, "Long side the images are downscaled to before enhancing.")
-    score: Literal["inliers", "matches"] = option(
-        "inliers", "Count geometrically verified inlier matches, or ratio-test matches (the paper).")
+    score: Literal["inliers", "matches", "log-inliers", "weakest"] = option(
+        "inliers", "A candidate's total over its pairs: the sum of verified inliers, of "
+        "ratio-test matches (the paper), of log(1 + inliers) (weak links weigh more), or the "
+        "10th percentile of inliers (the weakest links decide).")
     order: str = option(
         "", "Text file listing image names in sequence order, one per line (default: names in "
         "natural sort order).")

@@ -230,7 +230,7 @@ def _overall_ranking(tournaments: list[Tournament]) -> list[dict]:
 
 def _verdict(tournaments: list[Tournament], winner: str, score: str) -> str:
     """One plain sentence: does the winner beat using no colormap, and by how much."""
-    what = "verified inlier matches" if score == "inliers" else "ratio-test matches"
+    what = "ratio-test matches" if score == "matches" else "verified inlier matches"
     if winner in NO_COLORMAP:
         kind = "the original images" if winner == "original" else "the enhanced images"
         return f"No colormap wins: {kind} gave the most {what}; reconstruct from them."
@@ -242,11 +242,19 @@ def _verdict(tournaments: list[Tournament], winner: str, score: str) -> str:
         for t in tournaments:
             a, b, n = t.head_to_head(winner, base)
             won, lost, rounds = won + a, lost + b, rounds + n
+        robust = ""
+        if score in ("log-inliers", "weakest"):
+            both = [r for r in tournaments[0].rounds if winner in r.totals and base in r.totals]
+            if both:
+                a, b = both[-1].totals[winner], both[-1].totals[base]
+                robust = (f" (weakest link {int(a)} against {int(b)} inliers on the same pairs)"
+                          if score == "weakest" else
+                          f" (log-inliers {a:.2f} against {b:.2f} on the same pairs)")
         if rounds and lost:
             parts.append(f"{(won / lost - 1) * 100:+.1f}% {what} against {base} over the "
-                         f"{rounds} round(s) both played")
+                         f"{rounds} round(s) both played{robust}")
         elif rounds:
-            parts.append(f"{won} {what} against none for {base}")
+            parts.append(f"{won} {what} against none for {base}{robust}")
     if not parts:
         return f"{winner} wins among colormaps only (no 'original' or 'enhanced' candidate)."
     return f"{winner} wins: " + "; ".join(parts) + "."
@@ -263,9 +271,13 @@ def _round_text(rnd: Round, seed: int, score: str) -> str:
              f"  {'candidate':<18}{'matches':>9}{'inliers':>9}{'total':>10}"]
     for c in sorted(rnd.totals, key=lambda c: -rnd.totals[c]):
         s = rnd.scores[c]
-        lines.append(f"  {c:<18}{s.matches:>9}{s.inliers:>9}{rnd.totals[c]:>10}")
+        lines.append(f"  {c:<18}{s.matches:>9}{s.inliers:>9}{_fmt(rnd.totals[c]):>10}")
     lines.append(f"  dropped: {', '.join(rnd.dropped)}")
     return "\n".join(lines) + "\n"
+
+
+def _fmt(total: int | float) -> str:
+    return str(total) if isinstance(total, int) else f"{total:.2f}"
 
 
 def _append(path: Path, text: str) -> None:

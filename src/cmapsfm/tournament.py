@@ -3,10 +3,23 @@
 Each round takes a random image and its successor in sequence order, scores every remaining
 candidate on that pair, adds the scores to running totals and drops the ``drop`` worst totals,
 until ``keep`` remain. Scoring is a callback, so the same logic serves the real stage and tests.
+
+A candidate's total over the pairs it played is, by ``score``:
+
+- ``inliers`` / ``matches``: the sum of verified inliers / ratio-test matches (the paper sums
+  matches). Sums are dominated by easy pairs.
+- ``log-inliers``: the sum of ``log(1 + inliers)``: a link that halves costs the same wherever
+  it is, so losing a hard link (143 -> 40) weighs more than gaining on an easy one (3000 -> 3400).
+- ``weakest``: the 10th percentile (the lower value: the minimum for up to 10 pairs) of the
+  inliers over the pairs played, ties broken by ``log-inliers``: a reconstruction breaks at
+  its weakest link.
+
+All remaining candidates are scored on every pair, so their totals always cover the same pairs.
 """
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from dataclasses import asdict, dataclass, field
 from typing import Callable, Sequence
@@ -24,7 +37,27 @@ class PairScore:
     inliers: int
 
     def get(self, score: str) -> int:
-        return self.inliers if score == "inliers" else self.matches
+        """The count ``score`` is built from (ratio-test matches, or inliers)."""
+        return self.matches if score == "matches" else self.inliers
+
+
+#: The tournament's scores (see the module docstring).
+SCORES = ("inliers", "matches", "log-inliers", "weakest")
+
+
+def total_of(values: Sequence[int], score: str) -> int | float:
+    """A candidate's total from its per-pair counts (``PairScore.get(score)``), by ``score``:
+    an exact integer for the sums, a float rounded to 6 places for the others."""
+    if score in ("inliers", "matches"):
+        return int(sum(values))
+    logs = math.fsum(math.log1p(v) for v in values)
+    if score == "log-inliers":
+        return round(logs, 6)
+    if not values:
+        return 0.0
+    # 10th percentile; the log-sum, scaled below 1, breaks ties without changing the order.
+    low = float(np.percentile(np.asarray(values, float), 10, method="lower"))
+    return round(low + logs / (1.0 + logs) * 0.999, 6)
 
 
 @dataclass
@@ -34,7 +67,7 @@ class Round:
     index: int
     pair: tuple[str, str]
     scores: dict[str, PairScore]
-    totals: dict[str, int]
+    totals: dict[str, int | float]
     dropped: list[str]
 
     def to_dict(self) -> dict:
@@ -48,7 +81,7 @@ class Standing:
     """A candidate's final place: its total and how many rounds it played."""
 
     name: str
-    score: int
+    score: int | float
     rounds: int
     eliminated_in: int | None  # round it was dropped in; None for the survivors
 
@@ -68,7 +101,8 @@ class Tournament:
         return self.ranking[0].name
 
     def head_to_head(self, a: str, b: str) -> tuple[int, int, int]:
-        """Scores of ``a`` and ``b`` summed over the rounds both played, and how many those were."""
+        """Counts of ``a`` and ``b`` (inliers, or matches for ``matches``) summed over the rounds
+        both played, and how many those were."""
         sa = sb = n = 0
         for r in self.rounds:
             if a in r.scores and b in r.scores:
@@ -119,12 +153,13 @@ def run_tournament(names: Sequence[str], candidates: Sequence[str],
     if keep >= len(candidates):
         raise OptionsError(f"keep ({keep}) must be less than the number of candidates "
                            f"({len(candidates)}): there is nothing to eliminate")
-    if score not in ("inliers", "matches"):
-        raise OptionsError(f"score must be 'inliers' or 'matches', not {score!r}")
+    if score not in SCORES:
+        raise OptionsError(f"score must be one of {', '.join(SCORES)}, not {score!r}")
     order = {c: i for i, c in enumerate(candidates)}
     schedule = PairSchedule(names, np.random.default_rng(seed))
     result = Tournament(seed=seed, score=score, candidates=candidates)
-    totals = {c: 0 for c in candidates}
+    totals: dict[str, int | float] = {c: 0 for c in candidates}
+    values: dict[str, list[int]] = {c: [] for c in candidates}
     played = {c: 0 for c in candidates}
     eliminated: list[Standing] = []
     remaining = list(candidates)
@@ -132,7 +167,8 @@ def run_tournament(names: Sequence[str], candidates: Sequence[str],
         pair = schedule.next()
         scores = evaluate(pair, list(remaining))
         for c in remaining:
-            totals[c] += scores[c].get(score)
+            values[c].append(scores[c].get(score))
+            totals[c] = total_of(values[c], score)
             played[c] += 1
         worst_first = sorted(remaining, key=lambda c: (totals[c], -order[c]))
         dropped = worst_first[:min(drop, len(remaining) - keep)]

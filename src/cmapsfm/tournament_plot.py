@@ -38,9 +38,10 @@ def draw_tournament(tournaments: list[Tournament], ranking: list[dict], path: Pa
             left.plot(xs, ys, color="#c7c7c7", lw=0.9, zorder=1)
         if xs:
             left.plot(xs[-1], ys[-1], "o", ms=3, color=palette.get(c, _BASELINES.get(c, "#a0a0a0")))
-    what = "verified inliers" if first.score == "inliers" else "ratio-test matches"
+    what = {"inliers": "verified inliers", "matches": "ratio-test matches",
+            "log-inliers": "log(1 + inliers)", "weakest": "10th-percentile inliers"}[first.score]
     left.set_xlabel("round")
-    left.set_ylabel(f"running total of {what}, % of the round's leader")
+    left.set_ylabel(f"{what}, % of the round's leader")
     left.set_title(f"tournament (seed {first.seed}): each line ends where it was dropped")
     left.legend(loc="upper left", fontsize=8, frameon=False)
     left.grid(alpha=0.3)
