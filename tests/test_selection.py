@@ -55,6 +55,21 @@ def test_drop_two_keep_two_and_repeats_report_agreement(sample_images, tmp_path)
     assert "agreement" in result.summary()
 
 
+def test_hard_pairs_and_robust_score_on_real_pixels(sample_images, tmp_path):
+    """--pairs hard scores every consecutive pair on the originals first, plays the hardest in
+    round one, and the tournament reuses those scores for 'original'."""
+    ws = Workspace.create(tmp_path / "ws", sample_images)
+    result = select_colormap(ws, SelectOptions(**FAST, pairs="hard", score="weakest"))
+    difficulty = json.loads(ws.selection_file("difficulty.json").read_text())
+    assert len(difficulty) == 3  # 4 images, 3 consecutive pairs
+    counts = [d["original_inliers"] for d in difficulty]
+    assert counts == sorted(counts) and counts[0] > 0
+    assert list(result.tournaments[0].rounds[0].pair) == difficulty[0]["pair"]
+    assert result.tournaments[0].rounds[0].scores["original"].inliers == counts[0]
+    assert result.timing.pairs_reused >= 1
+    assert "pairs hard" in ws.selection_file("rounds.txt").read_text()
+
+
 def test_rerun_reuses_finished_pairs(sample_images, tmp_path):
     ws = Workspace.create(tmp_path / "ws", sample_images)
     first = select_colormap(ws, SelectOptions(**FAST))

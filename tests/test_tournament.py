@@ -130,3 +130,32 @@ def test_total_of_each_score():
     assert total_of([20, 900], "weakest") < total_of([21, 30], "weakest")
     with pytest.raises(OptionsError):
         run_tournament(NAMES, ["a", "b"], fixed({"a": 1, "b": 2}), score="median")
+
+
+def test_hard_pairs_alternate_with_random_ones_and_cover_every_pair():
+    names = [f"f{i:02d}.jpg" for i in range(9)]  # 8 pairs
+    hardest = [5, 2, 7, 0, 1, 3, 4, 6]
+    s = PairSchedule(names, np.random.default_rng(4), hardest)
+    drawn = [names.index(s.next()[0]) for _ in range(8)]
+    assert sorted(drawn) == list(range(8))            # a cycle uses each pair once
+    hard_slots = drawn[0::2]
+    # Every hard slot holds the hardest pair not yet drawn.
+    for k, i in enumerate(hard_slots):
+        earlier = set(drawn[:2 * k])
+        assert i == next(h for h in hardest if h not in earlier)
+    with pytest.raises(ValueError):
+        PairSchedule(names, np.random.default_rng(0), [0, 1, 2])
+
+
+def test_hard_pairs_put_the_broken_link_in_round_one():
+    """Drawing the hard pair first sinks 'broken' under any score: the weak link is seen."""
+    names = [f"f{i:02d}.jpg" for i in range(10)]
+    hard = 6
+
+    def evaluate(pair, remaining):
+        n = {"broken": 0 if pair == (names[hard], names[hard + 1]) else 3400, "steady": 1500}
+        return {c: PairScore(n[c], n[c]) for c in remaining}
+
+    hardest = [hard] + [i for i in range(9) if i != hard]
+    t = run_tournament(names, ["broken", "steady"], evaluate, hardest_first=hardest)
+    assert t.rounds[0].pair == (names[hard], names[hard + 1]) and t.winner == "steady"

@@ -273,6 +273,7 @@ def colormap_preview(ctx: Context, image: Path, output: Path, tile_size: int, ma
 @flag(options.SelectOptions, "repeats")
 @flag(options.SelectOptions, "max_size")
 @flag(options.SelectOptions, "score")
+@flag(options.SelectOptions, "pairs")
 @flag(options.SelectOptions, "candidates")
 @flag(options.SelectOptions, "order")
 @flag(options.SelectOptions, "max_features")

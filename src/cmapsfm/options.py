@@ -86,6 +86,10 @@ class SelectOptions:
         "inliers", "A candidate's total over its pairs: the sum of verified inliers, of "
         "ratio-test matches (the paper), of log(1 + inliers) (weak links weigh more), or the "
         "10th percentile of inliers (the weakest links decide).")
+    pairs: Literal["uniform", "hard"] = option(
+        "uniform", "How rounds draw their pair: uniform at random (the paper), or alternating "
+        "the hardest pairs (fewest inliers between the original images, from a first pass over "
+        "all consecutive pairs) with random ones.")
     order: str = option(
         "", "Text file listing image names in sequence order, one per line (default: names in "
         "natural sort order).")

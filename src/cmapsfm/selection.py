@@ -154,18 +154,19 @@ def select_colormap(ws: Workspace, opts: SelectOptions | None = None,
     atomic.write_text(rounds_txt, _header(opts, candidates, names))
     rounds_total = opts.repeats * _round_count(len(candidates), opts.drop, opts.keep)
     tournaments: list[Tournament] = []
-    with PairScorer(ws, opts, enhance_opts) as scorer, \
-            progress.bar("select-colormap", rounds_total) as advance:
-        for r in range(opts.repeats):
-            seed = opts.seed + r
+    with PairScorer(ws, opts, enhance_opts) as scorer:
+        hardest = _hardest_pairs(ws, scorer, names) if opts.pairs == "hard" else None
+        with progress.bar("select-colormap", rounds_total) as advance:
+            for r in range(opts.repeats):
+                seed = opts.seed + r
 
-            def record(rnd: Round, seed: int = seed) -> None:
-                _append(rounds_txt, _round_text(rnd, seed, opts.score))
-                advance(1)
+                def record(rnd: Round, seed: int = seed) -> None:
+                    _append(rounds_txt, _round_text(rnd, seed, opts.score))
+                    advance(1)
 
-            tournaments.append(run_tournament(
-                names, candidates, scorer.evaluate, seed=seed, drop=opts.drop, keep=opts.keep,
-                score=opts.score, on_round=record))
+                tournaments.append(run_tournament(
+                    names, candidates, scorer.evaluate, seed=seed, drop=opts.drop,
+                    keep=opts.keep, score=opts.score, hardest_first=hardest, on_round=record))
         timing = scorer.timing
 
     ranking = _overall_ranking(tournaments)
@@ -188,6 +189,23 @@ def select_colormap(ws: Workspace, opts: SelectOptions | None = None,
     return SelectionResult(ranking_path=ranking_path, winner=winner, ranking=ranking,
                            tournaments=tournaments, verdict=verdict, seconds=seconds,
                            timing=timing)
+
+
+def _hardest_pairs(ws: Workspace, scorer: "PairScorer", names: list[str]) -> list[int]:
+    """Consecutive pair indices, fewest original-image inliers first (ties: in order); the
+    counts go to ``selection/difficulty.json``. Scored like any round (the ledger keeps them),
+    so the tournament reuses them when ``original`` is a candidate."""
+    pairs = list(zip(names, names[1:]))
+    with progress.bar("pair difficulty", len(pairs)) as advance:
+        inliers = []
+        for pair in pairs:
+            inliers.append(scorer.evaluate(pair, ["original"])["original"].inliers)
+            advance(1)
+    order = sorted(range(len(pairs)), key=lambda i: (inliers[i], i))
+    atomic.write_text(ws.selection_file("difficulty.json"), json.dumps(
+        [{"pair": list(pairs[i]), "original_inliers": inliers[i]} for i in order],
+        indent=1) + "\n")
+    return order
 
 
 def read_ranking(ws: Workspace) -> list[dict] | None:
@@ -262,7 +280,8 @@ def _verdict(tournaments: list[Tournament], winner: str, score: str) -> str:
 
 def _header(opts: SelectOptions, candidates: list[str], names: list[str]) -> str:
     return (f"cmapsfm select-colormap: {len(names)} images, {len(candidates)} candidates, "
-            f"score {opts.score}, drop {opts.drop}, keep {opts.keep}, seed {opts.seed}, "
+            f"score {opts.score}, pairs {opts.pairs}, drop {opts.drop}, keep {opts.keep}, "
+            f"seed {opts.seed}, "
             f"repeats {opts.repeats}, max size {opts.max_size}\n")
 
 

@@ -119,30 +119,53 @@ class Tournament:
 
 
 class PairSchedule:
-    """Random consecutive pairs ``(i, i+1)``: each pair once, in random order, before any repeats."""
+    """Random consecutive pairs ``(i, i+1)``: each pair once, in random order, before any repeats.
 
-    def __init__(self, names: Sequence[str], rng: np.random.Generator) -> None:
+    With ``hardest_first`` (pair indices, hardest first), draws alternate between the hardest
+    pair not yet drawn in this cycle and a random one, so the weak links that break models are
+    played early, while easy pairs still are.
+    """
+
+    def __init__(self, names: Sequence[str], rng: np.random.Generator,
+                 hardest_first: Sequence[int] | None = None) -> None:
         if len(names) < 2:
             raise ValueError("a tournament needs at least 2 images")
         self._names = list(names)
         self._rng = rng
+        self._hard = list(hardest_first) if hardest_first is not None else None
+        if self._hard is not None and sorted(self._hard) != list(range(len(names) - 1)):
+            raise ValueError("hardest_first must list every pair index once")
         self._queue: list[int] = []
+
+    def _cycle(self) -> list[int]:
+        shuffled = [int(i) for i in self._rng.permutation(len(self._names) - 1)]
+        if self._hard is None:
+            return shuffled
+        out: list[int] = []
+        sources = (iter(self._hard), iter(shuffled))
+        while len(out) < len(shuffled):
+            for source in sources:
+                i = next((i for i in source if i not in out), None)
+                if i is not None:
+                    out.append(i)
+        return out
 
     def next(self) -> tuple[str, str]:
         if not self._queue:
-            self._queue = list(self._rng.permutation(len(self._names) - 1))
-        i = int(self._queue.pop(0))
+            self._queue = self._cycle()
+        i = self._queue.pop(0)
         return self._names[i], self._names[i + 1]
 
 
 def run_tournament(names: Sequence[str], candidates: Sequence[str],
                    evaluate: Callable[[tuple[str, str], list[str]], dict[str, PairScore]], *,
                    seed: int = 0, drop: int = 1, keep: int = 1, score: str = "inliers",
+                   hardest_first: Sequence[int] | None = None,
                    on_round: Callable[[Round], None] | None = None) -> Tournament:
     """Run one tournament over ``names`` (in sequence order).
 
     ``evaluate(pair, remaining)`` returns each remaining candidate's :class:`PairScore` on the
-    pair. Ties in the totals are broken by candidate order: the one listed earlier stays (so
+    pair. ``hardest_first``: see :class:`PairSchedule`. Ties in the totals are broken by candidate order: the one listed earlier stays (so
     listing ``original`` and ``enhanced`` first makes ties favour no colormap). The ranking lists
     survivors by total, then the eliminated, the last dropped first.
     """
@@ -156,7 +179,7 @@ def run_tournament(names: Sequence[str], candidates: Sequence[str],
     if score not in SCORES:
         raise OptionsError(f"score must be one of {', '.join(SCORES)}, not {score!r}")
     order = {c: i for i, c in enumerate(candidates)}
-    schedule = PairSchedule(names, np.random.default_rng(seed))
+    schedule = PairSchedule(names, np.random.default_rng(seed), hardest_first)
     result = Tournament(seed=seed, score=score, candidates=candidates)
     totals: dict[str, int | float] = {c: 0 for c in candidates}
     values: dict[str, list[int]] = {c: [] for c in candidates}
