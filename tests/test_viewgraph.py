@@ -93,6 +93,88 @@ def test_two_unrelated_scenes_are_reported_as_a_split(tmp_path):
     assert first[0].startswith("The reconstruction split into 2 models")
     assert any("between a4" in line and "b0" in line and ": 0 inlier matches" in line
                for line in first)
+    # The repairs were tried, found nothing to join, and were rolled back.
+    assert [(a["method"], a["kept"]) for a in report["repair"]] == [("window", False),
+                                                                    ("relaxed", False)]
+    assert "already matched" in report["repair"][0]["why"]
     md = ws.models().report_md.read_text().splitlines()
     assert md[0].startswith("**Split:** The reconstruction split into 2 models")
     assert "maximum spanning tree" in ws.models().report_md.read_text()
+
+
+def weak_link_sequence(root, band=0.02):
+    """Ten views on an arc, where views 4 and 5 share only a 2% strip (the rest blacked out):
+    sequential matching links them with ~28 inliers, below the 30 the mapper needs."""
+    from cmapsfm.imageio import read_image, write_image
+    from cmapsfm.synthetic import make_scene
+
+    images, _, views = make_scene(root, width=640, height=480, views=10, seed=3)
+    for i, (lo, hi) in ((4, (0.0, 0.5 + band / 2)), (5, (0.5 - band / 2, 1.0))):
+        path = images / f"view{i:02d}.png"
+        img = read_image(path).copy()
+        img[:, :int(lo * 640)] = 0
+        img[:, int(hi * 640):] = 0
+        write_image(path, img)
+    return images, views
+
+
+@pytest.fixture(scope="module")
+def weak_link(tmp_path_factory):
+    return weak_link_sequence(tmp_path_factory.mktemp("weak"))
+
+
+SEQUENTIAL = dict(max_image_size=640, jobs=2, matcher="sequential", sequential_overlap=1)
+
+
+@pytest.mark.slow
+def test_a_weak_link_splits_and_the_repair_joins_it(weak_link, tmp_path):
+    method = "auto"
+    from cmapsfm.groundtruth import similarity
+    from cmapsfm.mapping import read_models
+
+    images, views = weak_link
+    ws = Workspace.create(tmp_path / "off", images)
+    split = build_model(ws, ws.models(), "original",
+                        ReconstructOptions(**SEQUENTIAL, repair="off"), EnhanceOptions()).report
+    assert split["models"][0]["registered_images"] == 5 and len(split["models"]) == 2
+    assert "view04.png (model" in " ".join(split["diagnosis"]) and split["repair"] == []
+
+    ws = Workspace.create(tmp_path / method, images)
+    report = build_model(ws, ws.models(), "original",
+                         ReconstructOptions(**SEQUENTIAL, repair=method),
+                         EnhanceOptions()).report
+    assert [m["registered_images"] for m in report["models"]] == [10]
+    assert report["diagnosis"] == []
+    kept = [a for a in report["repair"] if a["kept"]]
+    assert len(kept) == 1 and kept[0]["method"] == "window"
+    assert kept[0]["before"]["models"] == [5, 5] and kept[0]["after"]["models"] == [10]
+    assert "view04.png" in kept[0]["where"] and "view05.png" in kept[0]["where"]
+    assert "## Repairs tried" in ws.models().report_md.read_text()
+    # The joined model's cameras are where the scene's true cameras are.
+    model = read_models(ws.models())[0]
+    est = {im.name: np.asarray(im.projection_center()) for im in model.images.values()}
+    truth = {f"view{i:02d}.png": -v.R.T @ v.t for i, v in enumerate(views)}
+    names = sorted(truth)
+    src = np.array([est[n] for n in names])
+    dst = np.array([truth[n] for n in names])
+    scale, R, t = similarity(src, dst)
+    error = np.linalg.norm(scale * src @ R.T + t - dst, axis=1)
+    assert error.max() < 0.01 * np.ptp(dst, axis=0).max()
+
+
+@pytest.mark.slow
+def test_a_join_that_bends_the_model_is_rolled_back(weak_link, tmp_path):
+    """Relaxed registration alone bridges this weak link with a bad pose: one side's cameras
+    shrink out of shape. The guard rail sees it, the split models stay, the report says why."""
+    from cmapsfm.mapping import read_models
+
+    images, _ = weak_link
+    ws = Workspace.create(tmp_path / "ws", images)
+    report = build_model(ws, ws.models(), "original",
+                         ReconstructOptions(**SEQUENTIAL, repair="relaxed"),
+                         EnhanceOptions()).report
+    (attempt,) = report["repair"]
+    assert attempt["method"] == "relaxed" and not attempt["kept"]
+    assert attempt["after"]["models"] == [10] and "moved by" in attempt["why"]
+    assert [m.num_reg_images() for m in read_models(ws.models())] == [5, 5]
+    assert report["diagnosis"][0].startswith("The reconstruction split into 2 models")

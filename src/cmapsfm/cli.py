@@ -301,7 +301,7 @@ def select_cmd(ctx: Context, images: Path | None, workspace: Path, **flags: Any)
 _RECONSTRUCT_FLAGS = ("variant", "matcher", "sequential_overlap", "loop_detection",
                       "spatial_max_distance", "vocab_tree", "max_num_matches", "mapper",
                       "camera_model", "camera_mode", "max_image_size", "max_features",
-                      "first_octave", "min_model_size", "seed")
+                      "first_octave", "min_model_size", "repair", "repair_window", "seed")
 
 
 def _reconstruct_flags(fn: Callable) -> Callable:
@@ -313,6 +313,8 @@ def _reconstruct_flags(fn: Callable) -> Callable:
 def _reconstruct_message(result) -> str:
     r = result.report
     lines = [f"warning: {w}" for w in r["warnings"]]
+    for a in r.get("repair", []):
+        lines.append(f"repair {a['method']}: {a['why']}")
     lines += [f"split: {d}" for d in r.get("diagnosis", [])]
     lines.append(
         f"features from '{result.variant}': {r['registered_images']}/{r['images']} images "

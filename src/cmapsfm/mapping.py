@@ -31,6 +31,17 @@ def map_sparse(paths: ModelPaths, source: Path, opts: ReconstructOptions, thread
                num_images: int) -> MappingResult:
     """Run the mapper on ``paths.database_path``; write every model to ``paths.model_dir(k)``."""
     start = time.perf_counter()
+    ordered = run_mapper(paths, source, opts, threads, num_images)
+    write_models(paths, ordered)
+    return MappingResult(models=ordered, seconds=time.perf_counter() - start)
+
+
+def run_mapper(paths: ModelPaths, source: Path, opts: ReconstructOptions, threads: int,
+               num_images: int, relaxed: bool = False) -> list:
+    """The mapper's models, largest first, coloured from the originals; nothing is written.
+
+    ``relaxed`` lowers the registration thresholds (see :data:`RELAXED`) for the repair stage.
+    """
     min_size = max(2, min(opts.min_model_size, num_images // 2))
     paths.sparse_dir.mkdir(parents=True, exist_ok=True)
     for stale in paths.sparse_dir.glob(".tmp-*"):  # left by a killed run; never a finished model
@@ -41,6 +52,10 @@ def map_sparse(paths: ModelPaths, source: Path, opts: ReconstructOptions, thread
             options.num_threads = threads
             options.min_model_size = min_size
             options.random_seed = opts.seed
+            if relaxed:
+                for key, value in RELAXED.items():
+                    target = options.mapper if hasattr(options.mapper, key) else options
+                    setattr(target, key, value)
             with progress.bar("mapping (registered images)", num_images) as advance:
                 models = pycolmap.incremental_mapping(
                     paths.database_path, source, tmp, options,
@@ -52,10 +67,35 @@ def map_sparse(paths: ModelPaths, source: Path, opts: ReconstructOptions, thread
             options.random_seed = opts.seed
             models = pycolmap.global_mapping(paths.database_path, source, tmp, options)
     ordered = sorted(models.values(), key=lambda r: (-r.num_reg_images(), -r.num_points3D()))
+    ordered = _without_redundant(ordered)
     for rec in ordered:
         rec.extract_colors_for_all_images(str(source))  # colours from the originals, always
-    write_models(paths, ordered)
-    return MappingResult(models=ordered, seconds=time.perf_counter() - start)
+    return ordered
+
+
+def _without_redundant(models: list) -> list:
+    """Drop a model whose registered images all lie in larger models: COLMAP may leave such
+    a fragment (models may share up to ``max_model_overlap`` images); it adds nothing."""
+    kept, seen = [], set()
+    for rec in models:
+        names = {im.name for im in rec.images.values() if im.has_pose}
+        if kept and names <= seen:
+            log.info("dropped a %d-image model whose images are all in larger models",
+                     len(names))
+            continue
+        kept.append(rec)
+        seen |= names
+    return kept
+
+
+#: Registration thresholds of the ``relaxed`` repair (COLMAP's defaults in the comments).
+#: The initial pair keeps COLMAP's 100 inliers: lowering it let a weak pair start a model
+#: whose cameras collapsed onto one point.
+RELAXED = {
+    "abs_pose_min_num_inliers": 15,     # 30
+    "abs_pose_min_inlier_ratio": 0.1,   # 0.25
+    "min_num_matches": 10,              # 15
+}
 
 
 def write_models(paths: ModelPaths, models: list) -> None:

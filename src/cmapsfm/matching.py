@@ -33,13 +33,18 @@ def verification_options(opts: ReconstructOptions):
     return verification
 
 
-def match_database(database: Path, opts: ReconstructOptions, threads: int) -> MatchingResult:
-    """Match the pairs ``opts.matcher`` selects and verify them geometrically."""
-    start = time.perf_counter()
+def matching_options(opts: ReconstructOptions, threads: int) -> tuple:
+    """``(FeatureMatchingOptions, TwoViewGeometryOptions)`` of every matcher (and repair)."""
     matching = pycolmap.FeatureMatchingOptions()
     matching.num_threads = threads
     matching.max_num_matches = opts.max_num_matches
-    verification = verification_options(opts)
+    return matching, verification_options(opts)
+
+
+def match_database(database: Path, opts: ReconstructOptions, threads: int) -> MatchingResult:
+    """Match the pairs ``opts.matcher`` selects and verify them geometrically."""
+    start = time.perf_counter()
+    matching, verification = matching_options(opts, threads)
     common = dict(matching_options=matching, verification_options=verification,
                   device=pycolmap.Device.cpu)
     if opts.matcher == "exhaustive":

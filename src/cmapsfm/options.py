@@ -138,10 +138,16 @@ class ReconstructOptions:
     first_octave: int = option(-1, "SIFT's first octave (COLMAP's default -1 doubles the image).")
     min_model_size: int = option(10, "Smallest model kept, in registered images "
                                      "(lowered to half the images for small sets).")
+    repair: Literal["auto", "off", "window", "relaxed"] = option(
+        "auto", "When the model splits or leaves images out: auto tries window then relaxed; "
+        "window matches the untried pairs near each break; relaxed maps again with lower "
+        "registration thresholds; a repair is kept only if it passes the guard rails.")
+    repair_window: int = option(5, "Images on each side of a break whose pairs window matches.")
     seed: int = option(0, "Random seed of RANSAC and the mapper, for repeatable models.")
     jobs: int = option(0, "Worker processes and threads; 0 means one per CPU core.")
 
     def __post_init__(self) -> None:
+        _check(self.repair_window >= 1, "reconstruct.repair_window must be >= 1")
         _check(self.sequential_overlap >= 1, "reconstruct.sequential_overlap must be >= 1")
         _check(self.spatial_max_distance > 0, "reconstruct.spatial_max_distance must be > 0")
         _check(self.max_num_matches >= 16, "reconstruct.max_num_matches must be >= 16")

@@ -20,8 +20,9 @@ from .enhance import pixel_signature
 from .errors import InputError, TooFewMatchesError
 from .features import check_variant, extract_variant_features, import_cameras
 from .imageio import scan_images
-from .mapping import map_sparse, read_models
-from .matching import match_database
+from .mapping import map_sparse, read_models, write_models
+from .repair import is_whole, repair
+from .matching import match_database, matching_options
 from .options import EnhanceOptions, ReconstructOptions, SelectOptions, to_dict
 from .report import CostMeter, build_report, summary, write_report
 from .workspace import ModelPaths, Workspace
@@ -124,13 +125,23 @@ def build_model(ws: Workspace, paths: ModelPaths, variant: str, opts: Reconstruc
             raise TooFewMatchesError(
                 f"too few matches: the mapper built no model from '{variant}' features "
                 f"({matched.pairs_verified} verified pairs)", ws.source)
+        attempts = []
+        if opts.repair != "off" and not is_whole(models, names):
+            with costs.stage("repair"):
+                repaired, attempts = repair(paths, ws.source, names, models, opts, threads,
+                                            matching_options(opts, threads))
+                if repaired is not models:
+                    write_models(paths, repaired)
+                    models = repaired
         state["mapping"] = recipe["mapping"]
+        state["repair"] = [a.to_dict() for a in attempts]
         _write_state(paths, state)
     warnings = list(notes or [])
     comparison = _compare_with_originals(ws, variant, models, opts)
     if comparison:
         warnings.insert(0, comparison)
     report = build_report(variant, paths.database_path, models, costs, warnings)
+    report["repair"] = state.get("repair", [])
     report["options"] = to_dict(opts)
     write_report(report, paths.report_json, paths.report_md)
     link_latest_log(ws.colmap_log)
@@ -156,7 +167,8 @@ def _recipes(ws: Workspace, variant: str, opts: ReconstructOptions,
         matching["max_distance"] = opts.spatial_max_distance
     if opts.matcher == "vocabtree" or opts.loop_detection:
         matching["vocab_tree"] = opts.vocab_tree
-    mapping = {"mapper": opts.mapper, "min_model_size": opts.min_model_size, "seed": opts.seed}
+    mapping = {"mapper": opts.mapper, "min_model_size": opts.min_model_size, "seed": opts.seed,
+               "repair": opts.repair, "repair_window": opts.repair_window}
     return {"features": features, "matching": matching, "mapping": mapping}
 
 

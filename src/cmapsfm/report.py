@@ -184,6 +184,15 @@ def render_markdown(report: dict) -> str:
         lines += ["", "| model | registered images | points3D |", "|---:|---:|---:|"]
         lines += [f"| {k} | {m['registered_images']} | {m['points3D']} |"
                   for k, m in enumerate(report["models"])]
+    if report.get("repair"):
+        lines += ["", "## Repairs tried", "",
+                  "| repair | models before | models after | reprojection error | kept | why |",
+                  "|---|---|---|---|---|---|"]
+        for a in report["repair"]:
+            lines.append(f"| {a['method']} | {a['before']['models']} | {a['after']['models']} | "
+                         f"{a['before']['mean_reprojection_error']} -> "
+                         f"{a['after']['mean_reprojection_error']} | "
+                         f"{'yes' if a['kept'] else 'no'} | {a['why']} |")
     if "view_graph" in report:
         lines += ["", "## View graph (verified inlier matches per link)", "",
                   "| links | count | median | 10th percentile | weakest (named) |",

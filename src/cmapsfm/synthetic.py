@@ -130,10 +130,13 @@ def _quaternion(R: np.ndarray) -> np.ndarray:
 
 
 def make_scene(folder: str | Path, *, width: int = 640, height: int = 480, views: int = 6,
-               points: int = 3000, seed: int = 0) -> tuple[Path, Path, list[View]]:
+               points: int = 3000, seed: int = 0, angles: list[float] | None = None
+               ) -> tuple[Path, Path, list[View]]:
     """Render the scene into ``folder/images`` and write its sparse model to ``folder/sparse``.
 
-    Returns the images folder, the model folder and the views (with true depth maps).
+    The cameras stand on an arc around the scene, ``views`` of them evenly from -35 to +35
+    degrees, or at ``angles`` (degrees) when given. Returns the images folder, the model folder
+    and the views (with true depth maps).
     """
     from .colmap import pycolmap
     from .imageio import write_image
@@ -148,8 +151,10 @@ def make_scene(folder: str | Path, *, width: int = 640, height: int = 480, views
     K = np.array([[f, 0, width / 2], [0, f, height / 2], [0, 0, 1.0]])
     target = np.array([0.0, 1.6, 0.5])
     out: list[View] = []
-    for i in range(views):
-        angle = np.radians(-35 + 70 * i / max(views - 1, 1))
+    if angles is None:
+        angles = [-35 + 70 * i / max(views - 1, 1) for i in range(views)]
+    for i, degrees in enumerate(angles):
+        angle = np.radians(degrees)
         centre = np.array([3.6 * np.sin(angle), 1.6 - 3.6 * np.cos(angle), 1.9])
         R, t = look_at(centre, target)
         image, depth = render(rects, textures, K, R, t, width, height)

@@ -1,0 +1,73 @@
+"""Split models before and after ``--repair auto`` on real datasets, one run each.
+
+Each dataset is reconstructed from the original images with sequential matching (where
+splits happen: only neighbours in capture order are matched) at each image size; the repair
+attempts record the state before and after. Printed: models (registered images each) and
+registered images before and after repair, what was kept, and the repair's wall time.
+
+    python benchmarks/repair.py [--datasets samples subvo_pool ...] [--sizes 1024 3200]
+        [--overlap 5] [--max-images 50]
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+from pathlib import Path
+
+from cmapsfm.imageio import scan_images
+from cmapsfm.options import EnhanceOptions, ReconstructOptions
+from cmapsfm.reconstruct import build_model
+from cmapsfm.selection import sequence_order
+from cmapsfm.workspace import Workspace
+
+ROOT = Path(__file__).resolve().parents[1]
+DATASETS = ROOT.parent / "shared" / "datasets"
+
+
+def images_of(name: str) -> Path:
+    return ROOT / "data/samples/images" if name == "samples" else DATASETS / name / "images"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--datasets", nargs="+", default=[
+        "samples", "subvo_pool", "opensfm_lund", "middlebury_templeRing",
+        "strecha_fountain-P11"])
+    parser.add_argument("--sizes", nargs="+", type=int, default=[1024, 3200])
+    parser.add_argument("--overlap", type=int, default=5)
+    parser.add_argument("--max-images", type=int, default=50)
+    args = parser.parse_args()
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in args.datasets:
+            source = images_of(name)
+            if not source.is_dir():
+                print(f"{name}: not found, skipped")
+                continue
+            folder = Path(tmp) / name / "images"
+            folder.mkdir(parents=True)
+            for n in sequence_order(scan_images(source).names, None)[:args.max_images]:
+                (folder / Path(n).name).symlink_to(source / n)
+            for size in args.sizes:
+                ws = Workspace.create(Path(tmp) / name / f"ws{size}", folder)
+                opts = ReconstructOptions(max_image_size=size, matcher="sequential",
+                                          sequential_overlap=args.overlap, repair="auto")
+                report = build_model(ws, ws.models(), "original", opts,
+                                     EnhanceOptions()).report
+                attempts = report["repair"]
+                after = [m["registered_images"] for m in report["models"]]
+                before = attempts[0]["before"]["models"] if attempts else after
+                kept = ", ".join(a["method"] for a in attempts if a["kept"]) or "-"
+                seconds = report["stages"].get("repair", {}).get("seconds", 0.0)
+                rows.append((name, size, report["images"], before, after, kept, seconds))
+    print(f"sequential matching, overlap {args.overlap}; models as registered images each")
+    print(f"{'dataset':<24}{'px':>6}{'images':>8}  {'before':<18}{'after':<18}{'kept':<16}"
+          f"{'repair s':>9}")
+    for name, size, n, before, after, kept, seconds in rows:
+        print(f"{name:<24}{size:>6}{n:>8}  {str(before):<18}{str(after):<18}{kept:<16}"
+              f"{seconds:>9.1f}")
+
+
+if __name__ == "__main__":
+    main()
