@@ -15,6 +15,7 @@ import argparse
 import tempfile
 from pathlib import Path
 
+from cmapsfm.errors import TooFewMatchesError
 from cmapsfm.imageio import scan_images
 from cmapsfm.options import EnhanceOptions, ReconstructOptions
 from cmapsfm.reconstruct import build_model
@@ -53,14 +54,21 @@ def main() -> None:
                 ws = Workspace.create(Path(tmp) / name / f"ws{size}", folder)
                 opts = ReconstructOptions(max_image_size=size, matcher="sequential",
                                           sequential_overlap=args.overlap, repair="auto")
-                report = build_model(ws, ws.models(), "original", opts,
-                                     EnhanceOptions()).report
+                try:
+                    report = build_model(ws, ws.models(), "original", opts,
+                                         EnhanceOptions()).report
+                except TooFewMatchesError as err:
+                    rows.append((name, size, len(list(folder.iterdir())), "no model",
+                                 "no model", str(err).split("features ")[-1], 0.0))
+                    continue
                 attempts = report["repair"]
                 after = [m["registered_images"] for m in report["models"]]
                 before = attempts[0]["before"]["models"] if attempts else after
                 kept = ", ".join(a["method"] for a in attempts if a["kept"]) or "-"
                 seconds = report["stages"].get("repair", {}).get("seconds", 0.0)
                 rows.append((name, size, report["images"], before, after, kept, seconds))
+                for a in attempts:
+                    print(f"{name} {size} px, {a['method']}: {a['why']} ({a['seconds']} s)")
     print(f"sequential matching, overlap {args.overlap}; models as registered images each")
     print(f"{'dataset':<24}{'px':>6}{'images':>8}  {'before':<18}{'after':<18}{'kept':<16}"
           f"{'repair s':>9}")

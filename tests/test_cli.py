@@ -176,8 +176,9 @@ def test_run_end_to_end_on_the_samples_then_resume(tmp_path):
     assert set(summary) >= {"images", "registered_images", "models", "points3D",
                             "features_per_image", "inlier_matches", "mean_track_length",
                             "mean_reprojection_error", "seconds", "variant"}
-    assert summary["images"] == 12 and summary["registered_images"] >= 3
-    assert summary["models"][0] == summary["registered_images"]
+    # The samples give one model of all 12 frames (no split for the repair to mend).
+    assert summary["images"] == 12 and summary["models"] == [12]
+    assert summary["registered_images"] == 12
     assert summary["variant"] == json.loads((ws / "selection/ranking.json").read_text())["winner"]
     assert (ws / "sparse/0/points3D.ply").exists() and (ws / "reports/report.md").exists()
     assert (ws / "logs/colmap.log").resolve().is_file()

@@ -121,18 +121,19 @@ def build_model(ws: Workspace, paths: ModelPaths, variant: str, opts: Reconstruc
     if not models:
         with costs.stage("mapping"):
             models = map_sparse(paths, ws.source, opts, threads, len(names)).models
-        if not models:
-            raise TooFewMatchesError(
-                f"too few matches: the mapper built no model from '{variant}' features "
-                f"({matched.pairs_verified} verified pairs)", ws.source)
         attempts = []
         if opts.repair != "off" and not is_whole(models, names):
-            with costs.stage("repair"):
+            with costs.stage("repair"):  # also when there is no model at all
                 repaired, attempts = repair(paths, ws.source, names, models, opts, threads,
                                             matching_options(opts, threads))
                 if repaired is not models:
                     write_models(paths, repaired)
                     models = repaired
+        if not models:
+            tried = f"; repairs tried: {', '.join(a.method for a in attempts)}" if attempts else ""
+            raise TooFewMatchesError(
+                f"too few matches: the mapper built no model from '{variant}' features "
+                f"({matched.pairs_verified} verified pairs{tried})", ws.source)
         state["mapping"] = recipe["mapping"]
         state["repair"] = [a.to_dict() for a in attempts]
         _write_state(paths, state)

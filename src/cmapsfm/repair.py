@@ -88,7 +88,7 @@ def break_images(models: list, names: list[str]) -> list[str]:
     for a, b in zip(order, order[1:]):
         if where.get(a) != where.get(b):
             out += [n for n in (a, b) if n not in out]
-    return out
+    return out + [n for n in order if n not in where and n not in out]
 
 
 def repair(paths: ModelPaths, source: Path, names: list[str], models: list,

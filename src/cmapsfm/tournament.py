@@ -165,9 +165,10 @@ def run_tournament(names: Sequence[str], candidates: Sequence[str],
     """Run one tournament over ``names`` (in sequence order).
 
     ``evaluate(pair, remaining)`` returns each remaining candidate's :class:`PairScore` on the
-    pair. ``hardest_first``: see :class:`PairSchedule`. Ties in the totals are broken by candidate order: the one listed earlier stays (so
-    listing ``original`` and ``enhanced`` first makes ties favour no colormap). The ranking lists
-    survivors by total, then the eliminated, the last dropped first.
+    pair; ``hardest_first``: see :class:`PairSchedule`. Ties in the totals are broken by
+    candidate order: the one listed earlier stays (so listing ``original`` and ``enhanced``
+    first makes ties favour no colormap). The ranking lists survivors by total, then the
+    eliminated, the last dropped first.
     """
     candidates = list(candidates)
     if len(set(candidates)) != len(candidates):
