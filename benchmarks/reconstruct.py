@@ -20,9 +20,8 @@ from pathlib import Path
 from cmapsfm.batch import resolve_jobs
 from cmapsfm.colmap import pycolmap
 from cmapsfm.matching import verification_options
-from cmapsfm.options import ReconstructOptions
+from cmapsfm.options import EnhanceOptions, ReconstructOptions
 from cmapsfm.reconstruct import build_model
-from cmapsfm.options import EnhanceOptions
 from cmapsfm.workspace import Workspace
 
 ROOT = Path(__file__).resolve().parents[1]

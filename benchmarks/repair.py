@@ -15,19 +15,12 @@ import argparse
 import tempfile
 from pathlib import Path
 
+from bench_inputs import first_images, images_of
+
 from cmapsfm.errors import TooFewMatchesError
-from cmapsfm.imageio import scan_images
 from cmapsfm.options import EnhanceOptions, ReconstructOptions
 from cmapsfm.reconstruct import build_model
-from cmapsfm.selection import sequence_order
 from cmapsfm.workspace import Workspace
-
-ROOT = Path(__file__).resolve().parents[1]
-DATASETS = ROOT.parent / "shared" / "datasets"
-
-
-def images_of(name: str) -> Path:
-    return ROOT / "data/samples/images" if name == "samples" else DATASETS / name / "images"
 
 
 def main() -> None:
@@ -46,10 +39,7 @@ def main() -> None:
             if not source.is_dir():
                 print(f"{name}: not found, skipped")
                 continue
-            folder = Path(tmp) / name / "images"
-            folder.mkdir(parents=True)
-            for n in sequence_order(scan_images(source).names, None)[:args.max_images]:
-                (folder / Path(n).name).symlink_to(source / n)
+            folder = first_images(source, args.max_images, Path(tmp) / name / "images")
             for size in args.sizes:
                 ws = Workspace.create(Path(tmp) / name / f"ws{size}", folder)
                 opts = ReconstructOptions(max_image_size=size, matcher="sequential",

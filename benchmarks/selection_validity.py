@@ -22,31 +22,18 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import spearmanr
 
+from bench_inputs import first_images, images_of
+
 from cmapsfm.compare import compare
+from cmapsfm.imageio import scan_images
 from cmapsfm.options import EnhanceOptions, ReconstructOptions, SelectOptions
 from cmapsfm.selection import PairScorer, sequence_order
 from cmapsfm.tournament import SCORES, total_of
-from cmapsfm.imageio import scan_images
 from cmapsfm.workspace import Workspace
-
-ROOT = Path(__file__).resolve().parents[1]
-DATASETS = ROOT.parent / "shared" / "datasets"
-
-
-def images_of(name: str) -> Path:
-    return ROOT / "data/samples/images" if name == "samples" else DATASETS / name / "images"
-
-
-def subset(folder: Path, count: int, into: Path) -> Path:
-    """The first ``count`` images (natural order) of ``folder``, linked into ``into``."""
-    into.mkdir(parents=True)
-    for name in sequence_order(scan_images(folder).names, None)[:count]:
-        (into / Path(name).name).symlink_to(folder / name)
-    return into
 
 
 def evaluate(name: str, args, tmp: Path) -> dict:
-    folder = subset(images_of(name), args.max_images, tmp / name / "images")
+    folder = first_images(images_of(name), args.max_images, tmp / name / "images")
     ws = Workspace.create(tmp / name / "ws", folder)
     names = sequence_order(scan_images(folder).names, None)
     opts = SelectOptions(max_size=args.select_size, candidates=",".join(args.variants))

@@ -14,7 +14,6 @@ Finished depth maps are skipped on a rerun; fusion and mesh rerun only when thei
 from __future__ import annotations
 
 import concurrent.futures as cf
-import json
 import logging
 import multiprocessing
 import shutil
@@ -71,7 +70,7 @@ def dense(ws: Workspace, opts: DenseOptions | None = None, *, verbose: bool = Fa
     ws.save_options("dense", opts)
     logs_to(ws.colmap_log, verbose)
     d = ws.dense_paths
-    state = _read_json(d.state_file)
+    state = atomic.read_json(d.state_file)
     costs = CostMeter()
     recipe_undistort = {"model": _stamp(model_dir / "images.bin"),
                         "max_image_size": opts.max_image_size}
@@ -80,7 +79,7 @@ def dense(ws: Workspace, opts: DenseOptions | None = None, *, verbose: bool = Fa
             state = {}
             _undistort(ws, model_dir, opts)
             state["undistort"] = recipe_undistort
-            _write_json(d.state_file, state)
+            atomic.write_json(d.state_file, state)
     recipe_depth = {"undistort": recipe_undistort, "quality": opts.quality,
                     "planes": planes_of(opts), "sources": opts.num_sources,
                     "patchmatch_iterations": opts.patchmatch_iterations,
@@ -90,7 +89,7 @@ def dense(ws: Workspace, opts: DenseOptions | None = None, *, verbose: bool = Fa
         shutil.rmtree(d.stereo / "normal_maps", ignore_errors=True)
         state.pop("fusion", None)
         state["depth"] = recipe_depth
-        _write_json(d.state_file, state)
+        atomic.write_json(d.state_file, state)
     with costs.stage("depth maps") as workers:
         names, skipped = compute_depth_maps(ws, opts, workers)
     with costs.stage("fusion"):
@@ -104,7 +103,7 @@ def dense(ws: Workspace, opts: DenseOptions | None = None, *, verbose: bool = Fa
             _fuse(d, names, opts)
             state["fusion"] = recipe_fusion
             state.pop("mesh", None)
-            _write_json(d.state_file, state)
+            atomic.write_json(d.state_file, state)
     points = vertex_count(d.fused)
     if points == 0:
         raise TooFewMatchesError("fusion produced no points: the depth maps do not agree "
@@ -117,7 +116,7 @@ def dense(ws: Workspace, opts: DenseOptions | None = None, *, verbose: bool = Fa
             if state.get("mesh") != recipe_mesh or not d.mesh.exists():
                 _mesh(d, opts)
                 state["mesh"] = recipe_mesh
-                _write_json(d.state_file, state)
+                atomic.write_json(d.state_file, state)
         vertices = vertex_count(d.mesh)
         if vertices == 0:
             log.warning("Poisson meshing gave an empty mesh (try --mesh-depth 8 or "
@@ -429,20 +428,9 @@ def _maps_stamp(d: DensePaths, names: list[str], kind: str) -> str:
     return h.hexdigest()
 
 
-def _read_json(path: Path) -> dict:
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return {}
-
-
-def _write_json(path: Path, data: dict) -> None:
-    atomic.write_text(path, json.dumps(data, indent=1, sort_keys=True) + "\n")
-
-
 def _add_to_report(ws: Workspace, result: DenseResult, opts: DenseOptions) -> None:
     paths = ws.models()
-    report = _read_json(paths.report_json)
+    report = atomic.read_json(paths.report_json)
     if not report:
         return
     report["dense_points"] = result.dense_points

@@ -117,6 +117,20 @@ def _cost(ref, srcs, sizes, Kinv, A, b, x, y, depth, nx, ny, nz, radius, step, b
     return total / k
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _try(ref, srcs, sizes, Kinv, A, b, x, y, z, n0, n1, n2, radius, step, best_k, min_var,
+         scratch, cost, depth, normal):
+    """Score the plane (z, n) at (x, y); keep it if it beats the pixel's current one."""
+    c = _cost(ref, srcs, sizes, Kinv, A, b, x, y, z, n0, n1, n2, radius, step, best_k, min_var,
+              scratch)
+    if c < cost[y, x]:
+        cost[y, x] = c
+        depth[y, x] = z
+        normal[y, x, 0] = n0
+        normal[y, x, 1] = n1
+        normal[y, x, 2] = n2
+
+
 @njit(cache=True, nogil=True)
 def _random_normal_near(nx, ny, nz, spread, rx, ry):
     """A unit normal near (nx, ny, nz), still facing the camera ray (rx, ry, 1)."""
@@ -191,14 +205,8 @@ def patchmatch(ref, srcs, sizes, Kinv, A, b, depth, normal, near, far, iteration
                         z = num / den
                         if z < near * 0.5 or z > far * 2.0:
                             continue
-                        c = _cost(ref, srcs, sizes, Kinv, A, b, x, y, z, qn0, qn1, qn2,
-                                  radius, step, best_k, min_var, scratch)
-                        if c < cost[y, x]:
-                            cost[y, x] = c
-                            depth[y, x] = z
-                            normal[y, x, 0] = qn0
-                            normal[y, x, 1] = qn1
-                            normal[y, x, 2] = qn2
+                        _try(ref, srcs, sizes, Kinv, A, b, x, y, z, qn0, qn1, qn2, radius,
+                             step, best_k, min_var, scratch, cost, depth, normal)
                     # Random refinement: depth and normal together, then the depth alone.
                     for trial in range(2):
                         z = depth[y, x] * np.exp((np.random.random() * 2 - 1) * 0.1 * spread
@@ -206,14 +214,8 @@ def patchmatch(ref, srcs, sizes, Kinv, A, b, depth, normal, near, far, iteration
                         n0, n1, n2 = normal[y, x, 0], normal[y, x, 1], normal[y, x, 2]
                         if trial == 0:
                             n0, n1, n2 = _random_normal_near(n0, n1, n2, spread, rx, ry)
-                        c = _cost(ref, srcs, sizes, Kinv, A, b, x, y, z, n0, n1, n2,
-                                  radius, step, best_k, min_var, scratch)
-                        if c < cost[y, x]:
-                            cost[y, x] = c
-                            depth[y, x] = z
-                            normal[y, x, 0] = n0
-                            normal[y, x, 1] = n1
-                            normal[y, x, 2] = n2
+                        _try(ref, srcs, sizes, Kinv, A, b, x, y, z, n0, n1, n2, radius,
+                             step, best_k, min_var, scratch, cost, depth, normal)
     return cost
 
 

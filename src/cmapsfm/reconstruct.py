@@ -8,7 +8,6 @@ that step and those after it, never silently mixes two.
 
 from __future__ import annotations
 
-import json
 import logging
 from dataclasses import dataclass
 from pathlib import Path
@@ -174,23 +173,16 @@ def _recipes(ws: Workspace, variant: str, opts: ReconstructOptions,
 
 
 def _read_state(paths: ModelPaths) -> dict:
-    try:
-        state = json.loads(paths.state_file.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return {}
-    return state if paths.database_path.exists() else {}
+    return atomic.read_json(paths.state_file) if paths.database_path.exists() else {}
 
 
 def _write_state(paths: ModelPaths, state: dict) -> None:
-    atomic.write_text(paths.state_file, json.dumps(state, indent=1, sort_keys=True) + "\n")
+    atomic.write_json(paths.state_file, state)
 
 
 # -- "do the originals do better?" ------------------------------------------------------------------
 def _measurements(ws: Workspace) -> dict:
-    try:
-        return json.loads(ws.measurements_path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return {}
+    return atomic.read_json(ws.measurements_path)
 
 
 def _comparable(recipe: dict, opts: ReconstructOptions) -> bool:
@@ -204,7 +196,7 @@ def _record_measurement(ws: Workspace, variant: str, report: dict, recipe: dict)
     data[variant] = {"registered_images": report["registered_images"],
                      "points3D": report["points3D"], "images": report["images"],
                      "recipe": recipe}
-    atomic.write_text(ws.measurements_path, json.dumps(data, indent=1, sort_keys=True) + "\n")
+    atomic.write_json(ws.measurements_path, data)
 
 
 def _better_measured(ws: Workspace, variant: str, opts: ReconstructOptions):

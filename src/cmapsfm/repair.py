@@ -33,7 +33,7 @@ import numpy as np
 from .colmap import pycolmap
 from .mapping import run_mapper
 from .options import ReconstructOptions
-from .viewgraph import natural_order
+from .viewgraph import capture_breaks, capture_order, model_of
 from .workspace import ModelPaths
 
 log = logging.getLogger(__name__)
@@ -60,12 +60,9 @@ class Attempt:
 
 def state_of(models: list, names: list[str]) -> dict:
     """Models' sizes, registered images, mean reprojection error of the largest."""
-    registered = set()
-    for rec in models:
-        registered |= {im.name for im in rec.images.values() if im.has_pose}
     main = models[0] if models else None
     return {"models": [m.num_reg_images() for m in models],
-            "registered_images": len(registered), "images": len(names),
+            "registered_images": len(model_of(models)), "images": len(names),
             "main_registered": main.num_reg_images() if main else 0,
             "main_points3D": main.num_points3D() if main else 0,
             "mean_reprojection_error":
@@ -78,16 +75,11 @@ def is_whole(models: list, names: list[str]) -> bool:
 
 def break_images(models: list, names: list[str]) -> list[str]:
     """Images on either side of each break in capture order, and the unregistered ones."""
-    where = {}
-    for k, rec in enumerate(models):
-        for im in rec.images.values():
-            if im.has_pose:
-                where.setdefault(im.name, k)
-    order = natural_order(names)
+    where = model_of(models)
+    order = capture_order(names)
     out = []
-    for a, b in zip(order, order[1:]):
-        if where.get(a) != where.get(b):
-            out += [n for n in (a, b) if n not in out]
+    for a, b in capture_breaks(order, where):
+        out += [n for n in (a, b) if n not in out]
     return out + [n for n in order if n not in where and n not in out]
 
 
@@ -190,7 +182,7 @@ def pose_shift(old, new) -> float | None:
 def _match_window(database: Path, names: list[str], where: list[str], window: int,
                   matching) -> list[tuple[str, str]]:
     """Match the untried pairs within ``window`` images (capture order) of the break images."""
-    order = natural_order(names)
+    order = capture_order(names)
     index = {n: i for i, n in enumerate(order)}
     with pycolmap.Database.open(str(database)) as db:
         ids = {im.name: im.image_id for im in db.read_all_images()}

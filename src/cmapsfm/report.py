@@ -114,10 +114,11 @@ def model_stats(rec) -> dict:
 
 def build_report(variant: str, database: Path, models: list, costs: CostMeter,
                  warnings: list[str]) -> dict:
-    from .viewgraph import describe_breaks, view_graph_health
+    from .viewgraph import describe_breaks, link_health, read_links
 
     counts = database_counts(database)
-    health = view_graph_health(database)
+    names, links = read_links(database)
+    health = link_health(names, links)
     stats = [model_stats(m) for m in models]
     main = stats[0] if stats else {"registered_images": 0, "points3D": 0,
                                    "mean_track_length": 0.0, "mean_reprojection_error": 0.0}
@@ -127,7 +128,7 @@ def build_report(variant: str, database: Path, models: list, costs: CostMeter,
         "mean_track_length": main["mean_track_length"],
         "mean_reprojection_error": main["mean_reprojection_error"],
         "models": stats, "warnings": warnings,
-        "diagnosis": describe_breaks(database, health, models),
+        "diagnosis": describe_breaks(names, links, health, models),
         "weakest_link": _weakest(health["spanning_tree"]),
         "weakest_consecutive_link": _weakest(health["consecutive"]),
         "p10_consecutive_link": health["consecutive"]["p10"],

@@ -23,10 +23,30 @@ from .colmap import pycolmap
 NAMED_LINKS = 3
 
 
-def natural_order(names: list[str]) -> list[str]:
-    from .selection import natural_key
+def capture_order(names: list[str]) -> list[str]:
+    """Capture order: natural name order, as select-colormap uses without an order file."""
+    from .selection import sequence_order
 
-    return sorted(names, key=natural_key)
+    return sequence_order(names, None)
+
+
+def model_of(models: list) -> dict[str, int]:
+    """``{image name: index of the first (largest) model registering it}``."""
+    where: dict[str, int] = {}
+    for k, rec in enumerate(models):
+        for im in rec.images.values():
+            if im.has_pose:
+                where.setdefault(im.name, k)
+    return where
+
+
+def capture_breaks(order: list[str], where: dict[str, int]) -> list[tuple[str, str]]:
+    """Consecutive images (in ``order``) that are not in the same model."""
+    return [(a, b) for a, b in zip(order, order[1:]) if where.get(a) != where.get(b)]
+
+
+def inliers_between(links: dict[tuple[str, str], int], a: str, b: str) -> int:
+    return links.get((a, b) if a < b else (b, a), 0)
 
 
 def read_links(database: Path) -> tuple[list[str], dict[tuple[str, str], int]]:
@@ -74,26 +94,27 @@ def _summary(edges: list[tuple[str, str, int]]) -> dict:
 
 def view_graph_health(database: Path) -> dict:
     """Consecutive links, the maximum spanning tree and the components (see the module doc)."""
-    names, links = read_links(database)
-    order = natural_order(names)
-    consecutive = [(a, b, links.get(tuple(sorted((a, b))), 0))
-                   for a, b in zip(order, order[1:])]
+    return link_health(*read_links(database))
+
+
+def link_health(names: list[str], links: dict[tuple[str, str], int]) -> dict:
+    """:func:`view_graph_health` from links already read (:func:`read_links`)."""
+    order = capture_order(names)
+    consecutive = [(a, b, inliers_between(links, a, b)) for a, b in zip(order, order[1:])]
     tree, components = maximum_spanning_tree(names, links)
     return {"consecutive": _summary(consecutive), "spanning_tree": _summary(tree),
             "components": components}
 
 
-def describe_breaks(database: Path, health: dict, models: list) -> list[str]:
+def describe_breaks(names: list[str], links: dict[tuple[str, str], int], health: dict,
+                    models: list) -> list[str]:
     """Plain lines for the top of a report when the result is split or incomplete: the
     models' sizes, the unregistered images, each break in capture order with the inliers
-    across it, the weakest link of the match graph. ``models``: largest first."""
-    names, links = read_links(database)
-    where = {}
-    for k, rec in enumerate(models):
-        for im in rec.images.values():
-            if im.has_pose:
-                where.setdefault(im.name, k)
-    missing = [n for n in natural_order(names) if n not in where]
+    across it, the weakest link of the match graph. ``names, links`` as :func:`read_links`
+    gives them, ``health`` from :func:`link_health`, ``models`` largest first."""
+    where = model_of(models)
+    order = capture_order(names)
+    missing = [n for n in order if n not in where]
     if len(models) <= 1 and not missing:
         return []
     lines = []
@@ -105,16 +126,14 @@ def describe_breaks(database: Path, health: dict, models: list) -> list[str]:
         shown = ", ".join(missing[:5]) + (f" and {len(missing) - 5} more"
                                           if len(missing) > 5 else "")
         lines.append(f"{len(missing)} image(s) not registered: {shown}.")
-    order = natural_order(names)
-    breaks = [(a, b) for a, b in zip(order, order[1:]) if where.get(a) != where.get(b)]
+    breaks = capture_breaks(order, where)
 
     def side(n: str) -> str:
         return f"model {where[n]}" if n in where else "unregistered"
 
     for a, b in breaks[:NAMED_LINKS]:
-        count = links.get(tuple(sorted((a, b))), 0)
         lines.append(f"Break in capture order between {a} ({side(a)}) and {b} ({side(b)}): "
-                     f"{count} inlier matches between them.")
+                     f"{inliers_between(links, a, b)} inlier matches between them.")
     if len(breaks) > NAMED_LINKS:
         lines.append(f"... and {len(breaks) - NAMED_LINKS} more breaks in capture order.")
     weakest = health["spanning_tree"]["weakest"]
