@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cmapsfm.batch import resolve_jobs
+from cmapsfm.executor import resolve_jobs
 from cmapsfm.dense import dense
 from cmapsfm.options import DenseOptions
 from cmapsfm.ply import read_vertices

@@ -17,7 +17,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from cmapsfm.batch import resolve_jobs
+from cmapsfm.executor import resolve_jobs
 from cmapsfm.colmap import pycolmap
 from cmapsfm.matching import verification_options
 from cmapsfm.options import EnhanceOptions, ReconstructOptions

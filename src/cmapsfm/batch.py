@@ -7,10 +7,7 @@ the same source file (size and modification time) with the same task signature.
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import logging
-import multiprocessing
-import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,6 +15,7 @@ from typing import Callable, Protocol
 
 from . import progress
 from .errors import CmapsfmError, InputError
+from .executor import Executor, using
 from .imageio import scan_images
 from .workspace import Workspace
 
@@ -53,26 +51,12 @@ class BatchResult:
                 "failed": self.failed, "seconds": round(self.seconds, 3)}
 
 
-def resolve_jobs(jobs: int) -> int:
-    """``0`` means one worker per usable CPU core."""
-    if jobs > 0:
-        return jobs
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # pragma: no cover - not Linux
-        return max(1, os.cpu_count() or 1)
-
-
-def _init_worker() -> None:
-    import cv2
-
-    cv2.setNumThreads(1)  # one core per worker: the pool is the parallelism
-
-
 def run_batch(ws: Workspace, *, stage: str, task: ImageTask, output_dir: Path,
-              output_path: Callable[[str], Path], jobs: int = 0, on_error: str = "fail",
+              output_path: Callable[[str], Path], executor: Executor | None = None,
+              jobs: int = 0, on_error: str = "fail",
               progress_label: str | None = None) -> BatchResult:
-    """Apply ``task`` to every image of ``ws.source``; see the module docstring.
+    """Apply ``task`` to every image of ``ws.source`` through ``executor`` (default: a local
+    pool of ``jobs`` workers); see the module docstring.
 
     Raises
     ------
@@ -104,39 +88,29 @@ def run_batch(ws: Workspace, *, stage: str, task: ImageTask, output_dir: Path,
         else:
             todo.append((name, record))
 
-    workers = min(resolve_jobs(jobs), len(todo))
-    with progress.bar(progress_label or stage, len(todo)) as advance:
-        if workers <= 1:
-            for name, record in todo:
-                try:
-                    task(name, ws.source / name, output_path(name))
-                except CmapsfmError as err:
-                    _fail(result, on_error, err, name)
-                else:
-                    ledger.append([record])
-                    result.written += 1
-                advance(1)
-        else:
-            ctx = multiprocessing.get_context("forkserver")
-            with cf.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker) as pool:
-                futures = {pool.submit(task, name, ws.source / name, output_path(name)): (name, record)
-                           for name, record in todo}
-                try:
-                    for future in cf.as_completed(futures):
-                        name, record = futures[future]
-                        try:
-                            future.result()
-                        except CmapsfmError as err:
-                            _fail(result, on_error, err, name)
-                        else:
-                            ledger.append([record])
-                            result.written += 1
-                        advance(1)
-                except BaseException:
-                    pool.shutdown(wait=True, cancel_futures=True)
-                    raise
+    items = [(name, ws.source / name, output_path(name)) for name, _ in todo]
+    with progress.bar(progress_label or stage, len(todo)) as advance, \
+            using(executor, jobs) as pool:
+        for outcome in pool.map(_Apply(task), items):
+            name, record = todo[outcome.index]
+            if outcome.error is not None:
+                _fail(result, on_error, outcome.error, name)
+            else:
+                ledger.append([record])
+                result.written += 1
+            advance(1)
     result.seconds = time.perf_counter() - start
     return result
+
+
+class _Apply:
+    """``task(name, src, dst)`` for an item ``(name, src, dst)``."""
+
+    def __init__(self, task: ImageTask) -> None:
+        self.task = task
+
+    def __call__(self, item: tuple[str, Path, Path]) -> None:
+        self.task(*item)
 
 
 def _fail(result: BatchResult, on_error: str, err: CmapsfmError, name: str) -> None:

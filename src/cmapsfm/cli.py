@@ -34,6 +34,7 @@ class Context:
         self.as_json = as_json
         self.verbose = verbose
         self.quiet = quiet
+        self.executor_flags: dict[str, Any] = {}
 
     def resolve(self, stage: str, **flags: Any) -> Any:
         return options.resolve(stage, self.config, flags)
@@ -43,6 +44,23 @@ class Context:
 
         return Workspace.create(workspace, images) if images is not None \
             else Workspace.open(workspace)
+
+    def executor(self, ws, jobs: int):
+        """The executor the flags, config and environment name, checked against ``ws``'s
+        paths; a context manager that frees its workers."""
+        from .executor import make_executor
+
+        opts = options.resolve("executor", self.config, self.executor_flags)
+        ws.save_options("executor", opts)
+        if opts.kind == "dask" and not self.verbose:
+            logging.getLogger("distributed").setLevel(logging.ERROR)
+        executor = make_executor(opts, jobs)
+        try:
+            executor.require_paths(ws.root, ws.source)
+        except BaseException:
+            executor.close()
+            raise
+        return executor
 
     def emit(self, summary: dict, message: str) -> None:
         """Machine-readable ``summary`` on stdout with ``--json``, else ``message`` on stderr."""
@@ -61,10 +79,17 @@ def _setup_logging(verbose: bool, quiet: bool) -> None:
     root.propagate = False
 
 
-def command(group: click.Group, name: str, **kwargs: Any) -> Callable:
-    """A subcommand with the common flags and the error-to-exit-code mapping."""
+def command(group: click.Group, name: str, *, parallel: bool = False, **kwargs: Any) -> Callable:
+    """A subcommand with the common flags and the error-to-exit-code mapping.
+
+    ``parallel`` adds ``--executor`` and ``--scheduler`` (see :meth:`Context.executor`).
+    """
 
     def decorate(fn: Callable) -> Callable:
+        if parallel:
+            fn = flag(options.ExecutorOptions, "scheduler")(fn)
+            fn = flag(options.ExecutorOptions, "kind", "--executor")(fn)
+
         @group.command(name, **kwargs)
         @click.option("-c", "--config", type=click.Path(path_type=Path, dir_okay=False),
                       help="Config file (TOML or YAML): one table per stage.")
@@ -79,6 +104,9 @@ def command(group: click.Group, name: str, **kwargs: Any) -> Callable:
             progress.set_enabled(not quiet and not as_json)
             try:
                 ctx = Context(config, as_json, verbose, quiet)
+                if parallel:
+                    ctx.executor_flags = {"kind": kw.pop("kind"),
+                                          "scheduler": kw.pop("scheduler")}
                 return fn(ctx, **kw)
             except CmapsfmError as err:
                 if verbose:
@@ -161,11 +189,12 @@ def main() -> None:
 
     Features are found on enhanced or colormapped images; the model is built from the originals.
     Inputs are never modified. Exit codes: 0 ok, 1 internal error, 2 usage/options, 3 bad input
-    image or folder, 4 workspace problem, 5 too few matches, 130 interrupted.
+    image or folder, 4 workspace problem, 5 too few matches, 6 Dask cluster problem,
+    130 interrupted.
     """
 
 
-@command(main, "enhance")
+@command(main, "enhance", parallel=True)
 @workspace_args
 @_enhance_flags
 @_batch_flags(options.EnhanceOptions)
@@ -178,7 +207,8 @@ def enhance_cmd(ctx: Context, images: Path | None, workspace: Path, **flags: Any
 
     opts = ctx.resolve("enhance", **flags)
     ws = ctx.workspace(images, workspace)
-    result = enhance(ws, opts)
+    with ctx.executor(ws, opts.jobs) as executor:
+        result = enhance(ws, opts, executor)
     ctx.emit(result.summary(), _batch_message("enhanced", result))
     _exit_if_failed(result.failed)
 
@@ -206,7 +236,7 @@ def colormap_list(ctx: Context) -> None:
         click.echo(f"{row['name']:<17} {shape:<16} {row['gray_min']:>3}..{row['gray_max']}")
 
 
-@command(colormap_group, "apply")
+@command(colormap_group, "apply", parallel=True)
 @click.argument("names", nargs=-1, required=True)
 @click.option("-w", "--workspace", required=True, type=click.Path(path_type=Path),
               help="Workspace (made by 'cmapsfm enhance IMAGES -w WS', or pass --images).")
@@ -226,11 +256,12 @@ def colormap_apply(ctx: Context, names: tuple[str, ...], workspace: Path, images
     enhance_opts = ctx.resolve("enhance", jobs=opts.jobs, on_error=opts.on_error)
     ws = ctx.workspace(images, workspace)
     summaries = {}
-    for name in chosen:
-        result = apply_colormap_stage(ws, name, opts, enhance_opts)
-        summaries[name] = result.summary()
-        if not ctx.as_json and not ctx.quiet:
-            click.echo(_batch_message(f"colormap {name}:", result), err=True)
+    with ctx.executor(ws, opts.jobs) as executor:
+        for name in chosen:
+            result = apply_colormap_stage(ws, name, opts, enhance_opts, executor)
+            summaries[name] = result.summary()
+            if not ctx.as_json and not ctx.quiet:
+                click.echo(_batch_message(f"colormap {name}:", result), err=True)
     if ctx.as_json:
         click.echo(json.dumps(summaries[chosen[0]] if len(chosen) == 1 else summaries))
     _exit_if_failed(max(s["failed"] for s in summaries.values()))
@@ -265,7 +296,7 @@ def colormap_preview(ctx: Context, image: Path, output: Path, tile_size: int, ma
                                            if best else ""))
 
 
-@command(main, "select-colormap")
+@command(main, "select-colormap", parallel=True)
 @workspace_args
 @flag(options.SelectOptions, "seed")
 @flag(options.SelectOptions, "drop")
@@ -290,7 +321,8 @@ def select_cmd(ctx: Context, images: Path | None, workspace: Path, **flags: Any)
 
     opts = ctx.resolve("select", **flags)
     ws = ctx.workspace(images, workspace)
-    result = select_colormap(ws, opts, ctx.resolve("enhance"))
+    with ctx.executor(ws, opts.jobs) as executor:
+        result = select_colormap(ws, opts, ctx.resolve("enhance"), executor)
     top = ", ".join(f"{r['name']} ({r['score']})" for r in result.ranking[:5])
     ctx.emit(result.summary(),
              f"winner: {result.winner}\n{result.verdict}\nranking: {top}, ...\n"
@@ -325,7 +357,7 @@ def _reconstruct_message(result) -> str:
     return "\n".join(lines)
 
 
-@command(main, "reconstruct")
+@command(main, "reconstruct", parallel=True)
 @workspace_args
 @_reconstruct_flags
 @click.option("--dense/--no-dense", "with_dense", default=False,
@@ -341,24 +373,28 @@ def reconstruct_cmd(ctx: Context, images: Path | None, workspace: Path, with_den
 
     opts = ctx.resolve("reconstruct", **flags)
     ws = ctx.workspace(images, workspace)
-    result = reconstruct(ws, opts, ctx.resolve("enhance"), ctx.resolve("select", jobs=opts.jobs),
-                         verbose=ctx.verbose)
-    ctx.emit(*_with_dense(ctx, ws, result, with_dense, opts.jobs))
+    with ctx.executor(ws, opts.jobs) as executor:
+        result = reconstruct(ws, opts, ctx.resolve("enhance"),
+                             ctx.resolve("select", jobs=opts.jobs), verbose=ctx.verbose,
+                             executor=executor)
+        ctx.emit(*_with_dense(ctx, ws, result, with_dense, opts.jobs, executor))
 
 
-def _with_dense(ctx: Context, ws, result, with_dense: bool, jobs: int) -> tuple[dict, str]:
+def _with_dense(ctx: Context, ws, result, with_dense: bool, jobs: int,
+                executor) -> tuple[dict, str]:
     summary, message = result.summary(), _reconstruct_message(result)
     if with_dense:
         from .dense import dense
 
-        dense_result = dense(ws, ctx.resolve("dense", jobs=jobs), verbose=ctx.verbose)
+        dense_result = dense(ws, ctx.resolve("dense", jobs=jobs), verbose=ctx.verbose,
+                             executor=executor)
         summary["dense_points"] = dense_result.dense_points
         message += (f"\ndense: {dense_result.dense_points} points -> "
                     f"{dense_result.fused_path}")
     return summary, message
 
 
-@command(main, "run")
+@command(main, "run", parallel=True)
 @click.argument("images", type=click.Path(path_type=Path))
 @click.option("-w", "--workspace", required=True, type=click.Path(path_type=Path),
               help="Output folder (made if missing).")
@@ -379,17 +415,19 @@ def run_cmd(ctx: Context, images: Path, workspace: Path, with_dense: bool, **fla
     enhance_opts = ctx.resolve("enhance", jobs=opts.jobs)
     select_opts = ctx.resolve("select", jobs=opts.jobs)
     ws = ctx.workspace(images, workspace)
-    enhanced = enhance(ws, enhance_opts)
-    log.info("%s", _batch_message("enhanced", enhanced))
-    if opts.variant == "auto":
-        selection = select_colormap(ws, select_opts, enhance_opts)
-        log.info("selected: %s. %s", selection.winner, selection.verdict)
-    result = reconstruct(ws, opts, enhance_opts, select_opts, verbose=ctx.verbose)
-    summary, message = _with_dense(ctx, ws, result, with_dense, opts.jobs)
+    with ctx.executor(ws, opts.jobs) as executor:
+        enhanced = enhance(ws, enhance_opts, executor)
+        log.info("%s", _batch_message("enhanced", enhanced))
+        if opts.variant == "auto":
+            selection = select_colormap(ws, select_opts, enhance_opts, executor)
+            log.info("selected: %s. %s", selection.winner, selection.verdict)
+        result = reconstruct(ws, opts, enhance_opts, select_opts, verbose=ctx.verbose,
+                             executor=executor)
+        summary, message = _with_dense(ctx, ws, result, with_dense, opts.jobs, executor)
     ctx.emit({**summary, "variant": result.variant}, message)
 
 
-@command(main, "dense")
+@command(main, "dense", parallel=True)
 @click.option("-w", "--workspace", required=True, type=click.Path(path_type=Path),
               help="Workspace with a sparse model (from 'cmapsfm reconstruct').")
 @flag(options.DenseOptions, "quality")
@@ -418,7 +456,8 @@ def dense_cmd(ctx: Context, workspace: Path, **flags: Any) -> None:
 
     opts = ctx.resolve("dense", **flags)
     ws = ctx.workspace(None, workspace)
-    result = dense(ws, opts, verbose=ctx.verbose)
+    with ctx.executor(ws, opts.jobs) as executor:
+        result = dense(ws, opts, verbose=ctx.verbose, executor=executor)
     text = (f"{result.dense_points} dense points from {result.depth_maps} depth maps "
             f"({result.depth_maps_skipped} already done) in {result.seconds:.1f} s -> "
             f"{result.fused_path}")
@@ -427,7 +466,7 @@ def dense_cmd(ctx: Context, workspace: Path, **flags: Any) -> None:
     ctx.emit(result.summary(), text)
 
 
-@command(main, "compare")
+@command(main, "compare", parallel=True)
 @workspace_args
 @click.option("--variants", default="original,enhanced,top3", show_default=True,
               help="Comma-separated: original, enhanced, colormap names, topN (the selection's "
@@ -447,8 +486,11 @@ def compare_cmd(ctx: Context, images: Path | None, workspace: Path, variants: st
     opts = ctx.resolve("reconstruct", **flags)
     enhance_opts = ctx.resolve("enhance")
     ws = ctx.workspace(images, workspace)
-    chosen = expand_variants(ws, variants, ctx.resolve("select", jobs=opts.jobs), enhance_opts)
-    result = compare(ws, chosen, opts, enhance_opts, gt, verbose=ctx.verbose)
+    with ctx.executor(ws, opts.jobs) as executor:
+        chosen = expand_variants(ws, variants, ctx.resolve("select", jobs=opts.jobs),
+                                 enhance_opts, executor)
+        result = compare(ws, chosen, opts, enhance_opts, gt, verbose=ctx.verbose,
+                         executor=executor)
     ctx.emit(result.summary(), f"{result.verdict}\n\n" + result.markdown_path.read_text()
              .split("\n\n", 1)[1] + f"-> {result.markdown_path}, {result.csv_path}")
 

@@ -11,13 +11,16 @@ import numpy as np
 from .batch import BatchResult, run_batch
 from .colormaps import COLORMAPS, check_name, colmap_gray, colormap_image
 from .enhance import enhance, pixel_signature
+from .executor import Executor
 from .options import ColormapOptions, EnhanceOptions
 from .workspace import Workspace
 
 
 def apply_colormap_stage(ws: Workspace, name: str, opts: ColormapOptions | None = None,
-                         enhance_opts: EnhanceOptions | None = None) -> BatchResult:
-    """Write ``C(gray(image))`` for every image into ``ws.colormapped_dir(name)``.
+                         enhance_opts: EnhanceOptions | None = None,
+                         executor: Executor | None = None) -> BatchResult:
+    """Write ``C(gray(image))`` for every image into ``ws.colormapped_dir(name)``, on
+    ``executor`` (default: a local pool of ``opts.jobs`` workers).
 
     With ``opts.source == "enhanced"`` the enhanced images are brought up to date first (finished
     ones are skipped). Outputs keep the names, formats and EXIF of the originals.
@@ -26,7 +29,7 @@ def apply_colormap_stage(ws: Workspace, name: str, opts: ColormapOptions | None 
     opts = opts or ColormapOptions()
     enhance_opts = enhance_opts or EnhanceOptions(jobs=opts.jobs, on_error=opts.on_error)
     if opts.source == "enhanced":
-        enhance(ws, enhance_opts)
+        enhance(ws, enhance_opts, executor)
         pixels_from = ws.enhanced_dir
         upstream = pixel_signature(enhance_opts)
     else:
@@ -35,8 +38,8 @@ def apply_colormap_stage(ws: Workspace, name: str, opts: ColormapOptions | None 
     ws.save_options("colormap", opts)
     task = _ColormapTask(name, pixels_from, opts.jpeg_quality, upstream)
     return run_batch(ws, stage=f"colormap-{name}", task=task, output_dir=ws.colormapped_dir(name),
-                     output_path=lambda n: ws.colormapped_path(name, n), jobs=opts.jobs,
-                     on_error=opts.on_error, progress_label=f"colormap {name}")
+                     output_path=lambda n: ws.colormapped_path(name, n),
+                     executor=executor, jobs=opts.jobs, on_error=opts.on_error, progress_label=f"colormap {name}")
 
 
 class _ColormapTask:

@@ -17,6 +17,7 @@ from pathlib import Path
 
 from . import atomic
 from .errors import OptionsError, TooFewMatchesError
+from .executor import Executor, using
 from .features import check_variant
 from .mapping import read_models
 from .options import EnhanceOptions, ReconstructOptions, SelectOptions
@@ -46,7 +47,7 @@ class CompareResult:
 
 
 def expand_variants(ws: Workspace, spec: str, select_opts: SelectOptions | None,
-                    enhance_opts: EnhanceOptions) -> list[str]:
+                    enhance_opts: EnhanceOptions, executor: Executor | None = None) -> list[str]:
     """``original,enhanced,top3,jet`` -> variant names; ``topN`` is the selection's best N
     colormaps (running select-colormap first if needed)."""
     out: list[str] = []
@@ -56,7 +57,7 @@ def expand_variants(ws: Workspace, spec: str, select_opts: SelectOptions | None,
 
             ranking = read_ranking(ws)
             if ranking is None:
-                select_colormap(ws, select_opts, enhance_opts)
+                select_colormap(ws, select_opts, enhance_opts, executor)
                 ranking = read_ranking(ws)
             maps = [r["name"] for r in ranking if r["name"] not in NO_COLORMAP]
             out += maps[: int(item[3:])]
@@ -69,31 +70,20 @@ def expand_variants(ws: Workspace, spec: str, select_opts: SelectOptions | None,
 
 def compare(ws: Workspace, variants: list[str], opts: ReconstructOptions | None = None,
             enhance_opts: EnhanceOptions | None = None, gt: Path | None = None, *,
-            verbose: bool = False) -> CompareResult:
-    """Reconstruct every variant with the same options; write ``reports/compare.{md,csv,json}``."""
-    from .groundtruth import accuracy, load_ground_truth
+            verbose: bool = False, executor: Executor | None = None) -> CompareResult:
+    """Reconstruct every variant with the same options; write ``reports/compare.{md,csv,json}``.
+
+    Per-image and per-pair work runs on ``executor`` (one local pool for all variants by
+    default)."""
+    from .groundtruth import load_ground_truth
 
     opts = opts or ReconstructOptions()
     enhance_opts = enhance_opts or EnhanceOptions()
     start = time.perf_counter()
     truth = load_ground_truth(gt) if gt else None
-    rows = []
-    for variant in variants:
-        paths = ws.models(variant)
-        log.info("compare: reconstructing with features from '%s'", variant)
-        try:
-            result = build_model(ws, paths, variant, opts, enhance_opts, verbose=verbose)
-            r = result.report
-            row = {k: r[k] for k in COLUMNS if k in r}
-            row["models"] = len(r["models"])
-            row["variant"] = variant
-        except TooFewMatchesError as err:
-            log.warning("%s", err)
-            row = {"variant": variant, "registered_images": 0, "points3D": 0, "models": 0,
-                   "failed": str(err)}
-        if truth is not None and row.get("models"):
-            row.update(accuracy(read_models(paths)[0], truth))
-        rows.append(row)
+    with using(executor, opts.jobs) as pool:
+        rows = [_compare_one(ws, variant, opts, enhance_opts, truth, verbose, pool)
+                for variant in variants]
     verdict = _verdict(rows)
     reports = ws.reports_dir
     md, csv_path = reports / "compare.md", reports / "compare.csv"
@@ -107,6 +97,29 @@ def compare(ws: Workspace, variants: list[str], opts: ReconstructOptions | None 
     return CompareResult(rows=rows, verdict=verdict, markdown_path=md, csv_path=csv_path,
                          seconds=seconds)
 
+
+
+def _compare_one(ws: Workspace, variant: str, opts: ReconstructOptions,
+                 enhance_opts: EnhanceOptions, truth, verbose: bool, executor: Executor) -> dict:
+    """One table row: ``variant``'s model built and measured (or why it failed)."""
+    from .groundtruth import accuracy
+
+    paths = ws.models(variant)
+    log.info("compare: reconstructing with features from '%s'", variant)
+    try:
+        result = build_model(ws, paths, variant, opts, enhance_opts, verbose=verbose,
+                             executor=executor)
+        r = result.report
+        row = {k: r[k] for k in COLUMNS if k in r}
+        row["models"] = len(r["models"])
+        row["variant"] = variant
+    except TooFewMatchesError as err:
+        log.warning("%s", err)
+        row = {"variant": variant, "registered_images": 0, "points3D": 0, "models": 0,
+               "failed": str(err)}
+    if truth is not None and row.get("models"):
+        row.update(accuracy(read_models(paths)[0], truth))
+    return row
 
 def _key(row: dict) -> tuple:
     return (row.get("registered_images", 0), row.get("points3D", 0))

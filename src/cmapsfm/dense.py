@@ -13,9 +13,7 @@ Finished depth maps are skipped on a rerun; fusion and mesh rerun only when thei
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import logging
-import multiprocessing
 import shutil
 import time
 from dataclasses import dataclass, field
@@ -24,9 +22,9 @@ from pathlib import Path
 import numpy as np
 
 from . import atomic, progress
-from .batch import resolve_jobs
 from .colmap import link_latest_log, logs_to, pycolmap
 from .errors import CmapsfmError, TooFewMatchesError, WorkspaceError
+from .executor import Executor, resolve_jobs, using
 from .options import DenseOptions, to_dict
 from .ply import vertex_count
 from .report import CostMeter, own_peak_memory_mb
@@ -59,9 +57,12 @@ def planes_of(opts: DenseOptions) -> int:
     return opts.num_planes or 80
 
 
-def dense(ws: Workspace, opts: DenseOptions | None = None, *, verbose: bool = False
-          ) -> DenseResult:
-    """Dense cloud (and mesh) of ``ws``'s main sparse model; see the module docstring."""
+def dense(ws: Workspace, opts: DenseOptions | None = None, *, verbose: bool = False,
+          executor: Executor | None = None) -> DenseResult:
+    """Dense cloud (and mesh) of ``ws``'s main sparse model; see the module docstring.
+
+    Depth maps run on ``executor`` (default: a local pool of ``opts.jobs`` workers); fusion and
+    meshing run here."""
     opts = opts or DenseOptions()
     start = time.perf_counter()
     model_dir = ws.sparse_model_dir(0)
@@ -91,7 +92,7 @@ def dense(ws: Workspace, opts: DenseOptions | None = None, *, verbose: bool = Fa
         state["depth"] = recipe_depth
         atomic.write_json(d.state_file, state)
     with costs.stage("depth maps") as workers:
-        names, skipped = compute_depth_maps(ws, opts, workers)
+        names, skipped = compute_depth_maps(ws, opts, workers, executor)
     with costs.stage("fusion"):
         recipe_fusion = {"maps": _maps_stamp(d, names, fusion_input(opts)),
                          "min_num_pixels": opts.min_num_pixels,
@@ -148,8 +149,11 @@ def fusion_input(opts: DenseOptions) -> str:
     return "geometric" if opts.quality == "quality" or pycolmap.has_cuda else "photometric"
 
 
-def compute_depth_maps(ws: Workspace, opts: DenseOptions, workers_cost) -> tuple[list[str], int]:
+def compute_depth_maps(ws: Workspace, opts: DenseOptions, workers_cost,
+                       executor: Executor | None = None) -> tuple[list[str], int]:
     """Depth and normal maps of every undistorted image without one; returns (names, skipped).
+
+    The maps are computed on ``executor`` (default: a local pool of ``opts.jobs`` workers).
 
     A map's file marks it done (it is written last, atomically), so a killed run resumes with
     the images it had not finished.
@@ -166,33 +170,22 @@ def compute_depth_maps(ws: Workspace, opts: DenseOptions, workers_cost) -> tuple
     plans = plan_views(model, opts.num_sources)
     names = sorted(p["name"] for p in plans)
     todo = [p for p in plans if not d.depth_map(p["name"]).exists()]
-    _run_tasks("depth maps", _DepthTask(d.images, d.stereo, opts), todo, opts, workers_cost)
-    if kind == "geometric":
-        # Reads only the neighbours' photometric maps, so the order does not matter.
-        todo_geo = [p for p in plans if not d.depth_map(p["name"], "geometric").exists()]
-        _run_tasks("consistency", _ConsistencyTask(d, plans), todo_geo, opts, workers_cost)
+    with using(executor, opts.jobs) as pool:
+        _run_tasks("depth maps", _DepthTask(d.images, d.stereo, opts), todo, pool, workers_cost)
+        if kind == "geometric":
+            # Reads only the neighbours' photometric maps, so the order does not matter.
+            todo_geo = [p for p in plans if not d.depth_map(p["name"], "geometric").exists()]
+            _run_tasks("consistency", _ConsistencyTask(d, plans), todo_geo, pool, workers_cost)
     return names, len([n for n in names if n in finished])
 
 
-def _run_tasks(label: str, task, items: list, opts: DenseOptions, workers_cost) -> None:
-    """``task(item)`` for every item, in forkserver workers when there are several cores."""
-    jobs = min(resolve_jobs(opts.jobs), len(items))
+def _run_tasks(label: str, task, items: list, executor: Executor, workers_cost) -> None:
+    """``task(item)`` for every item on ``executor``; the tasks write their own files."""
     with progress.bar(label, len(items)) as advance:
-        if jobs <= 1:
-            for item in items:
-                _, _, peak = task(item)
-                workers_cost.add(0.0, peak)
-                advance(1)
-            return
-        ctx = multiprocessing.get_context("forkserver")
-        with cf.ProcessPoolExecutor(jobs, mp_context=ctx) as pool:
-            try:
-                for _, cpu, peak in pool.map(task, items):
-                    workers_cost.add(cpu, peak)
-                    advance(1)
-            except BaseException:
-                pool.shutdown(wait=True, cancel_futures=True)
-                raise
+        for outcome in executor.map(task, items):
+            _, cpu, peak = outcome.get()
+            workers_cost.add(0.0 if executor.in_process else cpu, peak)
+            advance(1)
 
 
 def _cuda_patch_match(d: DensePaths, model, opts: DenseOptions) -> tuple[list[str], int]:
@@ -262,12 +255,15 @@ class _DepthTask:
         self.opts = opts
 
     def __call__(self, plan: dict) -> tuple[str, float, float]:
-        import cv2
+        from .stereo import (
+            SourceView,
+            filter_depth,
+            inverse_depth_planes,
+            normals_from_depth,
+            plane_sweep,
+            write_colmap_array,
+        )
 
-        from .stereo import (SourceView, filter_depth, inverse_depth_planes, normals_from_depth,
-                             plane_sweep, write_colmap_array)
-
-        cv2.setNumThreads(1)
         cpu = time.process_time()
         model = _model(self.images_dir.parent / "sparse")
         ref = model.images[plan["image_id"]]
@@ -304,14 +300,14 @@ class _DepthTask:
         return name, time.process_time() - cpu, own_peak_memory_mb()
 
 
-_MODELS: dict[str, object] = {}
+_MODELS: dict[tuple[str, str], object] = {}
 
 
 def _model(path: Path):
-    """The undistorted model, read once per worker."""
-    key = str(path)
+    """The undistorted model, read once per worker (again if undistortion ran again)."""
+    key = (str(path), _stamp(path / "images.bin"))
     if key not in _MODELS:
-        _MODELS[key] = pycolmap.Reconstruction(key)
+        _MODELS[key] = pycolmap.Reconstruction(str(path))
     return _MODELS[key]
 
 

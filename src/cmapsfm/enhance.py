@@ -12,6 +12,7 @@ import cv2
 import numpy as np
 
 from .batch import BatchResult, run_batch
+from .executor import Executor
 from .options import EnhanceOptions
 from .workspace import Workspace
 
@@ -198,9 +199,11 @@ def pixel_signature(opts: EnhanceOptions) -> str:
     return "enhance:" + ",".join(map(str, parts))
 
 
-def enhance(ws: Workspace, opts: EnhanceOptions | None = None) -> BatchResult:
+def enhance(ws: Workspace, opts: EnhanceOptions | None = None,
+            executor: Executor | None = None) -> BatchResult:
     """The ``enhance`` stage: every image of ``ws.source`` into ``ws.enhanced_dir``.
 
+    Runs on ``executor`` (default: a local pool of ``opts.jobs`` workers).
     Same names and formats as the originals, EXIF copied. A rerun skips images whose source and
     pixel options are unchanged. Returns the counts; ``result.output_dir`` is where they went.
     """
@@ -208,7 +211,8 @@ def enhance(ws: Workspace, opts: EnhanceOptions | None = None) -> BatchResult:
     ws.save_options("enhance", opts)
     return run_batch(
         ws, stage="enhance", task=_EnhanceTask(opts), output_dir=ws.enhanced_dir,
-        output_path=ws.enhanced_path, jobs=opts.jobs, on_error=opts.on_error)
+        output_path=ws.enhanced_path, executor=executor, jobs=opts.jobs,
+        on_error=opts.on_error)
 
 
 class _EnhanceTask:

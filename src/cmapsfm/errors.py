@@ -15,6 +15,7 @@ USAGE = 2
 BAD_INPUT = 3
 WORKSPACE = 4
 TOO_FEW_MATCHES = 5
+CLUSTER = 6
 INTERRUPTED = 130
 
 
@@ -50,3 +51,9 @@ class TooFewMatchesError(CmapsfmError):
     """The images do not overlap enough to go on."""
 
     exit_code = TOO_FEW_MATCHES
+
+
+class ClusterError(CmapsfmError):
+    """The Dask cluster cannot be reached, has no workers, or cannot run the tasks."""
+
+    exit_code = CLUSTER

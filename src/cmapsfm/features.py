@@ -9,9 +9,8 @@ Keypoints are stored in original-image coordinates, as COLMAP does when it downs
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import logging
-import multiprocessing
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,11 +19,11 @@ import cv2
 import numpy as np
 
 from . import progress
-from .batch import resolve_jobs
 from .colmap import pycolmap
 from .colormaps import COLORMAPS, colmap_gray, tone_curve
 from .enhance import enhance_image
 from .errors import InputError, OptionsError
+from .executor import Executor, using
 from .imageio import read_image
 from .options import EnhanceOptions, ReconstructOptions
 from .report import WorkerCost, own_peak_memory_mb
@@ -102,11 +101,13 @@ def _check_camera_model(name: str) -> str:
 
 def extract_variant_features(database: Path, source: Path, variant: str,
                              opts: ReconstructOptions, enhance_opts: EnhanceOptions,
-                             workers_cost: WorkerCost | None = None) -> ExtractionResult:
+                             workers_cost: WorkerCost | None = None,
+                             executor: Executor | None = None) -> ExtractionResult:
     """SIFT of ``variant``'s pixels for every image in ``database`` that has no keypoints yet.
 
-    Images run in parallel worker processes; the database is written by this process only.
-    The workers' CPU time and peak memory are added to ``workers_cost``.
+    Images run on ``executor`` (default: a local pool of ``opts.jobs`` workers); the database
+    is written by this process only. The workers' CPU time and peak memory are added to
+    ``workers_cost``.
     """
     workers_cost = workers_cost if workers_cost is not None else WorkerCost()
     start = time.perf_counter()
@@ -115,45 +116,27 @@ def extract_variant_features(database: Path, source: Path, variant: str,
         todo = [(im.image_id, im.name) for im in images if not db.exists_keypoints(im.image_id)]
     task = _ExtractTask(source, variant, enhance_opts, opts.max_image_size, opts.max_features,
                         opts.first_octave)
-    workers = min(resolve_jobs(opts.jobs), len(todo))
     total = 0
-    with progress.bar(f"features ({variant})", len(todo)) as advance:
-        if workers <= 1:
-            _init_worker(task)
-            results = (_extract_one((image_id, name)) for image_id, name in todo)
-            total = _store(database, results, advance, None)
-        else:
-            ctx = multiprocessing.get_context("forkserver")
-            with cf.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
-                                        initargs=(task,)) as pool:
-                try:
-                    total = _store(database, pool.map(_extract_one, todo), advance,
-                                   workers_cost)
-                except BaseException:
-                    pool.shutdown(wait=True, cancel_futures=True)
-                    raise
-    return ExtractionResult(images=len(images), extracted=len(todo),
-                            skipped=len(images) - len(todo), keypoints=total,
-                            seconds=time.perf_counter() - start)
-
-
-def _store(database: Path, results, advance, workers_cost: WorkerCost | None) -> int:
-    total = 0
-    with pycolmap.Database.open(str(database)) as db:
-        for image_id, keypoints, descriptors, (cpu, peak) in results:
-            if workers_cost is not None:
-                workers_cost.add(cpu, peak)
+    with progress.bar(f"features ({variant})", len(todo)) as advance, \
+            using(executor, opts.jobs) as pool, pycolmap.Database.open(str(database)) as db:
+        for outcome in pool.map(task, todo):
+            image_id, keypoints, descriptors, (cpu, peak) = outcome.get()
+            workers_cost.add(0.0 if pool.in_process else cpu, peak)
             # Descriptors first: an image counts as done once its keypoints exist.
             db.write_descriptors(image_id, pycolmap.FeatureDescriptors(
                 pycolmap.FeatureExtractorType.SIFT, descriptors))
             db.write_keypoints(image_id, keypoints)
             total += len(keypoints)
             advance(1)
-    return total
+    return ExtractionResult(images=len(images), extracted=len(todo),
+                            skipped=len(images) - len(todo), keypoints=total,
+                            seconds=time.perf_counter() - start)
 
 
 class _ExtractTask:
-    """Picklable settings of the per-image extraction."""
+    """Per-image extraction: ``(image_id, name)`` in, ``(image_id, keypoints (N, 6) float32,
+    descriptors (N, 128) uint8, (cpu s, peak MB))`` out. Picklable; the extractor is made
+    once per worker thread."""
 
     def __init__(self, source: Path, variant: str, enhance_opts: EnhanceOptions,
                  max_image_size: int, max_features: int, first_octave: int) -> None:
@@ -164,46 +147,47 @@ class _ExtractTask:
         self.max_features = max_features
         self.first_octave = first_octave
 
+    def _extractor(self):
+        key = (self.max_features, self.first_octave)
+        cache = _EXTRACTORS.__dict__
+        if key not in cache:
+            opts = pycolmap.FeatureExtractionOptions()
+            opts.num_threads = 1
+            opts.max_image_size = 1 << 20  # we resize, so keypoints can be rescaled as COLMAP does
+            opts.sift.max_num_features = self.max_features
+            opts.sift.first_octave = self.first_octave
+            cache[key] = pycolmap.FeatureExtractor.create(opts)
+        return cache[key]
 
-_TASK: _ExtractTask | None = None
-_EXTRACTOR = None
+    def __call__(self, item: tuple[int, str]):
+        cpu_start = time.process_time()
+        image_id, name = item
+        path = self.source / name
+        img = read_image(path)
+        gray = variant_gray(img, self.variant, self.enhance_opts)
+        h, w = gray.shape
+        scale = self.max_image_size / max(h, w)
+        if scale < 1:
+            small = cv2.resize(gray, (max(1, round(w * scale)), max(1, round(h * scale))),
+                               interpolation=cv2.INTER_AREA)
+        else:
+            small = gray
+        keypoints, descriptors = self._extractor().extract_from_uint8_array(
+            np.ascontiguousarray(small))
+        sx, sy = w / small.shape[1], h / small.shape[0]
+        rows = []
+        for k in keypoints:
+            if small is not gray:
+                k.rescale(sx, sy)
+            rows.append((k.x, k.y, k.a11, k.a12, k.a21, k.a22))
+        kp = np.array(rows, dtype=np.float32).reshape(-1, 6)
+        desc = np.ascontiguousarray(np.asarray(descriptors.data),
+                                    dtype=np.uint8).reshape(len(kp), 128)
+        if len(kp) == 0:
+            log.warning("no features in %s (%s)", path, self.variant)
+        return image_id, kp, desc, (time.process_time() - cpu_start, own_peak_memory_mb())
 
 
-def _init_worker(task: _ExtractTask) -> None:
-    global _TASK, _EXTRACTOR
-    cv2.setNumThreads(1)
-    opts = pycolmap.FeatureExtractionOptions()
-    opts.num_threads = 1
-    opts.max_image_size = 1 << 20  # we resize, so keypoints can be rescaled as COLMAP does
-    opts.sift.max_num_features = task.max_features
-    opts.sift.first_octave = task.first_octave
-    _TASK, _EXTRACTOR = task, pycolmap.FeatureExtractor.create(opts)
-
-
-def _extract_one(item: tuple[int, str]):
-    """``(image_id, keypoints (N, 6) float32, descriptors (N, 128) uint8, (cpu s, peak MB))``."""
-    cpu_start = time.process_time()
-    image_id, name = item
-    path = _TASK.source / name
-    img = read_image(path)
-    gray = variant_gray(img, _TASK.variant, _TASK.enhance_opts)
-    h, w = gray.shape
-    scale = _TASK.max_image_size / max(h, w)
-    if scale < 1:
-        small = cv2.resize(gray, (max(1, round(w * scale)), max(1, round(h * scale))),
-                           interpolation=cv2.INTER_AREA)
-    else:
-        small = gray
-    keypoints, descriptors = _EXTRACTOR.extract_from_uint8_array(np.ascontiguousarray(small))
-    sx, sy = w / small.shape[1], h / small.shape[0]
-    rows = []
-    for k in keypoints:
-        if small is not gray:
-            k.rescale(sx, sy)
-        rows.append((k.x, k.y, k.a11, k.a12, k.a21, k.a22))
-    kp = np.array(rows, dtype=np.float32).reshape(-1, 6)
-    desc = np.ascontiguousarray(np.asarray(descriptors.data), dtype=np.uint8).reshape(len(kp), 128)
-    if len(kp) == 0:
-        log.warning("no features in %s (%s)", path, _TASK.variant)
-    return image_id, kp, desc, (time.process_time() - cpu_start, own_peak_memory_mb())
+#: pycolmap extractors by settings, one set per thread (they are not shared between threads).
+_EXTRACTORS = threading.local()
 

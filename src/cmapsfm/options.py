@@ -200,10 +200,29 @@ class DenseOptions:
         _check(self.jobs >= 0, "dense.jobs must be >= 0")
 
 
+@dataclass(frozen=True)
+class ExecutorOptions:
+    """Where per-image and per-pair work runs (every stage; see ``cmapsfm.executor``)."""
+
+    kind: Literal["local", "dask"] = option(
+        "local", "local: a process pool of --jobs workers on this machine; dask: the tasks go "
+        "to a Dask cluster (--scheduler), mapping and the database stay here.")
+    scheduler: str = option(
+        "", "Dask scheduler address (tcp://host:8786) or scheduler file (JSON); empty with "
+        "--executor dask starts a LocalCluster of --jobs worker processes.")
+    retries: int = option(2, "Dask: times a task is retried after a lost worker or a crash "
+                             "(bad input is never retried).")
+    timeout: float = option(60.0, "Dask: seconds to wait for the scheduler and a first worker.")
+
+    def __post_init__(self) -> None:
+        _check(0 <= self.retries <= 10, "executor.retries must be in 0..10")
+        _check(self.timeout > 0, "executor.timeout must be > 0")
+
+
 #: The config-file table of each stage.
 STAGES: dict[str, type] = {"enhance": EnhanceOptions, "colormap": ColormapOptions,
                            "select": SelectOptions, "reconstruct": ReconstructOptions,
-                           "dense": DenseOptions}
+                           "dense": DenseOptions, "executor": ExecutorOptions}
 
 
 def _check(condition: bool, message: str) -> None:

@@ -13,16 +13,16 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from . import atomic
-from .batch import resolve_jobs
 from .colmap import link_latest_log, logs_to, pycolmap
 from .enhance import pixel_signature
 from .errors import InputError, TooFewMatchesError
+from .executor import Executor, LocalExecutor, resolve_jobs
 from .features import check_variant, extract_variant_features, import_cameras
 from .imageio import scan_images
 from .mapping import map_sparse, read_models, write_models
-from .repair import is_whole, repair
 from .matching import match_database, matching_options
 from .options import EnhanceOptions, ReconstructOptions, SelectOptions, to_dict
+from .repair import is_whole, repair
 from .report import CostMeter, build_report, summary, write_report
 from .workspace import ModelPaths, Workspace
 
@@ -43,8 +43,11 @@ class ReconstructResult:
 def reconstruct(ws: Workspace, opts: ReconstructOptions | None = None,
                 enhance_opts: EnhanceOptions | None = None,
                 select_opts: SelectOptions | None = None, *,
-                verbose: bool = False) -> ReconstructResult:
+                verbose: bool = False, executor: Executor | None = None) -> ReconstructResult:
     """Reconstruct ``ws.source`` into ``ws.sparse_dir`` with features from ``opts.variant``.
+
+    Per-image and per-pair work runs on ``executor`` (default: a local pool of ``opts.jobs``
+    workers); mapping runs here.
 
     ``auto`` takes select-colormap's winner (running the selection first if there is none), and
     falls back to the better variant when an earlier measurement shows the originals do better.
@@ -61,19 +64,19 @@ def reconstruct(ws: Workspace, opts: ReconstructOptions | None = None,
         variant = read_winner(ws)
         if variant is None:
             log.info("no colormap selected yet: running select-colormap first")
-            variant = select_colormap(ws, select_opts, enhance_opts).winner
+            variant = select_colormap(ws, select_opts, enhance_opts, executor).winner
         better = _better_measured(ws, variant, opts)
         if better is not None:
             notes.append(better[1])
             variant = better[0]
     result = build_model(ws, ws.models(), check_variant(variant), opts, enhance_opts,
-                         verbose=verbose, notes=notes)
+                         verbose=verbose, notes=notes, executor=executor)
     if opts.variant == "auto" and variant != "original":
         better = _better_measured(ws, variant, opts)
         if better is not None:  # this run measured worse than the originals did: fall back
             log.warning("%s", better[1])
             return build_model(ws, ws.models(), better[0], opts, enhance_opts, verbose=verbose,
-                               notes=[better[1]])
+                               notes=[better[1]], executor=executor)
     return result
 
 
@@ -86,7 +89,8 @@ def _image_names(ws: Workspace) -> list[str]:
 
 def build_model(ws: Workspace, paths: ModelPaths, variant: str, opts: ReconstructOptions,
                 enhance_opts: EnhanceOptions, *, verbose: bool = False,
-                notes: list[str] | None = None) -> ReconstructResult:
+                notes: list[str] | None = None,
+                executor: Executor | None = None) -> ReconstructResult:
     """Database, features, matches and models of one variant in ``paths``; report written."""
     names = _image_names(ws)
     logs_to(ws.colmap_log, verbose)
@@ -97,19 +101,24 @@ def build_model(ws: Workspace, paths: ModelPaths, variant: str, opts: Reconstruc
         paths.remove_database()
         state = {}
     costs = CostMeter()
-    with costs.stage("features") as workers:
-        import_cameras(paths.database_path, ws.source, names, opts)
-        extract_variant_features(paths.database_path, ws.source, variant, opts, enhance_opts,
-                                 workers)
-    state["features"] = recipe["features"]
-    if state.get("matching") != recipe["matching"]:
-        with pycolmap.Database.open(str(paths.database_path)) as db:
-            db.clear_matches()
-            db.clear_two_view_geometries()
-        state.pop("mapping", None)
-    _write_state(paths, state)
-    with costs.stage("matching"):
-        matched = match_database(paths.database_path, opts, threads)
+    pool = executor or LocalExecutor(opts.jobs)
+    try:
+        with costs.stage("features") as workers:
+            import_cameras(paths.database_path, ws.source, names, opts)
+            extract_variant_features(paths.database_path, ws.source, variant, opts,
+                                     enhance_opts, workers, pool)
+        state["features"] = recipe["features"]
+        if state.get("matching") != recipe["matching"]:
+            with pycolmap.Database.open(str(paths.database_path)) as db:
+                db.clear_matches()
+                db.clear_two_view_geometries()
+            state.pop("mapping", None)
+        _write_state(paths, state)
+        with costs.stage("matching") as workers:
+            matched = match_database(paths.database_path, opts, pool, workers)
+    finally:
+        if pool is not executor:
+            pool.close()
     state["matching"] = recipe["matching"]
     _write_state(paths, state)
     if matched.pairs_verified == 0:

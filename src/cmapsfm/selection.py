@@ -12,11 +12,10 @@ workspace, so an interrupted selection resumes without redoing them.
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import json
 import logging
-import multiprocessing
 import re
+import threading
 import time
 from collections import OrderedDict
 from dataclasses import dataclass, field
@@ -26,12 +25,13 @@ import cv2
 import numpy as np
 
 from . import atomic, progress
-from .batch import resolve_jobs
 from .colormaps import COLORMAPS, check_name, colmap_gray, tone_curve
 from .enhance import enhance_image, pixel_signature
 from .errors import InputError, OptionsError
+from .executor import Executor, LocalExecutor
 from .imageio import read_image, scan_images
 from .options import EnhanceOptions, SelectOptions, to_dict
+from .sift import Features
 from .tournament import PairScore, Round, Tournament, agreement, run_tournament
 from .workspace import Workspace
 
@@ -82,7 +82,7 @@ def sequence_order(names: list[str], order_file: str | Path | None) -> list[str]
 
 @dataclass
 class Timing:
-    """Seconds spent per stage: wall time in this process, CPU time summed over workers."""
+    """Seconds spent per step, summed over the workers that ran them."""
 
     prepare: float = 0.0
     extract: float = 0.0
@@ -120,8 +120,11 @@ class SelectionResult:
 
 # -- the stage -------------------------------------------------------------------------------------
 def select_colormap(ws: Workspace, opts: SelectOptions | None = None,
-                    enhance_opts: EnhanceOptions | None = None) -> SelectionResult:
+                    enhance_opts: EnhanceOptions | None = None,
+                    executor: Executor | None = None) -> SelectionResult:
     """Run ``opts.repeats`` tournaments on ``ws.source``; write ``ws.selection_dir``.
+
+    Candidate evaluations run on ``executor`` (default: a local pool of ``opts.jobs`` workers).
 
     Writes ``rounds.txt`` (appended round by round), ``rounds.json``, ``ranking.json`` and
     ``tournament.png``.
@@ -154,7 +157,7 @@ def select_colormap(ws: Workspace, opts: SelectOptions | None = None,
     atomic.write_text(rounds_txt, _header(opts, candidates, names))
     rounds_total = opts.repeats * _round_count(len(candidates), opts.drop, opts.keep)
     tournaments: list[Tournament] = []
-    with PairScorer(ws, opts, enhance_opts) as scorer:
+    with PairScorer(ws, opts, enhance_opts, executor) as scorer:
         hardest = _hardest_pairs(ws, scorer, names) if opts.pairs == "hard" else None
         with progress.bar("select-colormap", rounds_total) as advance:
             for r in range(opts.repeats):
@@ -197,10 +200,9 @@ def _hardest_pairs(ws: Workspace, scorer: "PairScorer", names: list[str]) -> lis
     so the tournament reuses them when ``original`` is a candidate."""
     pairs = list(zip(names, names[1:]))
     with progress.bar("pair difficulty", len(pairs)) as advance:
-        inliers = []
-        for pair in pairs:
-            inliers.append(scorer.evaluate(pair, ["original"])["original"].inliers)
-            advance(1)
+        scores = scorer.evaluate_many([(pair, ["original"]) for pair in pairs])
+        inliers = [s["original"].inliers for s in scores]
+        advance(len(pairs))
     order = sorted(range(len(pairs)), key=lambda i: (inliers[i], i))
     atomic.write_text(ws.selection_file("difficulty.json"), json.dumps(
         [{"pair": list(pairs[i]), "original_inliers": inliers[i]} for i in order],
@@ -305,114 +307,111 @@ def _append(path: Path, text: str) -> None:
 
 
 # -- scoring -----------------------------------------------------------------------------------------
-@dataclass
-class _Prepared:
-    """One image at the tournament's size: COLMAP gray of the original and of the enhanced."""
-
-    original: np.ndarray
-    enhanced: np.ndarray
-    size: tuple[int, int]  # (width, height)
-    stamp: str             # source file size and mtime: part of the resume key
-
-
 class PairScorer:
-    """Scores candidates on image pairs, with caches, in parallel; a context manager.
+    """Scores candidates on image pairs through an executor, with caches; a context manager.
 
-    ``evaluate(pair, candidates)`` is the callback :func:`run_tournament` needs.
+    ``evaluate(pair, candidates)`` is the callback :func:`run_tournament` needs. Work goes out
+    in two waves: features of every (image, candidate) not yet known, then the pairs' matches
+    and inliers. Workers get image paths (and features), never pixels; the features they return
+    are kept here (least recently used forgotten past ``FEATURE_CACHE_BYTES``).
     """
 
-    def __init__(self, ws: Workspace, opts: SelectOptions, enhance_opts: EnhanceOptions) -> None:
+    def __init__(self, ws: Workspace, opts: SelectOptions, enhance_opts: EnhanceOptions,
+                 executor: Executor | None = None) -> None:
         self.ws = ws
         self.opts = opts
-        self.enhance_opts = enhance_opts
         self.timing = Timing()
-        self._images: dict[str, _Prepared] = {}
-        self._features: OrderedDict[tuple[str, str], object] = OrderedDict()
+        self._features: OrderedDict[tuple[str, str], Features] = OrderedDict()
         self._feature_bytes = 0
-        self._curves = {c: tone_curve(c) for c in COLORMAPS}
+        self._sizes: dict[str, tuple[int, int]] = {}
+        self._stamps: dict[str, str] = {}
+        self._extract = _ExtractTask(ws.source, opts.max_size, opts.max_features,
+                                     opts.first_octave, enhance_opts)
         self._signature = (f"select:{opts.max_size},{opts.max_features},{opts.first_octave},"
                            f"{pixel_signature(enhance_opts)}")
         self._ledger = ws.ledger("select")
         self._scores: dict[str, PairScore] = {
             key: PairScore(rec["matches"], rec["inliers"])
             for key, rec in self._ledger.load().items()}
-        self._pool: cf.ProcessPoolExecutor | None = None
-        workers = resolve_jobs(opts.jobs)
-        if workers > 1:
-            self._pool = cf.ProcessPoolExecutor(
-                workers, mp_context=multiprocessing.get_context("forkserver"),
-                initializer=_init_worker, initargs=(opts.max_features, opts.first_octave))
-        else:
-            _init_worker(opts.max_features, opts.first_octave)
+        self._own = executor is None
+        self._pool = executor or LocalExecutor(opts.jobs)
 
     def __enter__(self) -> "PairScorer":
         return self
 
     def __exit__(self, *exc) -> None:
-        if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
+        if self._own:
+            self._pool.close()
 
     def evaluate(self, pair: tuple[str, str], candidates: list[str]) -> dict[str, PairScore]:
-        a, b = (self._prepare(n) for n in pair)
-        out: dict[str, PairScore] = {}
-        todo = []
-        for c in candidates:
-            key = self._key(pair, a, b, c)
-            if key in self._scores:
-                out[c] = self._scores[key]
-                self.timing.pairs_reused += 1
-                continue
-            inputs = [self._features.get((n, c)) for n in pair]
-            inputs = [f if f is not None else self._gray(img, c)
-                      for f, img in zip(inputs, (a, b))]
-            todo.append((c, key, (c, inputs[0], inputs[1], a.size, b.size)))
-        if self._pool is None:
-            results = [_score(args) for _, _, args in todo]
-        else:
-            results = list(self._pool.map(_score, [args for _, _, args in todo]))
+        return self.evaluate_many([(pair, candidates)])[0]
+
+    def evaluate_many(self, requests: list[tuple[tuple[str, str], list[str]]]
+                      ) -> list[dict[str, PairScore]]:
+        """Scores of each ``(pair, candidates)`` request, all computed in the same waves."""
+        out: list[dict[str, PairScore]] = [{} for _ in requests]
+        todo: dict[str, tuple[int, str, tuple[str, str]]] = {}
+        for i, (pair, candidates) in enumerate(requests):
+            for c in candidates:
+                key = self._key(pair, c)
+                if key in self._scores:
+                    out[i][c] = self._scores[key]
+                    self.timing.pairs_reused += 1
+                else:
+                    todo.setdefault(key, (i, c, pair))
+        needed = list(dict.fromkeys((n, c) for _, c, pair in todo.values() for n in pair
+                                    if (n, c) not in self._features))
+        fresh: dict[tuple[str, str], Features] = {}
+        for outcome in self._pool.map(self._extract, needed):
+            feats, size, (prepare, extract) = outcome.get()
+            name_c = needed[outcome.index]
+            fresh[name_c] = feats
+            self._sizes[name_c[0]] = size
+            self.timing.prepare += prepare
+            self.timing.extract += extract
+            self.timing.extractions += 1
+
+        def features(name: str, c: str) -> Features:
+            return fresh[(name, c)] if (name, c) in fresh else self._features[(name, c)]
+
+        keys = list(todo)
+        items = [(features(pair[0], c), features(pair[1], c), self._sizes[pair[0]],
+                  self._sizes[pair[1]]) for _, c, pair in todo.values()]
+        for name_c, feats in fresh.items():
+            self._remember(name_c, feats)
         records = []
-        for (c, key, _), res in zip(todo, results):
-            new_features, score, times, extracted = res
-            for name, feats in zip(pair, new_features):
-                if feats is not None:
-                    self._remember((name, c), feats)
-            self.timing.extract += times[0]
-            self.timing.match += times[1]
-            self.timing.verify += times[2]
-            self.timing.extractions += extracted
+        for outcome in self._pool.map(_score_pair, items):
+            score, (match_s, verify_s) = outcome.get()
+            key = keys[outcome.index]
+            self.timing.match += match_s
+            self.timing.verify += verify_s
             self.timing.pairs_scored += 1
-            self._scores[key] = out[c] = score
+            self._scores[key] = score
             records.append({"key": key, "matches": score.matches, "inliers": score.inliers})
         self._ledger.append(records)
+        for key, (i, c, _) in todo.items():
+            out[i][c] = self._scores[key]
+        for i, (pair, candidates) in enumerate(requests):  # a request repeated within the call
+            for c in candidates:
+                out[i].setdefault(c, self._scores[self._key(pair, c)])
         return out
 
-    def _key(self, pair, a: _Prepared, b: _Prepared, candidate: str) -> str:
-        return f"{self._signature}|{pair[0]}:{a.stamp}|{pair[1]}:{b.stamp}|{candidate}"
+    def _key(self, pair: tuple[str, str], candidate: str) -> str:
+        a, b = (self._stamp(n) for n in pair)
+        return f"{self._signature}|{pair[0]}:{a}|{pair[1]}:{b}|{candidate}"
 
-    def _prepare(self, name: str) -> _Prepared:
-        if name in self._images:
-            return self._images[name]
-        t0 = time.perf_counter()
-        path = self.ws.source / name
-        st = path.stat()
-        img = read_image(path, at_least=self.opts.max_size)
-        small = _downscale(img, self.opts.max_size)
-        prepared = _Prepared(original=colmap_gray(small),
-                             enhanced=colmap_gray(enhance_image(small, self.enhance_opts)),
-                             size=(small.shape[1], small.shape[0]),
-                             stamp=f"{st.st_size}-{st.st_mtime_ns}")
-        self._images[name] = prepared
-        self.timing.prepare += time.perf_counter() - t0
-        return prepared
+    def _stamp(self, name: str) -> str:
+        """Source file size and mtime: part of the resume key."""
+        if name not in self._stamps:
+            path = self.ws.source / name
+            try:
+                st = path.stat()
+            except OSError as err:
+                raise InputError(f"cannot read: {err.strerror}", path) from None
+            self._stamps[name] = f"{st.st_size}-{st.st_mtime_ns}"
+        return self._stamps[name]
 
-    def _gray(self, img: _Prepared, candidate: str) -> np.ndarray:
-        if candidate == "original":
-            return img.original
-        if candidate == "enhanced":
-            return img.enhanced
-        return cv2.LUT(img.enhanced, self._curves[candidate])
-
-    def _remember(self, key: tuple[str, str], feats) -> None:
+    def _remember(self, key: tuple[str, str], feats: Features) -> None:
         if key in self._features:
             self._features.move_to_end(key)
             return
@@ -423,6 +422,67 @@ class PairScorer:
             self._feature_bytes -= old.keypoints.nbytes + old.descriptors.nbytes
 
 
+class _ExtractTask:
+    """Worker side: ``(name, candidate)`` in; ``(Features, (width, height), (prepare s,
+    extract s))`` out, at the tournament's size.
+
+    A worker decodes, downscales and enhances an image once for all its candidates: the last
+    few prepared images are kept per worker thread.
+    """
+
+    def __init__(self, source: Path, max_size: int, max_features: int, first_octave: int,
+                 enhance_opts: EnhanceOptions) -> None:
+        self.source = source
+        self.max_size = max_size
+        self.max_features = max_features
+        self.first_octave = first_octave
+        self.enhance_opts = enhance_opts
+
+    def __call__(self, item: tuple[str, str]):
+        from .sift import SiftExtractor
+
+        name, candidate = item
+        t0 = time.perf_counter()
+        original, enhanced = self._prepared(name)
+        if candidate == "original":
+            gray = original
+        elif candidate == "enhanced":
+            gray = enhanced
+        else:
+            gray = cv2.LUT(enhanced, tone_curve(candidate))
+        t1 = time.perf_counter()
+        cache = _WORKER.__dict__.setdefault("extractors", {})
+        key = (self.max_features, self.first_octave)
+        if key not in cache:
+            cache[key] = SiftExtractor(self.max_features, self.first_octave)
+        feats = cache[key].extract(gray)
+        return feats, (gray.shape[1], gray.shape[0]), (t1 - t0, time.perf_counter() - t1)
+
+    def _prepared(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """COLMAP gray of the downscaled original and of its enhanced version."""
+        path = self.source / name
+        try:
+            st = path.stat()
+        except OSError as err:
+            raise InputError(f"cannot read: {err.strerror}", path) from None
+        key = (str(path), st.st_size, st.st_mtime_ns, self.max_size,
+               pixel_signature(self.enhance_opts))
+        images: OrderedDict = _WORKER.__dict__.setdefault("images", OrderedDict())
+        if key not in images:
+            small = _downscale(read_image(path, at_least=self.max_size), self.max_size)
+            images[key] = (colmap_gray(small), colmap_gray(enhance_image(small,
+                                                                          self.enhance_opts)))
+            while len(images) > WORKER_IMAGES:
+                images.popitem(last=False)
+        images.move_to_end(key)
+        return images[key]
+
+
+#: Prepared images a worker keeps: a round needs two, the hard-pair pass a few in sequence.
+WORKER_IMAGES = 8
+_WORKER = threading.local()
+
+
 def _downscale(img: np.ndarray, max_size: int) -> np.ndarray:
     """Long side at most ``max_size`` (area interpolation), 16-bit kept; never upscaled."""
     from .sift import resize_long_side
@@ -430,36 +490,13 @@ def _downscale(img: np.ndarray, max_size: int) -> np.ndarray:
     return resize_long_side(img, max_size)
 
 
-_EXTRACTOR = None
+def _score_pair(item) -> tuple[PairScore, tuple[float, float]]:
+    """Worker side: matches and verified inliers of two feature sets; (match s, verify s)."""
+    from .sift import match, verified_inliers
 
-
-def _init_worker(max_features: int, first_octave: int) -> None:
-    global _EXTRACTOR
-    from .sift import SiftExtractor
-
-    cv2.setNumThreads(1)
-    _EXTRACTOR = SiftExtractor(max_features, first_octave)
-
-
-def _score(args):
-    """Worker: features of both images (extracting those not given), matches and inliers.
-
-    Returns the newly extracted features (``None`` for those given), the score, the seconds of
-    extraction, matching and verification, and how many extractions it ran.
-    """
-    from .sift import Features, match, verified_inliers
-
-    candidate, in_a, in_b, size_a, size_b = args
+    feats_a, feats_b, size_a, size_b = item
     t0 = time.perf_counter()
-    feats, new = [], []
-    for item in (in_a, in_b):
-        fresh = None if isinstance(item, Features) else _EXTRACTOR.extract(item)
-        feats.append(item if fresh is None else fresh)
-        new.append(fresh)
+    matches = match(feats_a, feats_b)
     t1 = time.perf_counter()
-    matches = match(feats[0], feats[1])
-    t2 = time.perf_counter()
-    inliers = verified_inliers(feats[0], feats[1], matches, size_a, size_b)
-    t3 = time.perf_counter()
-    return (new, PairScore(int(len(matches)), int(inliers)), (t1 - t0, t2 - t1, t3 - t2),
-            sum(f is not None for f in new))
+    inliers = verified_inliers(feats_a, feats_b, matches, size_a, size_b)
+    return PairScore(int(len(matches)), int(inliers)), (t1 - t0, time.perf_counter() - t1)

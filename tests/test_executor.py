@@ -1,0 +1,291 @@
+"""The executor seam: a local pool and Dask (a LocalCluster, and a real scheduler + worker pair
+on loopback) give the same outputs; bad input, lost workers and reruns behave as locally."""
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+from itertools import combinations
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cmapsfm import errors
+from cmapsfm.colmap import pycolmap
+from cmapsfm.enhance import enhance
+from cmapsfm.errors import ClusterError, InputError
+from cmapsfm.executor import IN_FLIGHT_PER_WORKER, DaskExecutor, LocalExecutor
+from cmapsfm.matching import batches
+from cmapsfm.options import EnhanceOptions, ExecutorOptions, ReconstructOptions, SelectOptions
+from cmapsfm.reconstruct import build_model
+from cmapsfm.selection import select_colormap
+from cmapsfm.workspace import Workspace
+
+from conftest import ROOT, SAMPLES, digest_tree
+
+SELECT = dict(candidates="original,enhanced,jet,bone,pink", max_size=512, max_features=2048,
+              seed=3)
+RECONSTRUCT = ReconstructOptions(max_image_size=800, max_features=4096, repair="off")
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """A Dask LocalCluster of 2 single-thread worker processes, shared by the module."""
+    with DaskExecutor("", jobs=2, timeout=60) as executor:
+        yield executor
+
+
+# -- the pieces ----------------------------------------------------------------------------------
+class _Square:
+    def __call__(self, x: int) -> int:
+        if x < 0:
+            raise InputError("negative", f"item{x}")
+        if x == 99:
+            raise RuntimeError("a bug")
+        return x * x
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_local_executor_returns_every_outcome_and_user_errors(jobs):
+    with LocalExecutor(jobs) as ex:
+        outcomes = sorted(ex.map(_Square(), [3, -1, 4, 0]), key=lambda o: o.index)
+        assert [o.value for o in outcomes] == [9, None, 16, 0]
+        assert isinstance(outcomes[1].error, InputError)
+        assert str(outcomes[1].error) == "item-1: negative"
+        with pytest.raises(InputError, match="item-1: negative"):
+            outcomes[1].get()
+        with pytest.raises(RuntimeError, match="a bug"):  # not a user error: raised
+            list(ex.map(_Square(), [1, 99, 2]))
+        assert sorted(o.value for o in ex.map(_Square(), [5, 6])) == [25, 36]  # still usable
+
+
+def test_dask_executor_returns_every_outcome_and_user_errors(cluster):
+    outcomes = sorted(cluster.map(_Square(), [3, -1, 4, 0]), key=lambda o: o.index)
+    assert [o.value for o in outcomes] == [9, None, 16, 0]
+    assert str(outcomes[1].error) == "item-1: negative"
+    assert cluster.workers == 2
+
+
+def _reads_items_lazily(executor) -> None:
+    produced = []
+
+    def items():
+        for i in range(40):
+            produced.append(i)
+            yield i
+
+    outcomes = executor.map(_Square(), items())
+    first = next(outcomes)
+    # Only a window of items exists before the first result (a matching batch is megabytes).
+    assert len(produced) <= IN_FLIGHT_PER_WORKER * executor.workers + 1
+    values = [first.value] + [o.value for o in outcomes]
+    assert sorted(values) == [i * i for i in range(40)]
+
+
+def test_local_executor_reads_items_lazily():
+    with LocalExecutor(2) as ex:
+        _reads_items_lazily(ex)
+
+
+def test_dask_executor_reads_items_lazily(cluster):
+    _reads_items_lazily(cluster)
+
+
+class _DieOnce:
+    """Kills its worker process the first time (a lost worker), then answers."""
+
+    def __init__(self, marker: Path) -> None:
+        self.marker = marker
+
+    def __call__(self, x: int) -> int:
+        if not self.marker.exists():
+            self.marker.write_text(str(os.getpid()))
+            os._exit(1)
+        return x + 1
+
+
+def test_dask_retries_a_task_whose_worker_died(cluster, tmp_path):
+    marker = tmp_path / "died"
+    outcomes = list(cluster.map(_DieOnce(marker), [41]))
+    assert marker.exists(), "the task never ran"
+    assert [o.value for o in outcomes] == [42]
+    cluster.client.wait_for_workers(2, timeout=60)  # the nanny brought the worker back
+
+
+def test_batches_cover_each_pair_once_in_bounded_tiles():
+    ids = list(range(1, 31))
+    pairs = list(combinations(ids, 2))
+    for tile in (0, 4, 8):
+        cut = batches(pairs, tile)
+        flat = [p for b in cut for p in b]
+        assert sorted(flat) == sorted(pairs) and len(flat) == len(pairs)
+        side = tile or 8  # 30 images: a quarter is 8 (the minimum)
+        for b in cut:
+            assert len(b) <= side * side
+            assert len({i for p in b for i in p}) <= 2 * side
+        assert batches(pairs, tile) == cut  # the same cut every time
+    sequential = [(i, j) for i in ids for j in ids if 0 < j - i <= 3]
+    assert sorted(p for b in batches(sequential) for p in b) == sorted(sequential)
+
+
+def test_executor_options_come_from_config_and_environment(tmp_path):
+    from cmapsfm.options import load_config, resolve
+
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('[executor]\nkind = "dask"\nscheduler = "tcp://10.0.0.1:8786"\n')
+    opts = resolve("executor", load_config(cfg), environ={"CMAPSFM_EXECUTOR_RETRIES": "4"})
+    assert opts == ExecutorOptions(kind="dask", scheduler="tcp://10.0.0.1:8786", retries=4)
+    with pytest.raises(errors.OptionsError, match="kind"):
+        resolve("executor", {"executor": {"kind": "slurm"}})
+
+
+# -- stages: Dask gives what the local pool gives -----------------------------------------------
+def test_enhance_on_dask_equals_local_and_resumes(cluster, sample_images, tmp_path):
+    before = digest_tree(sample_images)
+    local = Workspace.create(tmp_path / "local", sample_images)
+    on_dask = Workspace.create(tmp_path / "dask", sample_images)
+    enhance(local, EnhanceOptions(jobs=2))
+    result = enhance(on_dask, EnhanceOptions(), cluster)
+    assert result.written == 4
+    assert digest_tree(on_dask.enhanced_dir) == digest_tree(local.enhanced_dir)
+    again = enhance(on_dask, EnhanceOptions(), cluster)
+    assert (again.written, again.skipped) == (0, 4)
+    assert digest_tree(sample_images) == before
+
+
+def test_bad_image_on_dask_is_reported_like_locally(cluster, sample_images, tmp_path):
+    (sample_images / "broken.jpg").write_bytes(b"\xff\xd8\xff\xe0 not really a jpeg")
+    local = enhance(Workspace.create(tmp_path / "local", sample_images),
+                    EnhanceOptions(jobs=2, on_error="skip"))
+    ws = Workspace.create(tmp_path / "dask", sample_images)
+    skipped = enhance(ws, EnhanceOptions(on_error="skip"), cluster)
+    assert skipped.failures == local.failures and list(skipped.failures) == ["broken.jpg"]
+    assert skipped.written == 4
+    with pytest.raises(InputError, match="broken.jpg"):
+        enhance(Workspace.create(tmp_path / "fail", sample_images), EnhanceOptions(), cluster)
+
+
+def test_select_colormap_on_dask_equals_local(cluster, sample_images, tmp_path):
+    opts = SelectOptions(**SELECT, jobs=2)
+    local = select_colormap(Workspace.create(tmp_path / "local", sample_images), opts)
+    on_dask = select_colormap(Workspace.create(tmp_path / "dask", sample_images), opts,
+                              executor=cluster)
+    assert on_dask.ranking == local.ranking
+    assert [t.to_dict() for t in on_dask.tournaments] == [t.to_dict() for t in local.tournaments]
+
+
+def _database_content(database: Path) -> dict:
+    with pycolmap.Database.open(str(database)) as db:
+        ids = {im.name: im.image_id for im in db.read_all_images()}
+        keypoints = {n: db.read_keypoints(i) for n, i in ids.items()}
+        inliers = {(a, b): len(db.read_two_view_geometry(ids[a], ids[b]).inlier_matches)
+                   for a, b in combinations(sorted(ids), 2)
+                   if db.exists_two_view_geometry(ids[a], ids[b])}
+        matches = {(a, b): db.read_matches(ids[a], ids[b]).tolist()
+                   for a, b in combinations(sorted(ids), 2)
+                   if db.exists_matches(ids[a], ids[b])}
+    return {"keypoints": keypoints, "inliers": inliers, "matches": matches}
+
+
+def test_reconstruct_on_dask_has_the_same_features_and_matches(cluster, sample_images, tmp_path):
+    local = Workspace.create(tmp_path / "local", sample_images)
+    on_dask = Workspace.create(tmp_path / "dask", sample_images)
+    opts = ReconstructOptions(**{**vars(RECONSTRUCT), "jobs": 2})
+    a = build_model(local, local.models(), "enhanced", opts, EnhanceOptions())
+    b = build_model(on_dask, on_dask.models(), "enhanced", opts, EnhanceOptions(),
+                    executor=cluster)
+    da, db = (_database_content(ws.database_path) for ws in (local, on_dask))
+    assert da["keypoints"].keys() == db["keypoints"].keys()
+    for name in da["keypoints"]:
+        np.testing.assert_array_equal(da["keypoints"][name], db["keypoints"][name])
+    assert da["matches"] == db["matches"] and len(da["matches"]) == 6
+    assert da["inliers"] == db["inliers"] and min(da["inliers"].values()) > 100
+    # The models themselves may differ: COLMAP's multi-threaded mapper is not repeatable from
+    # run to run (measured on one database: 7,339 then 7,333 points).
+    assert min(a.report["registered_images"], b.report["registered_images"]) >= 3
+
+
+# -- the command line with a real scheduler and worker ------------------------------------------
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def real_cluster(tmp_path):
+    """``dask scheduler`` and ``dask worker`` processes on loopback; yields the address."""
+    dask = Path(sys.executable).with_name("dask")
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    logs = tmp_path / "cluster-logs"
+    logs.mkdir()
+    procs = [subprocess.Popen([str(dask), "scheduler", "--host", "127.0.0.1", "--port",
+                               str(port), "--no-dashboard"],
+                              stdout=open(logs / "scheduler.log", "w"), stderr=subprocess.STDOUT)]
+    procs.append(subprocess.Popen([str(dask), "worker", address, "--nworkers", "2",
+                                   "--nthreads", "1", "--no-dashboard"],
+                                  stdout=open(logs / "worker.log", "w"),
+                                  stderr=subprocess.STDOUT))
+    try:
+        yield address
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                p.kill()
+
+
+def _cmapsfm(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "cmapsfm.cli", *args], capture_output=True,
+                          text=True, cwd=ROOT, env={**os.environ, **(env or {})}, timeout=900)
+
+
+@pytest.mark.slow
+def test_run_through_a_real_scheduler_and_worker(real_cluster, sample_images, tmp_path):
+    config = tmp_path / "cmapsfm.toml"
+    config.write_text(
+        "[select]\n" + "".join(f"{k} = {json.dumps(v)}\n" for k, v in SELECT.items()) +
+        "[reconstruct]\nmax_image_size = 800\nmax_features = 4096\n")
+    ws = tmp_path / "ws"
+    done = _cmapsfm("run", str(sample_images), "-w", str(ws), "-c", str(config), "--json",
+                    "--executor", "dask", "--scheduler", real_cluster)
+    assert done.returncode == 0, done.stderr
+    summary = json.loads(done.stdout)
+    assert summary["registered_images"] >= 3 and len(summary["models"]) == 1
+    assert (ws / "enhanced").is_dir() and len(list((ws / "enhanced").iterdir())) == 4
+    saved = (ws / "options.toml").read_text()
+    assert f'scheduler = "{real_cluster}"' in saved and 'kind = "dask"' in saved
+
+    local = _cmapsfm("select-colormap", str(sample_images), "-w", str(tmp_path / "local"),
+                     "-c", str(config), "--json")
+    assert json.loads(local.stdout)["ranking"] == summary_ranking(ws)
+
+
+def summary_ranking(ws: Path) -> list:
+    return json.loads((ws / "selection" / "ranking.json").read_text())["ranking"]
+
+
+def test_unreachable_scheduler_is_one_line_and_exit_6(sample_images, tmp_path):
+    start = time.perf_counter()
+    done = _cmapsfm("enhance", str(sample_images), "-w", str(tmp_path / "ws"), "--executor",
+                    "dask", "--scheduler", f"tcp://127.0.0.1:{_free_port()}",
+                    env={"CMAPSFM_EXECUTOR_TIMEOUT": "3"})
+    assert done.returncode == errors.CLUSTER, done.stderr
+    line = done.stderr.strip().splitlines()[-1]
+    assert line.startswith("cmapsfm: error: ") and "Dask scheduler" in line
+    assert time.perf_counter() - start < 60
+    assert not (tmp_path / "ws" / "enhanced").exists() or \
+        not any((tmp_path / "ws" / "enhanced").iterdir())
+
+
+def test_a_worker_without_the_workspace_is_refused(cluster, tmp_path):
+    with pytest.raises(ClusterError, match="cannot see this path"):
+        cluster.require_paths(tmp_path / "not-there")
+    cluster.require_paths(tmp_path, SAMPLES)
