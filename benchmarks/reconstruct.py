@@ -1,6 +1,7 @@
 """Wall time of ``cmapsfm reconstruct`` against plain pycolmap on the same images, one run.
 
-Plain pycolmap: ``import_images`` + ``extract_features`` on the original files, exhaustive
+Plain pycolmap: ``import_images`` (cameras grouped as cmapsfm groups them) +
+``extract_features`` on the original files, exhaustive
 matching, incremental mapping, with the same options (threads, SIFT, seeds). cmapsfm: the same
 images through ``reconstruct`` with ``--variant original`` (pure overhead: in-memory extraction,
 resume bookkeeping, reports) and with a colormap (adds enhancement and the tone curve).
@@ -17,8 +18,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from cmapsfm.executor import resolve_jobs
 from cmapsfm.colmap import pycolmap
+from cmapsfm.executor import resolve_jobs
+from cmapsfm.features import camera_groups
 from cmapsfm.matching import verification_options
 from cmapsfm.options import EnhanceOptions, ReconstructOptions
 from cmapsfm.reconstruct import build_model
@@ -34,7 +36,11 @@ def plain_pycolmap(images: Path, out: Path, opts: ReconstructOptions) -> tuple[f
     pycolmap.Database.open(str(db)).close()
     reader = pycolmap.ImageReaderOptions()
     reader.camera_model = opts.camera_model
-    pycolmap.import_images(db, images, pycolmap.CameraMode.AUTO, options=reader)
+    # The cameras cmapsfm's --camera-mode auto makes: one per group of the same size and EXIF
+    # camera (COLMAP's AUTO gives each video frame its own).
+    for group in camera_groups(images, sorted(p.name for p in images.iterdir())).values():
+        pycolmap.import_images(db, images, pycolmap.CameraMode.SINGLE, image_names=group,
+                               options=reader)
     extraction = pycolmap.FeatureExtractionOptions()
     extraction.num_threads = threads
     extraction.max_image_size = opts.max_image_size

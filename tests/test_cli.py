@@ -179,6 +179,9 @@ def test_run_end_to_end_on_the_samples_then_resume(tmp_path):
     # The samples give one model of all 12 frames (no split for the repair to mend).
     assert summary["images"] == 12 and summary["models"] == [12]
     assert summary["registered_images"] == 12
+    # Frames of one video share a camera; with a camera each, the model had 12 images but only
+    # 45 points (see features.camera_groups).
+    assert summary["points3D"] > 50 * summary["registered_images"]
     assert summary["variant"] == json.loads((ws / "selection/ranking.json").read_text())["winner"]
     assert (ws / "sparse/0/points3D.ply").exists() and (ws / "reports/report.md").exists()
     assert (ws / "logs/colmap.log").resolve().is_file()

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import ROOT, SAMPLES, digest_tree
 
 from cmapsfm import errors
 from cmapsfm.colmap import pycolmap
@@ -19,12 +20,15 @@ from cmapsfm.enhance import enhance
 from cmapsfm.errors import ClusterError, InputError
 from cmapsfm.executor import IN_FLIGHT_PER_WORKER, DaskExecutor, LocalExecutor
 from cmapsfm.matching import batches
-from cmapsfm.options import EnhanceOptions, ExecutorOptions, ReconstructOptions, SelectOptions
+from cmapsfm.options import (
+    EnhanceOptions,
+    ExecutorOptions,
+    ReconstructOptions,
+    SelectOptions,
+)
 from cmapsfm.reconstruct import build_model
 from cmapsfm.selection import select_colormap
 from cmapsfm.workspace import Workspace
-
-from conftest import ROOT, SAMPLES, digest_tree
 
 SELECT = dict(candidates="original,enhanced,jet,bone,pink", max_size=512, max_features=2048,
               seed=3)

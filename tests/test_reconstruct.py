@@ -205,3 +205,32 @@ def test_killed_reconstruct_resumes_to_the_same_model(scene, original_run, tmp_p
     for key in ("inlier_matches", "points3D"):
         assert abs(got[key] - want[key]) <= 0.005 * want[key], key
     assert not list(ws.rglob(".tmp-*"))  # no partial file left looking finished
+
+
+def test_auto_cameras_group_frames_without_exif_and_split_by_size_and_model(tmp_path):
+    from PIL import Image
+
+    from cmapsfm.features import camera_groups, import_cameras
+
+    src = tmp_path / "images"
+    src.mkdir()
+    rng = np.random.default_rng(0)
+    for i in range(3):  # frames of one video: same size, no EXIF
+        write_image(src / f"frame{i}.png", rng.integers(0, 255, (60, 80, 3), dtype=np.uint8))
+    write_image(src / "small.png", rng.integers(0, 255, (40, 50, 3), dtype=np.uint8))
+    for i, model in enumerate(["A", "A", "B"]):  # photos: same size, EXIF names the camera
+        exif = Image.Exif()
+        exif[271], exif[272] = "Maker", model
+        Image.fromarray(rng.integers(0, 255, (60, 80, 3), dtype=np.uint8)).save(
+            src / f"photo{i}.jpg", exif=exif.tobytes())
+    names = sorted(p.name for p in src.iterdir())
+    groups = sorted(sorted(g) for g in camera_groups(src, names).values())
+    assert groups == [["frame0.png", "frame1.png", "frame2.png"], ["photo0.jpg", "photo1.jpg"],
+                      ["photo2.jpg"], ["small.png"]]
+    database = tmp_path / "database.db"
+    import_cameras(database, src, names, ReconstructOptions())
+    with pycolmap.Database.open(str(database)) as db:
+        camera_of = {im.name: im.camera_id for im in db.read_all_images()}
+    assert len(set(camera_of.values())) == 4
+    assert camera_of["frame0.png"] == camera_of["frame2.png"] != camera_of["small.png"]
+    assert camera_of["photo0.jpg"] == camera_of["photo1.jpg"] != camera_of["photo2.jpg"]

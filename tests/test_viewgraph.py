@@ -129,7 +129,6 @@ SEQUENTIAL = dict(max_image_size=640, jobs=2, matcher="sequential", sequential_o
 @pytest.mark.slow
 def test_a_weak_link_splits_and_the_repair_joins_it(weak_link, tmp_path):
     method = "auto"
-    from cmapsfm.groundtruth import similarity
     from cmapsfm.mapping import read_models
 
     images, views = weak_link
@@ -151,7 +150,13 @@ def test_a_weak_link_splits_and_the_repair_joins_it(weak_link, tmp_path):
     assert "view04.png" in kept[0]["where"] and "view05.png" in kept[0]["where"]
     assert "## Repairs tried" in ws.models().report_md.read_text()
     # The joined model's cameras are where the scene's true cameras are.
-    model = read_models(ws.models())[0]
+    assert _centre_error(read_models(ws.models())[0], views) < 0.01
+
+
+def _centre_error(model, views) -> float:
+    """Largest camera-centre error after a similarity alignment, as a share of the extent."""
+    from cmapsfm.groundtruth import similarity
+
     est = {im.name: np.asarray(im.projection_center()) for im in model.images.values()}
     truth = {f"view{i:02d}.png": -v.R.T @ v.t for i, v in enumerate(views)}
     names = sorted(truth)
@@ -159,19 +164,37 @@ def test_a_weak_link_splits_and_the_repair_joins_it(weak_link, tmp_path):
     dst = np.array([truth[n] for n in names])
     scale, R, t = similarity(src, dst)
     error = np.linalg.norm(scale * src @ R.T + t - dst, axis=1)
-    assert error.max() < 0.01 * np.ptp(dst, axis=0).max()
+    return float(error.max() / np.ptp(dst, axis=0).max())
+
+
+@pytest.mark.slow
+def test_relaxed_alone_joins_it_soundly_with_one_shared_camera(weak_link, tmp_path):
+    from cmapsfm.mapping import read_models
+
+    images, views = weak_link
+    ws = Workspace.create(tmp_path / "ws", images)
+    report = build_model(ws, ws.models(), "original",
+                         ReconstructOptions(**SEQUENTIAL, repair="relaxed"),
+                         EnhanceOptions()).report
+    (attempt,) = report["repair"]
+    assert attempt["kept"] and attempt["after"]["models"] == [10]
+    # Looser than window's joint (< 1%): measured 2.4% of the extent.
+    assert _centre_error(read_models(ws.models())[0], views) < 0.04
 
 
 @pytest.mark.slow
 def test_a_join_that_bends_the_model_is_rolled_back(weak_link, tmp_path):
-    """Relaxed registration alone bridges this weak link with a bad pose: one side's cameras
-    shrink out of shape. The guard rail sees it, the split models stay, the report says why."""
+    """With a camera per image, relaxed registration alone bridges this weak link with a bad
+    pose: one side's cameras shrink out of shape. The guard rail sees it, the split models stay,
+    the report says why. (With the one shared camera of --camera-mode auto the same join is
+    kept, see the next test.)"""
     from cmapsfm.mapping import read_models
 
     images, _ = weak_link
     ws = Workspace.create(tmp_path / "ws", images)
     report = build_model(ws, ws.models(), "original",
-                         ReconstructOptions(**SEQUENTIAL, repair="relaxed"),
+                         ReconstructOptions(**SEQUENTIAL, repair="relaxed",
+                                            camera_mode="per-image"),
                          EnhanceOptions()).report
     (attempt,) = report["repair"]
     assert attempt["method"] == "relaxed" and not attempt["kept"]

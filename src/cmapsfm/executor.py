@@ -254,7 +254,6 @@ class DaskExecutor(Executor):
 
     def map(self, fn: Callable[[Any], Any], items: Iterable[Any]) -> Iterator[Outcome]:
         import distributed
-
         from dask.sizeof import sizeof
 
         def submit(item):

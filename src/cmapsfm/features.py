@@ -75,21 +75,54 @@ class ExtractionResult:
 
 def import_cameras(database: Path, source: Path, names: list[str],
                    opts: ReconstructOptions) -> None:
-    """Add the images not yet in ``database`` with cameras read from the original files."""
+    """Add the images not yet in ``database`` with cameras read from the original files.
+
+    ``camera_mode="auto"`` gives one camera to each group of images with the same size and the
+    same EXIF make, model and focal length (:func:`camera_groups`), imported group by group.
+    """
     reader = pycolmap.ImageReaderOptions()
     reader.camera_model = _check_camera_model(opts.camera_model)
-    mode = getattr(pycolmap.CameraMode, _CAMERA_MODES[opts.camera_mode])
     database.parent.mkdir(parents=True, exist_ok=True)
     with pycolmap.Database.open(str(database)) as db:  # creates an empty one
         known = {im.name for im in db.read_all_images()}
     missing = [n for n in names if n not in known]
-    if missing:
-        pycolmap.import_images(database, source, mode, image_names=missing, options=reader)
+    if opts.camera_mode == "auto":
+        imports = [(pycolmap.CameraMode.SINGLE, group)
+                   for group in camera_groups(source, missing).values()]
+    else:
+        imports = [(getattr(pycolmap.CameraMode, _CAMERA_MODES[opts.camera_mode]), missing)]
+    for mode, group in imports:
+        if group:
+            pycolmap.import_images(database, source, mode, image_names=group, options=reader)
     with pycolmap.Database.open(str(database)) as db:
         found = {im.name for im in db.read_all_images()}
     absent = [n for n in names if n not in found]
     if absent:  # import_images only logs a warning for a file it cannot read
         raise InputError("COLMAP could not read this image", source / absent[0])
+
+
+def camera_groups(source: Path, names: list[str]) -> dict[tuple, list[str]]:
+    """Images that share a camera: same pixel size, EXIF make, model and focal length.
+
+    COLMAP's own AUTO mode gives a camera to each image without EXIF, and video frames have
+    none. Each frame then gets its own focal length, which a flat seabed cannot fix. Measured
+    on 4 sample frames at 800 px: 3 images registered with 2 points under AUTO, 4 images with
+    2,919 points with one shared camera. An image whose header cannot be read forms its own
+    group (COLMAP reports it).
+    """
+    from PIL import Image
+
+    groups: dict[tuple, list[str]] = {}
+    for name in names:
+        try:
+            with Image.open(source / name) as im:
+                exif = im.getexif()
+                key = (im.size, exif.get(271), exif.get(272),
+                       exif.get_ifd(0x8769).get(37386))  # Make, Model, ExifIFD FocalLength
+        except Exception:
+            key = ("unreadable", name)
+        groups.setdefault(key, []).append(name)
+    return groups
 
 
 def _check_camera_model(name: str) -> str:

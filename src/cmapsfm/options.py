@@ -131,8 +131,9 @@ class ReconstructOptions:
         "incremental", "Incremental SfM (COLMAP) or global SfM (GLOMAP).")
     camera_model: str = option("SIMPLE_RADIAL", "COLMAP camera model of new cameras.")
     camera_mode: Literal["auto", "single", "per-folder", "per-image"] = option(
-        "auto", "Cameras: COLMAP's automatic grouping, one for all images, one per sub-folder, "
-        "or one per image.")
+        "auto", "Cameras: one per group of images with the same size and EXIF make, model "
+        "and focal length (frames of one video share one), one for all images, one per "
+        "sub-folder, or one per image.")
     max_image_size: int = option(3200, "Long side features are extracted at (COLMAP's default).")
     max_features: int = option(8192, "Most SIFT features per image (COLMAP's default).")
     first_octave: int = option(-1, "SIFT's first octave (COLMAP's default -1 doubles the image).")

@@ -165,7 +165,8 @@ def _recipes(ws: Workspace, variant: str, opts: ReconstructOptions,
     features = {"variant": variant, "source": str(ws.source),
                 "max_image_size": opts.max_image_size, "max_features": opts.max_features,
                 "first_octave": opts.first_octave, "camera_model": opts.camera_model,
-                "camera_mode": opts.camera_mode}
+                # "auto" groups cameras itself (camera_groups): older databases are redone
+                "camera_mode": "auto-groups" if opts.camera_mode == "auto" else opts.camera_mode}
     if variant != "original":
         features["enhance"] = pixel_signature(enhance_opts)
     matching = {"matcher": opts.matcher, "max_num_matches": opts.max_num_matches,
