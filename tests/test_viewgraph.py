@@ -94,8 +94,8 @@ def test_two_unrelated_scenes_are_reported_as_a_split(tmp_path):
     assert any("between a4" in line and "b0" in line and ": 0 inlier matches" in line
                for line in first)
     # The repairs were tried, found nothing to join, and were rolled back.
-    assert [(a["method"], a["kept"]) for a in report["repair"]] == [("window", False),
-                                                                    ("relaxed", False)]
+    assert [(a["method"], a["kept"]) for a in report["repair"]] == [
+        ("window", False), ("pooled", False), ("relaxed", False)]
     assert "already matched" in report["repair"][0]["why"]
     md = ws.models().report_md.read_text().splitlines()
     assert md[0].startswith("**Split:** The reconstruction split into 2 models")
@@ -201,3 +201,78 @@ def test_a_join_that_bends_the_model_is_rolled_back(weak_link, tmp_path):
     assert attempt["after"]["models"] == [10] and "moved by" in attempt["why"]
     assert [m.num_reg_images() for m in read_models(ws.models())] == [5, 5]
     assert report["diagnosis"][0].startswith("The reconstruction split into 2 models")
+
+
+def _features_and_links(database):
+    with pycolmap.Database.open(str(database)) as db:
+        ids = {im.name: im.image_id for im in db.read_all_images()}
+        keypoints = {n: db.read_keypoints(i) for n, i in ids.items()}
+        descriptors = {n: np.asarray(db.read_descriptors(i).data) for n, i in ids.items()}
+    return keypoints, descriptors, read_links(database)[1]
+
+
+@pytest.mark.slow
+def test_pooled_features_append_dedupe_and_roll_back_exactly(weak_link, tmp_path):
+    """Known answer: the second variant's keypoints are a copy of the image's own (all
+    duplicates), plus the same moved 10,000 px away (all new). The new ones are appended after
+    the old ones; undo restores the features and links byte for byte."""
+    from cmapsfm.matching import matching_options
+    from cmapsfm.repair import _pool_features
+
+    images, _ = weak_link
+    ws = Workspace.create(tmp_path / "ws", images)
+    opts = ReconstructOptions(**SEQUENTIAL, repair="off")
+    build_model(ws, ws.models(), "original", opts, EnhanceOptions())
+    database = ws.models().database_path
+    kp_before, desc_before, links_before = _features_and_links(database)
+    where = ["view04.png", "view05.png"]
+
+    def second(name):
+        kp, desc = kp_before[name], desc_before[name]
+        shifted = kp.copy()
+        shifted[:, 0] += 10_000.0
+        return np.vstack([kp, shifted]), np.vstack([desc, desc[::-1]])
+
+    names = sorted(kp_before)
+    undo = _pool_features(database, names, where, 1, matching_options(opts, 2), second)
+    kp_pooled, desc_pooled, links_pooled = _features_and_links(database)
+    for n in where:
+        old = len(kp_before[n])
+        assert len(kp_pooled[n]) == len(desc_pooled[n]) == 2 * old  # the copies were dropped
+        np.testing.assert_array_equal(kp_pooled[n][:old], kp_before[n])  # old indices hold
+        np.testing.assert_array_equal(desc_pooled[n][old:], desc_before[n][::-1])
+    np.testing.assert_array_equal(kp_pooled["view03.png"], kp_before["view03.png"])
+    # The pair at the break was matched again on the pooled keypoints (the copied descriptors
+    # defeat the ratio test there, so its link is gone until the undo).
+    assert ("view04.png", "view05.png") in links_before
+    assert ("view04.png", "view05.png") not in links_pooled
+    undo()
+    kp_after, desc_after, links_after = _features_and_links(database)
+    for n in names:
+        np.testing.assert_array_equal(kp_after[n], kp_before[n])
+        np.testing.assert_array_equal(desc_after[n], desc_before[n])
+    assert links_after == links_before
+
+
+@pytest.mark.slow
+def test_pooled_repair_without_a_gain_is_rolled_back(weak_link, tmp_path):
+    """With a window of 1 (only pairs the matcher tried), pooling the enhanced keypoints does
+    not bridge this 2% strip: the attempt is recorded and rolled back."""
+    images, _ = weak_link
+    ws = Workspace.create(tmp_path / "ws", images)
+    report = build_model(ws, ws.models(), "original",
+                         ReconstructOptions(**SEQUENTIAL, repair="pooled", repair_window=1),
+                         EnhanceOptions()).report
+    (attempt,) = report["repair"]
+    assert attempt["method"] == "pooled" and not attempt["kept"]
+    assert attempt["where"] == ["view04.png", "view05.png"] and "no gain" in attempt["why"]
+    with pycolmap.Database.open(str(ws.models().database_path)) as db:
+        counts = [len(db.read_keypoints(im.image_id)) for im in db.read_all_images()
+                  if im.name in attempt["where"]]
+    reference = Workspace.create(tmp_path / "ref", images)
+    build_model(reference, reference.models(), "original",
+                ReconstructOptions(**SEQUENTIAL, repair="off"), EnhanceOptions())
+    with pycolmap.Database.open(str(reference.models().database_path)) as db:
+        expected = [len(db.read_keypoints(im.image_id)) for im in db.read_all_images()
+                    if im.name in attempt["where"]]
+    assert counts == expected

@@ -330,7 +330,7 @@ def select_cmd(ctx: Context, images: Path | None, workspace: Path, **flags: Any)
              f"{result.ranking_path.parent}")
 
 
-_RECONSTRUCT_FLAGS = ("variant", "matcher", "sequential_overlap", "loop_detection",
+_RECONSTRUCT_FLAGS = ("variant", "per_image_candidates", "matcher", "sequential_overlap", "loop_detection",
                       "spatial_max_distance", "vocab_tree", "max_num_matches", "mapper",
                       "camera_model", "camera_mode", "max_image_size", "max_features",
                       "first_octave", "min_model_size", "repair", "repair_window", "seed")
@@ -487,10 +487,10 @@ def compare_cmd(ctx: Context, images: Path | None, workspace: Path, variants: st
     enhance_opts = ctx.resolve("enhance")
     ws = ctx.workspace(images, workspace)
     with ctx.executor(ws, opts.jobs) as executor:
-        chosen = expand_variants(ws, variants, ctx.resolve("select", jobs=opts.jobs),
-                                 enhance_opts, executor)
+        select_opts = ctx.resolve("select", jobs=opts.jobs)
+        chosen = expand_variants(ws, variants, select_opts, enhance_opts, executor)
         result = compare(ws, chosen, opts, enhance_opts, gt, verbose=ctx.verbose,
-                         executor=executor)
+                         executor=executor, select_opts=select_opts)
     ctx.emit(result.summary(), f"{result.verdict}\n\n" + result.markdown_path.read_text()
              .split("\n\n", 1)[1] + f"-> {result.markdown_path}, {result.csv_path}")
 

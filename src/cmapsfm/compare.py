@@ -47,7 +47,8 @@ class CompareResult:
 
 
 def expand_variants(ws: Workspace, spec: str, select_opts: SelectOptions | None,
-                    enhance_opts: EnhanceOptions, executor: Executor | None = None) -> list[str]:
+                    enhance_opts: EnhanceOptions, executor: Executor | None = None,
+                    per_image: bool = True) -> list[str]:
     """``original,enhanced,top3,jet`` -> variant names; ``topN`` is the selection's best N
     colormaps (running select-colormap first if needed)."""
     out: list[str] = []
@@ -62,7 +63,7 @@ def expand_variants(ws: Workspace, spec: str, select_opts: SelectOptions | None,
             maps = [r["name"] for r in ranking if r["name"] not in NO_COLORMAP]
             out += maps[: int(item[3:])]
         else:
-            out.append(check_variant(item))
+            out.append(check_variant(item, per_image))
     if not out:
         raise OptionsError(f"no variants to compare in {spec!r}")
     return list(dict.fromkeys(out))
@@ -70,7 +71,8 @@ def expand_variants(ws: Workspace, spec: str, select_opts: SelectOptions | None,
 
 def compare(ws: Workspace, variants: list[str], opts: ReconstructOptions | None = None,
             enhance_opts: EnhanceOptions | None = None, gt: Path | None = None, *,
-            verbose: bool = False, executor: Executor | None = None) -> CompareResult:
+            verbose: bool = False, executor: Executor | None = None,
+            select_opts: SelectOptions | None = None) -> CompareResult:
     """Reconstruct every variant with the same options; write ``reports/compare.{md,csv,json}``.
 
     Per-image and per-pair work runs on ``executor`` (one local pool for all variants by
@@ -82,7 +84,7 @@ def compare(ws: Workspace, variants: list[str], opts: ReconstructOptions | None 
     start = time.perf_counter()
     truth = load_ground_truth(gt) if gt else None
     with using(executor, opts.jobs) as pool:
-        rows = [_compare_one(ws, variant, opts, enhance_opts, truth, verbose, pool)
+        rows = [_compare_one(ws, variant, opts, enhance_opts, truth, verbose, pool, select_opts)
                 for variant in variants]
     verdict = _verdict(rows)
     reports = ws.reports_dir
@@ -100,7 +102,8 @@ def compare(ws: Workspace, variants: list[str], opts: ReconstructOptions | None 
 
 
 def _compare_one(ws: Workspace, variant: str, opts: ReconstructOptions,
-                 enhance_opts: EnhanceOptions, truth, verbose: bool, executor: Executor) -> dict:
+                 enhance_opts: EnhanceOptions, truth, verbose: bool, executor: Executor,
+                 select_opts: SelectOptions | None) -> dict:
     """One table row: ``variant``'s model built and measured (or why it failed)."""
     from .groundtruth import accuracy
 
@@ -108,7 +111,7 @@ def _compare_one(ws: Workspace, variant: str, opts: ReconstructOptions,
     log.info("compare: reconstructing with features from '%s'", variant)
     try:
         result = build_model(ws, paths, variant, opts, enhance_opts, verbose=verbose,
-                             executor=executor)
+                             executor=executor, select_opts=select_opts)
         r = result.report
         row = {k: r[k] for k in COLUMNS if k in r}
         row["models"] = len(r["models"])

@@ -31,16 +31,22 @@ from .report import WorkerCost, own_peak_memory_mb
 log = logging.getLogger(__name__)
 
 VARIANTS_WITHOUT_COLORMAP = ("original", "enhanced")
+#: The variant that takes each image's features from the candidate that links it best.
+PER_IMAGE = "best-per-image"
 
 _CAMERA_MODES = {"auto": "AUTO", "single": "SINGLE", "per-folder": "PER_FOLDER",
                  "per-image": "PER_IMAGE"}
 
 
-def check_variant(variant: str) -> str:
-    """``original``, ``enhanced`` or a colormap name; anything else is an OptionsError."""
+def check_variant(variant: str, per_image: bool = False) -> str:
+    """``original``, ``enhanced``, a colormap name (or, with ``per_image``, ``best-per-image``);
+    anything else is an OptionsError."""
+    if variant == PER_IMAGE and per_image:
+        return variant
     if variant not in VARIANTS_WITHOUT_COLORMAP and variant not in COLORMAPS:
-        raise OptionsError(f"unknown variant {variant!r}: use original, enhanced or a colormap "
-                           "name (see 'cmapsfm colormap list')")
+        raise OptionsError(f"unknown variant {variant!r}: use original, enhanced"
+                           f"{', best-per-image' if per_image else ''} or a colormap name "
+                           "(see 'cmapsfm colormap list')")
     return variant
 
 
@@ -164,6 +170,16 @@ def extract_variant_features(database: Path, source: Path, variant: str,
     return ExtractionResult(images=len(images), extracted=len(todo),
                             skipped=len(images) - len(todo), keypoints=total,
                             seconds=time.perf_counter() - start)
+
+
+def features_of(source: Path, name: str, variant: str, opts: ReconstructOptions,
+                enhance_opts: EnhanceOptions) -> tuple[np.ndarray, np.ndarray]:
+    """``variant``'s keypoints (N, 6) float32 and descriptors (N, 128) uint8 of one image, in
+    original-image coordinates, as :func:`extract_variant_features` stores them."""
+    task = _ExtractTask(source, variant, enhance_opts, opts.max_image_size, opts.max_features,
+                        opts.first_octave)
+    _, keypoints, descriptors, _ = task((0, name))
+    return keypoints, descriptors
 
 
 class _ExtractTask:

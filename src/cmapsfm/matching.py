@@ -89,14 +89,18 @@ def candidate_pairs(database: Path, opts: ReconstructOptions) -> list[tuple[int,
 
 def match_database(database: Path, opts: ReconstructOptions,
                    executor: Executor | None = None,
-                   workers_cost: WorkerCost | None = None) -> MatchingResult:
-    """Match the pairs ``opts.matcher`` selects and verify them geometrically.
+                   workers_cost: WorkerCost | None = None,
+                   pairs: list[tuple[int, int]] | None = None) -> MatchingResult:
+    """Match the pairs ``opts.matcher`` selects (or the image-id ``pairs`` given) and verify
+    them geometrically.
 
     Batches run on ``executor`` (default: a local pool of ``opts.jobs`` workers).
     """
     start = time.perf_counter()
     workers_cost = workers_cost if workers_cost is not None else WorkerCost()
-    pairs = candidate_pairs(database, opts)
+    if pairs is None:
+        pairs = candidate_pairs(database, opts)
+    pairs = list(dict.fromkeys((min(a, b), max(a, b)) for a, b in pairs if a != b))
     with pycolmap.Database.open(str(database)) as db:
         todo = [p for p in pairs if not db.exists_two_view_geometry(*p)]
     task = MatchBatch(opts)
@@ -123,9 +127,9 @@ def batches(pairs: list[tuple[int, int]], tile: int = 0) -> list[list[tuple[int,
     A tile's batch holds up to ``tile**2`` pairs among at most ``2 * tile`` images. COLMAP
     indexes each image's descriptors once per batch, which costs about as much as matching one
     pair (12 images, all 66 pairs: 15.7 CPU s in one batch, 18.8 s in tiles of 6, 21.5 s in
-    tiles of 4), so large tiles waste less and small ones spread better. ``0`` takes a quarter of the images, within
-    ``MIN_TILE..MAX_TILE``. Depends on the pair list only (not on the workers), so every run
-    cuts the same batches.
+    tiles of 4), so large tiles waste less and small ones spread better. ``0`` takes a quarter
+    of the images, within ``MIN_TILE..MAX_TILE``. Depends on the pair list only (not on the
+    workers), so every run cuts the same batches.
     """
     ids = sorted({i for pair in pairs for i in pair})
     tile = tile or min(MAX_TILE, max(MIN_TILE, -(-len(ids) // 4)))

@@ -115,7 +115,11 @@ class ReconstructOptions:
 
     variant: str = option(
         "auto", "Pixels features are found on: 'auto' (select-colormap's winner, selecting first "
-        "if needed), 'original', 'enhanced' or a colormap name.")
+        "if needed), 'original', 'enhanced', a colormap name, or 'best-per-image' (each image "
+        "from the candidate that links it best to its neighbours).")
+    per_image_candidates: str = option(
+        "original,enhanced,top1", "best-per-image: the variants each image chooses from "
+        "(original, enhanced, colormap names, topN: the selection's best N colormaps).")
     matcher: Literal["exhaustive", "sequential", "spatial", "vocabtree"] = option(
         "exhaustive", "Pairs to match: all, neighbours in sequence (video), EXIF GPS neighbours, "
         "or a vocabulary tree (--vocab-tree).")
@@ -139,10 +143,12 @@ class ReconstructOptions:
     first_octave: int = option(-1, "SIFT's first octave (COLMAP's default -1 doubles the image).")
     min_model_size: int = option(10, "Smallest model kept, in registered images "
                                      "(lowered to half the images for small sets).")
-    repair: Literal["auto", "off", "window", "relaxed"] = option(
-        "auto", "When the model splits or leaves images out: auto tries window then relaxed; "
-        "window matches the untried pairs near each break; relaxed maps again with lower "
-        "registration thresholds; a repair is kept only if it passes the guard rails.")
+    repair: Literal["auto", "off", "window", "pooled", "relaxed"] = option(
+        "auto", "When the model splits or leaves images out: auto tries window, pooled, then "
+        "relaxed; window matches the untried pairs near each break; pooled adds a second "
+        "variant's keypoints to the break images and matches them again; relaxed maps again "
+        "with lower registration thresholds; a repair is kept only if it passes the guard "
+        "rails.")
     repair_window: int = option(5, "Images on each side of a break whose pairs window matches.")
     seed: int = option(0, "Random seed of RANSAC and the mapper, for repeatable models.")
     jobs: int = option(0, "Worker processes and threads; 0 means one per CPU core.")

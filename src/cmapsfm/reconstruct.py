@@ -17,11 +17,13 @@ from .colmap import link_latest_log, logs_to, pycolmap
 from .enhance import pixel_signature
 from .errors import InputError, TooFewMatchesError
 from .executor import Executor, LocalExecutor, resolve_jobs
-from .features import check_variant, extract_variant_features, import_cameras
+from .features import (PER_IMAGE, check_variant, extract_variant_features, features_of,
+                       import_cameras)
 from .imageio import scan_images
 from .mapping import map_sparse, read_models, write_models
 from .matching import match_database, matching_options
 from .options import EnhanceOptions, ReconstructOptions, SelectOptions, to_dict
+from .per_image import choose_per_image, copy_features
 from .repair import is_whole, repair
 from .report import CostMeter, build_report, summary, write_report
 from .workspace import ModelPaths, Workspace
@@ -69,8 +71,9 @@ def reconstruct(ws: Workspace, opts: ReconstructOptions | None = None,
         if better is not None:
             notes.append(better[1])
             variant = better[0]
-    result = build_model(ws, ws.models(), check_variant(variant), opts, enhance_opts,
-                         verbose=verbose, notes=notes, executor=executor)
+    result = build_model(ws, ws.models(), check_variant(variant, per_image=True), opts,
+                         enhance_opts, verbose=verbose, notes=notes, executor=executor,
+                         select_opts=select_opts)
     if opts.variant == "auto" and variant != "original":
         better = _better_measured(ws, variant, opts)
         if better is not None:  # this run measured worse than the originals did: fall back
@@ -89,24 +92,40 @@ def _image_names(ws: Workspace) -> list[str]:
 
 def build_model(ws: Workspace, paths: ModelPaths, variant: str, opts: ReconstructOptions,
                 enhance_opts: EnhanceOptions, *, verbose: bool = False,
-                notes: list[str] | None = None,
-                executor: Executor | None = None) -> ReconstructResult:
+                notes: list[str] | None = None, executor: Executor | None = None,
+                select_opts: SelectOptions | None = None) -> ReconstructResult:
     """Database, features, matches and models of one variant in ``paths``; report written."""
     names = _image_names(ws)
     logs_to(ws.colmap_log, verbose)
     threads = resolve_jobs(opts.jobs)
     recipe = _recipes(ws, variant, opts, enhance_opts)
-    state = _read_state(paths)
-    if state.get("features") != recipe["features"]:
-        paths.remove_database()
-        state = {}
-    costs = CostMeter()
     pool = executor or LocalExecutor(opts.jobs)
+    candidates: list[str] = []
+    choice: dict[str, str] = {}
+    costs = CostMeter()
     try:
+        if variant == PER_IMAGE:
+            from .compare import expand_variants
+
+            candidates = expand_variants(ws, opts.per_image_candidates, select_opts,
+                                         enhance_opts, pool, per_image=False)
+            recipe["features"]["candidates"] = candidates
+        state = _read_state(paths)
+        # A repair killed halfway may have left added matches or pooled features behind.
+        if state.get("features") != recipe["features"] or state.get("repairing"):
+            paths.remove_database()
+            state = {}
         with costs.stage("features") as workers:
             import_cameras(paths.database_path, ws.source, names, opts)
-            extract_variant_features(paths.database_path, ws.source, variant, opts,
-                                     enhance_opts, workers, pool)
+            if variant == PER_IMAGE:
+                base = {k: v for k, v in recipe["features"].items() if k != "candidates"}
+                choice = choose_per_image(ws, names, candidates, opts, enhance_opts, base, pool,
+                                          workers)
+                copy_features(paths.database_path, choice,
+                              {c: ws.per_image_models(c).database_path for c in candidates})
+            else:
+                extract_variant_features(paths.database_path, ws.source, variant, opts,
+                                         enhance_opts, workers, pool)
         state["features"] = recipe["features"]
         if state.get("matching") != recipe["matching"]:
             with pycolmap.Database.open(str(paths.database_path)) as db:
@@ -132,8 +151,13 @@ def build_model(ws: Workspace, paths: ModelPaths, variant: str, opts: Reconstruc
         attempts = []
         if opts.repair != "off" and not is_whole(models, names):
             with costs.stage("repair"):  # also when there is no model at all
-                repaired, attempts = repair(paths, ws.source, names, models, opts, threads,
-                                            matching_options(opts, threads))
+                _write_state(paths, {**state, "repairing": True})
+                second = "enhanced" if variant == "original" else "original"
+                repaired, attempts = repair(
+                    paths, ws.source, names, models, opts, threads,
+                    matching_options(opts, threads),
+                    lambda name: features_of(ws.source, name, second, opts, enhance_opts))
+                _write_state(paths, state)  # finished: kept, or rolled back
                 if repaired is not models:
                     write_models(paths, repaired)
                     models = repaired
@@ -151,6 +175,10 @@ def build_model(ws: Workspace, paths: ModelPaths, variant: str, opts: Reconstruc
         warnings.insert(0, comparison)
     report = build_report(variant, paths.database_path, models, costs, warnings)
     report["repair"] = state.get("repair", [])
+    if variant == PER_IMAGE:
+        choice = choice or atomic.read_json(ws.per_image_choice).get("choice", {})
+        report["per_image"] = {c: sorted(n for n, v in choice.items() if v == c)
+                               for c in candidates}
     report["options"] = to_dict(opts)
     write_report(report, paths.report_json, paths.report_md)
     link_latest_log(ws.colmap_log)

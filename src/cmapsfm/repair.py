@@ -6,6 +6,12 @@ image:
 - ``window``: match every pair within ``repair_window`` images of each break (and of each
   unregistered image) that the matcher did not try (sequential, spatial and vocabulary-tree
   matching skip most pairs), then map again.
+- ``pooled``: give each image at a break the keypoints of a second variant too (the originals,
+  or the enhanced images when the model is from the originals), minus those within
+  ``POOL_RADIUS`` px of one it has, so neither variant loses what the other found; then match
+  the pairs within the window again and map again. New keypoints are appended, so the
+  existing matches of these images stay valid, and a rollback restores the old features and
+  matches exactly.
 - ``relaxed``: map again with lower registration thresholds (:data:`cmapsfm.mapping.RELAXED`):
   a weak link of 20-30 inliers, below COLMAP's 30, can then hold. pycolmap applies them to
   every image, so the guard rails below decide.
@@ -27,6 +33,7 @@ import tempfile
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -42,6 +49,12 @@ log = logging.getLogger(__name__)
 MAX_REPROJ_RISE = 0.5
 #: Largest camera-centre shift of already registered images, as a fraction of the model extent.
 MAX_POSE_SHIFT = 0.02
+#: A second variant's keypoint within this distance (px) of one the image has is a duplicate.
+POOL_RADIUS = 1.5
+
+#: ``second_features(name) -> (keypoints (N, 6) float32, descriptors (N, 128) uint8)``: the
+#: second variant's features of one image, for the ``pooled`` repair.
+SecondFeatures = Callable[[str], tuple[np.ndarray, np.ndarray]]
 
 
 @dataclass
@@ -84,12 +97,14 @@ def break_images(models: list, names: list[str]) -> list[str]:
 
 
 def repair(paths: ModelPaths, source: Path, names: list[str], models: list,
-           opts: ReconstructOptions, threads: int, matching) -> tuple[list, list[Attempt]]:
+           opts: ReconstructOptions, threads: int, matching,
+           second_features: SecondFeatures | None = None) -> tuple[list, list[Attempt]]:
     """Try the repairs ``opts.repair`` names; returns the models to keep and the attempts.
 
-    ``matching`` is ``(matching_options, verification_options)`` for the ``window`` repair.
+    ``matching`` is ``(matching_options, verification_options)`` for the ``window`` and
+    ``pooled`` repairs; ``second_features`` gives ``pooled`` its second variant.
     """
-    methods = ["window", "relaxed"] if opts.repair == "auto" else [opts.repair]
+    methods = ["window", "pooled", "relaxed"] if opts.repair == "auto" else [opts.repair]
     attempts: list[Attempt] = []
     for method in methods:
         if is_whole(models, names):
@@ -107,6 +122,15 @@ def repair(paths: ModelPaths, source: Path, names: list[str], models: list,
                                         round(time.perf_counter() - start, 3)))
                 continue
             candidate = run_mapper(paths, source, opts, threads, len(names))
+        elif method == "pooled":
+            if second_features is None:
+                attempts.append(Attempt(method, where, before, before, False,
+                                        "no second variant to pool features from",
+                                        round(time.perf_counter() - start, 3)))
+                continue
+            undo = _pool_features(paths.database_path, names, where, opts.repair_window,
+                                  matching, second_features)
+            candidate = run_mapper(paths, source, opts, threads, len(names))
         elif opts.mapper != "incremental":
             attempts.append(Attempt(method, where, before, before, False,
                                     "relaxed registration needs the incremental mapper",
@@ -118,6 +142,8 @@ def repair(paths: ModelPaths, source: Path, names: list[str], models: list,
         kept, why = judge(models, candidate, before, after)
         if not kept and added:
             _delete_pairs(paths.database_path, added)
+        if not kept and method == "pooled":
+            undo()
         attempts.append(Attempt(method, where, before, after, kept, why,
                                 round(time.perf_counter() - start, 3)))
         log.info("repair %s: %s -> %s: %s", method, before["models"], after["models"], why)
@@ -196,8 +222,14 @@ def _match_window(database: Path, names: list[str], where: list[str], window: in
     if not pairs:
         return []
     pairs_sorted = sorted(pairs)
+    _match_pairs(database, pairs_sorted, matching)
+    return pairs_sorted
+
+
+def _match_pairs(database: Path, pairs: list[tuple[str, str]], matching) -> None:
+    """COLMAP's matcher and verifier on the named pairs, into ``database``."""
     with tempfile.NamedTemporaryFile("w", suffix=".txt", delete=False) as f:
-        f.write("".join(f"{a} {b}\n" for a, b in pairs_sorted))
+        f.write("".join(f"{a} {b}\n" for a, b in pairs))
         pairs_file = f.name
     try:
         pairing = pycolmap.ImportedPairingOptions()
@@ -209,7 +241,75 @@ def _match_window(database: Path, names: list[str], where: list[str], window: in
                                    device=pycolmap.Device.cpu)
     finally:
         Path(pairs_file).unlink(missing_ok=True)
-    return pairs_sorted
+
+
+def _pool_features(database: Path, names: list[str], where: list[str], window: int,
+                   matching, second_features: SecondFeatures) -> Callable[[], None]:
+    """Append the second variant's new keypoints to the ``where`` images, match their pairs
+    within ``window`` again; returns the function that undoes both exactly."""
+    from scipy.spatial import cKDTree
+
+    order = capture_order(names)
+    index = {n: i for i, n in enumerate(order)}
+    pairs = sorted({tuple(sorted((n, order[j]))) for n in where
+                    for j in range(max(0, index[n] - window),
+                                   min(len(order), index[n] + window + 1)) if order[j] != n})
+    with pycolmap.Database.open(str(database)) as db:
+        ids = {im.name: im.image_id for im in db.read_all_images()}
+        old_features = {n: (db.read_keypoints(ids[n]),
+                            np.asarray(db.read_descriptors(ids[n]).data)) for n in where}
+        old_pairs = {}
+        for a, b in pairs:
+            if db.exists_matches(ids[a], ids[b]):
+                old_pairs[(a, b)] = (db.read_matches(ids[a], ids[b]),
+                                     db.read_two_view_geometry(ids[a], ids[b])
+                                     if db.exists_two_view_geometry(ids[a], ids[b]) else None)
+    pooled = {}
+    for n in where:
+        keypoints, descriptors = old_features[n]
+        extra_kp, extra_desc = second_features(n)
+        if len(keypoints) and len(extra_kp):
+            distance, _ = cKDTree(keypoints[:, :2]).query(extra_kp[:, :2])
+            new = distance > POOL_RADIUS
+        else:
+            new = np.ones(len(extra_kp), bool)
+        pooled[n] = (np.vstack([keypoints, extra_kp[new]]).astype(np.float32),
+                     np.vstack([descriptors, extra_desc[new]]).astype(np.uint8))
+        log.info("pooled %s: %d + %d keypoints", n, len(keypoints), int(new.sum()))
+    _write_features(database, ids, pooled)
+    _delete_pairs(database, pairs)
+    _match_pairs(database, pairs, matching)
+
+    def undo() -> None:
+        _delete_pairs(database, pairs)
+        _write_features(database, ids, old_features)
+        with pycolmap.Database.open(str(database)) as db:
+            for (a, b), (matches, geometry) in old_pairs.items():
+                db.write_matches(ids[a], ids[b], matches)
+                if geometry is not None:
+                    db.write_two_view_geometry(ids[a], ids[b], geometry)
+
+    return undo
+
+
+def _write_features(database: Path, ids: dict[str, int],
+                    features: dict[str, tuple[np.ndarray, np.ndarray]]) -> None:
+    """Replace images' keypoints and descriptors (pycolmap can update keypoints only, so the
+    descriptors row is rewritten in COLMAP's own layout: rows, 128 columns, uint8 blob)."""
+    import sqlite3
+
+    with pycolmap.Database.open(str(database)) as db:
+        for name, (keypoints, _) in features.items():
+            db.update_keypoints(ids[name], np.ascontiguousarray(keypoints, np.float32))
+    con = sqlite3.connect(str(database))
+    try:
+        with con:
+            for name, (_, descriptors) in features.items():
+                d = np.ascontiguousarray(descriptors, np.uint8)
+                con.execute("UPDATE descriptors SET rows = ?, cols = ?, data = ? "
+                            "WHERE image_id = ?", (len(d), 128, d.tobytes(), ids[name]))
+    finally:
+        con.close()
 
 
 def _delete_pairs(database: Path, pairs: list[tuple[str, str]]) -> None:

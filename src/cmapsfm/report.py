@@ -194,6 +194,11 @@ def render_markdown(report: dict) -> str:
                          f"{a['before']['mean_reprojection_error']} -> "
                          f"{a['after']['mean_reprojection_error']} | "
                          f"{'yes' if a['kept'] else 'no'} | {a['why']} |")
+    if report.get("per_image"):
+        lines += ["", "## Features per image (best-per-image)", "",
+                  "| variant | images | names |", "|---|---:|---|"]
+        lines += [f"| {c} | {len(names)} | {', '.join(names)} |"
+                  for c, names in report["per_image"].items()]
     if "view_graph" in report:
         lines += ["", "## View graph (verified inlier matches per link)", "",
                   "| links | count | median | 10th percentile | weakest (named) |",

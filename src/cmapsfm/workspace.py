@@ -149,6 +149,16 @@ class Workspace:
     def compare_dir(self) -> Path:
         return self.root / "compare"
 
+    def per_image_models(self, candidate: str) -> "ModelPaths":
+        """The database of one candidate of ``--variant best-per-image`` (features of every
+        image, matches between sequence neighbours)."""
+        return ModelPaths(self.root / "per-image" / candidate)
+
+    @property
+    def per_image_choice(self) -> Path:
+        """``best-per-image``'s choice: each image's variant and the links that decided it."""
+        return self.root / "per-image" / "choice.json"
+
     @property
     def dense_dir(self) -> Path:
         return self.root / "dense"

@@ -1,0 +1,58 @@
+"""``--variant best-per-image``: the choice rule on known strengths, and the whole stage on
+sample frames (each image's features are exactly its chosen variant's)."""
+
+import json
+
+import numpy as np
+
+from cmapsfm.colmap import pycolmap
+from cmapsfm.options import EnhanceOptions, ReconstructOptions
+from cmapsfm.per_image import SWITCH_MARGIN, decide
+from cmapsfm.reconstruct import build_model
+from cmapsfm.workspace import Workspace
+
+
+def test_base_is_the_variant_whose_weakest_image_is_strongest():
+    strength = {"original": {"a": 900, "b": 120, "c": 850},   # one broken link
+                "pink": {"a": 600, "b": 500, "c": 650}}       # uniformly moderate
+    base, choice = decide(strength, ["original", "pink"])
+    assert base == "pink"
+    # 'a' and 'c' are stronger under the originals, by more than the margin: they switch.
+    assert choice == {"a": "original", "b": "pink", "c": "original"}
+
+
+def test_small_differences_do_not_switch_and_ties_keep_the_earlier_candidate():
+    strength = {"original": {"a": 1000, "b": 1000}, "enhanced": {"a": 900, "b": 1200}}
+    assert 1200 < SWITCH_MARGIN * 1000  # 20% is within the margin
+    assert decide(strength, ["original", "enhanced"]) == ("original",
+                                                          {"a": "original", "b": "original"})
+    strength["enhanced"]["b"] = 1300
+    assert decide(strength, ["original", "enhanced"])[1]["b"] == "enhanced"
+    same = {"original": {"a": 500, "b": 700}, "pink": {"a": 500, "b": 700}}
+    assert decide(same, ["original", "pink"]) == ("original", {"a": "original", "b": "original"})
+    assert decide(same, ["pink", "original"])[0] == "pink"
+
+
+def test_best_per_image_copies_each_images_chosen_features(sample_images, tmp_path):
+    ws = Workspace.create(tmp_path / "ws", sample_images)
+    opts = ReconstructOptions(max_image_size=800, max_features=4096, repair="off", jobs=2,
+                              per_image_candidates="original,pink")
+    result = build_model(ws, ws.models(), "best-per-image", opts, EnhanceOptions())
+    choice = json.loads(ws.per_image_choice.read_text())
+    assert choice["candidates"] == ["original", "pink"]
+    assert set(choice["choice"]) == {p.name for p in sample_images.iterdir()}
+    # Every image's strength is its weakest link to a neighbour: real, verified counts.
+    assert all(v > 100 for c in choice["weakest_link"].values() for v in c.values())
+    with pycolmap.Database.open(str(ws.database_path)) as db:
+        main = {im.name: db.read_keypoints(im.image_id) for im in db.read_all_images()}
+    for variant in choice["candidates"]:
+        with pycolmap.Database.open(str(ws.per_image_models(variant).database_path)) as db:
+            own = {im.name: db.read_keypoints(im.image_id) for im in db.read_all_images()}
+        for name, chosen in choice["choice"].items():
+            if chosen == variant:
+                np.testing.assert_array_equal(main[name], own[name])
+            else:
+                assert not np.array_equal(main[name], own[name])
+    report = result.report
+    assert sorted(n for names in report["per_image"].values() for n in names) == sorted(main)
+    assert "## Features per image (best-per-image)" in ws.models().report_md.read_text()
