@@ -293,3 +293,23 @@ def test_a_worker_without_the_workspace_is_refused(cluster, tmp_path):
     with pytest.raises(ClusterError, match="cannot see this path"):
         cluster.require_paths(tmp_path / "not-there")
     cluster.require_paths(tmp_path, SAMPLES)
+
+
+def test_dense_on_dask_writes_the_same_depth_maps(cluster, tmp_path):
+    import shutil
+
+    from cmapsfm.dense import dense
+    from cmapsfm.options import DenseOptions
+    from cmapsfm.synthetic import make_scene
+
+    images, model, _ = make_scene(tmp_path / "scene", width=320, height=240, views=5)
+    runs = {}
+    for label, executor in (("local", None), ("dask", cluster)):
+        ws = Workspace.create(tmp_path / label, images)
+        shutil.copytree(model, ws.sparse_model_dir(0))
+        result = dense(ws, DenseOptions(max_image_size=320, quality="quality", jobs=2),
+                       executor=executor)
+        runs[label] = (result, digest_tree(ws.dense_paths.stereo / "depth_maps"))
+    (local, local_maps), (on_dask, dask_maps) = runs["local"], runs["dask"]
+    assert len(local_maps) == 10 and dask_maps == local_maps  # photometric and geometric
+    assert on_dask.dense_points == local.dense_points > 1000

@@ -117,7 +117,8 @@ class Executor(ABC):
 class LocalExecutor(Executor):
     """A forkserver process pool on this machine; tasks run in this process with one worker.
 
-    The pool starts on the first ``map`` with more than one item and is kept for the next ones.
+    The pool starts on the first ``map`` and is kept for the next ones, so the stages of one
+    command share its workers.
     """
 
     def __init__(self, jobs: int = 0) -> None:
