@@ -276,3 +276,15 @@ def test_pooled_repair_without_a_gain_is_rolled_back(weak_link, tmp_path):
         expected = [len(db.read_keypoints(im.image_id)) for im in db.read_all_images()
                     if im.name in attempt["where"]]
     assert counts == expected
+
+
+def test_transitive_pairs_reach_past_the_window_through_common_neighbours():
+    from cmapsfm.repair import transitive_pairs
+
+    links = {("a", "b"): 300, ("b", "c"): 50, ("b", "d"): 400, ("d", "e"): 900,
+             ("a", "x"): 100, ("x", "c"): 200}
+    # a reaches c through b (min 50) and through x (min 100); d through b (300).
+    assert transitive_pairs(links, ["a"]) == [("a", "c"), ("a", "d")]
+    assert transitive_pairs(links, ["a"], most=1) == [("a", "d")]  # the strongest path
+    assert transitive_pairs(links, ["e"]) == [("b", "e")]
+    assert transitive_pairs(links, ["zzz"]) == []

@@ -5,7 +5,8 @@ image:
 
 - ``window``: match every pair within ``repair_window`` images of each break (and of each
   unregistered image) that the matcher did not try (sequential, spatial and vocabulary-tree
-  matching skip most pairs), then map again.
+  matching skip most pairs), and the break images' transitive pairs (linked through a common
+  neighbour but never tried), then map again.
 - ``pooled``: give each image at a break the keypoints of a second variant too (the originals,
   or the enhanced images when the model is from the originals), minus those within
   ``POOL_RADIUS`` px of one it has, so neither variant loses what the other found; then match
@@ -40,7 +41,7 @@ import numpy as np
 from .colmap import pycolmap
 from .mapping import run_mapper
 from .options import ReconstructOptions
-from .viewgraph import capture_breaks, capture_order, model_of
+from .viewgraph import capture_breaks, capture_order, model_of, read_links
 from .workspace import ModelPaths
 
 log = logging.getLogger(__name__)
@@ -49,6 +50,8 @@ log = logging.getLogger(__name__)
 MAX_REPROJ_RISE = 0.5
 #: Largest camera-centre shift of already registered images, as a fraction of the model extent.
 MAX_POSE_SHIFT = 0.02
+#: Most transitive pairs the ``window`` repair adds per break image.
+TRANSITIVE_PAIRS = 20
 #: A second variant's keypoint within this distance (px) of one the image has is a duplicate.
 POOL_RADIUS = 1.5
 
@@ -207,9 +210,11 @@ def pose_shift(old, new) -> float | None:
 
 def _match_window(database: Path, names: list[str], where: list[str], window: int,
                   matching) -> list[tuple[str, str]]:
-    """Match the untried pairs within ``window`` images (capture order) of the break images."""
+    """Match the untried pairs within ``window`` images (capture order) of the break images,
+    and their transitive pairs (:func:`transitive_pairs`)."""
     order = capture_order(names)
     index = {n: i for i, n in enumerate(order)}
+    links = read_links(database)[1]
     with pycolmap.Database.open(str(database)) as db:
         ids = {im.name: im.image_id for im in db.read_all_images()}
         pairs = set()
@@ -219,11 +224,36 @@ def _match_window(database: Path, names: list[str], where: list[str], window: in
                 a, b = sorted((order[i], order[j]))
                 if a != b and not db.exists_matches(ids[a], ids[b]):
                     pairs.add((a, b))
+        pairs |= {p for p in transitive_pairs(links, where)
+                  if not db.exists_matches(ids[p[0]], ids[p[1]])}
     if not pairs:
         return []
     pairs_sorted = sorted(pairs)
     _match_pairs(database, pairs_sorted, matching)
     return pairs_sorted
+
+
+def transitive_pairs(links: dict[tuple[str, str], int], where: list[str],
+                     most: int = TRANSITIVE_PAIRS) -> list[tuple[str, str]]:
+    """Pairs ``(n, c)`` for each break image ``n`` with a verified path ``n - b - c`` but no
+    link of its own, strongest path first (its weaker link), at most ``most`` per image.
+
+    COLMAP's transitive matcher does this for every image; here it is aimed at the break.
+    """
+    neighbours: dict[str, dict[str, int]] = {}
+    for (a, b), count in links.items():
+        neighbours.setdefault(a, {})[b] = count
+        neighbours.setdefault(b, {})[a] = count
+    out: set[tuple[str, str]] = set()
+    for n in where:
+        paths: dict[str, int] = {}
+        for b, first in neighbours.get(n, {}).items():
+            for c, second in neighbours.get(b, {}).items():
+                if c != n and c not in neighbours.get(n, {}):
+                    paths[c] = max(paths.get(c, 0), min(first, second))
+        for c in sorted(paths, key=lambda c: (-paths[c], c))[:most]:
+            out.add(tuple(sorted((n, c))))
+    return sorted(out)
 
 
 def _match_pairs(database: Path, pairs: list[tuple[str, str]], matching) -> None:
