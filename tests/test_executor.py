@@ -32,7 +32,7 @@ from cmapsfm.workspace import Workspace
 
 SELECT = dict(candidates="original,enhanced,jet,bone,pink", max_size=512, max_features=2048,
               seed=3)
-RECONSTRUCT = ReconstructOptions(max_image_size=800, max_features=4096, repair="off")
+RECONSTRUCT = ReconstructOptions(max_image_size=640, max_features=4096, repair="off")
 
 
 @pytest.fixture(scope="module")
@@ -194,9 +194,10 @@ def _database_content(database: Path) -> dict:
     return {"keypoints": keypoints, "inliers": inliers, "matches": matches}
 
 
-def test_reconstruct_on_dask_has_the_same_features_and_matches(cluster, sample_images, tmp_path):
-    local = Workspace.create(tmp_path / "local", sample_images)
-    on_dask = Workspace.create(tmp_path / "dask", sample_images)
+def test_reconstruct_on_dask_has_the_same_features_and_matches(cluster, tmp_path):
+    # All 12 sample frames: on 4 of them COLMAP's mapper sometimes builds no model at all.
+    local = Workspace.create(tmp_path / "local", SAMPLES)
+    on_dask = Workspace.create(tmp_path / "dask", SAMPLES)
     opts = ReconstructOptions(**{**vars(RECONSTRUCT), "jobs": 2})
     a = build_model(local, local.models(), "enhanced", opts, EnhanceOptions())
     b = build_model(on_dask, on_dask.models(), "enhanced", opts, EnhanceOptions(),
@@ -205,11 +206,11 @@ def test_reconstruct_on_dask_has_the_same_features_and_matches(cluster, sample_i
     assert da["keypoints"].keys() == db["keypoints"].keys()
     for name in da["keypoints"]:
         np.testing.assert_array_equal(da["keypoints"][name], db["keypoints"][name])
-    assert da["matches"] == db["matches"] and len(da["matches"]) == 6
+    assert da["matches"] == db["matches"] and len(da["matches"]) == 66
     assert da["inliers"] == db["inliers"] and min(da["inliers"].values()) > 100
     # The models themselves may differ: COLMAP's multi-threaded mapper is not repeatable from
     # run to run (measured on one database: 7,339 then 7,333 points).
-    assert min(a.report["registered_images"], b.report["registered_images"]) >= 3
+    assert min(a.report["registered_images"], b.report["registered_images"]) >= 10
 
 
 # -- the command line with a real scheduler and worker ------------------------------------------
@@ -252,18 +253,19 @@ def _cmapsfm(*args: str, env: dict | None = None) -> subprocess.CompletedProcess
 
 
 @pytest.mark.slow
-def test_run_through_a_real_scheduler_and_worker(real_cluster, sample_images, tmp_path):
+def test_run_through_a_real_scheduler_and_worker(real_cluster, tmp_path):
+    sample_images = SAMPLES
     config = tmp_path / "cmapsfm.toml"
     config.write_text(
         "[select]\n" + "".join(f"{k} = {json.dumps(v)}\n" for k, v in SELECT.items()) +
-        "[reconstruct]\nmax_image_size = 800\nmax_features = 4096\n")
+        "[reconstruct]\nmax_image_size = 640\nmax_features = 4096\n")
     ws = tmp_path / "ws"
     done = _cmapsfm("run", str(sample_images), "-w", str(ws), "-c", str(config), "--json",
                     "--executor", "dask", "--scheduler", real_cluster)
     assert done.returncode == 0, done.stderr
     summary = json.loads(done.stdout)
-    assert summary["registered_images"] >= 3 and len(summary["models"]) == 1
-    assert (ws / "enhanced").is_dir() and len(list((ws / "enhanced").iterdir())) == 4
+    assert summary["registered_images"] >= 10 and len(summary["models"]) == 1
+    assert (ws / "enhanced").is_dir() and len(list((ws / "enhanced").iterdir())) == 12
     saved = (ws / "options.toml").read_text()
     assert f'scheduler = "{real_cluster}"' in saved and 'kind = "dask"' in saved
 

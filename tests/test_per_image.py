@@ -33,14 +33,28 @@ def test_small_differences_do_not_switch_and_ties_keep_the_earlier_candidate():
     assert decide(same, ["pink", "original"])[0] == "pink"
 
 
-def test_best_per_image_copies_each_images_chosen_features(sample_images, tmp_path):
-    ws = Workspace.create(tmp_path / "ws", sample_images)
-    opts = ReconstructOptions(max_image_size=800, max_features=4096, repair="off", jobs=2,
+def _synthetic_views(root):
+    """10 rendered views of pycolmap's synthetic scene (the mapper is reliable on them; on 4
+    sample frames COLMAP's mapper sometimes builds no model at all)."""
+    options = pycolmap.SyntheticDatasetOptions()
+    options.num_rigs = 1
+    options.num_cameras_per_rig = 1
+    options.num_frames_per_rig = 10
+    truth = pycolmap.synthesize_dataset(options)
+    root.mkdir()
+    pycolmap.synthesize_images(pycolmap.SyntheticImageOptions(), truth, root)
+    return root
+
+
+def test_best_per_image_copies_each_images_chosen_features(tmp_path):
+    images = _synthetic_views(tmp_path / "images")
+    ws = Workspace.create(tmp_path / "ws", images)
+    opts = ReconstructOptions(max_image_size=1024, repair="off", jobs=2,
                               per_image_candidates="original,pink")
     result = build_model(ws, ws.models(), "best-per-image", opts, EnhanceOptions())
     choice = json.loads(ws.per_image_choice.read_text())
     assert choice["candidates"] == ["original", "pink"]
-    assert set(choice["choice"]) == {p.name for p in sample_images.iterdir()}
+    assert set(choice["choice"]) == {p.name for p in images.iterdir()}
     # Every image's strength is its weakest link to a neighbour: real, verified counts.
     assert all(v > 100 for c in choice["weakest_link"].values() for v in c.values())
     with pycolmap.Database.open(str(ws.database_path)) as db:
