@@ -1,8 +1,11 @@
-"""Input folders shared by the dataset benchmarks (``selection_validity.py``, ``repair.py``)."""
+"""Input folders shared by the dataset benchmarks (``selection_validity.py``, ``repair.py``,
+``per_image.py``)."""
 
 from __future__ import annotations
 
+import tempfile
 from pathlib import Path
+from typing import Iterator
 
 from cmapsfm.imageio import scan_images
 from cmapsfm.selection import sequence_order
@@ -22,3 +25,17 @@ def first_images(folder: Path, count: int, into: Path) -> Path:
     for name in sequence_order(scan_images(folder).names, None)[:count]:
         (into / Path(name).name).symlink_to(folder / name)
     return into
+
+
+def each_dataset(names: list[str], max_images: int) -> Iterator[tuple[str, Path, Path]]:
+    """``(name, images, scratch)`` for each dataset found: its first ``max_images`` images
+    linked into ``images``, and a temporary folder of its own for workspaces. A dataset that is
+    not there is reported and skipped."""
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in names:
+            source = images_of(name)
+            if not source.is_dir():
+                print(f"{name}: not found, skipped")
+                continue
+            scratch = Path(tmp) / name
+            yield name, first_images(source, max_images, scratch / "images"), scratch

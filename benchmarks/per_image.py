@@ -15,20 +15,18 @@ from __future__ import annotations
 
 import argparse
 import json
-import tempfile
 import time
 from pathlib import Path
 
-from bench_inputs import first_images, images_of
+from bench_inputs import each_dataset
 
 from cmapsfm.compare import compare
 from cmapsfm.options import EnhanceOptions, ReconstructOptions
 from cmapsfm.workspace import Workspace
 
 
-def evaluate(name: str, args, tmp: Path) -> dict:
-    folder = first_images(images_of(name), args.max_images, tmp / name / "images")
-    ws = Workspace.create(tmp / name / "ws", folder)
+def evaluate(name: str, folder: Path, scratch: Path, args) -> dict:
+    ws = Workspace.create(scratch / "ws", folder)
     opts = ReconstructOptions(max_image_size=args.size, per_image_candidates=",".join(
         args.variants), matcher=args.matcher)
     start = time.perf_counter()
@@ -56,19 +54,15 @@ def main() -> None:
     parser.add_argument("--matcher", default="exhaustive")
     args = parser.parse_args()
     results = []
-    with tempfile.TemporaryDirectory() as tmp:
-        for name in args.datasets:
-            if not images_of(name).is_dir():
-                print(f"{name}: not found, skipped")
-                continue
-            r = evaluate(name, args, Path(tmp))
-            results.append(r)
-            print(f"\n{name} ({r['seconds']:.0f} s): best-per-image took "
-                  + ", ".join(f"{n} from {c}" for c, n in r["split"].items())
-                  + f" (base {r['base']})", flush=True)
-            for v, (reg, pts, models) in r["outcome"].items():
-                print(f"  {v:<15} registered {reg:>3}  points3D {pts:>6}  models {models}")
-            print(f"  best-per-image {r['verdict']} the best single variant ({r['best_single']})")
+    for name, folder, scratch in each_dataset(args.datasets, args.max_images):
+        r = evaluate(name, folder, scratch, args)
+        results.append(r)
+        print(f"\n{name} ({r['seconds']:.0f} s): best-per-image took "
+              + ", ".join(f"{n} from {c}" for c, n in r["split"].items())
+              + f" (base {r['base']})", flush=True)
+        for v, (reg, pts, models) in r["outcome"].items():
+            print(f"  {v:<15} registered {reg:>3}  points3D {pts:>6}  models {models}")
+        print(f"  best-per-image {r['verdict']} the best single variant ({r['best_single']})")
     print(f"\n| dataset | {' | '.join(args.variants)} | best-per-image | split | verdict |")
     print(f"|---|{'---|' * len(args.variants)}---|---|---|")
     for r in results:

@@ -12,10 +12,8 @@ registered images before and after repair, what was kept, and the repair's wall 
 from __future__ import annotations
 
 import argparse
-import tempfile
-from pathlib import Path
 
-from bench_inputs import first_images, images_of
+from bench_inputs import each_dataset
 
 from cmapsfm.errors import TooFewMatchesError
 from cmapsfm.options import EnhanceOptions, ReconstructOptions
@@ -33,32 +31,26 @@ def main() -> None:
     parser.add_argument("--max-images", type=int, default=50)
     args = parser.parse_args()
     rows = []
-    with tempfile.TemporaryDirectory() as tmp:
-        for name in args.datasets:
-            source = images_of(name)
-            if not source.is_dir():
-                print(f"{name}: not found, skipped")
+    for name, folder, scratch in each_dataset(args.datasets, args.max_images):
+        for size in args.sizes:
+            ws = Workspace.create(scratch / f"ws{size}", folder)
+            opts = ReconstructOptions(max_image_size=size, matcher="sequential",
+                                      sequential_overlap=args.overlap, repair="auto")
+            try:
+                report = build_model(ws, ws.models(), "original", opts,
+                                     EnhanceOptions()).report
+            except TooFewMatchesError as err:
+                rows.append((name, size, len(list(folder.iterdir())), "no model",
+                             "no model", str(err).split("features ")[-1], 0.0))
                 continue
-            folder = first_images(source, args.max_images, Path(tmp) / name / "images")
-            for size in args.sizes:
-                ws = Workspace.create(Path(tmp) / name / f"ws{size}", folder)
-                opts = ReconstructOptions(max_image_size=size, matcher="sequential",
-                                          sequential_overlap=args.overlap, repair="auto")
-                try:
-                    report = build_model(ws, ws.models(), "original", opts,
-                                         EnhanceOptions()).report
-                except TooFewMatchesError as err:
-                    rows.append((name, size, len(list(folder.iterdir())), "no model",
-                                 "no model", str(err).split("features ")[-1], 0.0))
-                    continue
-                attempts = report["repair"]
-                after = [m["registered_images"] for m in report["models"]]
-                before = attempts[0]["before"]["models"] if attempts else after
-                kept = ", ".join(a["method"] for a in attempts if a["kept"]) or "-"
-                seconds = report["stages"].get("repair", {}).get("seconds", 0.0)
-                rows.append((name, size, report["images"], before, after, kept, seconds))
-                for a in attempts:
-                    print(f"{name} {size} px, {a['method']}: {a['why']} ({a['seconds']} s)")
+            attempts = report["repair"]
+            after = [m["registered_images"] for m in report["models"]]
+            before = attempts[0]["before"]["models"] if attempts else after
+            kept = ", ".join(a["method"] for a in attempts if a["kept"]) or "-"
+            seconds = report["stages"].get("repair", {}).get("seconds", 0.0)
+            rows.append((name, size, report["images"], before, after, kept, seconds))
+            for a in attempts:
+                print(f"{name} {size} px, {a['method']}: {a['why']} ({a['seconds']} s)")
     print(f"sequential matching, overlap {args.overlap}; models as registered images each")
     print(f"{'dataset':<24}{'px':>6}{'images':>8}  {'before':<18}{'after':<18}{'kept':<16}"
           f"{'repair s':>9}")

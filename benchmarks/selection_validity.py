@@ -15,14 +15,12 @@ best variant is the outcome's best; then the means over the datasets.
 from __future__ import annotations
 
 import argparse
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+from bench_inputs import each_dataset
 from scipy.stats import spearmanr
-
-from bench_inputs import first_images, images_of
 
 from cmapsfm.compare import compare
 from cmapsfm.imageio import scan_images
@@ -32,9 +30,8 @@ from cmapsfm.tournament import SCORES, total_of
 from cmapsfm.workspace import Workspace
 
 
-def evaluate(name: str, args, tmp: Path) -> dict:
-    folder = first_images(images_of(name), args.max_images, tmp / name / "images")
-    ws = Workspace.create(tmp / name / "ws", folder)
+def evaluate(name: str, folder: Path, scratch: Path, args) -> dict:
+    ws = Workspace.create(scratch / "ws", folder)
     names = sequence_order(scan_images(folder).names, None)
     opts = SelectOptions(max_size=args.select_size, candidates=",".join(args.variants))
     counts = {v: {"inliers": [], "matches": []} for v in args.variants}
@@ -79,21 +76,17 @@ def main() -> None:
     parser.add_argument("--reconstruct-size", type=int, default=1024)
     args = parser.parse_args()
     results = []
-    with tempfile.TemporaryDirectory() as tmp:
-        for name in args.datasets:
-            if not images_of(name).is_dir():
-                print(f"{name}: not found, skipped")
-                continue
-            r = evaluate(name, args, Path(tmp))
-            results.append(r)
-            print(f"\n{name}: {r['images']} images; outcome (registered, points3D) and "
-                  f"weakest consecutive link at {args.select_size} px")
-            for v in args.variants:
-                print(f"  {v:<10} {str(r['outcome'][v]):>14}  weakest {r['weakest'][v]:>5}")
-            print(f"  {'score':<12}{'rho':>6}  top variant  best?")
-            for score, s in r["scores"].items():
-                hit = "yes" if s["hit"] else "no"
-                print(f"  {score:<12}{s['rho']:>6.2f}  {s['top']:<11}  {hit}")
+    for name, folder, scratch in each_dataset(args.datasets, args.max_images):
+        r = evaluate(name, folder, scratch, args)
+        results.append(r)
+        print(f"\n{name}: {r['images']} images; outcome (registered, points3D) and "
+              f"weakest consecutive link at {args.select_size} px")
+        for v in args.variants:
+            print(f"  {v:<10} {str(r['outcome'][v]):>14}  weakest {r['weakest'][v]:>5}")
+        print(f"  {'score':<12}{'rho':>6}  top variant  best?")
+        for score, s in r["scores"].items():
+            hit = "yes" if s["hit"] else "no"
+            print(f"  {score:<12}{s['rho']:>6.2f}  {s['top']:<11}  {hit}")
     print(f"\nover {len(results)} datasets ({args.max_images} images at most, variants "
           f"{', '.join(args.variants)}; features {args.select_size} px for scores, "
           f"{args.reconstruct_size} px for models):")

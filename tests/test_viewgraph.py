@@ -216,7 +216,6 @@ def test_pooled_features_append_dedupe_and_roll_back_exactly(weak_link, tmp_path
     """Known answer: the second variant's keypoints are a copy of the image's own (all
     duplicates), plus the same moved 10,000 px away (all new). The new ones are appended after
     the old ones; undo restores the features and links byte for byte."""
-    from cmapsfm.matching import matching_options
     from cmapsfm.repair import _pool_features
 
     images, _ = weak_link
@@ -234,7 +233,9 @@ def test_pooled_features_append_dedupe_and_roll_back_exactly(weak_link, tmp_path
         return np.vstack([kp, shifted]), np.vstack([desc, desc[::-1]])
 
     names = sorted(kp_before)
-    undo = _pool_features(database, names, where, 1, matching_options(opts, 2), second)
+    undo = _pool_features(database, names, where,
+                          ReconstructOptions(**SEQUENTIAL, repair="off", repair_window=1),
+                          None, second)
     kp_pooled, desc_pooled, links_pooled = _features_and_links(database)
     for n in where:
         old = len(kp_before[n])

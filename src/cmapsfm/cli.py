@@ -330,8 +330,9 @@ def select_cmd(ctx: Context, images: Path | None, workspace: Path, **flags: Any)
              f"{result.ranking_path.parent}")
 
 
-_RECONSTRUCT_FLAGS = ("variant", "per_image_candidates", "matcher", "sequential_overlap", "loop_detection",
-                      "spatial_max_distance", "vocab_tree", "max_num_matches", "mapper",
+_RECONSTRUCT_FLAGS = ("variant", "per_image_candidates", "matcher", "sequential_overlap",
+                      "loop_detection", "spatial_max_distance", "vocab_tree", "max_num_matches",
+                      "mapper",
                       "camera_model", "camera_mode", "max_image_size", "max_features",
                       "first_octave", "min_model_size", "repair", "repair_window", "seed")
 

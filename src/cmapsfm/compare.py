@@ -100,7 +100,6 @@ def compare(ws: Workspace, variants: list[str], opts: ReconstructOptions | None 
                          seconds=seconds)
 
 
-
 def _compare_one(ws: Workspace, variant: str, opts: ReconstructOptions,
                  enhance_opts: EnhanceOptions, truth, verbose: bool, executor: Executor,
                  select_opts: SelectOptions | None) -> dict:
@@ -123,6 +122,7 @@ def _compare_one(ws: Workspace, variant: str, opts: ReconstructOptions,
     if truth is not None and row.get("models"):
         row.update(accuracy(read_models(paths)[0], truth))
     return row
+
 
 def _key(row: dict) -> tuple:
     return (row.get("registered_images", 0), row.get("points3D", 0))

@@ -27,6 +27,7 @@ from .executor import Executor, using
 from .imageio import read_image
 from .options import EnhanceOptions, ReconstructOptions
 from .report import WorkerCost, own_peak_memory_mb
+from .sift import resize_long_side
 
 log = logging.getLogger(__name__)
 
@@ -215,12 +216,7 @@ class _ExtractTask:
         img = read_image(path)
         gray = variant_gray(img, self.variant, self.enhance_opts)
         h, w = gray.shape
-        scale = self.max_image_size / max(h, w)
-        if scale < 1:
-            small = cv2.resize(gray, (max(1, round(w * scale)), max(1, round(h * scale))),
-                               interpolation=cv2.INTER_AREA)
-        else:
-            small = gray
+        small = resize_long_side(gray, self.max_image_size)
         keypoints, descriptors = self._extractor().extract_from_uint8_array(
             np.ascontiguousarray(small))
         sx, sy = w / small.shape[1], h / small.shape[0]

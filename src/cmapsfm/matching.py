@@ -58,7 +58,7 @@ def matching_options(opts: ReconstructOptions, threads: int) -> tuple:
 
 
 def candidate_pairs(database: Path, opts: ReconstructOptions) -> list[tuple[int, int]]:
-    """The image-id pairs ``opts.matcher`` selects, each once, smaller id first."""
+    """The image-id pairs ``opts.matcher`` selects, as pycolmap's pair generator gives them."""
     with pycolmap.Database.open(str(database)) as db:
         if opts.matcher == "exhaustive":
             generator = pycolmap.ExhaustivePairGenerator(pycolmap.ExhaustivePairingOptions(), db)
@@ -83,8 +83,7 @@ def candidate_pairs(database: Path, opts: ReconstructOptions) -> list[tuple[int,
             generator = pycolmap.VocabTreePairGenerator(pairing, db)
         else:  # pragma: no cover - the options dataclass only allows the four
             raise OptionsError(f"unknown matcher {opts.matcher!r}")
-        pairs = generator.all_pairs()
-    return list(dict.fromkeys((min(a, b), max(a, b)) for a, b in pairs if a != b))
+        return generator.all_pairs()
 
 
 def match_database(database: Path, opts: ReconstructOptions,
@@ -100,7 +99,7 @@ def match_database(database: Path, opts: ReconstructOptions,
     workers_cost = workers_cost if workers_cost is not None else WorkerCost()
     if pairs is None:
         pairs = candidate_pairs(database, opts)
-    pairs = list(dict.fromkeys((min(a, b), max(a, b)) for a, b in pairs if a != b))
+    pairs = list(dict.fromkeys((min(a, b), max(a, b)) for a, b in pairs if a != b))  # once each
     with pycolmap.Database.open(str(database)) as db:
         todo = [p for p in pairs if not db.exists_two_view_geometry(*p)]
     task = MatchBatch(opts)

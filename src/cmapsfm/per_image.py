@@ -13,8 +13,7 @@ any variant.
 Neighbours are compared within one variant, while the final model matches an image from one
 variant against its neighbour from another. That works for tone curves that keep the order of
 gray levels, because SIFT's gradient orientations survive them, and less well for colormaps
-that fold. ``benchmarks/selection_validity.py`` measures whether the mix beats every single
-variant.
+that fold. ``benchmarks/per_image.py`` measures whether the mix beats every single variant.
 """
 
 from __future__ import annotations
@@ -30,7 +29,7 @@ from .features import extract_variant_features, import_cameras
 from .matching import match_database
 from .options import EnhanceOptions, ReconstructOptions
 from .report import WorkerCost
-from .viewgraph import capture_order, read_links
+from .viewgraph import capture_order, inliers_between, read_links
 from .workspace import Workspace
 
 log = logging.getLogger(__name__)
@@ -127,8 +126,4 @@ def _weakest_neighbour_link(order: list[str], i: int,
                             links: dict[tuple[str, str], int]) -> int:
     """The fewer inliers of image ``i``'s links to its neighbours in ``order``."""
     neighbours = [order[j] for j in (i - 1, i + 1) if 0 <= j < len(order)]
-    return min(links.get(_pair(order[i], n), 0) for n in neighbours)
-
-
-def _pair(a: str, b: str) -> tuple[str, str]:
-    return (a, b) if a < b else (b, a)
+    return min(inliers_between(links, order[i], n) for n in neighbours)

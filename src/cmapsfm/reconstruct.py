@@ -16,12 +16,12 @@ from . import atomic
 from .colmap import link_latest_log, logs_to, pycolmap
 from .enhance import pixel_signature
 from .errors import InputError, TooFewMatchesError
-from .executor import Executor, LocalExecutor, resolve_jobs
+from .executor import Executor, resolve_jobs, using
 from .features import (PER_IMAGE, check_variant, extract_variant_features, features_of,
                        import_cameras)
 from .imageio import scan_images
 from .mapping import map_sparse, read_models, write_models
-from .matching import match_database, matching_options
+from .matching import match_database
 from .options import EnhanceOptions, ReconstructOptions, SelectOptions, to_dict
 from .per_image import choose_per_image, copy_features
 from .repair import is_whole, repair
@@ -99,11 +99,10 @@ def build_model(ws: Workspace, paths: ModelPaths, variant: str, opts: Reconstruc
     logs_to(ws.colmap_log, verbose)
     threads = resolve_jobs(opts.jobs)
     recipe = _recipes(ws, variant, opts, enhance_opts)
-    pool = executor or LocalExecutor(opts.jobs)
     candidates: list[str] = []
     choice: dict[str, str] = {}
     costs = CostMeter()
-    try:
+    with using(executor, opts.jobs) as pool:
         if variant == PER_IMAGE:
             from .compare import expand_variants
 
@@ -135,9 +134,6 @@ def build_model(ws: Workspace, paths: ModelPaths, variant: str, opts: Reconstruc
         _write_state(paths, state)
         with costs.stage("matching") as workers:
             matched = match_database(paths.database_path, opts, pool, workers)
-    finally:
-        if pool is not executor:
-            pool.close()
     state["matching"] = recipe["matching"]
     _write_state(paths, state)
     if matched.pairs_verified == 0:
@@ -154,8 +150,7 @@ def build_model(ws: Workspace, paths: ModelPaths, variant: str, opts: Reconstruc
                 _write_state(paths, {**state, "repairing": True})
                 second = "enhanced" if variant == "original" else "original"
                 repaired, attempts = repair(
-                    paths, ws.source, names, models, opts, threads,
-                    matching_options(opts, threads),
+                    paths, ws.source, names, models, opts, threads, executor,
                     lambda name: features_of(ws.source, name, second, opts, enhance_opts))
                 _write_state(paths, state)  # finished: kept, or rolled back
                 if repaired is not models:

@@ -30,7 +30,6 @@ says why. Every attempt is recorded with its numbers before and after.
 from __future__ import annotations
 
 import logging
-import tempfile
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -39,7 +38,9 @@ from typing import Callable
 import numpy as np
 
 from .colmap import pycolmap
+from .executor import Executor
 from .mapping import run_mapper
+from .matching import match_database
 from .options import ReconstructOptions
 from .viewgraph import capture_breaks, capture_order, model_of, read_links
 from .workspace import ModelPaths
@@ -100,12 +101,12 @@ def break_images(models: list, names: list[str]) -> list[str]:
 
 
 def repair(paths: ModelPaths, source: Path, names: list[str], models: list,
-           opts: ReconstructOptions, threads: int, matching,
+           opts: ReconstructOptions, threads: int, executor: Executor | None = None,
            second_features: SecondFeatures | None = None) -> tuple[list, list[Attempt]]:
     """Try the repairs ``opts.repair`` names; returns the models to keep and the attempts.
 
-    ``matching`` is ``(matching_options, verification_options)`` for the ``window`` and
-    ``pooled`` repairs; ``second_features`` gives ``pooled`` its second variant.
+    ``window`` and ``pooled`` match on ``executor`` (default: a local pool of ``opts.jobs``
+    workers), as the matcher does; ``second_features`` gives ``pooled`` its second variant.
     """
     methods = ["window", "pooled", "relaxed"] if opts.repair == "auto" else [opts.repair]
     attempts: list[Attempt] = []
@@ -117,8 +118,7 @@ def repair(paths: ModelPaths, source: Path, names: list[str], models: list,
         before = state_of(models, names)
         added: list[tuple[str, str]] = []
         if method == "window":
-            added = _match_window(paths.database_path, names, where, opts.repair_window,
-                                  matching)
+            added = _match_window(paths.database_path, names, where, opts, executor)
             if not added:
                 attempts.append(Attempt(method, where, before, before, False,
                                         "every pair within the window was already matched",
@@ -131,8 +131,8 @@ def repair(paths: ModelPaths, source: Path, names: list[str], models: list,
                                         "no second variant to pool features from",
                                         round(time.perf_counter() - start, 3)))
                 continue
-            undo = _pool_features(paths.database_path, names, where, opts.repair_window,
-                                  matching, second_features)
+            undo = _pool_features(paths.database_path, names, where, opts, executor,
+                                  second_features)
             candidate = run_mapper(paths, source, opts, threads, len(names))
         elif opts.mapper != "incremental":
             attempts.append(Attempt(method, where, before, before, False,
@@ -208,8 +208,8 @@ def pose_shift(old, new) -> float | None:
     return float(moved.max() / extent) if extent > 0 else 0.0
 
 
-def _match_window(database: Path, names: list[str], where: list[str], window: int,
-                  matching) -> list[tuple[str, str]]:
+def _match_window(database: Path, names: list[str], where: list[str],
+                  opts: ReconstructOptions, executor: Executor | None) -> list[tuple[str, str]]:
     """Match the untried pairs within ``window`` images (capture order) of the break images,
     and their transitive pairs (:func:`transitive_pairs`)."""
     order = capture_order(names)
@@ -218,6 +218,7 @@ def _match_window(database: Path, names: list[str], where: list[str], window: in
     with pycolmap.Database.open(str(database)) as db:
         ids = {im.name: im.image_id for im in db.read_all_images()}
         pairs = set()
+        window = opts.repair_window
         for n in where:
             i = index[n]
             for j in range(max(0, i - window), min(len(order), i + window + 1)):
@@ -229,7 +230,7 @@ def _match_window(database: Path, names: list[str], where: list[str], window: in
     if not pairs:
         return []
     pairs_sorted = sorted(pairs)
-    _match_pairs(database, pairs_sorted, matching)
+    _match_pairs(database, pairs_sorted, opts, executor)
     return pairs_sorted
 
 
@@ -256,31 +257,24 @@ def transitive_pairs(links: dict[tuple[str, str], int], where: list[str],
     return sorted(out)
 
 
-def _match_pairs(database: Path, pairs: list[tuple[str, str]], matching) -> None:
-    """COLMAP's matcher and verifier on the named pairs, into ``database``."""
-    with tempfile.NamedTemporaryFile("w", suffix=".txt", delete=False) as f:
-        f.write("".join(f"{a} {b}\n" for a, b in pairs))
-        pairs_file = f.name
-    try:
-        pairing = pycolmap.ImportedPairingOptions()
-        pairing.match_list_path = pairs_file
-        matching_options, verification_options = matching
-        pycolmap.match_image_pairs(database, matching_options=matching_options,
-                                   pairing_options=pairing,
-                                   verification_options=verification_options,
-                                   device=pycolmap.Device.cpu)
-    finally:
-        Path(pairs_file).unlink(missing_ok=True)
+def _match_pairs(database: Path, pairs: list[tuple[str, str]], opts: ReconstructOptions,
+                 executor: Executor | None) -> None:
+    """Match and verify the named pairs into ``database``, as the matcher does."""
+    with pycolmap.Database.open(str(database)) as db:
+        ids = {im.name: im.image_id for im in db.read_all_images()}
+    match_database(database, opts, executor, pairs=[(ids[a], ids[b]) for a, b in pairs])
 
 
-def _pool_features(database: Path, names: list[str], where: list[str], window: int,
-                   matching, second_features: SecondFeatures) -> Callable[[], None]:
+def _pool_features(database: Path, names: list[str], where: list[str],
+                   opts: ReconstructOptions, executor: Executor | None,
+                   second_features: SecondFeatures) -> Callable[[], None]:
     """Append the second variant's new keypoints to the ``where`` images, match their pairs
-    within ``window`` again; returns the function that undoes both exactly."""
+    within ``opts.repair_window`` again; returns the function that undoes both exactly."""
     from scipy.spatial import cKDTree
 
     order = capture_order(names)
     index = {n: i for i, n in enumerate(order)}
+    window = opts.repair_window
     pairs = sorted({tuple(sorted((n, order[j]))) for n in where
                     for j in range(max(0, index[n] - window),
                                    min(len(order), index[n] + window + 1)) if order[j] != n})
@@ -308,7 +302,7 @@ def _pool_features(database: Path, names: list[str], where: list[str], window: i
         log.info("pooled %s: %d + %d keypoints", n, len(keypoints), int(new.sum()))
     _write_features(database, ids, pooled)
     _delete_pairs(database, pairs)
-    _match_pairs(database, pairs, matching)
+    _match_pairs(database, pairs, opts, executor)
 
     def undo() -> None:
         _delete_pairs(database, pairs)
