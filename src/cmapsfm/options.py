@@ -143,12 +143,13 @@ class ReconstructOptions:
     first_octave: int = option(-1, "SIFT's first octave (COLMAP's default -1 doubles the image).")
     min_model_size: int = option(10, "Smallest model kept, in registered images "
                                      "(lowered to half the images for small sets).")
-    repair: Literal["auto", "off", "window", "pooled", "relaxed"] = option(
-        "auto", "When the model splits or leaves images out: auto tries window, pooled, then "
-        "relaxed; window matches the untried pairs near each break; pooled adds a second "
-        "variant's keypoints to the break images and matches them again; relaxed maps again "
-        "with lower registration thresholds; a repair is kept only if it passes the guard "
-        "rails.")
+    repair: Literal["auto", "off", "window", "pooled", "relaxed", "merge"] = option(
+        "auto", "When the model splits or leaves images out: auto tries window, pooled, "
+        "relaxed, then merge; window matches the untried pairs near each break; pooled adds "
+        "a second variant's keypoints to the break images and matches them again; relaxed "
+        "maps again with lower registration thresholds; merge aligns the smaller models to "
+        "the largest through shared images or cross matches and adjusts them together; a "
+        "repair is kept only if it passes the guard rails.")
     repair_window: int = option(5, "Images on each side of a break whose pairs window matches.")
     seed: int = option(0, "Random seed of RANSAC and the mapper, for repeatable models.")
     jobs: int = option(0, "Worker processes and threads; 0 means one per CPU core.")

@@ -16,6 +16,9 @@ image:
 - ``relaxed``: map again with lower registration thresholds (:data:`cmapsfm.mapping.RELAXED`):
   a weak link of 20-30 inliers, below COLMAP's 30, can then hold. pycolmap applies them to
   every image, so the guard rails below decide.
+- ``merge``: align each smaller model to the largest through the images they share or the
+  cross matches at the break, then triangulate again and adjust (:mod:`cmapsfm.merge`); the
+  mapper is not run again.
 
 Guard rails: a repair is kept only if the largest model gains images, or there are fewer
 models without the largest losing any; the mean reprojection error rises by at most
@@ -41,6 +44,7 @@ from .colmap import pycolmap
 from .executor import Executor
 from .mapping import run_mapper
 from .matching import match_database
+from .merge import merge_models
 from .options import ReconstructOptions
 from .viewgraph import capture_breaks, capture_order, model_of, read_links
 from .workspace import ModelPaths
@@ -108,7 +112,8 @@ def repair(paths: ModelPaths, source: Path, names: list[str], models: list,
     ``window`` and ``pooled`` match on ``executor`` (default: a local pool of ``opts.jobs``
     workers), as the matcher does; ``second_features`` gives ``pooled`` its second variant.
     """
-    methods = ["window", "pooled", "relaxed"] if opts.repair == "auto" else [opts.repair]
+    methods = (["window", "pooled", "relaxed", "merge"] if opts.repair == "auto"
+               else [opts.repair])
     attempts: list[Attempt] = []
     for method in methods:
         if is_whole(models, names):
@@ -117,7 +122,20 @@ def repair(paths: ModelPaths, source: Path, names: list[str], models: list,
         where = break_images(models, names)
         before = state_of(models, names)
         added: list[tuple[str, str]] = []
-        if method == "window":
+        merged: list[str] = []
+        if method == "merge":
+            candidate, merged = merge_models(models, paths.database_path, source,
+                                             paths.sparse_dir, threads)
+            if not merged:
+                why = ("no model to merge: there is at most one" if len(models) < 2 else
+                       "no smaller model shares images with the largest or aligns through "
+                       "its cross matches")
+                attempts.append(Attempt(method, where, before, before, False, why,
+                                        round(time.perf_counter() - start, 3)))
+                continue
+            for rec in candidate[:1]:
+                rec.extract_colors_for_all_images(str(source))
+        elif method == "window":
             added = _match_window(paths.database_path, names, where, opts, executor)
             if not added:
                 attempts.append(Attempt(method, where, before, before, False,
@@ -143,6 +161,8 @@ def repair(paths: ModelPaths, source: Path, names: list[str], models: list,
             candidate = run_mapper(paths, source, opts, threads, len(names), relaxed=True)
         after = state_of(candidate, names)
         kept, why = judge(models, candidate, before, after)
+        if merged:
+            why = f"{why} ({'; '.join(merged)})"
         if not kept and added:
             _delete_pairs(paths.database_path, added)
         if not kept and method == "pooled":

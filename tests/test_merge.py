@@ -1,0 +1,121 @@
+"""Merging split models: alignments with known answers, and a real split joined."""
+
+import numpy as np
+import pytest
+
+from cmapsfm.colmap import pycolmap
+from cmapsfm.mapping import read_models
+from cmapsfm.merge import align, cross_points, merge_models, registered
+from cmapsfm.options import EnhanceOptions, ReconstructOptions
+from cmapsfm.reconstruct import build_model
+from cmapsfm.workspace import Workspace
+
+from test_viewgraph import SEQUENTIAL, _centre_error, weak_link  # noqa: F401  (fixture)
+
+#: A known similarity (scale 2.5, 40 degrees about a tilted axis, a shift) applied to one half.
+KNOWN = pycolmap.Sim3d(2.5, pycolmap.Rotation3d(np.array([0.3, -0.5, 0.6]) * 0.7 /
+                                                np.linalg.norm([0.3, -0.5, 0.6])),
+                       np.array([4.0, -1.0, 7.0]))
+
+
+@pytest.fixture(scope="module")
+def whole(tmp_path_factory):
+    """One model of ten synthetic views, mapped from a real database."""
+    from cmapsfm.synthetic import make_scene
+
+    root = tmp_path_factory.mktemp("whole")
+    images, _, _ = make_scene(root / "scene", width=640, height=480, views=10, seed=4)
+    ws = Workspace.create(root / "ws", images)
+    build_model(ws, ws.models(), "original", ReconstructOptions(**SEQUENTIAL, repair="off"),
+                EnhanceOptions())
+    (model,) = read_models(ws.models())
+    assert model.num_reg_images() == 10
+    return model, ws.models().database_path, images
+
+
+def _part(model, keep: list[str], moved=None):
+    """A copy of ``model`` with only the ``keep`` images registered, optionally moved."""
+    part = pycolmap.Reconstruction(model)
+    for image in model.images.values():
+        if image.name not in keep:
+            part.deregister_frame(image.frame_id)
+    if moved is not None:
+        part.transform(moved)
+    return part
+
+
+def _names(k: range) -> list[str]:
+    return [f"view{i:02d}.png" for i in k]
+
+
+def _assert_inverse_of_known(sim) -> None:
+    undone = sim * KNOWN  # should be the identity
+    assert abs(sim.scale * KNOWN.scale - 1) < 1e-3
+    assert np.abs(undone.matrix() - np.eye(4)[:3]).max() < 1e-3
+
+
+@pytest.mark.slow
+def test_models_that_share_images_align_to_the_known_similarity(whole):
+    model, database, _ = whole
+    first, second = _part(model, _names(range(0, 7))), _part(model, _names(range(4, 10)), KNOWN)
+    found = align(first, second, database)
+    assert found.via == "shared images" and found.support == 3
+    _assert_inverse_of_known(found.tgt_from_src)
+
+
+@pytest.mark.slow
+def test_models_without_shared_images_align_through_cross_matches(whole):
+    model, database, _ = whole
+    first, second = _part(model, _names(range(0, 5))), _part(model, _names(range(5, 10)), KNOWN)
+    found = align(first, second, database)
+    assert found.via == "cross matches" and found.support >= 100
+    _assert_inverse_of_known(found.tgt_from_src)
+
+
+@pytest.mark.slow
+def test_merged_halves_give_back_the_whole_model(whole, tmp_path):
+    model, database, images = whole
+    halves = [_part(model, _names(range(0, 5))), _part(model, _names(range(5, 10)), KNOWN)]
+    merged, notes = merge_models(halves, database, images, tmp_path, threads=2)
+    assert len(merged) == 1 and len(notes) == 1 and "cross-match" in notes[0]
+    assert {model.image(i).name for i in registered(merged[0])} == set(_names(range(10)))
+    # The cameras sit where the single model put them, up to a similarity.
+    truth = {im.name: np.asarray(im.projection_center()) for im in model.images.values()}
+    views = [type("V", (), {"R": np.eye(3), "t": -truth[n]}) for n in _names(range(10))]
+    assert _centre_error(merged[0], views) < 1e-3
+    assert merged[0].compute_mean_reprojection_error() < 0.5
+
+
+@pytest.mark.slow
+def test_unrelated_models_are_not_merged(whole, tmp_path):
+    """The second model is the first half again, moved so that no cross match agrees: a
+    stand-in for another scene. Nothing aligns and the input comes back as it was."""
+    model, database, images = whole
+    first = _part(model, _names(range(0, 5)))
+    stranger = _part(model, _names(range(5, 10)))
+    # Scramble the stranger's points: its cross matches now disagree with any similarity.
+    rng = np.random.default_rng(0)
+    for point in stranger.points3D.values():
+        point.xyz = point.xyz + rng.normal(0, 5, 3)
+    assert len(cross_points(first, stranger, database)) >= 100  # matches there, disagreeing
+    assert align(first, stranger, database) is None
+    merged, notes = merge_models([first, stranger], database, images, tmp_path, threads=2)
+    assert notes == [] and merged[1] is stranger
+
+
+@pytest.mark.slow
+def test_merge_alone_joins_the_weak_link(weak_link, tmp_path):  # noqa: F811
+    """The 2% strip between views 4 and 5 splits the mapper's model; merging aligns the halves
+    through the strip's cross matches and adjusts them together."""
+    images, views = weak_link
+    ws = Workspace.create(tmp_path / "ws", images)
+    report = build_model(ws, ws.models(), "original",
+                         ReconstructOptions(**SEQUENTIAL, repair="merge"),
+                         EnhanceOptions()).report
+    (attempt,) = report["repair"]
+    assert attempt["kept"], attempt["why"]
+    assert attempt["before"]["models"] == [5, 5] and attempt["after"]["models"] == [10]
+    assert "agreeing cross-match points" in attempt["why"]
+    assert report["diagnosis"] == []
+    # Measured 1.9% of the extent: the 2% strip holds the two halves' scale loosely.
+    assert _centre_error(read_models(ws.models())[0], views) < 0.03
