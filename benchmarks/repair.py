@@ -6,7 +6,7 @@ attempts record the state before and after. Printed: models (registered images e
 registered images before and after repair, what was kept, and the repair's wall time.
 
     python benchmarks/repair.py [--datasets samples subvo_pool ...] [--sizes 1024 3200]
-        [--overlap 5] [--max-images 50]
+        [--overlap 5] [--max-images 50] [--repair auto|window|pooled|relaxed|merge]
 """
 
 from __future__ import annotations
@@ -29,13 +29,15 @@ def main() -> None:
     parser.add_argument("--sizes", nargs="+", type=int, default=[1024, 3200])
     parser.add_argument("--overlap", type=int, default=5)
     parser.add_argument("--max-images", type=int, default=50)
+    parser.add_argument("--repair", default="auto",
+                        choices=["auto", "window", "pooled", "relaxed", "merge"])
     args = parser.parse_args()
     rows = []
     for name, folder, scratch in each_dataset(args.datasets, args.max_images):
         for size in args.sizes:
             ws = Workspace.create(scratch / f"ws{size}", folder)
             opts = ReconstructOptions(max_image_size=size, matcher="sequential",
-                                      sequential_overlap=args.overlap, repair="auto")
+                                      sequential_overlap=args.overlap, repair=args.repair)
             try:
                 report = build_model(ws, ws.models(), "original", opts,
                                      EnhanceOptions()).report
@@ -51,7 +53,8 @@ def main() -> None:
             rows.append((name, size, report["images"], before, after, kept, seconds))
             for a in attempts:
                 print(f"{name} {size} px, {a['method']}: {a['why']} ({a['seconds']} s)")
-    print(f"sequential matching, overlap {args.overlap}; models as registered images each")
+    print(f"sequential matching, overlap {args.overlap}, --repair {args.repair}; models as "
+          "registered images each")
     print(f"{'dataset':<24}{'px':>6}{'images':>8}  {'before':<18}{'after':<18}{'kept':<16}"
           f"{'repair s':>9}")
     for name, size, n, before, after, kept, seconds in rows:

@@ -2,6 +2,7 @@
 sample frames (each image's features are exactly its chosen variant's)."""
 
 import json
+import sqlite3
 
 import numpy as np
 
@@ -70,3 +71,37 @@ def test_best_per_image_copies_each_images_chosen_features(tmp_path):
     report = result.report
     assert sorted(n for names in report["per_image"].values() for n in names) == sorted(main)
     assert "## Features per image (best-per-image)" in ws.models().report_md.read_text()
+
+
+def test_changed_enhancement_redoes_the_enhanced_candidates_only(tmp_path):
+    """The originals' scratch database does not depend on the enhancement options; pink's
+    does. A rerun with another CLAHE clip limit keeps the first and redoes the second."""
+    images = _synthetic_views(tmp_path / "images")
+    ws = Workspace.create(tmp_path / "ws", images)
+    opts = ReconstructOptions(max_image_size=640, repair="off", jobs=2,
+                              per_image_candidates="original,pink")
+    build_model(ws, ws.models(), "best-per-image", opts, EnhanceOptions())
+    dbs = {c: ws.per_image_models(c).database_path for c in ("original", "pink")}
+    for path in dbs.values():  # a table COLMAP knows nothing of: gone if the file is remade
+        with sqlite3.connect(path) as con:
+            con.execute("CREATE TABLE marker (x INTEGER)")
+        con.close()
+    pink_before = _keypoints(dbs["pink"])
+    build_model(ws, ws.models(), "best-per-image", opts, EnhanceOptions(clahe_clip_limit=3.0))
+    assert _has_marker(dbs["original"]) and not _has_marker(dbs["pink"])
+    pink_after = _keypoints(dbs["pink"])
+    assert any(len(pink_after[n]) != len(pink_before[n]) for n in pink_after)
+
+
+def _has_marker(database) -> bool:
+    con = sqlite3.connect(database)
+    try:
+        return con.execute("SELECT count(*) FROM sqlite_master WHERE name = 'marker'"
+                           ).fetchone()[0] == 1
+    finally:
+        con.close()
+
+
+def _keypoints(database) -> dict:
+    with pycolmap.Database.open(str(database)) as db:
+        return {im.name: db.read_keypoints(im.image_id) for im in db.read_all_images()}

@@ -52,8 +52,11 @@ def choose_per_image(ws: Workspace, names: list[str], candidates: list[str],
     order = capture_order(names)
     strength: dict[str, dict[str, int]] = {}
     for candidate in candidates:
-        links = _neighbour_links(ws, order, candidate, opts, enhance_opts,
-                                 {**recipe, "variant": candidate}, executor, workers_cost)
+        own = {**recipe, "variant": candidate}
+        if candidate == "original":  # the originals' features do not depend on enhancing
+            own.pop("enhance", None)
+        links = _neighbour_links(ws, order, candidate, opts, enhance_opts, own, executor,
+                                 workers_cost)
         strength[candidate] = {name: _weakest_neighbour_link(order, i, links)
                                for i, name in enumerate(order)}
     base, choice = decide(strength, candidates)
