@@ -89,7 +89,8 @@ def main() -> None:
     print(f"{'stage':<16}{'floor ms':>10}{'stage ms':>10}{'ratio':>8}{'target':>8}")
     for name, fl, st, target in rows:
         verdict = "ok" if st / fl <= target else "OVER"
-        print(f"{name:<16}{fl * 1e3:>10.1f}{st * 1e3:>10.1f}{st / fl:>8.2f}{target:>7.1f}x {verdict}")
+        print(f"{name:<16}{fl * 1e3:>10.1f}{st * 1e3:>10.1f}{st / fl:>8.2f}"
+              f"{target:>7.1f}x {verdict}")
 
     # Where enhance's own time goes (8-bit RGB, default options).
     images = [read_image(p) for p in paths]

@@ -1,6 +1,7 @@
 """Wall time of ``select-colormap`` (22 maps + original + enhanced, drop 1) and where it goes.
 
-    python benchmarks/select_colormap.py [--max-size 1024 [768 ...]] [--jobs 0] [--datasets samples subvo]
+    python benchmarks/select_colormap.py [--max-size 1024 [768 ...]] [--jobs 0]
+        [--datasets samples subvo]
 
 Each run starts from an empty workspace (no reused pairs). The stage columns are CPU seconds
 summed over the worker processes; "wall" is the elapsed time of the whole selection.

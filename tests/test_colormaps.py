@@ -35,7 +35,8 @@ def test_colmap_gray_matches_pycolmap_reading_a_file(tmp_path):
     rgb = apply_colormap(gray, "jet")
     write_image(tmp_path / "jet.png", rgb)
     seen = pycolmap.Bitmap.read(str(tmp_path / "jet.png"), False).to_array()
-    np.testing.assert_array_equal(seen.reshape(gray.shape), apply_tone_curve(gray, tone_curve("jet")))
+    np.testing.assert_array_equal(seen.reshape(gray.shape),
+                                  apply_tone_curve(gray, tone_curve("jet")))
 
 
 @pytest.mark.parametrize("name", PAPER_ORDER)

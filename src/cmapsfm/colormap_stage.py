@@ -39,7 +39,8 @@ def apply_colormap_stage(ws: Workspace, name: str, opts: ColormapOptions | None 
     task = _ColormapTask(name, pixels_from, opts.jpeg_quality, upstream)
     return run_batch(ws, stage=f"colormap-{name}", task=task, output_dir=ws.colormapped_dir(name),
                      output_path=lambda n: ws.colormapped_path(name, n),
-                     executor=executor, jobs=opts.jobs, on_error=opts.on_error, progress_label=f"colormap {name}")
+                     executor=executor, jobs=opts.jobs, on_error=opts.on_error,
+                     progress_label=f"colormap {name}")
 
 
 class _ColormapTask:

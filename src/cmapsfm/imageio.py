@@ -30,7 +30,8 @@ UNSUPPORTED_SUFFIXES = (
     ".bmp", ".gif", ".webp", ".heic", ".heif", ".avif", ".jp2", ".exr", ".dng", ".cr2", ".cr3",
     ".nef", ".arw", ".orf", ".rw2", ".raf", ".pgm", ".ppm",
 )
-_MAGIC = {b"\xff\xd8\xff": "JPEG", b"\x89PNG\r\n\x1a\n": "PNG", b"II*\x00": "TIFF", b"MM\x00*": "TIFF"}
+_MAGIC = {b"\xff\xd8\xff": "JPEG", b"\x89PNG\r\n\x1a\n": "PNG", b"II*\x00": "TIFF",
+          b"MM\x00*": "TIFF"}
 _READ_FLAGS = cv2.IMREAD_UNCHANGED | cv2.IMREAD_IGNORE_ORIENTATION
 
 

@@ -77,7 +77,8 @@ class SelectOptions:
     candidates: str = option(
         "all", "Comma-separated candidates: colormap names, 'enhanced' (no colormap), "
         "'original' (no processing); 'all' is the 22 maps plus both.")
-    seed: int = option(0, "Random seed of the first tournament; the same seed gives the same result.")
+    seed: int = option(0, "Random seed of the first tournament; the same seed gives the same "
+                          "result.")
     drop: int = option(1, "Candidates dropped per round (the worst totals).")
     keep: int = option(1, "Stop when this many remain (1 ranks every candidate).")
     repeats: int = option(1, "Tournaments to run, with seeds seed, seed+1, ...; reports agreement.")
@@ -239,7 +240,8 @@ def _check(condition: bool, message: str) -> None:
 
 
 def load_config(path: str | Path | None) -> dict[str, dict[str, Any]]:
-    """Read a TOML (``.toml``) or YAML (``.yaml``/``.yml``) config file into ``{stage: {key: value}}``.
+    """Read a TOML (``.toml``) or YAML (``.yaml``/``.yml``) config file into
+    ``{stage: {key: value}}``.
 
     Unknown stages are an error here; unknown keys are caught by :func:`resolve`.
     """

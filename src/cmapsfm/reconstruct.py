@@ -213,7 +213,7 @@ def _write_state(paths: ModelPaths, state: dict) -> None:
     atomic.write_json(paths.state_file, state)
 
 
-# -- "do the originals do better?" ------------------------------------------------------------------
+# -- "do the originals do better?" ----------------------------------------------------------------
 def _measurements(ws: Workspace) -> dict:
     return atomic.read_json(ws.measurements_path)
 

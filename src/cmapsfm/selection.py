@@ -306,7 +306,7 @@ def _append(path: Path, text: str) -> None:
         f.write(text)
 
 
-# -- scoring -----------------------------------------------------------------------------------------
+# -- scoring --------------------------------------------------------------------------------------
 class PairScorer:
     """Scores candidates on image pairs through an executor, with caches; a context manager.
 
