@@ -171,15 +171,21 @@ def _add_images(union, model, tgt_from_src) -> None:
 
 def _triangulate_and_adjust(union, database: Path, images: Path, scratch: Path,
                             threads: int):
-    """Triangulate ``union``'s points afresh from the database (poses fixed), then a global
-    bundle adjustment of poses and points."""
+    """Triangulate ``union``'s points afresh from the database (COLMAP's point triangulator
+    holds the poses), then a global bundle adjustment of poses, intrinsics and points."""
     options = pycolmap.IncrementalPipelineOptions()
     options.num_threads = threads
     scratch.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix=".tmp-merge-", dir=scratch) as tmp:
         merged = pycolmap.triangulate_points(union, database, images, tmp, clear_points=True,
                                              options=options)
+    # The adjuster itself, not pycolmap.bundle_adjustment: that one also logs to stderr.
     ba = pycolmap.BundleAdjustmentOptions()
     ba.print_summary = False
-    pycolmap.bundle_adjustment(merged, ba)
+    ba.ceres.solver_options.num_threads = threads
+    config = pycolmap.BundleAdjustmentConfig()
+    for image_id in sorted(registered(merged)):
+        config.add_image(image_id)
+    config.fix_gauge(pycolmap.BundleAdjustmentGauge.TWO_CAMS_FROM_WORLD)
+    pycolmap.create_default_bundle_adjuster(ba, config, merged).solve()
     return merged
