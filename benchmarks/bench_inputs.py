@@ -19,18 +19,24 @@ def images_of(name: str) -> Path:
     return ROOT / "data/samples/images" if name == "samples" else DATASETS / name / "images"
 
 
-def first_images(folder: Path, count: int, into: Path) -> Path:
-    """The first ``count`` images (natural order) of ``folder``, linked into ``into``."""
+def first_images(folder: Path, count: int, into: Path, gap: int = 0) -> Path:
+    """The first ``count`` images (natural order) of ``folder``, linked into ``into``; with
+    ``gap``, the ``gap`` images after the first half are left out (and ``count`` taken from
+    the rest), a stand-in for a stretch the camera skipped."""
     into.mkdir(parents=True)
-    for name in sequence_order(scan_images(folder).names, None)[:count]:
+    names = sequence_order(scan_images(folder).names, None)[:count + gap]
+    half = min(count, len(names)) // 2
+    for name in names[:half] + names[half + gap:]:
         (into / Path(name).name).symlink_to(folder / name)
     return into
 
 
-def each_dataset(names: list[str], max_images: int) -> Iterator[tuple[str, Path, Path]]:
+def each_dataset(names: list[str], max_images: int, gap: int = 0
+                 ) -> Iterator[tuple[str, Path, Path]]:
     """``(name, images, scratch)`` for each dataset found: its first ``max_images`` images
-    linked into ``images``, and a temporary folder of its own for workspaces. A dataset that is
-    not there is reported and skipped."""
+    (with a ``gap`` in the middle, see :func:`first_images`) linked into ``images``, and a
+    temporary folder of its own for workspaces. A dataset that is not there is reported and
+    skipped."""
     with tempfile.TemporaryDirectory() as tmp:
         for name in names:
             source = images_of(name)
@@ -38,4 +44,4 @@ def each_dataset(names: list[str], max_images: int) -> Iterator[tuple[str, Path,
                 print(f"{name}: not found, skipped")
                 continue
             scratch = Path(tmp) / name
-            yield name, first_images(source, max_images, scratch / "images"), scratch
+            yield name, first_images(source, max_images, scratch / "images", gap), scratch

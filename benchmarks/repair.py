@@ -6,7 +6,10 @@ attempts record the state before and after. Printed: models (registered images e
 registered images before and after repair, what was kept, and the repair's wall time.
 
     python benchmarks/repair.py [--datasets samples subvo_pool ...] [--sizes 1024 3200]
-        [--overlap 5] [--max-images 50] [--repair auto|window|pooled|relaxed|merge]
+        [--overlap 5] [--max-images 50] [--gap 0] [--repair auto|window|pooled|relaxed|merge]
+
+``--gap K`` leaves out the K images after the first half of each dataset's selection: a
+skipped stretch, so the link across it is weak and the model may split there.
 """
 
 from __future__ import annotations
@@ -29,11 +32,12 @@ def main() -> None:
     parser.add_argument("--sizes", nargs="+", type=int, default=[1024, 3200])
     parser.add_argument("--overlap", type=int, default=5)
     parser.add_argument("--max-images", type=int, default=50)
+    parser.add_argument("--gap", type=int, default=0)
     parser.add_argument("--repair", default="auto",
                         choices=["auto", "window", "pooled", "relaxed", "merge"])
     args = parser.parse_args()
     rows = []
-    for name, folder, scratch in each_dataset(args.datasets, args.max_images):
+    for name, folder, scratch in each_dataset(args.datasets, args.max_images, args.gap):
         for size in args.sizes:
             ws = Workspace.create(scratch / f"ws{size}", folder)
             opts = ReconstructOptions(max_image_size=size, matcher="sequential",
@@ -53,8 +57,9 @@ def main() -> None:
             rows.append((name, size, report["images"], before, after, kept, seconds))
             for a in attempts:
                 print(f"{name} {size} px, {a['method']}: {a['why']} ({a['seconds']} s)")
-    print(f"sequential matching, overlap {args.overlap}, --repair {args.repair}; models as "
-          "registered images each")
+    gap = f", {args.gap} images left out mid-sequence" if args.gap else ""
+    print(f"sequential matching, overlap {args.overlap}, --repair {args.repair}{gap}; models "
+          "as registered images each")
     print(f"{'dataset':<24}{'px':>6}{'images':>8}  {'before':<18}{'after':<18}{'kept':<16}"
           f"{'repair s':>9}")
     for name, size, n, before, after, kept, seconds in rows:

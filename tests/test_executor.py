@@ -3,10 +3,12 @@ on loopback) give the same outputs; bad input, lost workers and reruns behave as
 
 import json
 import os
+import signal
 import socket
 import subprocess
 import sys
 import time
+from dataclasses import dataclass
 from itertools import combinations
 from pathlib import Path
 
@@ -220,31 +222,46 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+@dataclass
+class RealCluster:
+    address: str
+    worker_log: Path
+    procs: list  # scheduler, worker; each leads a process group of its own
+
+    def stop(self) -> None:
+        """SIGTERM every process of the worker, then of the scheduler, as SLURM ends a job."""
+        for p in reversed(self.procs):
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGTERM)
+                try:
+                    p.wait(timeout=30)
+                except subprocess.TimeoutExpired:
+                    os.killpg(p.pid, signal.SIGKILL)
+                    p.wait()
+
+
 @pytest.fixture
 def real_cluster(tmp_path):
-    """``dask scheduler`` and ``dask worker`` processes on loopback; yields the address."""
+    """``dask scheduler`` and ``dask worker`` processes on loopback (the worker preloads
+    cmapsfm.colmap, as docs/scale-out.md says)."""
     dask = Path(sys.executable).with_name("dask")
     port = _free_port()
     address = f"tcp://127.0.0.1:{port}"
     logs = tmp_path / "cluster-logs"
     logs.mkdir()
     procs = [subprocess.Popen([str(dask), "scheduler", "--host", "127.0.0.1", "--port",
-                               str(port), "--no-dashboard"],
+                               str(port), "--no-dashboard"], start_new_session=True,
                               stdout=open(logs / "scheduler.log", "w"), stderr=subprocess.STDOUT)]
     procs.append(subprocess.Popen([str(dask), "worker", address, "--nworkers", "2",
-                                   "--nthreads", "1", "--no-dashboard"],
+                                   "--nthreads", "1", "--no-dashboard",
+                                   "--preload", "cmapsfm.colmap"], start_new_session=True,
                                   stdout=open(logs / "worker.log", "w"),
                                   stderr=subprocess.STDOUT))
+    cluster = RealCluster(address, logs / "worker.log", procs)
     try:
-        yield address
+        yield cluster
     finally:
-        for p in reversed(procs):
-            p.terminate()
-        for p in procs:
-            try:
-                p.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        cluster.stop()
 
 
 def _cmapsfm(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
@@ -261,17 +278,21 @@ def test_run_through_a_real_scheduler_and_worker(real_cluster, tmp_path):
         "[reconstruct]\nmax_image_size = 640\nmax_features = 4096\n")
     ws = tmp_path / "ws"
     done = _cmapsfm("run", str(sample_images), "-w", str(ws), "-c", str(config), "--json",
-                    "--executor", "dask", "--scheduler", real_cluster)
+                    "--executor", "dask", "--scheduler", real_cluster.address)
     assert done.returncode == 0, done.stderr
     summary = json.loads(done.stdout)
     assert summary["registered_images"] >= 10 and len(summary["models"]) == 1
     assert (ws / "enhanced").is_dir() and len(list((ws / "enhanced").iterdir())) == 12
     saved = (ws / "options.toml").read_text()
-    assert f'scheduler = "{real_cluster}"' in saved and 'kind = "dask"' in saved
+    assert f'scheduler = "{real_cluster.address}"' in saved and 'kind = "dask"' in saved
 
     local = _cmapsfm("select-colormap", str(sample_images), "-w", str(tmp_path / "local"),
                      "-c", str(config), "--json")
     assert json.loads(local.stdout)["ranking"] == summary_ranking(ws)
+    # SIGTERM to every worker process: they shut down cleanly, with no glog "crash" trace.
+    real_cluster.stop()
+    log = real_cluster.worker_log.read_text()
+    assert "End worker" in log and "stack trace" not in log, log[-2000:]
 
 
 def summary_ranking(ws: Path) -> list:

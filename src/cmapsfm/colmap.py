@@ -3,10 +3,20 @@ output sent where the CLI wants it (a log file by default, stderr with ``-v``)."
 
 from __future__ import annotations
 
+import signal
+import threading
 from pathlib import Path
 
 import cmapsfm  # noqa: F401  (imports zlib and cv2 first)
-import pycolmap
+
+_on_sigterm = signal.getsignal(signal.SIGTERM)
+import pycolmap  # noqa: E402
+
+# pycolmap installs glog's failure handler, which prints a stack trace on SIGTERM too. A batch
+# scheduler ending a job or Dask stopping a worker is not a crash: give SIGTERM back its handler
+# (crash signals keep glog's traces). Only the main thread may set handlers.
+if _on_sigterm is not None and threading.current_thread() is threading.main_thread():
+    signal.signal(signal.SIGTERM, _on_sigterm)
 
 __all__ = ["pycolmap", "quiet_logs", "logs_to", "link_latest_log"]
 

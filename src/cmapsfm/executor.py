@@ -213,9 +213,11 @@ class DaskExecutor(Executor):
         self._cluster = None
         try:
             if not scheduler:
+                # The preload loads pycolmap in each worker's main thread, where cmapsfm
+                # takes SIGTERM back from glog's crash handler (see cmapsfm.colmap).
                 self._cluster = distributed.LocalCluster(
                     n_workers=resolve_jobs(jobs), threads_per_worker=1, processes=True,
-                    dashboard_address=None)
+                    dashboard_address=None, preload=["cmapsfm.colmap"])
                 self.client = distributed.Client(self._cluster)
             elif scheduler.endswith(".json") or Path(scheduler).is_file():
                 self.client = distributed.Client(scheduler_file=scheduler, timeout=timeout)
