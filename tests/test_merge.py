@@ -104,18 +104,21 @@ def test_unrelated_models_are_not_merged(whole, tmp_path):
 
 
 @pytest.mark.slow
-def test_merge_alone_joins_the_weak_link(weak_link, tmp_path):  # noqa: F811
+@pytest.mark.parametrize("camera_mode", ["auto", "per-image"])
+def test_merge_alone_joins_the_weak_link(weak_link, tmp_path, camera_mode):  # noqa: F811
     """The 2% strip between views 4 and 5 splits the mapper's model; merging aligns the halves
-    through the strip's cross matches and adjusts them together."""
+    through the strip's cross matches and adjusts them together. With a camera per image it
+    joins soundly where relaxed registration bends the model (test_viewgraph)."""
     images, views = weak_link
     ws = Workspace.create(tmp_path / "ws", images)
     report = build_model(ws, ws.models(), "original",
-                         ReconstructOptions(**SEQUENTIAL, repair="merge"),
+                         ReconstructOptions(**SEQUENTIAL, repair="merge",
+                                            camera_mode=camera_mode),
                          EnhanceOptions()).report
     (attempt,) = report["repair"]
     assert attempt["kept"], attempt["why"]
     assert attempt["before"]["models"] == [5, 5] and attempt["after"]["models"] == [10]
     assert "agreeing cross-match points" in attempt["why"]
     assert report["diagnosis"] == []
-    # Measured 1.9% of the extent: the 2% strip holds the two halves' scale loosely.
+    # Measured 1.9% of the extent both ways: the 2% strip holds the halves loosely.
     assert _centre_error(read_models(ws.models())[0], views) < 0.03
