@@ -5,7 +5,7 @@ import pytest
 
 from cmapsfm.colmap import pycolmap
 from cmapsfm.mapping import read_models
-from cmapsfm.merge import align, cross_points, merge_models, registered
+from cmapsfm.merge import align, common_points, merge_models, registered
 from cmapsfm.options import EnhanceOptions, ReconstructOptions
 from cmapsfm.reconstruct import build_model
 from cmapsfm.workspace import Workspace
@@ -68,7 +68,18 @@ def test_models_without_shared_images_align_through_cross_matches(whole):
     model, database, _ = whole
     first, second = _part(model, _names(range(0, 5))), _part(model, _names(range(5, 10)), KNOWN)
     found = align(first, second, database)
-    assert found.via == "cross matches" and found.support >= 100
+    assert found.via == "common points" and found.support >= 100
+    _assert_inverse_of_known(found.tgt_from_src)
+
+
+@pytest.mark.slow
+def test_models_sharing_one_image_align_through_its_points(whole):
+    """One shared image is too few for pycolmap's alignment; its keypoints triangulated in both
+    models (and the cross matches) still give the similarity."""
+    model, database, _ = whole
+    first, second = _part(model, _names(range(0, 6))), _part(model, _names(range(5, 10)), KNOWN)
+    found = align(first, second, database)
+    assert found.via == "common points" and found.support >= 100
     _assert_inverse_of_known(found.tgt_from_src)
 
 
@@ -77,7 +88,7 @@ def test_merged_halves_give_back_the_whole_model(whole, tmp_path):
     model, database, images = whole
     halves = [_part(model, _names(range(0, 5))), _part(model, _names(range(5, 10)), KNOWN)]
     merged, notes = merge_models(halves, database, images, tmp_path, threads=2)
-    assert len(merged) == 1 and len(notes) == 1 and "cross-match" in notes[0]
+    assert len(merged) == 1 and len(notes) == 1 and "agreeing common points" in notes[0]
     assert {model.image(i).name for i in registered(merged[0])} == set(_names(range(10)))
     # The cameras sit where the single model put them, up to a similarity.
     truth = {im.name: np.asarray(im.projection_center()) for im in model.images.values()}
@@ -97,7 +108,7 @@ def test_unrelated_models_are_not_merged(whole, tmp_path):
     rng = np.random.default_rng(0)
     for point in stranger.points3D.values():
         point.xyz = point.xyz + rng.normal(0, 5, 3)
-    assert len(cross_points(first, stranger, database)) >= 100  # matches there, disagreeing
+    assert len(common_points(first, stranger, database)) >= 100  # matches there, disagreeing
     assert align(first, stranger, database) is None
     merged, notes = merge_models([first, stranger], database, images, tmp_path, threads=2)
     assert notes == [] and merged[1] is stranger
@@ -118,7 +129,7 @@ def test_merge_alone_joins_the_weak_link(weak_link, tmp_path, camera_mode):  # n
     (attempt,) = report["repair"]
     assert attempt["kept"], attempt["why"]
     assert attempt["before"]["models"] == [5, 5] and attempt["after"]["models"] == [10]
-    assert "agreeing cross-match points" in attempt["why"]
+    assert "agreeing common points" in attempt["why"]
     assert report["diagnosis"] == []
     # Measured 1.9% of the extent both ways: the 2% strip holds the halves loosely.
     assert _centre_error(read_models(ws.models())[0], views) < 0.03

@@ -97,7 +97,7 @@ def test_two_unrelated_scenes_are_reported_as_a_split(tmp_path):
     assert [(a["method"], a["kept"]) for a in report["repair"]] == [
         ("window", False), ("pooled", False), ("relaxed", False), ("merge", False)]
     assert "already matched" in report["repair"][0]["why"]
-    assert "no smaller model shares images" in report["repair"][3]["why"]
+    assert "no smaller model aligns" in report["repair"][3]["why"]
     md = ws.models().report_md.read_text().splitlines()
     assert md[0].startswith("**Split:** The reconstruction split into 2 models")
     assert "maximum spanning tree" in ws.models().report_md.read_text()

@@ -5,9 +5,11 @@ A smaller model is aligned to the largest by a similarity (``tgt_from_src``):
 - through the images both models registered (COLMAP lets models share up to
   ``max_model_overlap`` images), with pycolmap's ``align_reconstructions_via_reprojections``,
   which uses the 3D points those images observe in both;
-- otherwise through cross matches: the verified inlier matches between an image of one model
-  and an image of the other whose keypoints are triangulated in both give 3D-3D pairs, and
-  LO-RANSAC (``estimate_sim3d_robust``) fits the similarity. It is accepted only if at least
+- otherwise through common points: 3D-3D pairs from a keypoint triangulated in both models
+  (in an image both registered, e.g. the one image they share at a break), or from a
+  verified inlier match between an image of one model and an image of the other whose
+  keypoints are triangulated in both (the cross matches at the break). LO-RANSAC
+  (``estimate_sim3d_robust``) fits the similarity; it is accepted only if at least
   :data:`MIN_CORRESPONDENCES` pairs reproject within :data:`MAX_REPROJ_ERROR` px in the
   target model's images, so two unrelated scenes are never forced together.
 
@@ -29,7 +31,7 @@ from .colmap import pycolmap
 
 log = logging.getLogger(__name__)
 
-#: Fewest cross-match 3D-3D pairs that must agree with an alignment (after reprojection).
+#: Fewest common 3D-3D pairs that must agree with an alignment (after reprojection).
 MIN_CORRESPONDENCES = 12
 #: A 3D-3D pair agrees with an alignment if its aligned point reprojects within this, px.
 MAX_REPROJ_ERROR = 4.0
@@ -42,11 +44,11 @@ MIN_SHARED_IMAGES = 2
 @dataclass
 class Alignment:
     tgt_from_src: object  # pycolmap.Sim3d
-    via: str              # "shared images" or "cross matches"
-    support: int          # shared images, or 3D-3D pairs that agree
+    via: str              # "shared images" or "common points"
+    support: int          # shared images, or common 3D points that agree
 
     def describe(self, source_size: int) -> str:
-        what = "shared images" if self.via == "shared images" else "agreeing cross-match points"
+        what = "shared images" if self.via == "shared images" else "agreeing common points"
         return f"a {source_size}-image model aligned through {self.support} {what}"
 
 
@@ -62,7 +64,7 @@ def align(target, source, database: Path) -> Alignment | None:
         sim = pycolmap.align_reconstructions_via_reprojections(source, target)
         if sim is not None:
             return Alignment(sim, "shared images", len(shared))
-    pairs = cross_points(target, source, database)
+    pairs = common_points(target, source, database)
     if len(pairs) < MIN_CORRESPONDENCES:
         return None
     src = np.array([source.point3D(s).xyz for s, _, _, _ in pairs])
@@ -82,36 +84,39 @@ def align(target, source, database: Path) -> Alignment | None:
                 for xyz, (_, _, image_id, point2D_idx) in zip(src, pairs))
     if agree < MIN_CORRESPONDENCES:
         return None
-    return Alignment(sim, "cross matches", int(agree))
+    return Alignment(sim, "common points", int(agree))
 
 
-def cross_points(target, source, database: Path) -> list[tuple[int, int, int, int]]:
-    """``(source point3D, target point3D, target image, its point2D)`` for every verified
-    inlier match between a target image and a source image (not registered in both) whose
-    keypoints are triangulated in both models; each point pair once."""
+def common_points(target, source, database: Path) -> list[tuple[int, int, int, int]]:
+    """``(source point3D, target point3D, target image, its point2D)`` for each pair of 3D
+    points, one in each model, seen by the same keypoint of an image both registered, or by
+    the two keypoints of a verified inlier match between a target image and a source image;
+    each point pair once."""
     in_target, in_source = registered(target), registered(source)
-    only_target, only_source = in_target - in_source, in_source - in_target
     out: dict[tuple[int, int], tuple[int, int]] = {}
+
+    def collect(t_image: int, s_image: int, matches) -> None:
+        t_points, s_points = target.image(t_image).points2D, source.image(s_image).points2D
+        for t_idx, s_idx in matches:
+            t, s = t_points[int(t_idx)], s_points[int(s_idx)]
+            if t.has_point3D() and s.has_point3D():
+                out.setdefault((s.point3D_id, t.point3D_id), (t_image, int(t_idx)))
+
+    for image_id in sorted(in_target & in_source):
+        n = len(target.image(image_id).points2D)
+        collect(image_id, image_id, zip(range(n), range(n)))
     with pycolmap.Database.open(str(database)) as db:
         pair_ids, counts = db.read_two_view_geometry_num_inliers()
         for pair_id, count in zip(pair_ids, counts):
             a, b = pycolmap.pair_id_to_image_pair(pair_id)
-            if count == 0:
-                continue
-            if a in only_target and b in only_source:
-                t_image, s_image, flip = a, b, False
-            elif b in only_target and a in only_source:
-                t_image, s_image, flip = b, a, True
-            else:
+            ab, ba = a in in_target and b in in_source, b in in_target and a in in_source
+            if count == 0 or not (ab or ba):
                 continue
             matches = db.read_two_view_geometry(a, b).inlier_matches
-            if flip:
-                matches = matches[:, ::-1]
-            t_points, s_points = target.image(t_image).points2D, source.image(s_image).points2D
-            for t_idx, s_idx in matches:
-                t, s = t_points[int(t_idx)], s_points[int(s_idx)]
-                if t.has_point3D() and s.has_point3D():
-                    out.setdefault((s.point3D_id, t.point3D_id), (t_image, int(t_idx)))
+            if ab:
+                collect(a, b, matches)
+            if ba:
+                collect(b, a, matches[:, ::-1])
     return [(s, t, image, idx) for (s, t), (image, idx) in out.items()]
 
 

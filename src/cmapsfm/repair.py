@@ -17,8 +17,8 @@ image:
   a weak link of 20-30 inliers, below COLMAP's 30, can then hold. pycolmap applies them to
   every image, so the guard rails below decide.
 - ``merge``: align each smaller model to the largest through the images they share or the
-  cross matches at the break, then triangulate again and adjust (:mod:`cmapsfm.merge`); the
-  mapper is not run again.
+  points they have in common (through a shared image or the cross matches at the break), then
+  triangulate again and adjust (:mod:`cmapsfm.merge`); the mapper is not run again.
 
 Guard rails: a repair is kept only if the largest model gains images, or there are fewer
 models without the largest losing any; the mean reprojection error rises by at most
@@ -128,8 +128,8 @@ def repair(paths: ModelPaths, source: Path, names: list[str], models: list,
                                              paths.sparse_dir, threads)
             if not merged:
                 why = ("no model to merge: there is at most one" if len(models) < 2 else
-                       "no smaller model shares images with the largest or aligns through "
-                       "its cross matches")
+                       "no smaller model aligns with the largest: too few shared images and "
+                       "common points, or none that agree")
                 attempts.append(Attempt(method, where, before, before, False, why,
                                         round(time.perf_counter() - start, 3)))
                 continue
