@@ -55,31 +55,19 @@ def _assert_inverse_of_known(sim) -> None:
 
 
 @pytest.mark.slow
-def test_models_that_share_images_align_to_the_known_similarity(whole):
+@pytest.mark.parametrize("first, second, via, support", [
+    # 3 shared images: pycolmap's alignment through them.
+    (range(0, 7), range(4, 10), "shared images", range(3, 4)),
+    # No shared image: the cross matches' common points.
+    (range(0, 5), range(5, 10), "common points", range(100, 10**9)),
+    # One shared image, too few for pycolmap: its keypoints triangulated in both models (and
+    # the cross matches) still give the similarity.
+    (range(0, 6), range(5, 10), "common points", range(100, 10**9)),
+], ids=["three-shared-images", "cross-matches", "one-shared-image"])
+def test_parts_align_to_the_known_similarity(whole, first, second, via, support):
     model, database, _ = whole
-    first, second = _part(model, _names(range(0, 7))), _part(model, _names(range(4, 10)), KNOWN)
-    found = align(first, second, database)
-    assert found.via == "shared images" and found.support == 3
-    _assert_inverse_of_known(found.tgt_from_src)
-
-
-@pytest.mark.slow
-def test_models_without_shared_images_align_through_cross_matches(whole):
-    model, database, _ = whole
-    first, second = _part(model, _names(range(0, 5))), _part(model, _names(range(5, 10)), KNOWN)
-    found = align(first, second, database)
-    assert found.via == "common points" and found.support >= 100
-    _assert_inverse_of_known(found.tgt_from_src)
-
-
-@pytest.mark.slow
-def test_models_sharing_one_image_align_through_its_points(whole):
-    """One shared image is too few for pycolmap's alignment; its keypoints triangulated in both
-    models (and the cross matches) still give the similarity."""
-    model, database, _ = whole
-    first, second = _part(model, _names(range(0, 6))), _part(model, _names(range(5, 10)), KNOWN)
-    found = align(first, second, database)
-    assert found.via == "common points" and found.support >= 100
+    found = align(_part(model, _names(first)), _part(model, _names(second), KNOWN), database)
+    assert found.via == via and found.support in support
     _assert_inverse_of_known(found.tgt_from_src)
 
 

@@ -21,7 +21,7 @@ import numpy as np
 from . import progress
 from .colmap import pycolmap
 from .colormaps import COLORMAPS, colmap_gray, tone_curve
-from .enhance import enhance_image
+from .enhance import enhance_image, pixel_signature
 from .errors import InputError, OptionsError
 from .executor import Executor, using
 from .imageio import read_image
@@ -78,6 +78,20 @@ class ExtractionResult:
     skipped: int
     keypoints: int
     seconds: float
+
+
+def features_recipe(source: Path, variant: str, opts: ReconstructOptions,
+                    enhance_opts: EnhanceOptions) -> dict:
+    """What ``variant``'s features of the images in ``source`` depend on: a database made from
+    another recipe is made again. The originals do not depend on the enhancement options."""
+    recipe = {"variant": variant, "source": str(source),
+              "max_image_size": opts.max_image_size, "max_features": opts.max_features,
+              "first_octave": opts.first_octave, "camera_model": opts.camera_model,
+              # "auto" groups cameras itself (camera_groups): older databases are redone
+              "camera_mode": "auto-groups" if opts.camera_mode == "auto" else opts.camera_mode}
+    if variant != "original":
+        recipe["enhance"] = pixel_signature(enhance_opts)
+    return recipe
 
 
 def import_cameras(database: Path, source: Path, names: list[str],

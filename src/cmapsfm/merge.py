@@ -132,8 +132,9 @@ def _reprojection_error(model, image_id: int, point2D_idx: int, xyz: np.ndarray)
 def merge_models(models: list, database: Path, images: Path, scratch: Path, threads: int
                  ) -> tuple[list, list[str]]:
     """Merge every model that can be aligned (directly, or through one merged before it) into
-    the largest; returns the models (the merged one first, the others as they were) and one
-    line per merge. With nothing aligned, the input list itself is returned."""
+    the largest; returns the models (the merged one first, coloured from ``images``, the others
+    as they were) and one line per merge. With nothing aligned, the input list itself is
+    returned."""
     if len(models) < 2:
         return models, []
     target, rest, notes = models[0], list(models[1:]), []
@@ -177,7 +178,8 @@ def _add_images(union, model, tgt_from_src) -> None:
 def _triangulate_and_adjust(union, database: Path, images: Path, scratch: Path,
                             threads: int):
     """Triangulate ``union``'s points afresh from the database (COLMAP's point triangulator
-    holds the poses), then a global bundle adjustment of poses, intrinsics and points."""
+    holds the poses), then a global bundle adjustment of poses, intrinsics and points; the
+    points are coloured from ``images`` (the originals), as the mapper's are."""
     options = pycolmap.IncrementalPipelineOptions()
     options.num_threads = threads
     scratch.mkdir(parents=True, exist_ok=True)
@@ -193,4 +195,5 @@ def _triangulate_and_adjust(union, database: Path, images: Path, scratch: Path,
         config.add_image(image_id)
     config.fix_gauge(pycolmap.BundleAdjustmentGauge.TWO_CAMS_FROM_WORLD)
     pycolmap.create_default_bundle_adjuster(ba, config, merged).solve()
+    merged.extract_colors_for_all_images(str(images))
     return merged

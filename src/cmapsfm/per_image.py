@@ -25,7 +25,7 @@ from pathlib import Path
 from . import atomic
 from .colmap import pycolmap
 from .executor import Executor
-from .features import extract_variant_features, import_cameras
+from .features import extract_variant_features, features_recipe, import_cameras
 from .matching import match_database
 from .options import EnhanceOptions, ReconstructOptions
 from .report import WorkerCost
@@ -41,21 +41,18 @@ SWITCH_MARGIN = 1.25
 
 def choose_per_image(ws: Workspace, names: list[str], candidates: list[str],
                      opts: ReconstructOptions, enhance_opts: EnhanceOptions,
-                     recipe: dict, executor: Executor,
+                     executor: Executor,
                      workers_cost: WorkerCost | None = None) -> dict[str, str]:
     """``{image name: variant}``, decided as the module docstring says; written to
     ``ws.per_image_choice`` with every image's link strength under every candidate.
 
-    ``recipe`` is what the features depend on (besides the variant): a candidate's scratch
-    database made from another recipe is made again.
+    A candidate's scratch database made from another recipe
+    (:func:`cmapsfm.features.features_recipe`) is made again.
     """
     order = capture_order(names)
     strength: dict[str, dict[str, int]] = {}
     for candidate in candidates:
-        own = {**recipe, "variant": candidate}
-        if candidate == "original":  # the originals' features do not depend on enhancing
-            own.pop("enhance", None)
-        links = _neighbour_links(ws, order, candidate, opts, enhance_opts, own, executor,
+        links = _neighbour_links(ws, order, candidate, opts, enhance_opts, executor,
                                  workers_cost)
         strength[candidate] = {name: _weakest_neighbour_link(order, i, links)
                                for i, name in enumerate(order)}
@@ -107,10 +104,11 @@ def copy_features(database: Path, choice: dict[str, str],
 
 
 def _neighbour_links(ws: Workspace, order: list[str], candidate: str,
-                     opts: ReconstructOptions, enhance_opts: EnhanceOptions, recipe: dict,
+                     opts: ReconstructOptions, enhance_opts: EnhanceOptions,
                      executor: Executor, workers_cost) -> dict[tuple[str, str], int]:
     """Verified inliers between capture-order neighbours with ``candidate``'s features."""
     paths = ws.per_image_models(candidate)
+    recipe = features_recipe(ws.source, candidate, opts, enhance_opts)
     state = atomic.read_json(paths.state_file)
     if state.get("recipe") != recipe:
         paths.remove_database()

@@ -14,11 +14,10 @@ from pathlib import Path
 
 from . import atomic
 from .colmap import link_latest_log, logs_to, pycolmap
-from .enhance import pixel_signature
 from .errors import InputError, TooFewMatchesError
 from .executor import Executor, resolve_jobs, using
 from .features import (PER_IMAGE, check_variant, extract_variant_features, features_of,
-                       import_cameras)
+                       features_recipe, import_cameras)
 from .imageio import scan_images
 from .mapping import map_sparse, read_models, write_models
 from .matching import match_database
@@ -117,8 +116,7 @@ def build_model(ws: Workspace, paths: ModelPaths, variant: str, opts: Reconstruc
         with costs.stage("features") as workers:
             import_cameras(paths.database_path, ws.source, names, opts)
             if variant == PER_IMAGE:
-                base = {k: v for k, v in recipe["features"].items() if k != "candidates"}
-                choice = choose_per_image(ws, names, candidates, opts, enhance_opts, base, pool,
+                choice = choose_per_image(ws, names, candidates, opts, enhance_opts, pool,
                                           workers)
                 copy_features(paths.database_path, choice,
                               {c: ws.per_image_models(c).database_path for c in candidates})
@@ -185,13 +183,7 @@ def build_model(ws: Workspace, paths: ModelPaths, variant: str, opts: Reconstruc
 # -- recipes and resume state --------------------------------------------------------------------
 def _recipes(ws: Workspace, variant: str, opts: ReconstructOptions,
              enhance_opts: EnhanceOptions) -> dict:
-    features = {"variant": variant, "source": str(ws.source),
-                "max_image_size": opts.max_image_size, "max_features": opts.max_features,
-                "first_octave": opts.first_octave, "camera_model": opts.camera_model,
-                # "auto" groups cameras itself (camera_groups): older databases are redone
-                "camera_mode": "auto-groups" if opts.camera_mode == "auto" else opts.camera_mode}
-    if variant != "original":
-        features["enhance"] = pixel_signature(enhance_opts)
+    features = features_recipe(ws.source, variant, opts, enhance_opts)
     matching = {"matcher": opts.matcher, "max_num_matches": opts.max_num_matches,
                 "seed": opts.seed}
     if opts.matcher == "sequential":

@@ -133,8 +133,6 @@ def repair(paths: ModelPaths, source: Path, names: list[str], models: list,
                 attempts.append(Attempt(method, where, before, before, False, why,
                                         round(time.perf_counter() - start, 3)))
                 continue
-            for rec in candidate[:1]:
-                rec.extract_colors_for_all_images(str(source))
         elif method == "window":
             added = _match_window(paths.database_path, names, where, opts, executor)
             if not added:
