@@ -7,8 +7,7 @@ import tempfile
 from pathlib import Path
 from typing import Iterator
 
-from cmapsfm.imageio import scan_images
-from cmapsfm.selection import sequence_order
+from cmapsfm.image.imageio import scan_images, sequence_order
 
 ROOT = Path(__file__).resolve().parents[1]
 DATASETS = ROOT.parent / "shared" / "datasets"

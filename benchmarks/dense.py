@@ -1,13 +1,13 @@
 """Speed, memory and accuracy of ``dense`` on the ray-cast scene with known geometry, one run.
 
-The scene (:mod:`cmapsfm.synthetic`) is rendered at about 1 MP (1152 x 864 by default) with its
+The scene (:mod:`cmapsfm.testing`) is rendered at about 1 MP (1152 x 864 by default) with its
 exact sparse model; ``dense`` runs with each setting on a fresh workspace. Accuracy,
 completeness and F1 (ETH3D-style) of the fused cloud against the true surface at 2 cm (and
 F1 at 1 cm), and at 2% of the median scene depth.
 
     python benchmarks/dense.py [--width 1152 --height 864 --views 6] [--jobs 2]
 
-Targets (issue 8), on 2 cores at 1 MP with 4 sources: fast <= 6 s and F1@2cm >= 0.92;
+Targets, on 2 cores at 1 MP with 4 sources: fast <= 6 s and F1@2cm >= 0.92;
 quality <= 20 s and F1@2cm >= 0.94 (seconds per reference image).
 """
 
@@ -21,12 +21,12 @@ from pathlib import Path
 
 import numpy as np
 
-from cmapsfm.executor import resolve_jobs
-from cmapsfm.dense import dense
-from cmapsfm.options import DenseOptions
-from cmapsfm.ply import read_vertices
-from cmapsfm.synthetic import cloud_scores, make_scene, surface_samples
-from cmapsfm.workspace import Workspace
+from cmapsfm.core.executor import LocalExecutor, resolve_jobs
+from cmapsfm.core.options import DenseOptions
+from cmapsfm.core.workspace import Workspace
+from cmapsfm.dense.ply import read_vertices
+from cmapsfm.dense.stage import dense
+from cmapsfm.testing import cloud_scores, make_scene, surface_samples
 
 SETTINGS = [("fast", 2), ("fast", 4), ("quality", 4)]
 
@@ -49,10 +49,11 @@ def main() -> None:
         for quality, sources in SETTINGS:
             ws = Workspace.create(Path(tmp) / f"ws-{quality}-{sources}", images)
             shutil.copytree(model, ws.sparse_model_dir(0))
-            opts = DenseOptions(quality=quality, num_sources=sources, jobs=jobs,
+            opts = DenseOptions(quality=quality, num_sources=sources,
                                 max_image_size=max(args.width, args.height))
             start = time.perf_counter()
-            result = dense(ws, opts)
+            with LocalExecutor(jobs) as executor:
+                result = dense(ws, opts, executor=executor)
             wall = time.perf_counter() - start
             v = read_vertices(result.fused_path)
             points = np.stack([v["x"], v["y"], v["z"]], axis=1)

@@ -9,7 +9,7 @@ taking the best of ``--repeat`` passes to damp this machine's noise.
 
     python benchmarks/enhance.py [IMAGES] [--repeat 5] [--colormap jet]
 
-Targets (issue 2): enhance <= 1.3x its floor; colormap writing <= 1.2x its floor.
+Targets: enhance <= 1.3x its floor; colormap writing <= 1.2x its floor.
 """
 
 from __future__ import annotations
@@ -20,10 +20,10 @@ from pathlib import Path
 
 import cv2
 
-from cmapsfm.colormaps import colormap_image
-from cmapsfm.enhance import enhance_image, stretch_channels
-from cmapsfm.imageio import encode_image, read_exif, read_image, scan_images
-from cmapsfm.options import EnhanceOptions
+from cmapsfm.core.options import EnhanceOptions
+from cmapsfm.image.colormaps import colormap_image
+from cmapsfm.image.enhance import enhance_image, stretch_channels
+from cmapsfm.image.imageio import encode_image, read_exif, read_image, scan_images
 
 ROOT = Path(__file__).resolve().parents[1]
 

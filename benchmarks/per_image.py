@@ -21,8 +21,8 @@ from pathlib import Path
 from bench_inputs import each_dataset
 
 from cmapsfm.compare import compare
-from cmapsfm.options import EnhanceOptions, ReconstructOptions
-from cmapsfm.workspace import Workspace
+from cmapsfm.core.options import CompareOptions, ReconstructOptions
+from cmapsfm.core.workspace import Workspace
 
 
 def evaluate(name: str, folder: Path, scratch: Path, args) -> dict:
@@ -30,7 +30,8 @@ def evaluate(name: str, folder: Path, scratch: Path, args) -> dict:
     opts = ReconstructOptions(max_image_size=args.size, per_image_candidates=",".join(
         args.variants), matcher=args.matcher)
     start = time.perf_counter()
-    result = compare(ws, [*args.variants, "best-per-image"], opts, EnhanceOptions())
+    variants = ",".join([*args.variants, "best-per-image"])
+    result = compare(ws, CompareOptions(variants=variants), reconstruct_opts=opts)
     outcome = {r["variant"]: (r.get("registered_images", 0), r.get("points3D", 0),
                               r.get("models", 0)) for r in result.rows}
     choice = json.loads(ws.per_image_choice.read_text())

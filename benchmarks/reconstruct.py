@@ -8,7 +8,7 @@ resume bookkeeping, reports) and with a colormap (adds enhancement and the tone 
 
     python benchmarks/reconstruct.py [IMAGES] [--variants original bone] [--max-image-size 3200]
 
-Target (issue 4): cmapsfm / plain <= 1.15 for the same variant of pixels (original).
+Target: cmapsfm / plain <= 1.15 for the same variant of pixels (original).
 """
 
 from __future__ import annotations
@@ -18,19 +18,19 @@ import tempfile
 import time
 from pathlib import Path
 
-from cmapsfm.colmap import pycolmap
-from cmapsfm.executor import resolve_jobs
-from cmapsfm.features import camera_groups
-from cmapsfm.matching import verification_options
-from cmapsfm.options import EnhanceOptions, ReconstructOptions
-from cmapsfm.reconstruct import build_model
-from cmapsfm.workspace import Workspace
+from cmapsfm.core.colmap import pycolmap
+from cmapsfm.core.executor import resolve_jobs
+from cmapsfm.core.options import EnhanceOptions, ReconstructOptions
+from cmapsfm.core.workspace import Workspace
+from cmapsfm.sfm.features import camera_groups
+from cmapsfm.sfm.matching import verification_options
+from cmapsfm.sfm.reconstruct import build_model
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def plain_pycolmap(images: Path, out: Path, opts: ReconstructOptions) -> tuple[float, dict]:
-    threads = resolve_jobs(opts.jobs)
+    threads = resolve_jobs(0)
     start = time.perf_counter()
     db = out / "database.db"
     pycolmap.Database.open(str(db)).close()
@@ -82,9 +82,9 @@ def main() -> None:
         for variant in args.variants:
             ws = Workspace.create(Path(tmp) / f"ws-{variant}", args.images)
             start = time.perf_counter()
-            result = build_model(ws, ws.models(), variant, opts, EnhanceOptions())
+            result = build_model(ws, variant, opts, enhance_opts=EnhanceOptions())
             rows.append((f"cmapsfm {variant}", time.perf_counter() - start,
-                         result.report["registered_images"], result.report["points3D"]))
+                         result.report.registered_images, result.report.points3D))
     print(f"{args.images}, max image size {args.max_image_size}, {resolve_jobs(0)} threads")
     print(f"{'pipeline':<22}{'wall s':>9}{'ratio':>8}{'registered':>12}{'points3D':>10}")
     for name, seconds, reg, pts in rows:

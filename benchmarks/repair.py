@@ -18,10 +18,10 @@ import argparse
 
 from bench_inputs import each_dataset
 
-from cmapsfm.errors import TooFewMatchesError
-from cmapsfm.options import EnhanceOptions, ReconstructOptions
-from cmapsfm.reconstruct import build_model
-from cmapsfm.workspace import Workspace
+from cmapsfm.core.errors import TooFewMatchesError
+from cmapsfm.core.options import EnhanceOptions, ReconstructOptions
+from cmapsfm.core.workspace import Workspace
+from cmapsfm.sfm.reconstruct import build_model
 
 
 def main() -> None:
@@ -43,18 +43,18 @@ def main() -> None:
             opts = ReconstructOptions(max_image_size=size, matcher="sequential",
                                       sequential_overlap=args.overlap, repair=args.repair)
             try:
-                report = build_model(ws, ws.models(), "original", opts,
-                                     EnhanceOptions()).report
+                report = build_model(ws, "original", opts,
+                                     enhance_opts=EnhanceOptions()).report
             except TooFewMatchesError as err:
                 rows.append((name, size, len(list(folder.iterdir())), "no model",
                              "no model", str(err).split("features ")[-1], 0.0))
                 continue
-            attempts = report["repair"]
-            after = [m["registered_images"] for m in report["models"]]
+            attempts = report.repair
+            after = [m.registered_images for m in report.models]
             before = attempts[0]["before"]["models"] if attempts else after
-            kept = ", ".join(a["method"] for a in attempts if a["kept"]) or "-"
-            seconds = report["stages"].get("repair", {}).get("seconds", 0.0)
-            rows.append((name, size, report["images"], before, after, kept, seconds))
+            kept = ", ".join(a.method for a in attempts if a.kept) or "-"
+            seconds = report.stages.get("repair", {}).get("seconds", 0.0)
+            rows.append((name, size, report.images, before, after, kept, seconds))
             for a in attempts:
                 print(f"{name} {size} px, {a['method']}: {a['why']} ({a['seconds']} s)")
     gap = f", {args.gap} images left out mid-sequence" if args.gap else ""

@@ -17,13 +17,13 @@ import tempfile
 import time
 from pathlib import Path
 
-from cmapsfm.colmap import pycolmap
-from cmapsfm.enhance import enhance
-from cmapsfm.executor import DaskExecutor, LocalExecutor
-from cmapsfm.features import extract_variant_features, import_cameras
-from cmapsfm.matching import match_database, pair_counts
-from cmapsfm.options import EnhanceOptions, ReconstructOptions
-from cmapsfm.workspace import Workspace
+from cmapsfm.core.colmap import pycolmap
+from cmapsfm.core.executor import DaskExecutor, LocalExecutor
+from cmapsfm.core.options import EnhanceOptions, ReconstructOptions
+from cmapsfm.core.workspace import Workspace
+from cmapsfm.image.stages import enhance
+from cmapsfm.sfm.features import extract_variant_features, import_cameras
+from cmapsfm.sfm.matching import match_database, pair_counts
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -47,7 +47,7 @@ def _keypoints(database: Path) -> dict:
 def run_stages(images: Path, executor, opts: ReconstructOptions, tmp: Path, label: str) -> dict:
     ws = Workspace.create(tmp / label, images)
     t0 = time.perf_counter()
-    enhance(ws, EnhanceOptions(), executor)
+    enhance(ws, EnhanceOptions(), executor=executor)
     t1 = time.perf_counter()
     names = sorted(p.name for p in images.iterdir())
     import_cameras(ws.database_path, images, names, opts)

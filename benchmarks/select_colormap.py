@@ -5,7 +5,7 @@
 
 Each run starts from an empty workspace (no reused pairs). The stage columns are CPU seconds
 summed over the worker processes; "wall" is the elapsed time of the whole selection.
-Target (issue 3): wall <= 60 s on 2 cores, whatever the dataset size. (Not named select.py:
+Target: wall <= 60 s on 2 cores, whatever the dataset size. (Not named select.py:
 that would shadow the standard library's `select` for every script in this folder.)
 """
 
@@ -16,9 +16,10 @@ import os
 import tempfile
 from pathlib import Path
 
-from cmapsfm.options import SelectOptions
-from cmapsfm.selection import select_colormap
-from cmapsfm.workspace import Workspace
+from cmapsfm.core.executor import LocalExecutor
+from cmapsfm.core.options import SelectOptions
+from cmapsfm.core.workspace import Workspace
+from cmapsfm.select.selection import select_colormap
 
 ROOT = Path(__file__).resolve().parents[1]
 DATASETS = {"samples": ROOT / "data/samples/images",
@@ -42,7 +43,8 @@ def main() -> None:
         for size in args.max_size:
             with tempfile.TemporaryDirectory() as tmp:
                 ws = Workspace.create(Path(tmp) / "ws", images)
-                r = select_colormap(ws, SelectOptions(max_size=size, jobs=args.jobs))
+                with LocalExecutor(args.jobs) as executor:
+                    r = select_colormap(ws, SelectOptions(max_size=size), executor=executor)
             t = r.timing
             n = len(list(images.iterdir()))
             print(f"{name:<9}{n:>7}{size:>6}{t.prepare:>9.1f}{t.extract:>9.1f}{t.match:>8.1f}"

@@ -2,7 +2,7 @@
 
 For each dataset: every variant (original, enhanced, colormaps) is scored on ALL consecutive
 pairs at the selection's resolution, the same pairs for every variant, and each score's total
-is computed from those per-pair counts (``cmapsfm.tournament.total_of``); then ``compare``
+is computed from those per-pair counts (``cmapsfm.select.tournament.total_of``); then ``compare``
 reconstructs every variant. The outcome ranks variants by registered images, then points3D.
 Printed per dataset: each score's Spearman rank correlation with the outcome and whether its
 best variant is the outcome's best; then the means over the datasets.
@@ -23,11 +23,11 @@ from bench_inputs import each_dataset
 from scipy.stats import spearmanr
 
 from cmapsfm.compare import compare
-from cmapsfm.imageio import scan_images
-from cmapsfm.options import EnhanceOptions, ReconstructOptions, SelectOptions
-from cmapsfm.selection import PairScorer, sequence_order
-from cmapsfm.tournament import SCORES, total_of
-from cmapsfm.workspace import Workspace
+from cmapsfm.core.options import CompareOptions, EnhanceOptions, ReconstructOptions, SelectOptions
+from cmapsfm.core.workspace import Workspace
+from cmapsfm.image.imageio import scan_images, sequence_order
+from cmapsfm.select.scorer import PairScorer
+from cmapsfm.select.tournament import SCORES, total_of
 
 
 def evaluate(name: str, folder: Path, scratch: Path, args) -> dict:
@@ -44,8 +44,8 @@ def evaluate(name: str, folder: Path, scratch: Path, args) -> dict:
     scoring_s = time.perf_counter() - start
     totals = {score: {v: total_of(counts[v]["matches" if score == "matches" else "inliers"],
                                   score) for v in args.variants} for score in SCORES}
-    result = compare(ws, list(args.variants),
-                     ReconstructOptions(max_image_size=args.reconstruct_size, jobs=0))
+    result = compare(ws, CompareOptions(variants=",".join(args.variants)),
+                     reconstruct_opts=ReconstructOptions(max_image_size=args.reconstruct_size))
     outcome = {r["variant"]: (r.get("registered_images", 0), r.get("points3D", 0))
                for r in result.rows}
     order = sorted(args.variants, key=lambda v: outcome[v])

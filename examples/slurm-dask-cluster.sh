@@ -25,7 +25,7 @@ for _ in $(seq 120); do [ -s "$scheduler_file" ] && break; sleep 1; done
 srun --ntasks="$SLURM_JOB_NUM_NODES" --ntasks-per-node=1 \
     dask worker --scheduler-file "$scheduler_file" --nworkers "$SLURM_CPUS_PER_TASK" \
     --nthreads 1 --no-dashboard --local-directory "${TMPDIR:-/tmp}" \
-    --preload cmapsfm.colmap &
+    --preload cmapsfm.core.colmap &
 workers=$!
 
 cmapsfm run "$images" -w "$work" --executor dask --scheduler "$scheduler_file" --json \

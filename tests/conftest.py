@@ -1,6 +1,6 @@
-import zlib  # noqa: F401  (before anything imports pycolmap; see src/cmapsfm/__init__.py)
 import hashlib
 import shutil
+import zlib  # noqa: F401  (before anything imports pycolmap; see src/cmapsfm/__init__.py)
 from pathlib import Path
 
 import pytest

@@ -19,13 +19,12 @@ import cv2
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from conftest import SAMPLES
 from PIL import Image
 
-from conftest import SAMPLES
-
-from cmapsfm import errors
 from cmapsfm.cli import main
-from cmapsfm.imageio import read_image
+from cmapsfm.core import errors
+from cmapsfm.image.imageio import read_image
 
 JPEGS = sorted(SAMPLES.glob("*.jpg"))
 
@@ -231,8 +230,8 @@ def json_counts(**expected):
 
 
 def selected(images, ws, result):
-    from cmapsfm.selection import read_ranking
-    from cmapsfm.workspace import Workspace
+    from cmapsfm.core.workspace import Workspace
+    from cmapsfm.select.selection import read_ranking
 
     assert read_ranking(Workspace.open(ws))
 
@@ -304,14 +303,19 @@ CASES = [
     Case("unknown_config_key", good_pair, ("enhance", "{images}", "-w", "{ws}", "-c", "{cfg}"),
          errors.USAGE, "unknown option 'tiles'"),
     Case("unknown_colormap", good_pair,
-         ("colormap", "apply", "jett", "-w", "{ws}", "--images", "{images}"),
+         ("colormap", "apply", "{images}", "-w", "{ws}", "--maps", "jett"),
          errors.USAGE, "unknown colormap 'jett'"),
     Case("bad_environment_value", good_pair, ("enhance", "{images}", "-w", "{ws}"),
          errors.USAGE, "CMAPSFM_ENHANCE_CLAHE_TILES"),
 ]
 
 
-@pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
+#: Cases heavy enough for the slow suite (a 96 MP image).
+SLOW_CASES = {"huge_image_select"}
+
+
+@pytest.mark.parametrize("case", [pytest.param(c, marks=pytest.mark.slow) if c.id in SLOW_CASES
+                                  else c for c in CASES], ids=[c.id for c in CASES])
 def test_bad_input(case: Case, tmp_path: Path):
     images = tmp_path / "input" / "images"
     images.mkdir(parents=True)
@@ -410,6 +414,7 @@ PEAK = ("def peak_kb():\n    for line in open('/proc/self/status'):\n"
         "        if line.startswith('VmHWM:'):\n            return int(line.split()[1])")
 
 
+@pytest.mark.slow
 def test_huge_image_memory_is_bounded_by_max_size(tmp_path):
     """select-colormap decodes a 96 MP JPEG at 1/8 scale: the run peaks within 100 MB of the
     same run on two ordinary frames, although the image's full RGB decode alone is 288 MB."""

@@ -7,13 +7,12 @@ import numpy as np
 import piexif
 import pytest
 from click.testing import CliRunner
+from conftest import ROOT, digest_tree
 from PIL import Image
 
-from cmapsfm import errors
 from cmapsfm.cli import main
-from cmapsfm.imageio import read_exif, read_image
-
-from conftest import ROOT, digest_tree
+from cmapsfm.core import errors
+from cmapsfm.image.imageio import read_exif, read_image
 
 
 def run(*args: str, input_env=None):
@@ -90,16 +89,17 @@ def test_usage_errors_have_their_exit_codes(sample_images, tmp_path):
     cfg.write_text("[enhance]\ntiles = 3\n")
     bad = run("enhance", sample_images, "-w", tmp_path / "ws3", "-c", cfg)
     assert bad.exit_code == errors.USAGE and "unknown option 'tiles'" in bad.stderr
-    assert run("colormap", "apply", "jett", "-w", tmp_path / "ws3").exit_code == errors.USAGE
+    assert run("colormap", "apply", sample_images, "-w", tmp_path / "ws4", "--maps", "jett"
+               ).exit_code == errors.USAGE
     assert not (sample_images / "ws").exists()
 
 
 def test_colormap_apply_and_list(sample_images, tmp_path):
     ws = tmp_path / "ws"
-    res = run("colormap", "apply", "jet", "-w", ws, "--images", sample_images, "--json")
+    res = run("colormap", "apply", sample_images, "-w", ws, "--maps", "jet", "--json")
     assert res.exit_code == 0, res.output
     assert json.loads(res.stdout)["written"] == 4
-    from cmapsfm.colormaps import apply_tone_curve, colmap_gray, colormap_image, tone_curve
+    from cmapsfm.image.colormaps import apply_tone_curve, colmap_gray, colormap_image, tone_curve
 
     name = sorted(p.name for p in sample_images.iterdir())[0]
     enhanced_gray = colmap_gray(read_image(ws / "enhanced" / name))
@@ -131,7 +131,7 @@ def test_real_subprocess_and_png_after_pycolmap(sample_images, tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert json.loads(proc.stdout)["written"] == 4
     # zlib clash regression: PNG writing after pycolmap is imported must not abort.
-    code = ("import cmapsfm.colmap, cv2, numpy as np, zlib;"
+    code = ("import cmapsfm.core.colmap, cv2, numpy as np, zlib;"
             "assert cv2.imwrite(%r, np.zeros((64, 64, 3), np.uint8));"
             "zlib.compress(b'x' * 1000); print('ok')") % str(tmp_path / "z.png")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,

@@ -1,14 +1,21 @@
 import numpy as np
 import pytest
-
-from cmapsfm.colmap import pycolmap
-from cmapsfm.colormaps import (COLORMAPS, apply_colormap, apply_tone_curve, check_name,
-                               colmap_gray, colormap_image, describe, fold_depth,
-                               tone_curve)
-from cmapsfm.errors import OptionsError
-from cmapsfm.imageio import read_image
-
 from conftest import SAMPLES
+
+from cmapsfm.core.colmap import pycolmap
+from cmapsfm.core.errors import OptionsError
+from cmapsfm.image.colormaps import (
+    COLORMAPS,
+    apply_colormap,
+    apply_tone_curve,
+    check_name,
+    colmap_gray,
+    colormap_image,
+    describe,
+    fold_depth,
+    tone_curve,
+)
+from cmapsfm.image.imageio import read_image
 
 PAPER_ORDER = ["autumn", "bone", "jet", "winter", "rainbow", "ocean", "summer", "spring", "cool",
                "hsv", "pink", "hot", "parula", "magma", "inferno", "plasma", "viridis", "cividis",
@@ -29,7 +36,7 @@ def test_colmap_gray_is_pycolmaps_conversion_exactly():
 
 def test_colmap_gray_matches_pycolmap_reading_a_file(tmp_path):
     # The extractor reads files as gray: the tone curve must predict exactly what it sees.
-    from cmapsfm.imageio import write_image
+    from cmapsfm.image.imageio import write_image
 
     gray = colmap_gray(read_image(sorted(SAMPLES.glob("*.jpg"))[0]))
     rgb = apply_colormap(gray, "jet")

@@ -2,15 +2,14 @@
 
 import numpy as np
 import pytest
-
-from cmapsfm.colmap import pycolmap
-from cmapsfm.compare import compare
-from cmapsfm.errors import InputError
-from cmapsfm.groundtruth import load_ground_truth, similarity
-from cmapsfm.options import ReconstructOptions
-from cmapsfm.workspace import Workspace
-
 from conftest import DATASETS
+
+from cmapsfm.compare import compare
+from cmapsfm.core.colmap import pycolmap
+from cmapsfm.core.errors import InputError
+from cmapsfm.core.options import CompareOptions, ReconstructOptions
+from cmapsfm.core.workspace import Workspace
+from cmapsfm.sfm.groundtruth import load_ground_truth, similarity
 
 
 def test_similarity_recovers_a_known_transform():
@@ -52,7 +51,7 @@ def test_compare_on_a_synthetic_scene_with_its_true_cameras(tmp_path):
     gt.mkdir()
     truth.write(str(gt))
     ws = Workspace.create(tmp_path / "ws", images)
-    result = compare(ws, ["original", "enhanced"], ReconstructOptions(jobs=2), gt=gt)
+    result = compare(ws, CompareOptions(variants="original,enhanced", gt=str(gt)))
     assert [r["variant"] for r in result.rows] == ["original", "enhanced"]
     for row in result.rows:
         assert row["registered_images"] == 8 and row["evaluated_images"] == 8
@@ -75,8 +74,8 @@ def test_strecha_fountain_accuracy_bound_met_like_plain_pycolmap(tmp_path):
     if not root.is_dir():
         pytest.skip(f"dataset not found at {root}")
     ws = Workspace.create(tmp_path / "ws", root / "images")
-    result = compare(ws, ["original", "enhanced"],
-                     ReconstructOptions(max_image_size=1024, jobs=2), gt=root / "gt")
+    result = compare(ws, CompareOptions(variants="original,enhanced", gt=str(root / "gt")),
+                     reconstruct_opts=ReconstructOptions(max_image_size=1024))
     for row in result.rows:
         assert row["registered_images"] == 11
         assert row["centre_error_max_fraction"] < 0.01, row

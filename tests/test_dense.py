@@ -6,20 +6,23 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
-
 from conftest import digest_tree
 
 from cmapsfm.cli import main
-from cmapsfm.dense import dense
-from cmapsfm import errors
-from cmapsfm.options import DenseOptions
-from cmapsfm.ply import read_vertices, vertex_count
-from cmapsfm.stereo import (inverse_depth_planes, normals_from_depth, read_colmap_array,
-                            write_colmap_array)
-from cmapsfm.synthetic import cloud_scores, make_scene, surface_samples
-from cmapsfm.workspace import Workspace
+from cmapsfm.core import errors
+from cmapsfm.core.options import DenseOptions
+from cmapsfm.core.workspace import Workspace
+from cmapsfm.dense.ply import read_vertices, vertex_count
+from cmapsfm.dense.stage import dense
+from cmapsfm.dense.stereo import (
+    inverse_depth_planes,
+    normals_from_depth,
+    read_colmap_array,
+    write_colmap_array,
+)
+from cmapsfm.testing import cloud_scores, make_scene, surface_samples
 
-FAST = dict(max_image_size=320, jobs=2)
+FAST = dict(max_image_size=320)
 
 
 @pytest.fixture(scope="module")
@@ -122,6 +125,7 @@ def test_dense_matches_the_true_surface_and_resumes(scene, tmp_path):
     assert ws.options_path.read_text().count("[dense]") == 1
 
 
+@pytest.mark.slow
 def test_quality_filters_with_the_neighbours_and_meshes(scene, tmp_path):
     ws = workspace_of(scene, tmp_path / "ws")
     result = dense(ws, DenseOptions(**FAST, quality="quality", mesh=True))
@@ -167,8 +171,8 @@ def test_patchmatch_beats_the_sweep_on_depth_and_slant(scene):
     degrees of the true surface's."""
     import cv2
 
-    from cmapsfm.patchmatch import sweep_then_patchmatch
-    from cmapsfm.stereo import SourceView, filter_depth, plane_sweep
+    from cmapsfm.dense.patchmatch import sweep_then_patchmatch
+    from cmapsfm.dense.stereo import SourceView, filter_depth, plane_sweep
 
     def gray(view):
         return cv2.cvtColor(view.image, cv2.COLOR_RGB2GRAY).astype(np.float32) / 255

@@ -1,13 +1,12 @@
 import cv2
 import numpy as np
 import pytest
+from conftest import SAMPLES
 from skimage.exposure import rescale_intensity
 
-from cmapsfm.enhance import clahe, enhance_image, stretch_channels
-from cmapsfm.imageio import read_image
-from cmapsfm.options import EnhanceOptions
-
-from conftest import SAMPLES
+from cmapsfm.core.options import EnhanceOptions
+from cmapsfm.image.enhance import clahe, enhance_image, stretch_channels
+from cmapsfm.image.imageio import read_image
 
 
 def test_stretch_golden_values_eq1():
@@ -132,7 +131,7 @@ def test_bad_parameters_raise_value_error():
 
 @pytest.mark.parametrize("dtype", [np.uint8, np.uint16])
 def test_percentile_limits_match_numpy(dtype):
-    from cmapsfm.enhance import _percentiles
+    from cmapsfm.image.enhance import _percentiles
 
     rng = np.random.default_rng(5)
     top = np.iinfo(dtype).max

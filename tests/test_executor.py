@@ -16,21 +16,21 @@ import numpy as np
 import pytest
 from conftest import ROOT, SAMPLES, digest_tree
 
-from cmapsfm import errors
-from cmapsfm.colmap import pycolmap
-from cmapsfm.enhance import enhance
-from cmapsfm.errors import ClusterError, InputError
-from cmapsfm.executor import IN_FLIGHT_PER_WORKER, DaskExecutor, LocalExecutor
-from cmapsfm.matching import batches
-from cmapsfm.options import (
+from cmapsfm.core import errors
+from cmapsfm.core.colmap import pycolmap
+from cmapsfm.core.errors import ClusterError, InputError
+from cmapsfm.core.executor import IN_FLIGHT_PER_WORKER, DaskExecutor, LocalExecutor
+from cmapsfm.core.options import (
     EnhanceOptions,
     ExecutorOptions,
     ReconstructOptions,
     SelectOptions,
 )
-from cmapsfm.reconstruct import build_model
-from cmapsfm.selection import select_colormap
-from cmapsfm.workspace import Workspace
+from cmapsfm.core.workspace import Workspace
+from cmapsfm.image.stages import enhance
+from cmapsfm.select.selection import select_colormap
+from cmapsfm.sfm.matching import batches
+from cmapsfm.sfm.reconstruct import build_model
 
 SELECT = dict(candidates="original,enhanced,jet,bone,pink", max_size=512, max_features=2048,
               seed=3)
@@ -138,7 +138,7 @@ def test_batches_cover_each_pair_once_in_bounded_tiles():
 
 
 def test_executor_options_come_from_config_and_environment(tmp_path):
-    from cmapsfm.options import load_config, resolve
+    from cmapsfm.core.options import load_config, resolve
 
     cfg = tmp_path / "c.toml"
     cfg.write_text('[executor]\nkind = "dask"\nscheduler = "tcp://10.0.0.1:8786"\n')
@@ -153,11 +153,11 @@ def test_enhance_on_dask_equals_local_and_resumes(cluster, sample_images, tmp_pa
     before = digest_tree(sample_images)
     local = Workspace.create(tmp_path / "local", sample_images)
     on_dask = Workspace.create(tmp_path / "dask", sample_images)
-    enhance(local, EnhanceOptions(jobs=2))
-    result = enhance(on_dask, EnhanceOptions(), cluster)
+    enhance(local, EnhanceOptions())
+    result = enhance(on_dask, EnhanceOptions(), executor=cluster)
     assert result.written == 4
     assert digest_tree(on_dask.enhanced_dir) == digest_tree(local.enhanced_dir)
-    again = enhance(on_dask, EnhanceOptions(), cluster)
+    again = enhance(on_dask, EnhanceOptions(), executor=cluster)
     assert (again.written, again.skipped) == (0, 4)
     assert digest_tree(sample_images) == before
 
@@ -165,17 +165,18 @@ def test_enhance_on_dask_equals_local_and_resumes(cluster, sample_images, tmp_pa
 def test_bad_image_on_dask_is_reported_like_locally(cluster, sample_images, tmp_path):
     (sample_images / "broken.jpg").write_bytes(b"\xff\xd8\xff\xe0 not really a jpeg")
     local = enhance(Workspace.create(tmp_path / "local", sample_images),
-                    EnhanceOptions(jobs=2, on_error="skip"))
+                    EnhanceOptions(on_error="skip"))
     ws = Workspace.create(tmp_path / "dask", sample_images)
-    skipped = enhance(ws, EnhanceOptions(on_error="skip"), cluster)
+    skipped = enhance(ws, EnhanceOptions(on_error="skip"), executor=cluster)
     assert skipped.failures == local.failures and list(skipped.failures) == ["broken.jpg"]
     assert skipped.written == 4
     with pytest.raises(InputError, match="broken.jpg"):
-        enhance(Workspace.create(tmp_path / "fail", sample_images), EnhanceOptions(), cluster)
+        enhance(Workspace.create(tmp_path / "fail", sample_images), EnhanceOptions(),
+                executor=cluster)
 
 
 def test_select_colormap_on_dask_equals_local(cluster, sample_images, tmp_path):
-    opts = SelectOptions(**SELECT, jobs=2)
+    opts = SelectOptions(**SELECT)
     local = select_colormap(Workspace.create(tmp_path / "local", sample_images), opts)
     on_dask = select_colormap(Workspace.create(tmp_path / "dask", sample_images), opts,
                               executor=cluster)
@@ -196,13 +197,14 @@ def _database_content(database: Path) -> dict:
     return {"keypoints": keypoints, "inliers": inliers, "matches": matches}
 
 
+@pytest.mark.slow
 def test_reconstruct_on_dask_has_the_same_features_and_matches(cluster, tmp_path):
     # All 12 sample frames: on 4 of them COLMAP's mapper sometimes builds no model at all.
     local = Workspace.create(tmp_path / "local", SAMPLES)
     on_dask = Workspace.create(tmp_path / "dask", SAMPLES)
-    opts = ReconstructOptions(**{**vars(RECONSTRUCT), "jobs": 2})
-    a = build_model(local, local.models(), "enhanced", opts, EnhanceOptions())
-    b = build_model(on_dask, on_dask.models(), "enhanced", opts, EnhanceOptions(),
+    opts = RECONSTRUCT
+    a = build_model(local, "enhanced", opts, enhance_opts=EnhanceOptions())
+    b = build_model(on_dask, "enhanced", opts, enhance_opts=EnhanceOptions(),
                     executor=cluster)
     da, db = (_database_content(ws.database_path) for ws in (local, on_dask))
     assert da["keypoints"].keys() == db["keypoints"].keys()
@@ -212,7 +214,7 @@ def test_reconstruct_on_dask_has_the_same_features_and_matches(cluster, tmp_path
     assert da["inliers"] == db["inliers"] and min(da["inliers"].values()) > 100
     # The models themselves may differ: COLMAP's multi-threaded mapper is not repeatable from
     # run to run (measured on one database: 7,339 then 7,333 points).
-    assert min(a.report["registered_images"], b.report["registered_images"]) >= 10
+    assert min(a.report.registered_images, b.report.registered_images) >= 10
 
 
 # -- the command line with a real scheduler and worker ------------------------------------------
@@ -243,7 +245,7 @@ class RealCluster:
 @pytest.fixture
 def real_cluster(tmp_path):
     """``dask scheduler`` and ``dask worker`` processes on loopback (the worker preloads
-    cmapsfm.colmap, as docs/scale-out.md says)."""
+    cmapsfm.core.colmap, as docs/scale-out.md says)."""
     dask = Path(sys.executable).with_name("dask")
     port = _free_port()
     address = f"tcp://127.0.0.1:{port}"
@@ -254,7 +256,7 @@ def real_cluster(tmp_path):
                               stdout=open(logs / "scheduler.log", "w"), stderr=subprocess.STDOUT)]
     procs.append(subprocess.Popen([str(dask), "worker", address, "--nworkers", "2",
                                    "--nthreads", "1", "--no-dashboard",
-                                   "--preload", "cmapsfm.colmap"], start_new_session=True,
+                                   "--preload", "cmapsfm.core.colmap"], start_new_session=True,
                                   stdout=open(logs / "worker.log", "w"),
                                   stderr=subprocess.STDOUT))
     cluster = RealCluster(address, logs / "worker.log", procs)
@@ -318,19 +320,20 @@ def test_a_worker_without_the_workspace_is_refused(cluster, tmp_path):
     cluster.require_paths(tmp_path, SAMPLES)
 
 
+@pytest.mark.slow
 def test_dense_on_dask_writes_the_same_depth_maps(cluster, tmp_path):
     import shutil
 
-    from cmapsfm.dense import dense
-    from cmapsfm.options import DenseOptions
-    from cmapsfm.synthetic import make_scene
+    from cmapsfm.core.options import DenseOptions
+    from cmapsfm.dense.stage import dense
+    from cmapsfm.testing import make_scene
 
     images, model, _ = make_scene(tmp_path / "scene", width=320, height=240, views=5)
     runs = {}
     for label, executor in (("local", None), ("dask", cluster)):
         ws = Workspace.create(tmp_path / label, images)
         shutil.copytree(model, ws.sparse_model_dir(0))
-        result = dense(ws, DenseOptions(max_image_size=320, quality="quality", jobs=2),
+        result = dense(ws, DenseOptions(max_image_size=320, quality="quality"),
                        executor=executor)
         runs[label] = (result, digest_tree(ws.dense_paths.stereo / "depth_maps"))
     (local, local_maps), (on_dask, dask_maps) = runs["local"], runs["dask"]

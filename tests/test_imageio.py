@@ -3,12 +3,11 @@ import cv2
 import numpy as np
 import piexif
 import pytest
+from conftest import SAMPLES
 from PIL import Image
 
-from cmapsfm.errors import InputError
-from cmapsfm.imageio import read_exif, read_image, scan_images, write_image
-
-from conftest import SAMPLES
+from cmapsfm.core.errors import InputError
+from cmapsfm.image.imageio import read_exif, read_image, scan_images, write_image
 
 
 def _exif(orientation: int = 1) -> bytes:

@@ -19,7 +19,6 @@ import time
 from pathlib import Path
 
 import pytest
-
 from conftest import ROOT, SAMPLES
 
 pytestmark = pytest.mark.slow
@@ -112,9 +111,9 @@ def test_killed_select_colormap_resumes_to_the_same_ranking(tmp_path):
 
 
 def test_killed_dense_resumes_to_the_same_cloud(tmp_path):
-    from cmapsfm.ply import vertex_count
-    from cmapsfm.synthetic import make_scene
-    from cmapsfm.workspace import Workspace
+    from cmapsfm.core.workspace import Workspace
+    from cmapsfm.dense.ply import vertex_count
+    from cmapsfm.testing import make_scene
 
     images, model, _ = make_scene(tmp_path / "scene", width=640, height=480, views=6)
     workspaces = {}

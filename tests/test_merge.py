@@ -2,15 +2,14 @@
 
 import numpy as np
 import pytest
-
-from cmapsfm.colmap import pycolmap
-from cmapsfm.mapping import read_models
-from cmapsfm.merge import align, common_points, merge_models, registered
-from cmapsfm.options import EnhanceOptions, ReconstructOptions
-from cmapsfm.reconstruct import build_model
-from cmapsfm.workspace import Workspace
-
 from test_viewgraph import SEQUENTIAL, _centre_error, weak_link  # noqa: F401  (fixture)
+
+from cmapsfm.core.colmap import pycolmap
+from cmapsfm.core.options import EnhanceOptions, ReconstructOptions
+from cmapsfm.core.workspace import Workspace
+from cmapsfm.sfm.mapping import read_models
+from cmapsfm.sfm.merge import align, common_points, merge_models, registered
+from cmapsfm.sfm.reconstruct import build_model
 
 #: A known similarity (scale 2.5, 40 degrees about a tilted axis, a shift) applied to one half.
 KNOWN = pycolmap.Sim3d(2.5, pycolmap.Rotation3d(np.array([0.3, -0.5, 0.6]) * 0.7 /
@@ -21,13 +20,13 @@ KNOWN = pycolmap.Sim3d(2.5, pycolmap.Rotation3d(np.array([0.3, -0.5, 0.6]) * 0.7
 @pytest.fixture(scope="module")
 def whole(tmp_path_factory):
     """One model of ten synthetic views, mapped from a real database."""
-    from cmapsfm.synthetic import make_scene
+    from cmapsfm.testing import make_scene
 
     root = tmp_path_factory.mktemp("whole")
     images, _, _ = make_scene(root / "scene", width=640, height=480, views=10, seed=4)
     ws = Workspace.create(root / "ws", images)
-    build_model(ws, ws.models(), "original", ReconstructOptions(**SEQUENTIAL, repair="off"),
-                EnhanceOptions())
+    build_model(ws, "original", ReconstructOptions(**SEQUENTIAL, repair="off"),
+                enhance_opts=EnhanceOptions())
     (model,) = read_models(ws.models())
     assert model.num_reg_images() == 10
     return model, ws.models().database_path, images
@@ -110,14 +109,14 @@ def test_merge_alone_joins_the_weak_link(weak_link, tmp_path, camera_mode):  # n
     joins soundly where relaxed registration bends the model (test_viewgraph)."""
     images, views = weak_link
     ws = Workspace.create(tmp_path / "ws", images)
-    report = build_model(ws, ws.models(), "original",
+    report = build_model(ws, "original",
                          ReconstructOptions(**SEQUENTIAL, repair="merge",
                                             camera_mode=camera_mode),
-                         EnhanceOptions()).report
-    (attempt,) = report["repair"]
-    assert attempt["kept"], attempt["why"]
-    assert attempt["before"]["models"] == [5, 5] and attempt["after"]["models"] == [10]
-    assert "agreeing common points" in attempt["why"]
-    assert report["diagnosis"] == []
+                         enhance_opts=EnhanceOptions()).report
+    (attempt,) = report.repair
+    assert attempt.kept, attempt.why
+    assert attempt.before["models"] == [5, 5] and attempt.after["models"] == [10]
+    assert "agreeing common points" in attempt.why
+    assert report.diagnosis == []
     # Measured 1.9% of the extent both ways: the 2% strip holds the halves loosely.
     assert _centre_error(read_models(ws.models())[0], views) < 0.03

@@ -3,9 +3,9 @@ import tomllib
 
 import pytest
 
-from cmapsfm.errors import OptionsError, WorkspaceError
-from cmapsfm.options import EnhanceOptions, load_config, resolve
-from cmapsfm.workspace import Workspace
+from cmapsfm.core.errors import OptionsError, WorkspaceError
+from cmapsfm.core.options import EnhanceOptions, load_config, resolve
+from cmapsfm.core.workspace import Workspace
 
 
 def test_defaults_are_the_papers():
@@ -15,13 +15,13 @@ def test_defaults_are_the_papers():
 
 def test_precedence_defaults_config_environment_flags(tmp_path):
     cfg = tmp_path / "c.toml"
-    cfg.write_text('[enhance]\nclahe_tiles = 8\nclahe_clip_limit = 3\njobs = 2\n')
+    cfg.write_text('[enhance]\nclahe_tiles = 8\nclahe_clip_limit = 3\njpeg_quality = 80\n')
     config = load_config(cfg)
-    env = {"CMAPSFM_ENHANCE_CLAHE_CLIP_LIMIT": "4.5", "CMAPSFM_ENHANCE_JOBS": "3"}
-    opts = resolve("enhance", config, {"jobs": 1, "stretch": None}, environ=env)
+    env = {"CMAPSFM_ENHANCE_CLAHE_CLIP_LIMIT": "4.5", "CMAPSFM_ENHANCE_JPEG_QUALITY": "85"}
+    opts = resolve("enhance", config, {"jpeg_quality": 90, "stretch": None}, environ=env)
     assert opts.clahe_tiles == 8          # config over default
     assert opts.clahe_clip_limit == 4.5   # environment over config
-    assert opts.jobs == 1                 # flag over environment
+    assert opts.jpeg_quality == 90        # flag over environment
     assert opts.stretch == "minmax"       # a flag not given changes nothing
 
 

@@ -1,3 +1,5 @@
+import pytest
+
 """``--variant best-per-image``: the choice rule on known strengths, and the whole stage on
 sample frames (each image's features are exactly its chosen variant's)."""
 
@@ -6,11 +8,12 @@ import sqlite3
 
 import numpy as np
 
-from cmapsfm.colmap import pycolmap
-from cmapsfm.options import EnhanceOptions, ReconstructOptions
-from cmapsfm.per_image import SWITCH_MARGIN, decide
-from cmapsfm.reconstruct import build_model
-from cmapsfm.workspace import Workspace
+from cmapsfm.core.colmap import pycolmap
+from cmapsfm.core.options import EnhanceOptions, ReconstructOptions
+from cmapsfm.core.workspace import Workspace
+from cmapsfm.pipeline import reconstruct
+from cmapsfm.sfm.per_image import SWITCH_MARGIN, decide
+from cmapsfm.sfm.reconstruct import build_model
 
 
 def test_base_is_the_variant_whose_weakest_image_is_strongest():
@@ -47,12 +50,13 @@ def _synthetic_views(root):
     return root
 
 
+@pytest.mark.slow
 def test_best_per_image_copies_each_images_chosen_features(tmp_path):
     images = _synthetic_views(tmp_path / "images")
     ws = Workspace.create(tmp_path / "ws", images)
-    opts = ReconstructOptions(max_image_size=1024, repair="off", jobs=2,
-                              per_image_candidates="original,pink")
-    result = build_model(ws, ws.models(), "best-per-image", opts, EnhanceOptions())
+    opts = ReconstructOptions(max_image_size=1024, repair="off")
+    result = build_model(ws, "best-per-image", opts, enhance_opts=EnhanceOptions(),
+                         candidates=["original", "pink"])
     choice = json.loads(ws.per_image_choice.read_text())
     assert choice["candidates"] == ["original", "pink"]
     assert set(choice["choice"]) == {p.name for p in images.iterdir()}
@@ -69,25 +73,26 @@ def test_best_per_image_copies_each_images_chosen_features(tmp_path):
             else:
                 assert not np.array_equal(main[name], own[name])
     report = result.report
-    assert sorted(n for names in report["per_image"].values() for n in names) == sorted(main)
+    assert sorted(n for names in report.per_image.values() for n in names) == sorted(main)
     assert "## Features per image (best-per-image)" in ws.models().report_md.read_text()
 
 
+@pytest.mark.slow
 def test_changed_enhancement_redoes_the_enhanced_candidates_only(tmp_path):
     """The originals' scratch database does not depend on the enhancement options; pink's
     does. A rerun with another CLAHE clip limit keeps the first and redoes the second."""
     images = _synthetic_views(tmp_path / "images")
     ws = Workspace.create(tmp_path / "ws", images)
-    opts = ReconstructOptions(max_image_size=640, repair="off", jobs=2,
+    opts = ReconstructOptions(max_image_size=640, repair="off", variant="best-per-image",
                               per_image_candidates="original,pink")
-    build_model(ws, ws.models(), "best-per-image", opts, EnhanceOptions())
+    reconstruct(ws, opts)
     dbs = {c: ws.per_image_models(c).database_path for c in ("original", "pink")}
     for path in dbs.values():  # a table COLMAP knows nothing of: gone if the file is remade
         with sqlite3.connect(path) as con:
             con.execute("CREATE TABLE marker (x INTEGER)")
         con.close()
     pink_before = _keypoints(dbs["pink"])
-    build_model(ws, ws.models(), "best-per-image", opts, EnhanceOptions(clahe_clip_limit=3.0))
+    reconstruct(ws, opts, enhance_opts=EnhanceOptions(clahe_clip_limit=3.0))
     assert _has_marker(dbs["original"]) and not _has_marker(dbs["pink"])
     pink_after = _keypoints(dbs["pink"])
     assert any(len(pink_after[n]) != len(pink_before[n]) for n in pink_after)

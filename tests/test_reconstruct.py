@@ -5,17 +5,18 @@ import json
 import numpy as np
 import pytest
 
-from cmapsfm import errors
-from cmapsfm.colmap import pycolmap
-from cmapsfm.errors import TooFewMatchesError
-from cmapsfm.features import variant_gray
-from cmapsfm.imageio import read_image, write_image
-from cmapsfm.mapping import read_models
-from cmapsfm.options import EnhanceOptions, ReconstructOptions
-from cmapsfm.reconstruct import _better_measured, build_model
-from cmapsfm.workspace import Workspace
+from cmapsfm.core import errors
+from cmapsfm.core.colmap import pycolmap
+from cmapsfm.core.errors import TooFewMatchesError
+from cmapsfm.core.options import EnhanceOptions, ReconstructOptions
+from cmapsfm.core.workspace import Workspace
+from cmapsfm.image.imageio import read_image, write_image
+from cmapsfm.image.variants import variant_gray
+from cmapsfm.sfm.mapping import read_models
+from cmapsfm.sfm.measurements import better_than
+from cmapsfm.sfm.reconstruct import build_model
 
-OPTS = ReconstructOptions(max_image_size=1024, jobs=2)
+OPTS = ReconstructOptions(max_image_size=1024)
 
 
 @pytest.fixture(scope="module")
@@ -36,7 +37,7 @@ def scene(tmp_path_factory):
 def original_run(scene, tmp_path_factory):
     images, truth = scene
     ws = Workspace.create(tmp_path_factory.mktemp("ws") / "ws", images)
-    return ws, build_model(ws, ws.models(), "original", OPTS, EnhanceOptions())
+    return ws, build_model(ws, "original", OPTS, enhance_opts=EnhanceOptions())
 
 
 def centre_errors(model, truth) -> np.ndarray:
@@ -59,16 +60,16 @@ def test_all_views_registered_with_accurate_cameras_and_true_counts(scene, origi
     images, truth = scene
     ws, result = original_run
     report = result.report
-    assert report["images"] == 10 and report["registered_images"] == 10
+    assert report.images == 10 and report.registered_images == 10
     model = read_models(ws.models())[0]
     extent = np.ptp(np.array([im.projection_center() for im in truth.images.values()]), 0).max()
     assert centre_errors(model, truth).max() < 0.01 * extent
     # Counts are the database's and the model's own.
     with pycolmap.Database.open(str(ws.database_path)) as db:
-        assert report["features"] == db.num_keypoints()
-        assert report["inlier_matches"] == db.num_inlier_matches()
-    assert report["points3D"] == model.num_points3D() > 100
-    assert report["mean_track_length"] == pytest.approx(model.compute_mean_track_length(), 1e-3)
+        assert report.features == db.num_keypoints()
+        assert report.inlier_matches == db.num_inlier_matches()
+    assert report.points3D == model.num_points3D() > 100
+    assert report.mean_track_length == pytest.approx(model.compute_mean_track_length(), 1e-3)
     # Binary, text and a coloured PLY with one vertex per point.
     model_dir = ws.sparse_model_dir(0)
     assert (model_dir / "text" / "points3D.txt").exists()
@@ -81,8 +82,9 @@ def test_all_views_registered_with_accurate_cameras_and_true_counts(scene, origi
 def test_variant_features_but_original_cameras_and_colours(scene, tmp_path):
     images, _ = scene
     # A "photo" with EXIF focal length: its camera must come from that, not from the variant.
-    from cmapsfm.imageio import encode_image
     import piexif
+
+    from cmapsfm.image.imageio import encode_image
 
     src = tmp_path / "images"
     src.mkdir()
@@ -93,8 +95,8 @@ def test_variant_features_but_original_cameras_and_colours(scene, tmp_path):
         (src / (p.stem + ".jpg")).write_bytes(
             encode_image(read_image(p), ".jpg", jpeg_quality=98, exif=exif))
     ws = Workspace.create(tmp_path / "ws", src)
-    result = build_model(ws, ws.models(), "bone", OPTS, EnhanceOptions())
-    assert result.report["registered_images"] >= 8
+    result = build_model(ws, "bone", OPTS, enhance_opts=EnhanceOptions())
+    assert result.report.registered_images >= 8
 
     plain_db = tmp_path / "plain.db"
     pycolmap.Database.open(str(plain_db)).close()
@@ -138,15 +140,15 @@ def test_variant_features_but_original_cameras_and_colours(scene, tmp_path):
 def test_rerun_resumes_and_a_changed_matcher_rematches(scene, original_run):
     images, _ = scene
     ws, first = original_run
-    again = build_model(ws, ws.models(), "original", OPTS, EnhanceOptions())
-    assert "mapping" not in again.report["stages"]  # the finished models were kept
-    assert again.report["registered_images"] == first.report["registered_images"]
-    assert again.report["features"] == first.report["features"]
-    sequential = ReconstructOptions(max_image_size=1024, jobs=2, matcher="sequential",
+    again = build_model(ws, "original", OPTS, enhance_opts=EnhanceOptions())
+    assert "mapping" not in again.report.stages  # the finished models were kept
+    assert again.report.registered_images == first.report.registered_images
+    assert again.report.features == first.report.features
+    sequential = ReconstructOptions(max_image_size=1024, matcher="sequential",
                                     sequential_overlap=3)
-    redone = build_model(ws, ws.models(), "original", sequential, EnhanceOptions())
-    assert "mapping" in redone.report["stages"]
-    assert redone.report["matched_pairs"] < first.report["matched_pairs"]  # 3 neighbours, not all
+    redone = build_model(ws, "original", sequential, enhance_opts=EnhanceOptions())
+    assert "mapping" in redone.report.stages
+    assert redone.report.matched_pairs < first.report.matched_pairs  # 3 neighbours, not all
 
 
 def test_unrelated_images_fail_with_too_few_matches(tmp_path):
@@ -157,7 +159,7 @@ def test_unrelated_images_fail_with_too_few_matches(tmp_path):
         write_image(src / f"n{i}.png", rng.integers(0, 256, (240, 320, 3)).astype(np.uint8))
     ws = Workspace.create(tmp_path / "ws", src)
     with pytest.raises(TooFewMatchesError) as err:
-        build_model(ws, ws.models(), "original", OPTS, EnhanceOptions())
+        build_model(ws, "original", OPTS, enhance_opts=EnhanceOptions())
     assert err.value.exit_code == errors.TOO_FEW_MATCHES
 
 
@@ -168,9 +170,9 @@ def test_auto_falls_back_when_the_originals_measured_better(tmp_path, sample_ima
     ws.measurements_path.write_text(json.dumps({
         "original": {"registered_images": 70, "points3D": 9000, "images": 70, "recipe": recipe},
         "jet": {"registered_images": 48, "points3D": 9500, "images": 70, "recipe": recipe}}))
-    better = _better_measured(ws, "jet", ReconstructOptions())
+    better = better_than(ws, "jet", ReconstructOptions())
     assert better[0] == "original" and "70 registered images" in better[1]
-    assert _better_measured(ws, "jet", ReconstructOptions(mapper="global")) is None
+    assert better_than(ws, "jet", ReconstructOptions(mapper="global")) is None
 
 
 @pytest.mark.slow
@@ -210,7 +212,7 @@ def test_killed_reconstruct_resumes_to_the_same_model(scene, original_run, tmp_p
 def test_auto_cameras_group_frames_without_exif_and_split_by_size_and_model(tmp_path):
     from PIL import Image
 
-    from cmapsfm.features import camera_groups, import_cameras
+    from cmapsfm.sfm.features import camera_groups, import_cameras
 
     src = tmp_path / "images"
     src.mkdir()

@@ -6,26 +6,29 @@ import shutil
 import cv2
 import numpy as np
 import pytest
-
-from cmapsfm.colmap import pycolmap
-from cmapsfm.colormaps import colormap_image
-from cmapsfm.enhance import enhance_image
-from cmapsfm.errors import InputError, OptionsError
-from cmapsfm.imageio import read_image, write_image
-from cmapsfm.options import EnhanceOptions, SelectOptions
-from cmapsfm.selection import (natural_key, parse_candidates, select_colormap, sequence_order,
-                               PairScorer)
-from cmapsfm.sift import match, resize_long_side
-from cmapsfm.workspace import Workspace
-
 from conftest import SAMPLES
 
-FAST = dict(max_size=400, candidates="original,enhanced,bone,jet,hsv", jobs=1)
+from cmapsfm.core.colmap import pycolmap
+from cmapsfm.core.errors import InputError, OptionsError
+from cmapsfm.core.executor import LocalExecutor
+from cmapsfm.core.options import EnhanceOptions, SelectOptions
+from cmapsfm.core.workspace import Workspace
+from cmapsfm.image.colormaps import colormap_image
+from cmapsfm.image.enhance import enhance_image
+from cmapsfm.image.imageio import natural_key, read_image, sequence_order, write_image
+from cmapsfm.image.sift import match, resize_long_side
+from cmapsfm.select.scorer import PairScorer
+from cmapsfm.select.selection import parse_candidates, select_colormap
+
+#: The tests' tournaments are small: in this process, no pool to start.
+ONE = LocalExecutor(1)
+
+FAST = dict(max_size=400, candidates="original,enhanced,bone,jet,hsv")
 
 
 def test_same_seed_same_tournament_and_all_records_written(sample_images, tmp_path):
-    a = select_colormap(Workspace.create(tmp_path / "a", sample_images), SelectOptions(**FAST))
-    b = select_colormap(Workspace.create(tmp_path / "b", sample_images), SelectOptions(**FAST))
+    a, b = (select_colormap(Workspace.create(tmp_path / ws, sample_images), SelectOptions(**FAST),
+                            executor=ONE) for ws in ("a", "b"))
     assert [t.to_dict() for t in a.tournaments] == [t.to_dict() for t in b.tournaments]
     assert len(a.tournaments[0].rounds) == 4 and len(a.ranking) == 5
     sel = tmp_path / "a" / "selection"
@@ -44,7 +47,7 @@ def test_same_seed_same_tournament_and_all_records_written(sample_images, tmp_pa
 
 def test_drop_two_keep_two_and_repeats_report_agreement(sample_images, tmp_path):
     ws = Workspace.create(tmp_path / "ws", sample_images)
-    result = select_colormap(ws, SelectOptions(**FAST, drop=2, keep=2, repeats=2))
+    result = select_colormap(ws, SelectOptions(**FAST, drop=2, keep=2, repeats=2), executor=ONE)
     assert [len(t.rounds) for t in result.tournaments] == [2, 2]
     assert [t.seed for t in result.tournaments] == [0, 1]
     assert all(len(t.rounds[0].dropped) == 2 and len(t.rounds[1].dropped) == 1
@@ -59,7 +62,7 @@ def test_hard_pairs_and_robust_score_on_real_pixels(sample_images, tmp_path):
     """--pairs hard scores every consecutive pair on the originals first, plays the hardest in
     round one, and the tournament reuses those scores for 'original'."""
     ws = Workspace.create(tmp_path / "ws", sample_images)
-    result = select_colormap(ws, SelectOptions(**FAST, pairs="hard", score="weakest"))
+    result = select_colormap(ws, SelectOptions(**FAST, pairs="hard", score="weakest"), executor=ONE)
     difficulty = json.loads(ws.selection_file("difficulty.json").read_text())
     assert len(difficulty) == 3  # 4 images, 3 consecutive pairs
     counts = [d["original_inliers"] for d in difficulty]
@@ -72,8 +75,8 @@ def test_hard_pairs_and_robust_score_on_real_pixels(sample_images, tmp_path):
 
 def test_rerun_reuses_finished_pairs(sample_images, tmp_path):
     ws = Workspace.create(tmp_path / "ws", sample_images)
-    first = select_colormap(ws, SelectOptions(**FAST))
-    again = select_colormap(ws, SelectOptions(**FAST))
+    first = select_colormap(ws, SelectOptions(**FAST), executor=ONE)
+    again = select_colormap(ws, SelectOptions(**FAST), executor=ONE)
     assert again.timing.extractions == 0 and again.timing.pairs_scored == 0
     assert again.ranking == first.ranking
 
@@ -86,7 +89,8 @@ def test_a_pair_without_matches_still_ranks(tmp_path):
     for i in range(2):
         noise = cv2.GaussianBlur(rng.integers(0, 256, (200, 240, 3)).astype(np.uint8), (3, 3), 0)
         write_image(src / f"n{i}.png", noise)
-    result = select_colormap(Workspace.create(tmp_path / "ws", src), SelectOptions(**FAST))
+    result = select_colormap(Workspace.create(tmp_path / "ws", src), SelectOptions(**FAST),
+                             executor=ONE)
     assert all(s.inliers == 0 for r in result.tournaments[0].rounds for s in r.scores.values())
     assert [r["name"] for r in result.ranking][0] == "original"  # ties favour no colormap
     assert result.verdict.startswith("No colormap wins")
@@ -97,12 +101,13 @@ def test_one_image_bad_candidates_and_bad_order_file_are_clear_errors(sample_ima
     single.mkdir()
     shutil.copy2(next(sample_images.iterdir()), single)
     with pytest.raises(InputError, match="need at least 2 images"):
-        select_colormap(Workspace.create(tmp_path / "ws1", single), SelectOptions(**FAST))
+        select_colormap(Workspace.create(tmp_path / "ws1", single), SelectOptions(**FAST),
+                        executor=ONE)
     with pytest.raises(OptionsError, match="unknown colormap 'jett'"):
         parse_candidates("bone,jett")
     with pytest.raises(OptionsError, match="keep"):
         select_colormap(Workspace.create(tmp_path / "ws2", sample_images),
-                        SelectOptions(**{**FAST, "candidates": "bone,jet"}, keep=2))
+                        SelectOptions(**{**FAST, "candidates": "bone,jet"}, keep=2), executor=ONE)
     order = tmp_path / "order.txt"
     order.write_text("missing.jpg\n")
     with pytest.raises(InputError, match="not in the input folder, first 'missing.jpg'"):
@@ -123,7 +128,7 @@ def test_unordered_images_via_order_file(sample_images, tmp_path):
     order = tmp_path / "order.txt"
     order.write_text("\n".join(names[::-1]) + "\n")
     result = select_colormap(Workspace.create(tmp_path / "ws", sample_images),
-                             SelectOptions(**FAST, order=str(order)))
+                             SelectOptions(**FAST, order=str(order)), executor=ONE)
     for r in result.tournaments[0].rounds:
         assert names.index(r.pair[0]) == names.index(r.pair[1]) + 1  # successor in that order
 
@@ -164,7 +169,7 @@ def test_tone_curve_path_equals_extracting_from_written_colormapped_files(tmp_pa
         assert len(feats) == len(kp) > 100
         np.testing.assert_allclose(feats.keypoints[:, :2], kp[:, :2], atol=1e-3)
         np.testing.assert_array_equal(feats.descriptors, np.asarray(desc.data))
-    from cmapsfm.sift import Features
+    from cmapsfm.image.sift import Features
 
     long_way = match(*(Features(kp.astype(np.float32), np.asarray(d.data)) for kp, d in from_files))
     assert len(long_way) == shortcut.matches

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from cmapsfm.errors import OptionsError
-from cmapsfm.tournament import PairSchedule, PairScore, agreement, run_tournament
+from cmapsfm.core.errors import OptionsError
+from cmapsfm.select.tournament import PairSchedule, PairScore, agreement, run_tournament
 
 NAMES = [f"f{i:02d}.jpg" for i in range(6)]
 
@@ -117,7 +117,7 @@ def test_robust_scores_rank_a_broken_link_below_uniform_moderate_links():
 
 
 def test_total_of_each_score():
-    from cmapsfm.tournament import total_of
+    from cmapsfm.select.tournament import total_of
 
     values = [0, 100, 3000]
     assert total_of(values, "inliers") == 3100 and isinstance(total_of(values, "inliers"), int)

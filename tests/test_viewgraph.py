@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from cmapsfm.colmap import pycolmap
-from cmapsfm.options import EnhanceOptions, ReconstructOptions
-from cmapsfm.reconstruct import build_model
-from cmapsfm.viewgraph import maximum_spanning_tree, read_links, view_graph_health
-from cmapsfm.workspace import Workspace
+from cmapsfm.core.colmap import pycolmap
+from cmapsfm.core.options import EnhanceOptions, ReconstructOptions
+from cmapsfm.core.workspace import Workspace
+from cmapsfm.sfm.reconstruct import build_model
+from cmapsfm.sfm.viewgraph import maximum_spanning_tree, read_links, view_graph_health
 
 LINKS = {(0, 1): 100, (1, 2): 50, (2, 3): 10, (3, 4): 80, (0, 2): 30, (1, 3): 20}
 
@@ -72,7 +72,7 @@ def test_spanning_tree_is_maximum():
 def test_two_unrelated_scenes_are_reported_as_a_split(tmp_path):
     """Five views of one synthetic scene and five of another, in one folder: two models, and
     the report's first lines name the break and its 0 inliers."""
-    from cmapsfm.synthetic import make_scene
+    from cmapsfm.testing import make_scene
 
     images = tmp_path / "images"
     images.mkdir()
@@ -82,22 +82,22 @@ def test_two_unrelated_scenes_are_reported_as_a_split(tmp_path):
         for k, src in enumerate(sorted(scene_images.iterdir())):
             src.rename(images / f"{prefix}{k}{src.suffix}")
     ws = Workspace.create(tmp_path / "ws", images)
-    result = build_model(ws, ws.models(), "original",
-                         ReconstructOptions(max_image_size=640, jobs=2), EnhanceOptions())
+    result = build_model(ws, "original",
+                         ReconstructOptions(max_image_size=640), enhance_opts=EnhanceOptions())
     report = result.report
-    assert len(report["models"]) == 2 and report["view_graph"]["components"] == 2
-    assert report["weakest_consecutive_link"] == 0
+    assert len(report.models) == 2 and report.view_graph["components"] == 2
+    assert report.weakest_consecutive_link == 0
     # Only pairs within a scene verify (2 x 10); COLMAP's own count would say all 45.
-    assert report["verified_pairs"] == 20
-    first = report["diagnosis"]
+    assert report.verified_pairs == 20
+    first = report.diagnosis
     assert first[0].startswith("The reconstruction split into 2 models")
     assert any("between a4" in line and "b0" in line and ": 0 inlier matches" in line
                for line in first)
     # The repairs were tried, found nothing to join, and were rolled back.
-    assert [(a["method"], a["kept"]) for a in report["repair"]] == [
+    assert [(a.method, a.kept) for a in report.repair] == [
         ("window", False), ("pooled", False), ("relaxed", False), ("merge", False)]
-    assert "already matched" in report["repair"][0]["why"]
-    assert "no smaller model aligns" in report["repair"][3]["why"]
+    assert "already matched" in report.repair[0].why
+    assert "no smaller model aligns" in report.repair[3].why
     md = ws.models().report_md.read_text().splitlines()
     assert md[0].startswith("**Split:** The reconstruction split into 2 models")
     assert "maximum spanning tree" in ws.models().report_md.read_text()
@@ -106,8 +106,8 @@ def test_two_unrelated_scenes_are_reported_as_a_split(tmp_path):
 def weak_link_sequence(root, band=0.02):
     """Ten views on an arc, where views 4 and 5 share only a 2% strip (the rest blacked out):
     sequential matching links them with ~28 inliers, below the 30 the mapper needs."""
-    from cmapsfm.imageio import read_image, write_image
-    from cmapsfm.synthetic import make_scene
+    from cmapsfm.image.imageio import read_image, write_image
+    from cmapsfm.testing import make_scene
 
     images, _, views = make_scene(root, width=640, height=480, views=10, seed=3)
     for i, (lo, hi) in ((4, (0.0, 0.5 + band / 2)), (5, (0.5 - band / 2, 1.0))):
@@ -124,31 +124,31 @@ def weak_link(tmp_path_factory):
     return weak_link_sequence(tmp_path_factory.mktemp("weak"))
 
 
-SEQUENTIAL = dict(max_image_size=640, jobs=2, matcher="sequential", sequential_overlap=1)
+SEQUENTIAL = dict(max_image_size=640, matcher="sequential", sequential_overlap=1)
 
 
 @pytest.mark.slow
 def test_a_weak_link_splits_and_the_repair_joins_it(weak_link, tmp_path):
     method = "auto"
-    from cmapsfm.mapping import read_models
+    from cmapsfm.sfm.mapping import read_models
 
     images, views = weak_link
     ws = Workspace.create(tmp_path / "off", images)
-    split = build_model(ws, ws.models(), "original",
-                        ReconstructOptions(**SEQUENTIAL, repair="off"), EnhanceOptions()).report
-    assert split["models"][0]["registered_images"] == 5 and len(split["models"]) == 2
-    assert "view04.png (model" in " ".join(split["diagnosis"]) and split["repair"] == []
+    split = build_model(ws, "original", ReconstructOptions(**SEQUENTIAL, repair="off"),
+                        enhance_opts=EnhanceOptions()).report
+    assert split.models[0].registered_images == 5 and len(split.models) == 2
+    assert "view04.png (model" in " ".join(split.diagnosis) and split.repair == []
 
     ws = Workspace.create(tmp_path / method, images)
-    report = build_model(ws, ws.models(), "original",
+    report = build_model(ws, "original",
                          ReconstructOptions(**SEQUENTIAL, repair=method),
-                         EnhanceOptions()).report
-    assert [m["registered_images"] for m in report["models"]] == [10]
-    assert report["diagnosis"] == []
-    kept = [a for a in report["repair"] if a["kept"]]
-    assert len(kept) == 1 and kept[0]["method"] == "window"
-    assert kept[0]["before"]["models"] == [5, 5] and kept[0]["after"]["models"] == [10]
-    assert "view04.png" in kept[0]["where"] and "view05.png" in kept[0]["where"]
+                         enhance_opts=EnhanceOptions()).report
+    assert [m.registered_images for m in report.models] == [10]
+    assert report.diagnosis == []
+    kept = [a for a in report.repair if a.kept]
+    assert len(kept) == 1 and kept[0].method == "window"
+    assert kept[0].before["models"] == [5, 5] and kept[0].after["models"] == [10]
+    assert "view04.png" in kept[0].where and "view05.png" in kept[0].where
     assert "## Repairs tried" in ws.models().report_md.read_text()
     # The joined model's cameras are where the scene's true cameras are.
     assert _centre_error(read_models(ws.models())[0], views) < 0.01
@@ -156,7 +156,7 @@ def test_a_weak_link_splits_and_the_repair_joins_it(weak_link, tmp_path):
 
 def _centre_error(model, views) -> float:
     """Largest camera-centre error after a similarity alignment, as a share of the extent."""
-    from cmapsfm.groundtruth import similarity
+    from cmapsfm.sfm.groundtruth import similarity
 
     est = {im.name: np.asarray(im.projection_center()) for im in model.images.values()}
     truth = {f"view{i:02d}.png": -v.R.T @ v.t for i, v in enumerate(views)}
@@ -170,15 +170,15 @@ def _centre_error(model, views) -> float:
 
 @pytest.mark.slow
 def test_relaxed_alone_joins_it_soundly_with_one_shared_camera(weak_link, tmp_path):
-    from cmapsfm.mapping import read_models
+    from cmapsfm.sfm.mapping import read_models
 
     images, views = weak_link
     ws = Workspace.create(tmp_path / "ws", images)
-    report = build_model(ws, ws.models(), "original",
+    report = build_model(ws, "original",
                          ReconstructOptions(**SEQUENTIAL, repair="relaxed"),
-                         EnhanceOptions()).report
-    (attempt,) = report["repair"]
-    assert attempt["kept"] and attempt["after"]["models"] == [10]
+                         enhance_opts=EnhanceOptions()).report
+    (attempt,) = report.repair
+    assert attempt.kept and attempt.after["models"] == [10]
     # Looser than window's joint (< 1%): measured 2.4% of the extent.
     assert _centre_error(read_models(ws.models())[0], views) < 0.04
 
@@ -189,19 +189,19 @@ def test_a_join_that_bends_the_model_is_rolled_back(weak_link, tmp_path):
     pose: one side's cameras shrink out of shape. The guard rail sees it, the split models stay,
     the report says why. (With the one shared camera of --camera-mode auto the same join is
     kept, see the next test.)"""
-    from cmapsfm.mapping import read_models
+    from cmapsfm.sfm.mapping import read_models
 
     images, _ = weak_link
     ws = Workspace.create(tmp_path / "ws", images)
-    report = build_model(ws, ws.models(), "original",
+    report = build_model(ws, "original",
                          ReconstructOptions(**SEQUENTIAL, repair="relaxed",
                                             camera_mode="per-image"),
-                         EnhanceOptions()).report
-    (attempt,) = report["repair"]
-    assert attempt["method"] == "relaxed" and not attempt["kept"]
-    assert attempt["after"]["models"] == [10] and "moved by" in attempt["why"]
+                         enhance_opts=EnhanceOptions()).report
+    (attempt,) = report.repair
+    assert attempt.method == "relaxed" and not attempt.kept
+    assert attempt.after["models"] == [10] and "moved by" in attempt.why
     assert [m.num_reg_images() for m in read_models(ws.models())] == [5, 5]
-    assert report["diagnosis"][0].startswith("The reconstruction split into 2 models")
+    assert report.diagnosis[0].startswith("The reconstruction split into 2 models")
 
 
 def _features_and_links(database):
@@ -217,12 +217,12 @@ def test_pooled_features_append_dedupe_and_roll_back_exactly(weak_link, tmp_path
     """Known answer: the second variant's keypoints are a copy of the image's own (all
     duplicates), plus the same moved 10,000 px away (all new). The new ones are appended after
     the old ones; undo restores the features and links byte for byte."""
-    from cmapsfm.repair import _pool_features
+    from cmapsfm.sfm.repair import _pool_features
 
     images, _ = weak_link
     ws = Workspace.create(tmp_path / "ws", images)
     opts = ReconstructOptions(**SEQUENTIAL, repair="off")
-    build_model(ws, ws.models(), "original", opts, EnhanceOptions())
+    build_model(ws, "original", opts, enhance_opts=EnhanceOptions())
     database = ws.models().database_path
     kp_before, desc_before, links_before = _features_and_links(database)
     where = ["view04.png", "view05.png"]
@@ -262,26 +262,26 @@ def test_pooled_repair_without_a_gain_is_rolled_back(weak_link, tmp_path):
     not bridge this 2% strip: the attempt is recorded and rolled back."""
     images, _ = weak_link
     ws = Workspace.create(tmp_path / "ws", images)
-    report = build_model(ws, ws.models(), "original",
+    report = build_model(ws, "original",
                          ReconstructOptions(**SEQUENTIAL, repair="pooled", repair_window=1),
-                         EnhanceOptions()).report
-    (attempt,) = report["repair"]
-    assert attempt["method"] == "pooled" and not attempt["kept"]
-    assert attempt["where"] == ["view04.png", "view05.png"] and "no gain" in attempt["why"]
+                         enhance_opts=EnhanceOptions()).report
+    (attempt,) = report.repair
+    assert attempt.method == "pooled" and not attempt.kept
+    assert attempt.where == ["view04.png", "view05.png"] and "no gain" in attempt.why
     with pycolmap.Database.open(str(ws.models().database_path)) as db:
         counts = [len(db.read_keypoints(im.image_id)) for im in db.read_all_images()
-                  if im.name in attempt["where"]]
+                  if im.name in attempt.where]
     reference = Workspace.create(tmp_path / "ref", images)
-    build_model(reference, reference.models(), "original",
-                ReconstructOptions(**SEQUENTIAL, repair="off"), EnhanceOptions())
+    build_model(reference, "original",
+                ReconstructOptions(**SEQUENTIAL, repair="off"), enhance_opts=EnhanceOptions())
     with pycolmap.Database.open(str(reference.models().database_path)) as db:
         expected = [len(db.read_keypoints(im.image_id)) for im in db.read_all_images()
-                    if im.name in attempt["where"]]
+                    if im.name in attempt.where]
     assert counts == expected
 
 
 def test_transitive_pairs_reach_past_the_window_through_common_neighbours():
-    from cmapsfm.repair import transitive_pairs
+    from cmapsfm.sfm.repair import transitive_pairs
 
     links = {("a", "b"): 300, ("b", "c"): 50, ("b", "d"): 400, ("d", "e"): 900,
              ("a", "x"): 100, ("x", "c"): 200}

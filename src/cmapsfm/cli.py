@@ -1,17 +1,23 @@
 """The ``cmapsfm`` command line: a thin layer over the stage functions.
 
-Each command resolves its options (defaults < config file < environment < flags), opens the
-workspace, calls one stage function and prints a summary on stderr (``--json``: one object on
-stdout). Errors become one line on stderr and the exit code of their type (see errors.py).
+Every flag of a stage is made from a field of its options dataclass (:mod:`cmapsfm.core.options`):
+name, type, choices, help and default are written once there, and the same field is the config
+file's key and the environment variable ``CMAPSFM_<STAGE>_<KEY>``. Each command resolves its
+options (defaults < config file < environment < flags), opens the workspace, calls one stage
+function and prints a summary on stderr (``--json``: one object on stdout). Errors become one
+line on stderr and the exit code of their type (see :mod:`cmapsfm.core.errors`).
+
+The stage modules are imported inside the commands, so ``cmapsfm --help`` and a mistyped flag
+answer without loading pycolmap, OpenCV or numba.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 import logging
 import sys
-import time
 import traceback
 import typing
 from pathlib import Path
@@ -19,42 +25,101 @@ from typing import Any, Callable
 
 import click
 
-from . import __version__, errors, options, progress
-from .errors import CmapsfmError
+from . import __version__
+from .core import errors, options, progress
+from .core.errors import CmapsfmError
 
 log = logging.getLogger("cmapsfm")
 
 
+# -- flags from the options dataclasses ---------------------------------------------------------
+def _param_name(stage: str, key: str) -> str:
+    return f"{stage}__{key}"
+
+
+def flag_of(stage: str, f: dataclasses.Field) -> tuple[str, ...]:
+    """The command-line spellings of option ``f`` of ``stage``: ``--key-with-dashes`` (or the
+    field's ``flag``), then its ``short`` alias."""
+    long = f.metadata.get("flag") or "--" + f.name.replace("_", "-")
+    short = f.metadata.get("short")
+    return (long, short) if short else (long,)
+
+
+def _option(stage: str, cls: type, f: dataclasses.Field) -> Callable:
+    hint = typing.get_type_hints(cls)[f.name]
+    help_text = options.help_of(cls, f.name)
+    long, *short = flag_of(stage, f)
+    name = _param_name(stage, f.name)
+    if hint is bool:
+        return click.option(f"{long}/--no-{long[2:]}", *short, name, default=None,
+                            help=help_text)
+    if typing.get_origin(hint) is typing.Literal:
+        kind: Any = click.Choice(typing.get_args(hint))
+    else:
+        kind = {int: int, float: float, str: str}[hint]
+    return click.option(long, *short, name, type=kind, default=None, help=help_text)
+
+
+def stage_flags(*stages: str, exclude: tuple[str, ...] = ()) -> Callable:
+    """Add a flag for every field of these stages' options (``exclude``: ``stage.key``)."""
+
+    def decorate(fn: Callable) -> Callable:
+        for stage in reversed(stages):
+            cls = options.STAGES[stage]
+            for f in reversed(dataclasses.fields(cls)):
+                if f"{stage}.{f.name}" not in exclude:
+                    fn = _option(stage, cls, f)(fn)
+        fn.__cmapsfm_stages__ = stages
+        return fn
+
+    return decorate
+
+
+def split_flags(params: dict[str, Any]) -> tuple[dict[str, dict[str, Any]], dict[str, Any]]:
+    """``({stage: {key: value}}, other parameters)`` from a command's parsed parameters."""
+    flags: dict[str, dict[str, Any]] = {}
+    rest = {}
+    for name, value in params.items():
+        stage, sep, key = name.partition("__")
+        if sep:
+            flags.setdefault(stage, {})[key] = value
+        else:
+            rest[name] = value
+    return flags, rest
+
+
 # -- shared plumbing -----------------------------------------------------------------------------
 class Context:
-    """What every command gets: config table, output mode, verbosity."""
+    """What every command gets: resolved options, output mode, verbosity."""
 
-    def __init__(self, config: Path | None, as_json: bool, verbose: bool, quiet: bool) -> None:
+    def __init__(self, config: Path | None, flags: dict[str, dict[str, Any]], as_json: bool,
+                 verbose: bool, quiet: bool) -> None:
         self.config = options.load_config(config)
+        self.flags = flags
         self.as_json = as_json
         self.verbose = verbose
         self.quiet = quiet
-        self.executor_flags: dict[str, Any] = {}
 
-    def resolve(self, stage: str, **flags: Any) -> Any:
-        return options.resolve(stage, self.config, flags)
+    def opts(self, stage: str) -> Any:
+        """``stage``'s options: defaults < config file < environment < this command's flags."""
+        return options.resolve(stage, self.config, self.flags.get(stage))
 
     def workspace(self, images: Path | None, workspace: Path):
-        from .workspace import Workspace
+        from .core.workspace import Workspace
 
         return Workspace.create(workspace, images) if images is not None \
             else Workspace.open(workspace)
 
-    def executor(self, ws, jobs: int):
-        """The executor the flags, config and environment name, checked against ``ws``'s
-        paths; a context manager that frees its workers."""
-        from .executor import make_executor
+    def executor(self, ws):
+        """The executor the options name, checked against ``ws``'s paths; a context manager
+        that frees its workers."""
+        from .core.executor import make_executor
 
-        opts = options.resolve("executor", self.config, self.executor_flags)
+        opts = self.opts("executor")
         ws.save_options("executor", opts)
         if opts.kind == "dask" and not self.verbose:
             logging.getLogger("distributed").setLevel(logging.ERROR)
-        executor = make_executor(opts, jobs)
+        executor = make_executor(opts)
         try:
             executor.require_paths(ws.root, ws.source)
         except BaseException:
@@ -79,17 +144,12 @@ def _setup_logging(verbose: bool, quiet: bool) -> None:
     root.propagate = False
 
 
-def command(group: click.Group, name: str, *, parallel: bool = False, **kwargs: Any) -> Callable:
-    """A subcommand with the common flags and the error-to-exit-code mapping.
-
-    ``parallel`` adds ``--executor`` and ``--scheduler`` (see :meth:`Context.executor`).
-    """
+def command(group: click.Group, name: str, *stages: str, exclude: tuple[str, ...] = (),
+            **kwargs: Any) -> Callable:
+    """A subcommand with the common flags, the flags of ``stages``' options, and the
+    error-to-exit-code mapping."""
 
     def decorate(fn: Callable) -> Callable:
-        if parallel:
-            fn = flag(options.ExecutorOptions, "scheduler")(fn)
-            fn = flag(options.ExecutorOptions, "kind", "--executor")(fn)
-
         @group.command(name, **kwargs)
         @click.option("-c", "--config", type=click.Path(path_type=Path, dir_okay=False),
                       help="Config file (TOML or YAML): one table per stage.")
@@ -98,16 +158,14 @@ def command(group: click.Group, name: str, *, parallel: bool = False, **kwargs: 
         @click.option("-v", "--verbose", is_flag=True,
                       help="More detail; COLMAP's log and tracebacks on stderr.")
         @click.option("-q", "--quiet", is_flag=True, help="Only warnings and errors.")
+        @stage_flags(*stages, exclude=exclude)
         @functools.wraps(fn)
-        def wrapper(config, as_json, verbose, quiet, **kw):
+        def wrapper(config, as_json, verbose, quiet, **params):
             _setup_logging(verbose, quiet)
             progress.set_enabled(not quiet and not as_json)
             try:
-                ctx = Context(config, as_json, verbose, quiet)
-                if parallel:
-                    ctx.executor_flags = {"kind": kw.pop("kind"),
-                                          "scheduler": kw.pop("scheduler")}
-                return fn(ctx, **kw)
+                flags, rest = split_flags(params)
+                return fn(Context(config, flags, as_json, verbose, quiet), **rest)
             except CmapsfmError as err:
                 if verbose:
                     traceback.print_exc()
@@ -131,48 +189,20 @@ def command(group: click.Group, name: str, *, parallel: bool = False, **kwargs: 
     return decorate
 
 
-def flag(cls: type, key: str, *decls: str) -> Callable:
-    """A click option for ``cls.key``: help text and choices come from the options dataclass."""
-    hint = typing.get_type_hints(cls)[key]
-    if hint is bool:
-        name = key.replace("_", "-")
-        return click.option(f"--{name}/--no-{name}", key, default=None,
-                            help=options.help_of(cls, key))
-    if typing.get_origin(hint) is typing.Literal:
-        kind: Any = click.Choice(typing.get_args(hint))
-    else:
-        kind = {int: int, float: float, str: str}.get(hint, str)
-    return click.option(*(decls or ("--" + key.replace("_", "-"),)), key, type=kind,
-                        default=None, help=options.help_of(cls, key))
+def workspace_option(fn: Callable) -> Callable:
+    return click.option("-w", "--workspace", required=True, type=click.Path(path_type=Path),
+                        help="Output folder (made if missing); the input folder is recorded "
+                             "there, so later commands need only -w.")(fn)
 
 
-def workspace_args(fn: Callable) -> Callable:
-    fn = click.option("-w", "--workspace", required=True,
-                      type=click.Path(path_type=Path),
-                      help="Output folder (made if missing).")(fn)
-    return click.argument("images", required=False,
-                          type=click.Path(path_type=Path))(fn)
-
-
-def _enhance_flags(fn: Callable) -> Callable:
-    for key in reversed(("stretch", "low_percentile", "high_percentile", "clahe_clip_limit",
-                         "clahe_tiles", "clahe_space", "jpeg_quality")):
-        fn = flag(options.EnhanceOptions, key)(fn)
-    return fn
-
-
-def _batch_flags(cls: type) -> Callable:
-    def decorate(fn: Callable) -> Callable:
-        fn = flag(cls, "on_error")(fn)
-        return flag(cls, "jobs", "-j", "--jobs")(fn)
-    return decorate
+def images_argument(required: bool = False) -> Callable:
+    return click.argument("images", required=required, type=click.Path(path_type=Path))
 
 
 def _batch_message(verb: str, result) -> str:
-    text = (f"{verb} {result.images} images: {result.written} written, {result.skipped} "
+    return (f"{verb} {result.images} images: {result.written} written, {result.skipped} "
             f"already done, {result.failed} failed, in {result.seconds:.1f} s -> "
             f"{result.output_dir}")
-    return text
 
 
 def _exit_if_failed(failed: int) -> None:
@@ -194,28 +224,27 @@ def main() -> None:
     """
 
 
-@command(main, "enhance", parallel=True)
-@workspace_args
-@_enhance_flags
-@_batch_flags(options.EnhanceOptions)
-def enhance_cmd(ctx: Context, images: Path | None, workspace: Path, **flags: Any) -> None:
+@command(main, "enhance", "enhance", "executor")
+@images_argument()
+@workspace_option
+def enhance_cmd(ctx: Context, images: Path | None, workspace: Path) -> None:
     """Enhance every image: per-channel RGB stretch, then CLAHE (4x4 tiles, clip 2).
 
     Writes WS/enhanced/<name> in the input's format, EXIF copied. A rerun skips finished images.
     """
-    from .enhance import enhance
+    from .image.stages import enhance
 
-    opts = ctx.resolve("enhance", **flags)
+    opts = ctx.opts("enhance")
     ws = ctx.workspace(images, workspace)
-    with ctx.executor(ws, opts.jobs) as executor:
-        result = enhance(ws, opts, executor)
+    with ctx.executor(ws) as executor:
+        result = enhance(ws, opts, executor=executor)
     ctx.emit(result.summary(), _batch_message("enhanced", result))
     _exit_if_failed(result.failed)
 
 
 @main.group("colormap")
 def colormap_group() -> None:
-    """The 22 OpenCV colormaps: list them, apply one, preview all on one image."""
+    """The 22 OpenCV colormaps: list them, apply them, preview all on one image."""
 
 
 @command(colormap_group, "list")
@@ -224,7 +253,7 @@ def colormap_list(ctx: Context) -> None:
 
     'folds (N)': the curve turns back by N gray levels, creating extra edges for SIFT.
     """
-    from .colormaps import describe
+    from .image.colormaps import describe
 
     rows = describe()
     if ctx.as_json:
@@ -236,93 +265,57 @@ def colormap_list(ctx: Context) -> None:
         click.echo(f"{row['name']:<17} {shape:<16} {row['gray_min']:>3}..{row['gray_max']}")
 
 
-@command(colormap_group, "apply", parallel=True)
-@click.argument("names", nargs=-1, required=True)
-@click.option("-w", "--workspace", required=True, type=click.Path(path_type=Path),
-              help="Workspace (made by 'cmapsfm enhance IMAGES -w WS', or pass --images).")
-@click.option("--images", type=click.Path(path_type=Path),
-              help="Input images folder, when the workspace is new.")
-@flag(options.ColormapOptions, "source")
-@flag(options.ColormapOptions, "jpeg_quality")
-@_batch_flags(options.ColormapOptions)
-def colormap_apply(ctx: Context, names: tuple[str, ...], workspace: Path, images: Path | None,
-                   **flags: Any) -> None:
-    """Write colormapped copies under WS/colormapped/NAME/ (NAME may be 'all')."""
-    from .colormap_stage import apply_colormap_stage
-    from .colormaps import COLORMAPS, check_name
+@command(colormap_group, "apply", "colormap", "executor")
+@images_argument()
+@workspace_option
+def colormap_apply(ctx: Context, images: Path | None, workspace: Path) -> None:
+    """Write colormapped copies under WS/colormapped/NAME/ for each map of --maps."""
+    from .image.stages import apply_colormaps
 
-    chosen = list(COLORMAPS) if names == ("all",) else [check_name(n) for n in names]
-    opts = ctx.resolve("colormap", **flags)
-    enhance_opts = ctx.resolve("enhance", jobs=opts.jobs, on_error=opts.on_error)
+    opts = ctx.opts("colormap")
     ws = ctx.workspace(images, workspace)
-    summaries = {}
-    with ctx.executor(ws, opts.jobs) as executor:
-        for name in chosen:
-            result = apply_colormap_stage(ws, name, opts, enhance_opts, executor)
-            summaries[name] = result.summary()
-            if not ctx.as_json and not ctx.quiet:
-                click.echo(_batch_message(f"colormap {name}:", result), err=True)
+    with ctx.executor(ws) as executor:
+        results = apply_colormaps(ws, opts, enhance_opts=ctx.opts("enhance"),
+                                  executor=executor)
+    if not ctx.as_json and not ctx.quiet:
+        for name, result in results.items():
+            click.echo(_batch_message(f"colormap {name}:", result), err=True)
+    summaries = {name: r.summary() for name, r in results.items()}
     if ctx.as_json:
-        click.echo(json.dumps(summaries[chosen[0]] if len(chosen) == 1 else summaries))
-    _exit_if_failed(max(s["failed"] for s in summaries.values()))
+        click.echo(json.dumps(next(iter(summaries.values())) if len(summaries) == 1
+                              else summaries))
+    _exit_if_failed(max(r.failed for r in results.values()))
 
 
-@command(colormap_group, "preview")
+@command(colormap_group, "preview", "preview")
 @click.argument("image", type=click.Path(path_type=Path, dir_okay=False))
-@click.option("-o", "--output", required=True, type=click.Path(path_type=Path, dir_okay=False),
-              help="Contact sheet to write (.png or .jpg).")
-@click.option("--tile-size", default=320, show_default=True, type=click.IntRange(64, 2000),
-              help="Tile width in pixels.")
-@click.option("--max-size", default=1024, show_default=True, type=click.IntRange(64, 100000),
-              help="Long side the keypoints are counted at.")
-@click.option("--no-count", is_flag=True, help="Skip the SIFT keypoint counts (faster).")
-def colormap_preview(ctx: Context, image: Path, output: Path, tile_size: int, max_size: int,
-                     no_count: bool) -> None:
+def colormap_preview(ctx: Context, image: Path) -> None:
     """Draw all 22 maps on one (enhanced) image, each tile with its SIFT keypoint count."""
-    from .colormap_stage import preview_sheet
-    from .imageio import read_image, write_image
+    from .image.stages import preview
 
-    start = time.perf_counter()
-    if output.resolve().parent == image.resolve().parent and output.exists():
-        raise errors.OptionsError("refusing to overwrite a file in the input's folder", output)
-    sheet, counts = preview_sheet(read_image(image), tile_size=tile_size, max_size=max_size,
-                                  enhance_opts=ctx.resolve("enhance"),
-                                  count_keypoints=not no_count)
-    write_image(output, sheet)
-    summary = {"output": str(output), "keypoints": counts,
-               "seconds": round(time.perf_counter() - start, 3)}
+    result = preview(image, ctx.opts("preview"), enhance_opts=ctx.opts("enhance"))
+    counts = result.keypoints
     best = max(counts, key=counts.get) if counts else None
-    ctx.emit(summary, f"wrote {output}" + (f"; most keypoints: {best} ({counts[best]})"
-                                           if best else ""))
+    ctx.emit(result.summary(), f"wrote {result.output}" + (
+        f"; most keypoints: {best} ({counts[best]})" if best else ""))
 
 
-@command(main, "select-colormap", parallel=True)
-@workspace_args
-@flag(options.SelectOptions, "seed")
-@flag(options.SelectOptions, "drop")
-@flag(options.SelectOptions, "keep")
-@flag(options.SelectOptions, "repeats")
-@flag(options.SelectOptions, "max_size")
-@flag(options.SelectOptions, "score")
-@flag(options.SelectOptions, "pairs")
-@flag(options.SelectOptions, "candidates")
-@flag(options.SelectOptions, "order")
-@flag(options.SelectOptions, "max_features")
-@flag(options.SelectOptions, "first_octave")
-@flag(options.SelectOptions, "jobs", "-j", "--jobs")
-def select_cmd(ctx: Context, images: Path | None, workspace: Path, **flags: Any) -> None:
+@command(main, "select-colormap", "select", "executor")
+@images_argument()
+@workspace_option
+def select_cmd(ctx: Context, images: Path | None, workspace: Path) -> None:
     """Pick the colormap (or none) that gives the most reliable matches: a tournament.
 
     Each round scores every remaining candidate on a random image and its successor and drops
     the worst running total. Writes WS/selection/ (rounds.txt, rounds.json, ranking.json,
     tournament.png); 'reconstruct' takes the winner.
     """
-    from .selection import select_colormap
+    from .select.selection import select_colormap
 
-    opts = ctx.resolve("select", **flags)
+    opts = ctx.opts("select")
     ws = ctx.workspace(images, workspace)
-    with ctx.executor(ws, opts.jobs) as executor:
-        result = select_colormap(ws, opts, ctx.resolve("enhance"), executor)
+    with ctx.executor(ws) as executor:
+        result = select_colormap(ws, opts, enhance_opts=ctx.opts("enhance"), executor=executor)
     top = ", ".join(f"{r['name']} ({r['score']})" for r in result.ranking[:5])
     ctx.emit(result.summary(),
              f"winner: {result.winner}\n{result.verdict}\nranking: {top}, ...\n"
@@ -330,134 +323,75 @@ def select_cmd(ctx: Context, images: Path | None, workspace: Path, **flags: Any)
              f"{result.ranking_path.parent}")
 
 
-_RECONSTRUCT_FLAGS = ("variant", "per_image_candidates", "matcher", "sequential_overlap",
-                      "loop_detection", "spatial_max_distance", "vocab_tree", "max_num_matches",
-                      "mapper",
-                      "camera_model", "camera_mode", "max_image_size", "max_features",
-                      "first_octave", "min_model_size", "repair", "repair_window", "seed")
-
-
-def _reconstruct_flags(fn: Callable) -> Callable:
-    for key in reversed(_RECONSTRUCT_FLAGS):
-        fn = flag(options.ReconstructOptions, key)(fn)
-    return flag(options.ReconstructOptions, "jobs", "-j", "--jobs")(fn)
-
-
-def _reconstruct_message(result) -> str:
-    r = result.report
-    lines = [f"warning: {w}" for w in r["warnings"]]
-    for a in r.get("repair", []):
-        lines.append(f"repair {a['method']}: {a['why']}")
-    lines += [f"split: {d}" for d in r.get("diagnosis", [])]
+def _run_message(result) -> str:
+    """The last lines of ``reconstruct`` and ``run``: warnings, repairs, splits, the model."""
+    r = result.reconstruction.report
+    lines = [f"warning: {w}" for w in r.warnings]
+    lines += [f"repair {a.method}: {a.why}" for a in r.repair]
+    lines += [f"split: {d}" for d in r.diagnosis]
     lines.append(
-        f"features from '{result.variant}': {r['registered_images']}/{r['images']} images "
-        f"registered, {r['points3D']} points, {len(r['models'])} model(s), "
-        f"{r['inlier_matches']} inlier matches, track length {r['mean_track_length']:.2f}, "
-        f"reprojection error {r['mean_reprojection_error']:.3f} px, {r['seconds']:.1f} s")
-    lines.append(f"model: {result.model_dir}  report: {result.report_path}")
+        f"features from '{r.variant}': {r.registered_images}/{r.images} images "
+        f"registered, {r.points3D} points, {len(r.models)} model(s), "
+        f"{r.inlier_matches} inlier matches, track length {r.mean_track_length:.2f}, "
+        f"reprojection error {r.mean_reprojection_error:.3f} px, {r.seconds:.1f} s")
+    lines.append(f"model: {result.reconstruction.model_dir}  "
+                 f"report: {result.reconstruction.report_path}")
+    if result.dense is not None:
+        lines.append(f"dense: {result.dense.dense_points} points -> {result.dense.fused_path}")
     return "\n".join(lines)
 
 
-@command(main, "reconstruct", parallel=True)
-@workspace_args
-@_reconstruct_flags
-@click.option("--dense/--no-dense", "with_dense", default=False,
-              help="Also run 'dense' (options from the config file's [dense] table).")
-def reconstruct_cmd(ctx: Context, images: Path | None, workspace: Path, with_dense: bool,
-                    **flags: Any) -> None:
+def _pipeline(ctx: Context, images: Path | None, workspace: Path, start: str) -> None:
+    from .pipeline import PipelineOptions, run
+
+    opts = PipelineOptions(enhance=ctx.opts("enhance"), select=ctx.opts("select"),
+                           reconstruct=ctx.opts("reconstruct"), dense=ctx.opts("dense"))
+    ws = ctx.workspace(images, workspace)
+    with ctx.executor(ws) as executor:
+        result = run(ws, opts, start=start, executor=executor, verbose=ctx.verbose)
+    summary = result.summary()
+    if start == "reconstruct":
+        summary.pop("variant")
+    ctx.emit(summary, _run_message(result))
+
+
+@command(main, "reconstruct", "reconstruct", "executor")
+@images_argument()
+@workspace_option
+def reconstruct_cmd(ctx: Context, images: Path | None, workspace: Path) -> None:
     """Sparse SfM: features from the chosen variant, cameras and colours from the originals.
 
     Writes WS/database.db, WS/sparse/<k>/ (largest model first: binary, text/, points3D.ply) and
     WS/reports/report.json + report.md. COLMAP's log goes to WS/logs/colmap.log unless -v.
     """
-    from .reconstruct import reconstruct
-
-    opts = ctx.resolve("reconstruct", **flags)
-    ws = ctx.workspace(images, workspace)
-    with ctx.executor(ws, opts.jobs) as executor:
-        result = reconstruct(ws, opts, ctx.resolve("enhance"),
-                             ctx.resolve("select", jobs=opts.jobs), verbose=ctx.verbose,
-                             executor=executor)
-        ctx.emit(*_with_dense(ctx, ws, result, with_dense, opts.jobs, executor))
+    _pipeline(ctx, images, workspace, "reconstruct")
 
 
-def _with_dense(ctx: Context, ws, result, with_dense: bool, jobs: int,
-                executor) -> tuple[dict, str]:
-    summary, message = result.summary(), _reconstruct_message(result)
-    if with_dense:
-        from .dense import dense
-
-        dense_result = dense(ws, ctx.resolve("dense", jobs=jobs), verbose=ctx.verbose,
-                             executor=executor)
-        summary["dense_points"] = dense_result.dense_points
-        message += (f"\ndense: {dense_result.dense_points} points -> "
-                    f"{dense_result.fused_path}")
-    return summary, message
-
-
-@command(main, "run", parallel=True)
-@click.argument("images", type=click.Path(path_type=Path))
-@click.option("-w", "--workspace", required=True, type=click.Path(path_type=Path),
-              help="Output folder (made if missing).")
-@_reconstruct_flags
-@click.option("--dense/--no-dense", "with_dense", default=False,
-              help="Finish with 'dense' (options from the config file's [dense] table).")
-def run_cmd(ctx: Context, images: Path, workspace: Path, with_dense: bool, **flags: Any) -> None:
+@command(main, "run", "reconstruct", "executor")
+@images_argument(required=True)
+@workspace_option
+def run_cmd(ctx: Context, images: Path, workspace: Path) -> None:
     """The whole pipeline: enhance, select-colormap, reconstruct (and dense). A rerun resumes.
 
     Options of each stage come from the config file's tables ([enhance], [select],
-    [reconstruct], [dense]); the flags here are reconstruct's.
+    [reconstruct], [dense]) and the environment; the flags here are reconstruct's.
     """
-    from .enhance import enhance
-    from .reconstruct import reconstruct
-    from .selection import select_colormap
-
-    opts = ctx.resolve("reconstruct", **flags)
-    enhance_opts = ctx.resolve("enhance", jobs=opts.jobs)
-    select_opts = ctx.resolve("select", jobs=opts.jobs)
-    ws = ctx.workspace(images, workspace)
-    with ctx.executor(ws, opts.jobs) as executor:
-        enhanced = enhance(ws, enhance_opts, executor)
-        log.info("%s", _batch_message("enhanced", enhanced))
-        if opts.variant == "auto":
-            selection = select_colormap(ws, select_opts, enhance_opts, executor)
-            log.info("selected: %s. %s", selection.winner, selection.verdict)
-        result = reconstruct(ws, opts, enhance_opts, select_opts, verbose=ctx.verbose,
-                             executor=executor)
-        summary, message = _with_dense(ctx, ws, result, with_dense, opts.jobs, executor)
-    ctx.emit({**summary, "variant": result.variant}, message)
+    _pipeline(ctx, images, workspace, "enhance")
 
 
-@command(main, "dense", parallel=True)
-@click.option("-w", "--workspace", required=True, type=click.Path(path_type=Path),
-              help="Workspace with a sparse model (from 'cmapsfm reconstruct').")
-@flag(options.DenseOptions, "quality")
-@flag(options.DenseOptions, "max_image_size")
-@flag(options.DenseOptions, "num_sources")
-@flag(options.DenseOptions, "num_planes")
-@flag(options.DenseOptions, "patchmatch_iterations")
-@flag(options.DenseOptions, "window")
-@flag(options.DenseOptions, "min_score")
-@flag(options.DenseOptions, "min_num_pixels")
-@flag(options.DenseOptions, "max_reproj_error")
-@flag(options.DenseOptions, "max_depth_error")
-@flag(options.DenseOptions, "max_normal_error")
-@flag(options.DenseOptions, "fusion_threads")
-@flag(options.DenseOptions, "mesh")
-@flag(options.DenseOptions, "mesh_depth")
-@flag(options.DenseOptions, "mesh_trim")
-@flag(options.DenseOptions, "jobs", "-j", "--jobs")
-def dense_cmd(ctx: Context, workspace: Path, **flags: Any) -> None:
+@command(main, "dense", "dense", "executor")
+@workspace_option
+def dense_cmd(ctx: Context, workspace: Path) -> None:
     """Dense point cloud on the CPU from the sparse model and the ORIGINAL images.
 
     Writes WS/dense/ (undistorted images, stereo/depth_maps, normal_maps, fused.ply and, with
     --mesh, mesh.ply). A rerun skips finished depth maps.
     """
-    from .dense import dense
+    from .dense.stage import dense
 
-    opts = ctx.resolve("dense", **flags)
+    opts = ctx.opts("dense")
     ws = ctx.workspace(None, workspace)
-    with ctx.executor(ws, opts.jobs) as executor:
+    with ctx.executor(ws) as executor:
         result = dense(ws, opts, verbose=ctx.verbose, executor=executor)
     text = (f"{result.dense_points} dense points from {result.depth_maps} depth maps "
             f"({result.depth_maps_skipped} already done) in {result.seconds:.1f} s -> "
@@ -467,31 +401,21 @@ def dense_cmd(ctx: Context, workspace: Path, **flags: Any) -> None:
     ctx.emit(result.summary(), text)
 
 
-@command(main, "compare", parallel=True)
-@workspace_args
-@click.option("--variants", default="original,enhanced,top3", show_default=True,
-              help="Comma-separated: original, enhanced, colormap names, topN (the selection's "
-                   "best N colormaps).")
-@click.option("--gt", type=click.Path(path_type=Path, exists=True),
-              help="Ground-truth cameras: a COLMAP model folder, a folder of Strecha .camera "
-                   "files, or a Middlebury *_par.txt.")
-@_reconstruct_flags
-def compare_cmd(ctx: Context, images: Path | None, workspace: Path, variants: str,
-                gt: Path | None, **flags: Any) -> None:
+@command(main, "compare", "compare", "reconstruct", "executor", exclude=("reconstruct.dense",))
+@images_argument()
+@workspace_option
+def compare_cmd(ctx: Context, images: Path | None, workspace: Path) -> None:
     """Reconstruct each variant with the same options; one table row each (Markdown, CSV).
 
     Writes WS/compare/<variant>/ and WS/reports/compare.md, compare.csv, compare.json.
     """
-    from .compare import compare, expand_variants
+    from .compare import compare
 
-    opts = ctx.resolve("reconstruct", **flags)
-    enhance_opts = ctx.resolve("enhance")
     ws = ctx.workspace(images, workspace)
-    with ctx.executor(ws, opts.jobs) as executor:
-        select_opts = ctx.resolve("select", jobs=opts.jobs)
-        chosen = expand_variants(ws, variants, select_opts, enhance_opts, executor)
-        result = compare(ws, chosen, opts, enhance_opts, gt, verbose=ctx.verbose,
-                         executor=executor, select_opts=select_opts)
+    with ctx.executor(ws) as executor:
+        result = compare(ws, ctx.opts("compare"), reconstruct_opts=ctx.opts("reconstruct"),
+                         enhance_opts=ctx.opts("enhance"), select_opts=ctx.opts("select"),
+                         executor=executor, verbose=ctx.verbose)
     ctx.emit(result.summary(), f"{result.verdict}\n\n" + result.markdown_path.read_text()
              .split("\n\n", 1)[1] + f"-> {result.markdown_path}, {result.csv_path}")
 

@@ -15,14 +15,16 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from . import atomic
-from .errors import OptionsError, TooFewMatchesError
-from .executor import Executor, using
-from .features import check_variant
-from .mapping import read_models
-from .options import EnhanceOptions, ReconstructOptions, SelectOptions
-from .reconstruct import build_model
-from .workspace import Workspace
+from .core import atomic
+from .core.errors import TooFewMatchesError
+from .core.executor import Executor, using
+from .core.options import CompareOptions, EnhanceOptions, ReconstructOptions, SelectOptions
+from .core.workspace import Workspace
+from .image.variants import PER_IMAGE
+from .pipeline import expand_variants
+from .sfm.groundtruth import accuracy, load_ground_truth
+from .sfm.mapping import read_models
+from .sfm.reconstruct import build_model
 
 log = logging.getLogger(__name__)
 
@@ -46,74 +48,57 @@ class CompareResult:
         return {"verdict": self.verdict, "rows": self.rows, "seconds": round(self.seconds, 3)}
 
 
-def expand_variants(ws: Workspace, spec: str, select_opts: SelectOptions | None,
-                    enhance_opts: EnhanceOptions, executor: Executor | None = None,
-                    per_image: bool = True) -> list[str]:
-    """``original,enhanced,top3,jet`` -> variant names; ``topN`` is the selection's best N
-    colormaps (running select-colormap first if needed)."""
-    out: list[str] = []
-    for item in (s.strip() for s in spec.split(",") if s.strip()):
-        if item.startswith("top") and item[3:].isdigit():
-            from .selection import NO_COLORMAP, read_ranking, select_colormap
-
-            ranking = read_ranking(ws)
-            if ranking is None:
-                select_colormap(ws, select_opts, enhance_opts, executor)
-                ranking = read_ranking(ws)
-            maps = [r["name"] for r in ranking if r["name"] not in NO_COLORMAP]
-            out += maps[: int(item[3:])]
-        else:
-            out.append(check_variant(item, per_image))
-    if not out:
-        raise OptionsError(f"no variants to compare in {spec!r}")
-    return list(dict.fromkeys(out))
-
-
-def compare(ws: Workspace, variants: list[str], opts: ReconstructOptions | None = None,
-            enhance_opts: EnhanceOptions | None = None, gt: Path | None = None, *,
-            verbose: bool = False, executor: Executor | None = None,
-            select_opts: SelectOptions | None = None) -> CompareResult:
-    """Reconstruct every variant with the same options; write ``reports/compare.{md,csv,json}``.
+def compare(ws: Workspace, opts: CompareOptions | None = None, *,
+            reconstruct_opts: ReconstructOptions | None = None,
+            enhance_opts: EnhanceOptions | None = None,
+            select_opts: SelectOptions | None = None, executor: Executor | None = None,
+            verbose: bool = False) -> CompareResult:
+    """Reconstruct every variant of ``opts.variants`` with the same ``reconstruct_opts``; write
+    ``reports/compare.{md,csv,json}``.
 
     Per-image and per-pair work runs on ``executor`` (one local pool for all variants by
     default)."""
-    from .groundtruth import load_ground_truth
-
-    opts = opts or ReconstructOptions()
+    opts = opts or CompareOptions()
+    reconstruct_opts = reconstruct_opts or ReconstructOptions()
     enhance_opts = enhance_opts or EnhanceOptions()
     start = time.perf_counter()
-    truth = load_ground_truth(gt) if gt else None
-    with using(executor, opts.jobs) as pool:
-        rows = [_compare_one(ws, variant, opts, enhance_opts, truth, verbose, pool, select_opts)
-                for variant in variants]
-    verdict = _verdict(rows)
-    reports = ws.reports_dir
-    md, csv_path = reports / "compare.md", reports / "compare.csv"
-    columns = list(COLUMNS) + ([c for c in GT_COLUMNS] if truth is not None else [])
-    atomic.write_text(md, verdict + "\n\n" + _markdown(rows, columns))
-    atomic.write_text(csv_path, _csv(rows, columns))
+    truth = load_ground_truth(opts.gt) if opts.gt else None
+    ws.save_options("compare", opts)
+    with using(executor) as pool:
+        variants = expand_variants(ws, opts.variants, select_opts=select_opts,
+                                   enhance_opts=enhance_opts, executor=pool)
+        rows = [_compare_one(ws, variant, reconstruct_opts, enhance_opts, truth, verbose, pool,
+                             select_opts) for variant in variants]
+    verdict = best_variant_sentence(rows)
+    columns = list(COLUMNS) + (list(GT_COLUMNS) if truth is not None else [])
+    atomic.write_text(ws.compare_md, verdict + "\n\n" + _markdown(rows, columns))
+    atomic.write_text(ws.compare_csv, _csv(rows, columns))
     seconds = time.perf_counter() - start
-    atomic.write_text(reports / "compare.json", json.dumps(
-        {"verdict": verdict, "rows": rows, "ground_truth": str(gt) if gt else None,
+    atomic.write_text(ws.compare_json, json.dumps(
+        {"verdict": verdict, "rows": rows, "ground_truth": opts.gt or None,
          "seconds": round(seconds, 3)}, indent=1) + "\n")
-    return CompareResult(rows=rows, verdict=verdict, markdown_path=md, csv_path=csv_path,
-                         seconds=seconds)
+    return CompareResult(rows=rows, verdict=verdict, markdown_path=ws.compare_md,
+                         csv_path=ws.compare_csv, seconds=seconds)
 
 
 def _compare_one(ws: Workspace, variant: str, opts: ReconstructOptions,
                  enhance_opts: EnhanceOptions, truth, verbose: bool, executor: Executor,
                  select_opts: SelectOptions | None) -> dict:
     """One table row: ``variant``'s model built and measured (or why it failed)."""
-    from .groundtruth import accuracy
-
     paths = ws.models(variant)
     log.info("compare: reconstructing with features from '%s'", variant)
+    candidates = []
+    if variant == PER_IMAGE:
+        candidates = expand_variants(ws, opts.per_image_candidates, select_opts=select_opts,
+                                     enhance_opts=enhance_opts, executor=executor,
+                                     per_image=False)
     try:
-        result = build_model(ws, paths, variant, opts, enhance_opts, verbose=verbose,
-                             executor=executor, select_opts=select_opts)
-        r = result.report
-        row = {k: r[k] for k in COLUMNS if k in r}
-        row["models"] = len(r["models"])
+        report = build_model(ws, variant, opts, enhance_opts=enhance_opts, paths=paths,
+                             candidates=candidates, executor=executor,
+                             verbose=verbose).report
+        values = report.to_dict()
+        row = {k: values[k] for k in COLUMNS if k in values}
+        row["models"] = len(report.models)
         row["variant"] = variant
     except TooFewMatchesError as err:
         log.warning("%s", err)
@@ -128,7 +113,8 @@ def _key(row: dict) -> tuple:
     return (row.get("registered_images", 0), row.get("points3D", 0))
 
 
-def _verdict(rows: list[dict]) -> str:
+def best_variant_sentence(rows: list[dict]) -> str:
+    """The table's first line: which variant did best, and whether it beat the originals."""
     best = max(rows, key=_key)
     original = next((r for r in rows if r["variant"] == "original"), None)
     if original is None:

@@ -1,0 +1,158 @@
+"""Make the pictures in the docs from the code and from a real run.
+
+    python docs/make_figures.py architecture          # docs/architecture.png, from the imports
+    python docs/make_figures.py model WS              # docs/sample-model.png, from WS/sparse/0
+
+The architecture picture is drawn from the package as it is: each wing's modules are listed
+from its folder and an arrow is drawn only where grimp finds an import between two wings.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import cmapsfm  # noqa: F401  (zlib and OpenCV before pycolmap, before matplotlib writes PNG)
+
+import matplotlib  # isort: skip
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402  isort: skip
+import numpy as np  # noqa: E402  isort: skip
+
+DOCS = Path(__file__).resolve().parent
+PACKAGE = Path(cmapsfm.__file__).resolve().parent
+
+#: Where each wing sits (column, row; higher rows import lower ones) and what it holds.
+WINGS = {
+    "cli": (1.0, 5.2, "click commands made from the options"),
+    "compare": (2.35, 4.5, "one model per variant, one row each"),
+    "pipeline": (1.0, 3.8, "run(), auto, topN, the originals' guard"),
+    "dense": (2.35, 3.0, "undistort, sweep / PatchMatch, fusion, mesh"),
+    "select": (-0.1, 2.0, "the tournament"),
+    "sfm": (1.65, 1.9, "one variant's sparse model"),
+    "image": (0.75, 0.85, "pixels, variants, SIFT, batch stages"),
+    "core": (0.75, -0.2, "the ground floor every wing stands on"),
+}
+#: What flows along an import, for the arrows that exist.
+DATA = {("pipeline", "select"): "winner, ranking", ("pipeline", "sfm"): "variant, candidates",
+        ("pipeline", "dense"): "options", ("sfm", "image"): "features of the variant",
+        ("select", "image"): "features of each candidate", ("dense", "sfm"): "sparse/0, report",
+        ("compare", "pipeline"): "topN", ("image", "core"): "paths, options, executor",
+        ("cli", "pipeline"): "options", ("cli", "compare"): "options"}
+
+
+def _modules(wing: str) -> list[str]:
+    folder = PACKAGE / wing
+    if folder.is_dir():
+        return sorted(p.stem for p in folder.glob("*.py") if p.stem != "__init__")
+    return [wing]
+
+
+def _wing_imports() -> set[tuple[str, str]]:
+    """Imports between wings, as grimp finds them, less those implied through another wing
+    (cli imports everything, but mostly through the pipeline) unless data is named on them."""
+    import grimp
+
+    graph = grimp.build_graph("cmapsfm")
+    edges = {(a, b) for a in WINGS for b in WINGS
+             if a != b and graph.direct_import_exists(importer=f"cmapsfm.{a}",
+                                                      imported=f"cmapsfm.{b}",
+                                                      as_packages=True)}
+
+    def reaches(a: str, b: str, seen: frozenset) -> bool:
+        return any(c == b or (c not in seen and reaches(c, b, seen | {c}))
+                   for x, c in edges if x == a)
+
+    return {(a, b) for a, b in edges if (a, b) in DATA or
+            not any(reaches(c, b, frozenset({a, c})) for x, c in edges if x == a and c != b)}
+
+
+def architecture(path: Path) -> None:
+    fig, ax = plt.subplots(figsize=(12, 9))
+    ax.set_xlim(-0.8, 3.2)
+    ax.set_ylim(-0.7, 5.6)
+    ax.axis("off")
+    box = {}
+    for wing, (x, y, what) in WINGS.items():
+        mods = _modules(wing)
+        label = wing + "/" if (PACKAGE / wing).is_dir() else wing + ".py"
+        text = f"{label}  ({len(mods)})\n{what}"
+        if len(mods) > 1:
+            rows = [", ".join(mods[i:i + 4]) for i in range(0, len(mods), 4)]
+            text += "\n" + "\n".join(rows)
+        box[wing] = ax.text(x, y, text, ha="center", va="center", fontsize=8.5,
+                            family="monospace", zorder=3,
+                            bbox={"boxstyle": "round,pad=0.5", "fc": "#eef3fa",
+                                  "ec": "#3a6ea5"})
+    fig.canvas.draw()  # lay the boxes out, so arrows can stop at their edges
+    for a, b in sorted(_wing_imports()):
+        (xa, ya), (xb, yb) = WINGS[a][:2], WINGS[b][:2]
+        ax.annotate("", xy=(xb, yb), xytext=(xa, ya), zorder=2,
+                    arrowprops={"arrowstyle": "-|>", "color": "#555", "lw": 1.2,
+                                "patchA": box[a].get_bbox_patch(),
+                                "patchB": box[b].get_bbox_patch()})
+        if (a, b) in DATA:
+            ax.text((xa + xb) / 2 + 0.04, (ya + yb) / 2, DATA[(a, b)], fontsize=8,
+                    color="#8a3b12", ha="left", va="center", zorder=4)
+    ax.set_title("cmapsfm's wings: an arrow points at what a wing imports (and what it gets "
+                 "from it);\nimports implied through another wing are not drawn. The input "
+                 "images are read only: features come from the variant's pixels,\ncameras, "
+                 "colours and dense from the originals.", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def model(workspace: Path, path: Path) -> None:
+    from cmapsfm.core.workspace import Workspace
+    from cmapsfm.sfm.mapping import read_models
+
+    ws = Workspace.open(workspace)
+    models = read_models(ws.models())
+    if not models:
+        raise SystemExit(f"{workspace}: no sparse model")
+    rec = models[0]
+    xyz = np.array([p.xyz for p in rec.points3D.values()])
+    rgb = np.array([p.color for p in rec.points3D.values()]) / 255.0
+    centres = np.array([im.projection_center() for im in rec.images.values() if im.has_pose])
+    # Principal axes of the cameras and points: "above" looks down the axis of least spread.
+    mean = xyz.mean(0)
+    _, _, vt = np.linalg.svd(xyz - mean, full_matrices=False)
+    p, c = (xyz - mean) @ vt.T, (centres - mean) @ vt.T
+    keep = np.all(np.abs(p - np.median(p, 0)) < 4 * np.percentile(np.abs(p), 90, 0), 1)
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.6))
+    for ax, (i, j), title in ((axes[0], (0, 1), "from above"), (axes[1], (0, 2), "from the side")):
+        ax.scatter(p[keep, i], p[keep, j], c=rgb[keep], s=1.5, linewidths=0)
+        ax.plot(c[:, i], c[:, j], "-o", color="#d62728", ms=3, lw=1, label="cameras")
+        ax.set_aspect("equal")
+        ax.set_title(title)
+        ax.set_xticks([])
+        ax.set_yticks([])
+    axes[0].legend(loc="upper right", fontsize=8)
+    fig.suptitle(f"{rec.num_reg_images()} images registered, {rec.num_points3D():,} points "
+                 "(colours from the original images)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def cli() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="what", required=True)
+    sub.add_parser("architecture")
+    m = sub.add_parser("model")
+    m.add_argument("workspace", type=Path)
+    args = parser.parse_args()
+    if args.what == "architecture":
+        architecture(DOCS / "architecture.png")
+        print(f"wrote {DOCS / 'architecture.png'}")
+    else:
+        model(args.workspace, DOCS / "sample-model.png")
+        print(f"wrote {DOCS / 'sample-model.png'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(cli())

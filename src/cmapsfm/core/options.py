@@ -1,0 +1,400 @@
+"""Typed options for every stage, and how a config file, the environment and flags override them.
+
+Precedence, lowest first: the dataclass defaults, the config file (TOML or YAML, one table per
+stage), environment variables ``CMAPSFM_<STAGE>_<KEY>`` and command-line flags. Unknown stages
+or keys and values of the wrong type are :class:`~cmapsfm.core.errors.OptionsError`. The
+resolved options are saved beside the outputs (``Workspace.options_path``). The CLI makes every
+command's flags from these dataclasses, so a field added here is a flag, a config key and an
+environment variable at once.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Mapping
+
+from .errors import OptionsError
+
+
+def option(default: Any, help: str, *, flag: str | None = None, short: str | None = None) -> Any:
+    """A dataclass field with its documentation in metadata: the CLI makes its flag from it
+    (``--name-with-dashes``, or ``flag``; ``short`` adds a one-letter alias)."""
+    return field(default=default, metadata={"help": help, "flag": flag, "short": short})
+
+
+@dataclass(frozen=True)
+class EnhanceOptions:
+    """Options of ``enhance``: per-channel RGB stretch, then CLAHE (method.md §1)."""
+
+    stretch: Literal["minmax", "percentile"] = option(
+        "minmax", "RGB stretch range: the channel's min/max (the paper) or percentiles."
+    )
+    low_percentile: float = option(0.5, "Lower clip percentile for --stretch percentile.")
+    high_percentile: float = option(99.5, "Upper clip percentile for --stretch percentile.")
+    clahe_clip_limit: float = option(2.0, "CLAHE clip limit (the paper: 2).")
+    clahe_tiles: int = option(4, "CLAHE tile grid, N x N (the paper: 4).")
+    clahe_space: Literal["lab", "channels"] = option(
+        "lab", "CLAHE on the L channel of Lab (keeps hues) or on each channel."
+    )
+    jpeg_quality: int = option(95, "Quality of JPEG outputs (1-100).")
+    on_error: Literal["fail", "skip"] = option(
+        "fail", "On a bad image: stop with an error, or report it and go on."
+    )
+
+    def __post_init__(self) -> None:
+        _check(0 <= self.low_percentile < self.high_percentile <= 100,
+               "enhance.low_percentile/high_percentile must satisfy 0 <= low < high <= 100")
+        _check(self.clahe_clip_limit > 0, "enhance.clahe_clip_limit must be > 0")
+        _check(1 <= self.clahe_tiles <= 64, "enhance.clahe_tiles must be in 1..64")
+        _check(1 <= self.jpeg_quality <= 100, "enhance.jpeg_quality must be in 1..100")
+
+
+@dataclass(frozen=True)
+class ColormapOptions:
+    """Options of ``colormap apply``."""
+
+    maps: str = option("all", "Comma-separated colormap names, or 'all' (the 22).")
+    source: Literal["enhanced", "original"] = option(
+        "enhanced", "Colormap the enhanced images (the method) or the originals."
+    )
+    jpeg_quality: int = option(95, "Quality of JPEG outputs (1-100).")
+    on_error: Literal["fail", "skip"] = option("fail", "On a bad image: stop, or report and go on.")
+
+    def __post_init__(self) -> None:
+        _check(1 <= self.jpeg_quality <= 100, "colormap.jpeg_quality must be in 1..100")
+
+
+@dataclass(frozen=True)
+class SelectOptions:
+    """Options of ``select-colormap``: the elimination tournament (method.md §3)."""
+
+    candidates: str = option(
+        "all", "Comma-separated candidates: colormap names, 'enhanced' (no colormap), "
+        "'original' (no processing); 'all' is the 22 maps plus both.")
+    seed: int = option(0, "Random seed of the first tournament; the same seed gives the same "
+                          "result.")
+    drop: int = option(1, "Candidates dropped per round (the worst totals).")
+    keep: int = option(1, "Stop when this many remain (1 ranks every candidate).")
+    repeats: int = option(1, "Tournaments to run, with seeds seed, seed+1, ...; reports agreement.")
+    max_size: int = option(1024, "Long side the images are downscaled to before enhancing.")
+    score: Literal["inliers", "matches", "log-inliers", "weakest"] = option(
+        "inliers", "A candidate's total over its pairs: the sum of verified inliers, of "
+        "ratio-test matches (the paper), of log(1 + inliers) (weak links weigh more), or the "
+        "10th percentile of inliers (the weakest links decide).")
+    pairs: Literal["uniform", "hard"] = option(
+        "uniform", "How rounds draw their pair: uniform at random (the paper), or alternating "
+        "the hardest pairs (fewest inliers between the original images, from a first pass over "
+        "all consecutive pairs) with random ones.")
+    order: str = option(
+        "", "Text file listing image names in sequence order, one per line (default: names in "
+        "natural sort order).")
+    max_features: int = option(8192, "Most SIFT features per image.")
+    first_octave: int = option(
+        0, "SIFT's first octave: 0 starts at the image's size, -1 (COLMAP's default) doubles it "
+        "first (4x slower).")
+
+    def __post_init__(self) -> None:
+        _check(self.drop >= 1, "select.drop must be >= 1")
+        _check(self.keep >= 1, "select.keep must be >= 1")
+        _check(self.repeats >= 1, "select.repeats must be >= 1")
+        _check(self.max_size >= 64, "select.max_size must be >= 64")
+        _check(self.max_features >= 16, "select.max_features must be >= 16")
+        _check(self.first_octave in (-1, 0, 1), "select.first_octave must be -1, 0 or 1")
+
+
+@dataclass(frozen=True)
+class ReconstructOptions:
+    """Options of ``reconstruct``: features on the variant's pixels, the model from originals."""
+
+    variant: str = option(
+        "auto", "Pixels features are found on: 'auto' (select-colormap's winner, selecting first "
+        "if needed), 'original', 'enhanced', a colormap name, or 'best-per-image' (each image "
+        "from the candidate that links it best to its neighbours).")
+    per_image_candidates: str = option(
+        "original,enhanced,top1", "best-per-image: the variants each image chooses from "
+        "(original, enhanced, colormap names, topN: the selection's best N colormaps).")
+    matcher: Literal["exhaustive", "sequential", "spatial", "vocabtree"] = option(
+        "exhaustive", "Pairs to match: all, neighbours in sequence (video), EXIF GPS neighbours, "
+        "or a vocabulary tree (--vocab-tree).")
+    sequential_overlap: int = option(10, "Sequential matcher: neighbours matched each side.")
+    loop_detection: bool = option(
+        False, "Sequential matcher: also find loop closures (needs --vocab-tree).")
+    spatial_max_distance: float = option(
+        100.0, "Spatial matcher: largest GPS distance between matched images, metres.")
+    vocab_tree: str = option(
+        "", "Vocabulary tree file for --matcher vocabtree or loop detection (never downloaded).")
+    max_num_matches: int = option(32768, "Most matches per image pair.")
+    mapper: Literal["incremental", "global"] = option(
+        "incremental", "Incremental SfM (COLMAP) or global SfM (GLOMAP).")
+    camera_model: str = option("SIMPLE_RADIAL", "COLMAP camera model of new cameras.")
+    camera_mode: Literal["auto", "single", "per-folder", "per-image"] = option(
+        "auto", "Cameras: one per group of images with the same size and EXIF make, model "
+        "and focal length (frames of one video share one), one for all images, one per "
+        "sub-folder, or one per image.")
+    max_image_size: int = option(3200, "Long side features are extracted at (COLMAP's default).")
+    max_features: int = option(8192, "Most SIFT features per image (COLMAP's default).")
+    first_octave: int = option(-1, "SIFT's first octave (COLMAP's default -1 doubles the image).")
+    min_model_size: int = option(10, "Smallest model kept, in registered images "
+                                     "(lowered to half the images for small sets).")
+    repair: Literal["auto", "off", "window", "pooled", "relaxed", "merge"] = option(
+        "auto", "When the model splits or leaves images out: auto tries window, pooled, "
+        "relaxed, then merge; window matches the untried pairs near each break; pooled adds "
+        "a second variant's keypoints to the break images and matches them again; relaxed "
+        "maps again with lower registration thresholds; merge aligns the smaller models to "
+        "the largest through shared images or cross matches and adjusts them together; a "
+        "repair is kept only if it passes the guard rails.")
+    repair_window: int = option(5, "Images on each side of a break whose pairs window matches.")
+    seed: int = option(0, "Random seed of RANSAC and the mapper, for repeatable models.")
+    dense: bool = option(False, "Finish with 'dense' (its options from the config file's "
+                                "[dense] table).")
+
+    def __post_init__(self) -> None:
+        _check(self.repair_window >= 1, "reconstruct.repair_window must be >= 1")
+        _check(self.sequential_overlap >= 1, "reconstruct.sequential_overlap must be >= 1")
+        _check(self.spatial_max_distance > 0, "reconstruct.spatial_max_distance must be > 0")
+        _check(self.max_num_matches >= 16, "reconstruct.max_num_matches must be >= 16")
+        _check(self.max_image_size >= 64, "reconstruct.max_image_size must be >= 64")
+        _check(self.max_features >= 16, "reconstruct.max_features must be >= 16")
+        _check(self.first_octave in (-1, 0, 1), "reconstruct.first_octave must be -1, 0 or 1")
+        _check(self.min_model_size >= 2, "reconstruct.min_model_size must be >= 2")
+
+
+@dataclass(frozen=True)
+class DenseOptions:
+    """Options of ``dense``: CPU multi-view stereo on the undistorted originals, fusion, mesh."""
+
+    quality: Literal["fast", "quality"] = option(
+        "fast", "fast: a plane sweep; quality: PatchMatch over slanted planes seeded by a "
+        "half-resolution sweep, then a geometric-consistency check against the neighbours' maps.")
+    max_image_size: int = option(1200, "Long side of the undistorted images depth is computed at.")
+    num_sources: int = option(4, "Source views per reference image (by shared sparse points).")
+    num_planes: int = option(0, "Depth planes of the sweep (quality: of its seed); 0: 80.")
+    patchmatch_iterations: int = option(2, "quality: PatchMatch iterations (each two passes).")
+    window: int = option(7, "NCC window side in pixels (odd).")
+    min_score: float = option(0.5, "Lowest NCC (mean of the best 2 sources) a depth keeps.")
+    min_num_pixels: int = option(
+        3, "Fusion: fewest views of a fused point (COLMAP's 5 drops most points with few views).")
+    max_reproj_error: float = option(2.0, "Fusion: largest reprojection error, pixels.")
+    max_depth_error: float = option(0.02, "Fusion: largest relative depth difference.")
+    max_normal_error: float = option(
+        40.0, "Fusion: largest normal angle, degrees (COLMAP's 10 suits PatchMatch normals; "
+        "normals from a swept depth map are noisier).")
+    fusion_threads: int = option(
+        1, "Fusion threads; 0: one per core. With more than one, COLMAP's fusion visits pixels "
+        "in a varying order and the point count changes from run to run (by ~0.1%).")
+    mesh: bool = option(False, "Also build a Poisson mesh (dense/mesh.ply).")
+    mesh_depth: int = option(9, "Poisson octree depth (COLMAP's 13 gave empty meshes here).")
+    mesh_trim: float = option(5.0, "Poisson trim value (0-10).")
+
+    def __post_init__(self) -> None:
+        _check(self.max_image_size >= 64, "dense.max_image_size must be >= 64")
+        _check(2 <= self.num_sources <= 16, "dense.num_sources must be in 2..16")
+        _check(self.num_planes == 0 or self.num_planes >= 8, "dense.num_planes must be 0 or >= 8")
+        _check(self.window >= 3 and self.window % 2 == 1, "dense.window must be odd and >= 3")
+        _check(1 <= self.patchmatch_iterations <= 8, "dense.patchmatch_iterations must be 1..8")
+        _check(-1 <= self.min_score < 1, "dense.min_score must be in [-1, 1)")
+        _check(self.min_num_pixels >= 2, "dense.min_num_pixels must be >= 2")
+        _check(self.fusion_threads >= 0, "dense.fusion_threads must be >= 0")
+        _check(5 <= self.mesh_depth <= 14, "dense.mesh_depth must be in 5..14")
+        _check(0 <= self.mesh_trim <= 10, "dense.mesh_trim must be in 0..10")
+
+
+@dataclass(frozen=True)
+class ExecutorOptions:
+    """Where per-image and per-pair work runs, and how much of it at once (every stage)."""
+
+    jobs: int = option(0, "Worker processes (and the mapper's threads); 0: one per CPU core.",
+                       short="-j")
+    kind: Literal["local", "dask"] = option(
+        "local", "local: a process pool of --jobs workers on this machine; dask: the tasks go "
+        "to a Dask cluster (--scheduler), mapping and the database stay here.",
+        flag="--executor")
+    scheduler: str = option(
+        "", "Dask scheduler address (tcp://host:8786) or scheduler file (JSON); empty with "
+        "--executor dask starts a LocalCluster of --jobs worker processes.")
+    retries: int = option(2, "Dask: times a task is retried after a lost worker or a crash "
+                             "(bad input is never retried).")
+    timeout: float = option(60.0, "Dask: seconds to wait for the scheduler and a first worker.")
+
+    def __post_init__(self) -> None:
+        _check(self.jobs >= 0, "executor.jobs must be >= 0")
+        _check(0 <= self.retries <= 10, "executor.retries must be in 0..10")
+        _check(self.timeout > 0, "executor.timeout must be > 0")
+
+
+@dataclass(frozen=True)
+class PreviewOptions:
+    """Options of ``colormap preview``: one contact sheet of every map on one image."""
+
+    output: str = option("", "Contact sheet to write (.png or .jpg); required.", short="-o")
+    tile_size: int = option(320, "Tile width in pixels.")
+    max_size: int = option(1024, "Long side the keypoints are counted at.")
+    count_keypoints: bool = option(True, "Label each tile with its SIFT keypoint count "
+                                         "(--no-count-keypoints is faster).")
+
+    def __post_init__(self) -> None:
+        _check(64 <= self.tile_size <= 2000, "preview.tile_size must be in 64..2000")
+        _check(self.max_size >= 64, "preview.max_size must be >= 64")
+
+
+@dataclass(frozen=True)
+class CompareOptions:
+    """Options of ``compare``: which variants, and the ground truth to measure them against."""
+
+    variants: str = option(
+        "original,enhanced,top3", "Comma-separated: original, enhanced, colormap names, topN "
+        "(the selection's best N colormaps).")
+    gt: str = option(
+        "", "Ground-truth cameras: a COLMAP model folder, a folder of Strecha .camera files, "
+        "or a Middlebury *_par.txt.")
+
+
+#: The config-file table of each stage.
+STAGES: dict[str, type] = {"enhance": EnhanceOptions, "colormap": ColormapOptions,
+                           "preview": PreviewOptions, "select": SelectOptions,
+                           "reconstruct": ReconstructOptions, "dense": DenseOptions,
+                           "compare": CompareOptions, "executor": ExecutorOptions}
+
+
+def _check(condition: bool, message: str) -> None:
+    if not condition:
+        raise OptionsError(message)
+
+
+def load_config(path: str | Path | None) -> dict[str, dict[str, Any]]:
+    """Read a TOML (``.toml``) or YAML (``.yaml``/``.yml``) config file into
+    ``{stage: {key: value}}``.
+
+    Unknown stages are an error here; unknown keys are caught by :func:`resolve`.
+    """
+    if path is None:
+        return {}
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as err:
+        raise OptionsError(f"cannot read config file: {err.strerror}", path) from None
+    try:
+        if path.suffix.lower() == ".toml":
+            data = tomllib.loads(text)
+        elif path.suffix.lower() in (".yaml", ".yml"):
+            import yaml
+
+            data = yaml.safe_load(text) or {}
+        else:
+            raise OptionsError("config file must end in .toml, .yaml or .yml", path)
+    except (tomllib.TOMLDecodeError, ValueError) as err:
+        raise OptionsError(f"not valid {path.suffix[1:].upper()}: {err}", path) from None
+    except Exception as err:  # yaml.YAMLError, without importing yaml up front
+        if type(err).__module__.startswith("yaml"):
+            raise OptionsError(f"not valid YAML: {str(err).splitlines()[0]}", path) from None
+        raise
+    if not isinstance(data, dict):
+        raise OptionsError("config file must hold one table per stage", path)
+    for stage, table in data.items():
+        if stage not in STAGES:
+            raise OptionsError(f"unknown stage [{stage}] (known: {', '.join(STAGES)})", path)
+        if not isinstance(table, dict):
+            raise OptionsError(f"[{stage}] must be a table of key = value", path)
+    return data
+
+
+def resolve(
+    stage: str,
+    config: Mapping[str, Mapping[str, Any]] | None = None,
+    flags: Mapping[str, Any] | None = None,
+    environ: Mapping[str, str] | None = None,
+) -> Any:
+    """Build the options of ``stage``: defaults < config table < environment < flags.
+
+    ``flags`` entries whose value is ``None`` (a flag not given) are ignored.
+    """
+    cls = STAGES[stage]
+    values: dict[str, Any] = {}
+    for key, value in (config or {}).get(stage, {}).items():
+        values[key] = _coerce(cls, key, value, f"config [{stage}]", f"config [{stage}] {key}")
+    env = _from_environ(stage, cls, os.environ if environ is None else environ)
+    for key, value in env.items():
+        variable = f"CMAPSFM_{stage.upper()}_{key.upper()}"
+        values[key] = _coerce(cls, key, value, "environment", f"environment variable {variable}")
+    for key, value in (flags or {}).items():
+        if value is not None:
+            values[key] = _coerce(cls, key, value, "flag", f"flag {key}")
+    return cls(**values)
+
+
+def _from_environ(stage: str, cls: type, environ: Mapping[str, str]) -> dict[str, str]:
+    prefix = f"CMAPSFM_{stage.upper()}_"
+    out = {}
+    for name, value in environ.items():
+        if name.startswith(prefix):
+            key = name[len(prefix):].lower()
+            if key not in _fields(cls):
+                raise OptionsError(f"unknown option in environment variable {name}")
+            out[key] = value
+    return out
+
+
+def _fields(cls: type) -> dict[str, dataclasses.Field]:
+    return {f.name: f for f in dataclasses.fields(cls)}
+
+
+_BOOL_WORDS = ("1", "true", "yes", "on", "0", "false", "no", "off")
+
+
+def _coerce(cls: type, key: str, value: Any, source: str, where: str) -> Any:
+    """Check ``value`` against the field's type; strings (environment) are parsed."""
+    fields = _fields(cls)
+    if key not in fields:
+        raise OptionsError(
+            f"unknown option {key!r} in {source} (known: {', '.join(fields)})"
+        )
+    kind = typing.get_type_hints(cls)[key]
+    if typing.get_origin(kind) is Literal:
+        choices = typing.get_args(kind)
+        if value not in choices:
+            raise OptionsError(
+                f"{where} must be one of {', '.join(map(str, choices))}, not {value!r}")
+        return value
+    if typing.get_origin(kind) in (types.UnionType, typing.Union):  # Optional[X]
+        if value is None or (isinstance(value, str) and value.lower() in ("", "none")):
+            return None
+        kind = next(a for a in typing.get_args(kind) if a is not type(None))
+    if kind is bool:
+        if isinstance(value, str) and value.lower() in _BOOL_WORDS:
+            return value.lower() in ("1", "true", "yes", "on")
+        if isinstance(value, bool):
+            return value
+    elif kind in (int, float):
+        numbers = (int,) if kind is int else (int, float)  # a float is no int, an int a float
+        if isinstance(value, str):
+            try:
+                return kind(value)
+            except ValueError:
+                pass
+        elif isinstance(value, numbers) and not isinstance(value, bool):
+            return kind(value)
+    elif kind is str:
+        if isinstance(value, str):
+            return value
+    else:  # pragma: no cover - a field type this module does not know is a programming error
+        raise TypeError(f"unsupported option type {kind} for {cls.__name__}.{key}")
+    raise OptionsError(f"{where} must be {kind.__name__}, not {value!r}")
+
+
+def to_dict(opts: Any) -> dict[str, Any]:
+    """Plain ``{key: value}`` of an options object, in field order (TOML-safe: no ``None``)."""
+    return {k: v for k, v in dataclasses.asdict(opts).items() if v is not None}
+
+
+def help_of(cls: type, key: str) -> str:
+    """The documented meaning and default of one option, for ``--help``."""
+    f = _fields(cls)[key]
+    default = "empty" if f.default == "" else f.default
+    return f"{f.metadata['help']} [default: {default}]"

@@ -1,0 +1,146 @@
+"""The pipeline: the stages in order, and the choices that join the selection to the model.
+
+``reconstruct`` resolves ``--variant auto`` (the tournament's winner, selecting first when
+there is none, and the originals instead when this workspace measured them doing better) and
+the ``topN`` candidates of ``best-per-image``, then builds the model (:mod:`cmapsfm.sfm`).
+``run`` is ``enhance``, ``select-colormap``, ``reconstruct`` and, when asked, ``dense``.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from typing import Literal
+
+from .core.errors import OptionsError
+from .core.executor import Executor, using
+from .core.options import DenseOptions, EnhanceOptions, ReconstructOptions, SelectOptions
+from .core.workspace import Workspace
+from .dense.stage import DenseResult, dense
+from .image.batch import BatchResult
+from .image.stages import enhance
+from .image.variants import NO_COLORMAP, PER_IMAGE, check_variant
+from .select.selection import SelectionResult, read_ranking, read_winner, select_colormap
+from .sfm import measurements
+from .sfm.reconstruct import ReconstructResult, build_model, image_names
+
+log = logging.getLogger(__name__)
+
+
+def expand_variants(ws: Workspace, spec: str, *, select_opts: SelectOptions | None = None,
+                    enhance_opts: EnhanceOptions | None = None,
+                    executor: Executor | None = None, per_image: bool = True) -> list[str]:
+    """``original,enhanced,top3,jet`` -> variant names; ``topN`` is the selection's best N
+    colormaps (running select-colormap first if needed)."""
+    out: list[str] = []
+    for item in (s.strip() for s in spec.split(",") if s.strip()):
+        if item.startswith("top") and item[3:].isdigit():
+            ranking = read_ranking(ws)
+            if ranking is None:
+                select_colormap(ws, select_opts, enhance_opts=enhance_opts, executor=executor)
+                ranking = read_ranking(ws)
+            maps = [r["name"] for r in ranking if r["name"] not in NO_COLORMAP]
+            out += maps[: int(item[3:])]
+        else:
+            out.append(check_variant(item, per_image))
+    if not out:
+        raise OptionsError(f"no variants in {spec!r}")
+    return list(dict.fromkeys(out))
+
+
+def reconstruct(ws: Workspace, opts: ReconstructOptions | None = None, *,
+                enhance_opts: EnhanceOptions | None = None,
+                select_opts: SelectOptions | None = None,
+                executor: Executor | None = None, verbose: bool = False) -> ReconstructResult:
+    """The ``reconstruct`` stage: ``ws.source`` into ``ws.sparse_dir`` with features from
+    ``opts.variant`` (``opts.dense`` is :func:`run`'s business).
+
+    ``auto`` takes select-colormap's winner (running the selection first if there is none), and
+    falls back to the originals when a measurement in this workspace shows they do better.
+    """
+    opts = opts or ReconstructOptions()
+    enhance_opts = enhance_opts or EnhanceOptions()
+    image_names(ws)  # a folder that cannot be reconstructed fails before any selection
+    ws.save_options("reconstruct", opts)
+    with using(executor) as pool:
+        notes: list[str] = []
+        variant = opts.variant
+        if variant == "auto":
+            variant = read_winner(ws)
+            if variant is None:
+                log.info("no colormap selected yet: running select-colormap first")
+                variant = select_colormap(ws, select_opts, enhance_opts=enhance_opts,
+                                          executor=pool).winner
+            better = measurements.better_than(ws, variant, opts)
+            if better is not None:
+                notes.append(better[1])
+                variant = better[0]
+        candidates: list[str] = []
+        if variant == PER_IMAGE:
+            candidates = expand_variants(ws, opts.per_image_candidates, select_opts=select_opts,
+                                         enhance_opts=enhance_opts, executor=pool,
+                                         per_image=False)
+        result = build_model(ws, check_variant(variant, per_image=True), opts,
+                             enhance_opts=enhance_opts, candidates=candidates, notes=notes,
+                             executor=pool, verbose=verbose)
+        if opts.variant == "auto" and variant != "original":
+            better = measurements.better_than(ws, variant, opts)
+            if better is not None:  # this run measured worse than the originals did
+                log.warning("%s", better[1])
+                result = build_model(ws, better[0], opts, enhance_opts=enhance_opts,
+                                     notes=[better[1]], executor=pool, verbose=verbose)
+    return result
+
+
+@dataclass(frozen=True)
+class PipelineOptions:
+    """The options of every stage ``run`` calls."""
+
+    enhance: EnhanceOptions = field(default_factory=EnhanceOptions)
+    select: SelectOptions = field(default_factory=SelectOptions)
+    reconstruct: ReconstructOptions = field(default_factory=ReconstructOptions)
+    dense: DenseOptions = field(default_factory=DenseOptions)
+
+
+@dataclass
+class RunResult:
+    """What each stage of :func:`run` gave; ``None`` for a stage it did not run."""
+
+    enhanced: BatchResult | None
+    selection: SelectionResult | None
+    reconstruction: ReconstructResult
+    dense: DenseResult | None
+
+    def summary(self) -> dict:
+        out = {**self.reconstruction.summary(), "variant": self.reconstruction.variant}
+        if self.dense is not None:
+            out["dense_points"] = self.dense.dense_points
+        return out
+
+
+def run(ws: Workspace, opts: PipelineOptions | None = None, *,
+        start: Literal["enhance", "reconstruct"] = "enhance", executor: Executor | None = None,
+        verbose: bool = False) -> RunResult:
+    """``enhance``, ``select-colormap`` (for ``--variant auto``), ``reconstruct`` and, with
+    ``opts.reconstruct.dense``, ``dense``; a rerun resumes where the last one stopped.
+
+    ``start="reconstruct"`` is the ``reconstruct`` command: no enhanced images are written,
+    and an earlier selection is taken as it is (one is run only if there is none).
+    """
+    opts = opts or PipelineOptions()
+    enhanced = selection = dense_result = None
+    with using(executor) as pool:
+        if start == "enhance":
+            enhanced = enhance(ws, opts.enhance, executor=pool)
+            log.info("enhanced %d images: %d written, %d already done, %d failed, in %.1f s",
+                     enhanced.images, enhanced.written, enhanced.skipped, enhanced.failed,
+                     enhanced.seconds)
+            if opts.reconstruct.variant == "auto":
+                selection = select_colormap(ws, opts.select, enhance_opts=opts.enhance,
+                                            executor=pool)
+                log.info("selected: %s. %s", selection.winner, selection.verdict)
+        reconstruction = reconstruct(ws, opts.reconstruct, enhance_opts=opts.enhance,
+                                     select_opts=opts.select, executor=pool, verbose=verbose)
+        if opts.reconstruct.dense:
+            dense_result = dense(ws, opts.dense, executor=pool, verbose=verbose)
+    return RunResult(enhanced, selection, reconstruction, dense_result)

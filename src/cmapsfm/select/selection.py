@@ -1,0 +1,257 @@
+"""``select-colormap``: run the elimination tournament on real images and record its verdict.
+
+Every image a round touches is decoded, downscaled (long side ``max_size``) and enhanced once;
+a colormap is applied as its 256-entry tone curve on the enhanced gray image, which is exactly
+the gray image COLMAP's extractor would see in the colormapped file (see
+:func:`cmapsfm.image.colormaps.tone_curve`). Scoring is :class:`~cmapsfm.select.scorer.PairScorer`:
+features of an image seen in an earlier round, and scores of a pair already played, are reused,
+the candidates of a round run in parallel processes, and an interrupted selection resumes.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..core import atomic, progress
+from ..core.errors import InputError, OptionsError
+from ..core.executor import Executor
+from ..core.options import EnhanceOptions, SelectOptions, to_dict
+from ..core.workspace import Workspace
+from ..image.colormaps import COLORMAPS, check_name
+from ..image.imageio import scan_images, sequence_order
+from ..image.variants import NO_COLORMAP
+from .plot import draw_tournament
+from .scorer import PairScorer, Timing
+from .tournament import Round, Tournament, agreement, run_tournament
+
+log = logging.getLogger(__name__)
+
+
+def parse_candidates(spec: str) -> list[str]:
+    """``"all"`` or a comma-separated list of colormap names, ``original`` and ``enhanced``."""
+    if spec.strip() == "all":
+        return [*NO_COLORMAP, *COLORMAPS]
+    names = [s.strip() for s in spec.split(",") if s.strip()]
+    for name in names:
+        if name not in NO_COLORMAP:
+            check_name(name)
+    if len(names) < 2:
+        raise OptionsError(f"need at least 2 candidates to compare, got {spec!r}")
+    return names
+
+
+@dataclass
+class SelectionResult:
+    """What ``select-colormap`` decided and where it wrote it (``ranking_path``)."""
+
+    ranking_path: Path
+    winner: str
+    ranking: list[dict]
+    tournaments: list[Tournament]
+    verdict: str
+    seconds: float
+    timing: Timing = field(default_factory=Timing)
+
+    def summary(self) -> dict:
+        """The ``--json`` object."""
+        out = {"winner": self.winner, "ranking": self.ranking,
+               "rounds": sum(len(t.rounds) for t in self.tournaments),
+               "seconds": round(self.seconds, 3)}
+        if len(self.tournaments) > 1:
+            out["agreement"] = agreement(self.tournaments)["agreement"]
+        return out
+
+
+# -- the stage -------------------------------------------------------------------------------------
+def select_colormap(ws: Workspace, opts: SelectOptions | None = None, *,
+                    enhance_opts: EnhanceOptions | None = None,
+                    executor: Executor | None = None) -> SelectionResult:
+    """Run ``opts.repeats`` tournaments on ``ws.source``; write ``ws.selection_dir``.
+
+    Candidate evaluations run on ``executor`` (default: a local pool, one worker per core).
+
+    Writes ``rounds.txt`` (appended round by round), ``rounds.json``, ``ranking.json`` and
+    ``tournament.png``.
+
+    Raises
+    ------
+    InputError
+        Fewer than 2 images, an unreadable image in a chosen pair, or a bad order file.
+    OptionsError
+        Unknown candidates, or ``keep`` not below the number of candidates.
+    """
+    opts = opts or SelectOptions()
+    enhance_opts = enhance_opts or EnhanceOptions()
+    start = time.perf_counter()
+    candidates = parse_candidates(opts.candidates)
+    if opts.keep >= len(candidates):
+        raise OptionsError(f"keep ({opts.keep}) must be less than the number of candidates "
+                           f"({len(candidates)})")
+    scan = scan_images(ws.source)
+    for name, why in scan.rejected:
+        log.warning("ignored: %s", InputError(why, ws.source / name))
+    if len(scan.names) < 2:
+        raise InputError(f"need at least 2 images to compare colormaps, found {len(scan.names)}",
+                         ws.source)
+    names = sequence_order(scan.names, opts.order)
+    ws.save_options("enhance", enhance_opts)
+    ws.save_options("select", opts)
+
+    rounds_txt = ws.selection_file("rounds.txt")
+    atomic.write_text(rounds_txt, _header(opts, candidates, names))
+    rounds_total = opts.repeats * _round_count(len(candidates), opts.drop, opts.keep)
+    tournaments: list[Tournament] = []
+    with PairScorer(ws, opts, enhance_opts, executor) as scorer:
+        hardest = _hardest_pairs(ws, scorer, names) if opts.pairs == "hard" else None
+        with progress.bar("select-colormap", rounds_total) as advance:
+            for r in range(opts.repeats):
+                seed = opts.seed + r
+
+                def record(rnd: Round, seed: int = seed) -> None:
+                    _append(rounds_txt, _round_text(rnd, seed, opts.score))
+                    advance(1)
+
+                tournaments.append(run_tournament(
+                    names, candidates, scorer.evaluate, seed=seed, drop=opts.drop,
+                    keep=opts.keep, score=opts.score, hardest_first=hardest, on_round=record))
+        timing = scorer.timing
+
+    ranking = _overall_ranking(tournaments)
+    winner = ranking[0]["name"]
+    verdict = verdict_against_no_colormap(tournaments, winner, opts.score)
+    seconds = time.perf_counter() - start
+    _append(rounds_txt, f"\nwinner: {winner}\n{verdict}\n")
+    atomic.write_text(ws.selection_file("rounds.json"),
+                      json.dumps([t.to_dict() for t in tournaments], indent=1) + "\n")
+    record = {"winner": winner, "verdict": verdict, "score": opts.score, "ranking": ranking,
+              "images": len(names), "seconds": round(seconds, 3), "timing": timing.to_dict(),
+              "options": to_dict(opts), "enhance": to_dict(enhance_opts)}
+    if len(tournaments) > 1:
+        record["repeats"] = agreement(tournaments)
+    ranking_path = ws.selection_file("ranking.json")
+    draw_tournament(tournaments, ranking, ws.selection_file("tournament.png"))
+    atomic.write_text(ranking_path, json.dumps(record, indent=1) + "\n")
+    return SelectionResult(ranking_path=ranking_path, winner=winner, ranking=ranking,
+                           tournaments=tournaments, verdict=verdict, seconds=seconds,
+                           timing=timing)
+
+
+def _hardest_pairs(ws: Workspace, scorer: PairScorer, names: list[str]) -> list[int]:
+    """Consecutive pair indices, fewest original-image inliers first (ties: in order); the
+    counts go to ``selection/difficulty.json``. Scored like any round (the ledger keeps them),
+    so the tournament reuses them when ``original`` is a candidate."""
+    pairs = list(zip(names, names[1:]))
+    with progress.bar("pair difficulty", len(pairs)) as advance:
+        scores = scorer.evaluate_many([(pair, ["original"]) for pair in pairs])
+        inliers = [s["original"].inliers for s in scores]
+        advance(len(pairs))
+    order = sorted(range(len(pairs)), key=lambda i: (inliers[i], i))
+    atomic.write_text(ws.selection_file("difficulty.json"), json.dumps(
+        [{"pair": list(pairs[i]), "original_inliers": inliers[i]} for i in order],
+        indent=1) + "\n")
+    return order
+
+
+def read_ranking(ws: Workspace) -> list[dict] | None:
+    """The ranking recorded by the last ``select-colormap`` in ``ws`` (best first), or ``None``."""
+    path = ws.selection_file("ranking.json")
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))["ranking"]
+    except (OSError, ValueError, KeyError):
+        return None
+
+
+def read_winner(ws: Workspace) -> str | None:
+    """The winner recorded by the last ``select-colormap`` in ``ws``, or ``None``."""
+    ranking = read_ranking(ws)
+    return ranking[0]["name"] if ranking else None
+
+
+def _round_count(n: int, drop: int, keep: int) -> int:
+    rounds = 0
+    while n > keep:
+        n -= min(drop, n - keep)
+        rounds += 1
+    return rounds
+
+
+def _overall_ranking(tournaments: list[Tournament]) -> list[dict]:
+    """One tournament: its ranking with totals. Several: by first places, top-4, mean place."""
+    if len(tournaments) == 1:
+        return [{"name": s.name, "score": s.score} for s in tournaments[0].ranking]
+    stats = agreement(tournaments)["candidates"]
+    places: dict[str, list[int]] = {}
+    for t in tournaments:
+        for place, s in enumerate(t.ranking, 1):
+            places.setdefault(s.name, []).append(place)
+    rows = [{"name": d["name"], "score": d["first"], "top4": d["top4"],
+             "mean_place": round(float(np.mean(places[d["name"]])), 2)} for d in stats]
+    rows.sort(key=lambda d: (-d["score"], -d["top4"], d["mean_place"]))
+    return rows
+
+
+def verdict_against_no_colormap(tournaments: list[Tournament], winner: str, score: str) -> str:
+    """One plain sentence: does the winner beat using no colormap, and by how much."""
+    what = "ratio-test matches" if score == "matches" else "verified inlier matches"
+    if winner in NO_COLORMAP:
+        kind = "the original images" if winner == "original" else "the enhanced images"
+        return f"No colormap wins: {kind} gave the most {what}; reconstruct from them."
+    parts = []
+    for base in NO_COLORMAP:
+        if base not in tournaments[0].candidates:
+            continue
+        won = lost = rounds = 0
+        for t in tournaments:
+            a, b, n = t.head_to_head(winner, base)
+            won, lost, rounds = won + a, lost + b, rounds + n
+        robust = ""
+        if score in ("log-inliers", "weakest"):
+            both = [r for r in tournaments[0].rounds if winner in r.totals and base in r.totals]
+            if both:
+                a, b = both[-1].totals[winner], both[-1].totals[base]
+                robust = (f" (weakest link {int(a)} against {int(b)} inliers on the same pairs)"
+                          if score == "weakest" else
+                          f" (log-inliers {a:.2f} against {b:.2f} on the same pairs)")
+        if rounds and lost:
+            parts.append(f"{(won / lost - 1) * 100:+.1f}% {what} against {base} over the "
+                         f"{rounds} round(s) both played{robust}")
+        elif rounds:
+            parts.append(f"{won} {what} against none for {base}{robust}")
+    if not parts:
+        return f"{winner} wins among colormaps only (no 'original' or 'enhanced' candidate)."
+    return f"{winner} wins: " + "; ".join(parts) + "."
+
+
+def _header(opts: SelectOptions, candidates: list[str], names: list[str]) -> str:
+    return (f"cmapsfm select-colormap: {len(names)} images, {len(candidates)} candidates, "
+            f"score {opts.score}, pairs {opts.pairs}, drop {opts.drop}, keep {opts.keep}, "
+            f"seed {opts.seed}, "
+            f"repeats {opts.repeats}, max size {opts.max_size}\n")
+
+
+def _round_text(rnd: Round, seed: int, score: str) -> str:
+    lines = [f"\nseed {seed} round {rnd.index}: {rnd.pair[0]} + {rnd.pair[1]}",
+             f"  {'candidate':<18}{'matches':>9}{'inliers':>9}{'total':>10}"]
+    for c in sorted(rnd.totals, key=lambda c: -rnd.totals[c]):
+        s = rnd.scores[c]
+        lines.append(f"  {c:<18}{s.matches:>9}{s.inliers:>9}{_fmt(rnd.totals[c]):>10}")
+    lines.append(f"  dropped: {', '.join(rnd.dropped)}")
+    return "\n".join(lines) + "\n"
+
+
+def _fmt(total: int | float) -> str:
+    return str(total) if isinstance(total, int) else f"{total:.2f}"
+
+
+def _append(path: Path, text: str) -> None:
+    with open(path, "a", encoding="utf-8") as f:
+        f.write(text)
+
+
+# -- scoring --------------------------------------------------------------------------------------

@@ -1,0 +1,227 @@
+"""The elimination tournament of method.md §3 (the paper's Algorithm 1), apart from any pixels.
+
+Each round takes a random image and its successor in sequence order, scores every remaining
+candidate on that pair, adds the scores to running totals and drops the ``drop`` worst totals,
+until ``keep`` remain. Scoring is a callback, so the same logic serves the real stage and tests.
+
+A candidate's total over the pairs it played is, by ``score``:
+
+- ``inliers`` / ``matches``: the sum of verified inliers / ratio-test matches (the paper sums
+  matches). Sums are dominated by easy pairs.
+- ``log-inliers``: the sum of ``log(1 + inliers)``: a link that halves costs the same wherever
+  it is, so losing a hard link (143 -> 40) weighs more than gaining on an easy one (3000 -> 3400).
+- ``weakest``: the 10th percentile (the lower value: the minimum for up to 10 pairs) of the
+  inliers over the pairs played, ties broken by ``log-inliers``: a reconstruction breaks at
+  its weakest link.
+
+All remaining candidates are scored on every pair, so their totals always cover the same pairs.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import asdict, dataclass, field
+from typing import Callable, Sequence
+
+import numpy as np
+
+from ..core.errors import OptionsError
+
+
+@dataclass(frozen=True)
+class PairScore:
+    """One candidate on one pair: ratio-test matches and the inliers among them."""
+
+    matches: int
+    inliers: int
+
+    def get(self, score: str) -> int:
+        """The count ``score`` is built from (ratio-test matches, or inliers)."""
+        return self.matches if score == "matches" else self.inliers
+
+
+#: The tournament's scores (see the module docstring).
+SCORES = ("inliers", "matches", "log-inliers", "weakest")
+
+
+def total_of(values: Sequence[int], score: str) -> int | float:
+    """A candidate's total from its per-pair counts (``PairScore.get(score)``), by ``score``:
+    an exact integer for the sums, a float rounded to 6 places for the others."""
+    if score in ("inliers", "matches"):
+        return int(sum(values))
+    logs = math.fsum(math.log1p(v) for v in values)
+    if score == "log-inliers":
+        return round(logs, 6)
+    if not values:
+        return 0.0
+    # 10th percentile; the log-sum, scaled below 1, breaks ties without changing the order.
+    low = float(np.percentile(np.asarray(values, float), 10, method="lower"))
+    return round(low + logs / (1.0 + logs) * 0.999, 6)
+
+
+@dataclass
+class Round:
+    """One round: the pair, each remaining candidate's scores, totals after it, who was dropped."""
+
+    index: int
+    pair: tuple[str, str]
+    scores: dict[str, PairScore]
+    totals: dict[str, int | float]
+    dropped: list[str]
+
+    def to_dict(self) -> dict:
+        return {"round": self.index, "pair": list(self.pair),
+                "scores": {c: asdict(s) for c, s in self.scores.items()},
+                "totals": dict(self.totals), "dropped": list(self.dropped)}
+
+
+@dataclass
+class Standing:
+    """A candidate's final place: its total and how many rounds it played."""
+
+    name: str
+    score: int | float
+    rounds: int
+    eliminated_in: int | None  # round it was dropped in; None for the survivors
+
+
+@dataclass
+class Tournament:
+    """A finished tournament: its rounds and the ranking, best first."""
+
+    seed: int
+    score: str
+    candidates: list[str]
+    rounds: list[Round] = field(default_factory=list)
+    ranking: list[Standing] = field(default_factory=list)
+
+    @property
+    def winner(self) -> str:
+        return self.ranking[0].name
+
+    def head_to_head(self, a: str, b: str) -> tuple[int, int, int]:
+        """Counts of ``a`` and ``b`` (inliers, or matches for ``matches``) summed over the rounds
+        both played, and how many those were."""
+        sa = sb = n = 0
+        for r in self.rounds:
+            if a in r.scores and b in r.scores:
+                sa += r.scores[a].get(self.score)
+                sb += r.scores[b].get(self.score)
+                n += 1
+        return sa, sb, n
+
+    def to_dict(self) -> dict:
+        return {"seed": self.seed, "score": self.score, "candidates": self.candidates,
+                "winner": self.winner,
+                "ranking": [asdict(s) for s in self.ranking],
+                "rounds": [r.to_dict() for r in self.rounds]}
+
+
+class PairSchedule:
+    """Random consecutive pairs ``(i, i+1)``: each pair once, in random order, before any repeats.
+
+    With ``hardest_first`` (pair indices, hardest first), draws alternate between the hardest
+    pair not yet drawn in this cycle and a random one, so the weak links that break models are
+    played early, while easy pairs still are.
+    """
+
+    def __init__(self, names: Sequence[str], rng: np.random.Generator,
+                 hardest_first: Sequence[int] | None = None) -> None:
+        if len(names) < 2:
+            raise ValueError("a tournament needs at least 2 images")
+        self._names = list(names)
+        self._rng = rng
+        self._hard = list(hardest_first) if hardest_first is not None else None
+        if self._hard is not None and sorted(self._hard) != list(range(len(names) - 1)):
+            raise ValueError("hardest_first must list every pair index once")
+        self._queue: list[int] = []
+
+    def _cycle(self) -> list[int]:
+        shuffled = [int(i) for i in self._rng.permutation(len(self._names) - 1)]
+        if self._hard is None:
+            return shuffled
+        out: list[int] = []
+        sources = (iter(self._hard), iter(shuffled))
+        while len(out) < len(shuffled):
+            for source in sources:
+                i = next((i for i in source if i not in out), None)
+                if i is not None:
+                    out.append(i)
+        return out
+
+    def next(self) -> tuple[str, str]:
+        if not self._queue:
+            self._queue = self._cycle()
+        i = self._queue.pop(0)
+        return self._names[i], self._names[i + 1]
+
+
+def run_tournament(names: Sequence[str], candidates: Sequence[str],
+                   evaluate: Callable[[tuple[str, str], list[str]], dict[str, PairScore]], *,
+                   seed: int = 0, drop: int = 1, keep: int = 1, score: str = "inliers",
+                   hardest_first: Sequence[int] | None = None,
+                   on_round: Callable[[Round], None] | None = None) -> Tournament:
+    """Run one tournament over ``names`` (in sequence order).
+
+    ``evaluate(pair, remaining)`` returns each remaining candidate's :class:`PairScore` on the
+    pair; ``hardest_first``: see :class:`PairSchedule`. Ties in the totals are broken by
+    candidate order: the one listed earlier stays (so listing ``original`` and ``enhanced``
+    first makes ties favour no colormap). The ranking lists survivors by total, then the
+    eliminated, the last dropped first.
+    """
+    candidates = list(candidates)
+    if len(set(candidates)) != len(candidates):
+        raise OptionsError("candidates are listed twice: " + ", ".join(
+            c for c, n in Counter(candidates).items() if n > 1))
+    if keep >= len(candidates):
+        raise OptionsError(f"keep ({keep}) must be less than the number of candidates "
+                           f"({len(candidates)}): there is nothing to eliminate")
+    if score not in SCORES:
+        raise OptionsError(f"score must be one of {', '.join(SCORES)}, not {score!r}")
+    order = {c: i for i, c in enumerate(candidates)}
+    schedule = PairSchedule(names, np.random.default_rng(seed), hardest_first)
+    result = Tournament(seed=seed, score=score, candidates=candidates)
+    totals: dict[str, int | float] = {c: 0 for c in candidates}
+    values: dict[str, list[int]] = {c: [] for c in candidates}
+    played = {c: 0 for c in candidates}
+    eliminated: list[Standing] = []
+    remaining = list(candidates)
+    while len(remaining) > keep:
+        pair = schedule.next()
+        scores = evaluate(pair, list(remaining))
+        for c in remaining:
+            values[c].append(scores[c].get(score))
+            totals[c] = total_of(values[c], score)
+            played[c] += 1
+        worst_first = sorted(remaining, key=lambda c: (totals[c], -order[c]))
+        dropped = worst_first[:min(drop, len(remaining) - keep)]
+        index = len(result.rounds) + 1
+        rnd = Round(index=index, pair=pair, scores={c: scores[c] for c in remaining},
+                    totals={c: totals[c] for c in remaining}, dropped=dropped)
+        result.rounds.append(rnd)
+        # Worst first here; the ranking reverses the list, so later and better rank higher.
+        eliminated += [Standing(c, totals[c], played[c], index) for c in dropped]
+        remaining = [c for c in remaining if c not in dropped]
+        if on_round is not None:
+            on_round(rnd)
+    survivors = sorted(remaining, key=lambda c: (-totals[c], order[c]))
+    result.ranking = [Standing(c, totals[c], played[c], None) for c in survivors]
+    result.ranking += list(reversed(eliminated))
+    return result
+
+
+def agreement(tournaments: Sequence[Tournament], top: int = 4) -> dict:
+    """How often each candidate finished first and in the top ``top`` over several tournaments.
+
+    ``agreement`` is the share of tournaments won by the most frequent winner (1.0: all agree).
+    """
+    n = len(tournaments)
+    firsts = Counter(t.winner for t in tournaments)
+    tops = Counter(s.name for t in tournaments for s in t.ranking[:top])
+    names = list(tournaments[0].candidates) if tournaments else []
+    per = [{"name": c, "first": firsts.get(c, 0), f"top{top}": tops.get(c, 0)} for c in names]
+    per.sort(key=lambda d: (-d["first"], -d[f"top{top}"], names.index(d["name"])))
+    modal, wins = firsts.most_common(1)[0] if n else (None, 0)
+    return {"tournaments": n, "most_frequent_winner": modal,
+            "agreement": round(wins / n, 3) if n else 0.0, "candidates": per}

@@ -1,0 +1,130 @@
+"""Sparse mapping with pycolmap (incremental COLMAP or global GLOMAP); models written largest first.
+
+The mapper reads pixels only to colour the points, and it reads them from the ORIGINAL images.
+Models are built in a temporary folder and moved into ``sparse/<k>`` only when complete.
+"""
+
+from __future__ import annotations
+
+import logging
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..core import progress
+from ..core.colmap import pycolmap
+from ..core.options import ReconstructOptions
+from ..core.workspace import ModelPaths
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class MappingResult:
+    models: list = field(default_factory=list)  # pycolmap.Reconstruction, largest first
+    seconds: float = 0.0
+
+
+def map_sparse(paths: ModelPaths, source: Path, opts: ReconstructOptions, threads: int,
+               num_images: int) -> MappingResult:
+    """Run the mapper on ``paths.database_path``; write every model to ``paths.model_dir(k)``."""
+    start = time.perf_counter()
+    ordered = run_mapper(paths, source, opts, threads, num_images)
+    write_models(paths, ordered)
+    return MappingResult(models=ordered, seconds=time.perf_counter() - start)
+
+
+def run_mapper(paths: ModelPaths, source: Path, opts: ReconstructOptions, threads: int,
+               num_images: int, relaxed: bool = False) -> list:
+    """The mapper's models, largest first, coloured from the originals; nothing is written.
+
+    ``relaxed`` lowers the registration thresholds (see :data:`RELAXED`) for the repair stage.
+    """
+    min_size = max(2, min(opts.min_model_size, num_images // 2))
+    for stale in paths.stale_staging_dirs():  # left by a killed run; never a finished model
+        shutil.rmtree(stale, ignore_errors=True)
+    tmp = paths.new_staging_dir("mapping")
+    try:
+        if opts.mapper == "incremental":
+            options = pycolmap.IncrementalPipelineOptions()
+            options.num_threads = threads
+            options.min_model_size = min_size
+            options.random_seed = opts.seed
+            if relaxed:
+                for key, value in RELAXED.items():
+                    target = options.mapper if hasattr(options.mapper, key) else options
+                    setattr(target, key, value)
+            with progress.bar("mapping (registered images)", num_images) as advance:
+                models = pycolmap.incremental_mapping(
+                    paths.database_path, source, tmp, options,
+                    next_image_callback=lambda: advance(1))
+        else:
+            options = pycolmap.GlobalPipelineOptions()
+            options.num_threads = threads
+            options.min_model_size = min_size
+            options.random_seed = opts.seed
+            models = pycolmap.global_mapping(paths.database_path, source, tmp, options)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    ordered = sorted(models.values(), key=lambda r: (-r.num_reg_images(), -r.num_points3D()))
+    ordered = _without_redundant(ordered)
+    for rec in ordered:
+        rec.extract_colors_for_all_images(str(source))  # colours from the originals, always
+    return ordered
+
+
+def _without_redundant(models: list) -> list:
+    """Drop a model whose registered images all lie in larger models: COLMAP may leave such
+    a fragment (models may share up to ``max_model_overlap`` images); it adds nothing."""
+    kept, seen = [], set()
+    for rec in models:
+        names = {im.name for im in rec.images.values() if im.has_pose}
+        if kept and names <= seen:
+            log.info("dropped a %d-image model whose images are all in larger models",
+                     len(names))
+            continue
+        kept.append(rec)
+        seen |= names
+    return kept
+
+
+#: Registration thresholds of the ``relaxed`` repair (COLMAP's defaults in the comments).
+#: The initial pair keeps COLMAP's 100 inliers: lowering it let a weak pair start a model
+#: whose cameras collapsed onto one point.
+RELAXED = {
+    "abs_pose_min_num_inliers": 15,     # 30
+    "abs_pose_min_inlier_ratio": 0.1,   # 0.25
+    "min_num_matches": 10,              # 15
+}
+
+
+def write_models(paths: ModelPaths, models: list) -> None:
+    """Replace ``sparse/`` with ``models``: binary, text and a coloured PLY each, largest first."""
+    for old in paths.sparse_dir.glob("[0-9]*"):
+        if old.is_dir() and old.name.isdigit() and int(old.name) >= len(models):
+            shutil.rmtree(old)
+    for k, rec in enumerate(models):
+        final = paths.model_dir(k)
+        staging = paths.new_staging_dir(str(k))
+        try:
+            rec.write(str(staging))
+            paths.text_dir(staging).mkdir()
+            rec.write_text(str(paths.text_dir(staging)))
+            rec.export_PLY(str(paths.ply(staging)))
+            if final.exists():
+                shutil.rmtree(final)
+            staging.rename(final)
+        except BaseException:
+            shutil.rmtree(staging, ignore_errors=True)
+            raise
+
+
+def read_models(paths: ModelPaths) -> list:
+    """The models in ``sparse/``, in order (``sparse/0`` the largest)."""
+    models = []
+    k = 0
+    while paths.has_model(k):
+        models.append(pycolmap.Reconstruction(str(paths.model_dir(k))))
+        k += 1
+    return models

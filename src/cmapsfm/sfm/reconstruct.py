@@ -1,0 +1,178 @@
+"""Sparse SfM of one variant: features from its pixels, everything else from the originals.
+
+Resume: the database keeps extracted images and matched pairs (COLMAP's matchers skip pairs that
+exist); ``state/reconstruct.json`` records the recipe of each step (:class:`StageState`), and a
+changed recipe redoes that step and those after it, never silently mixes two.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+from ..core import atomic
+from ..core.colmap import link_latest_log, logs_to, pycolmap
+from ..core.cost import CostMeter
+from ..core.errors import InputError, OptionsError, TooFewMatchesError
+from ..core.executor import Executor, using
+from ..core.options import EnhanceOptions, ReconstructOptions, to_dict
+from ..core.state import StageState
+from ..core.workspace import ModelPaths, Workspace
+from ..image.imageio import scan_images
+from ..image.variants import PER_IMAGE, check_variant
+from . import measurements
+from .features import extract_variant_features, features_of, features_recipe, import_cameras
+from .mapping import map_sparse, read_models, write_models
+from .matching import match_database
+from .per_image import choose_per_image, copy_features
+from .repair import is_whole, repair
+from .report import Attempt, Report, build_report
+
+log = logging.getLogger(__name__)
+
+STEPS = ("features", "matching", "mapping")
+
+
+@dataclass
+class ReconstructResult:
+    variant: str
+    report: Report
+    report_path: Path
+    model_dir: Path
+
+    def summary(self) -> dict:
+        return self.report.summary()
+
+
+def image_names(ws: Workspace) -> list[str]:
+    """The input images; fewer than 2 cannot be reconstructed."""
+    names = scan_images(ws.source).names
+    if len(names) < 2:
+        raise InputError(f"need at least 2 images to reconstruct, found {len(names)}", ws.source)
+    return names
+
+
+def build_model(ws: Workspace, variant: str, opts: ReconstructOptions | None = None, *,
+                enhance_opts: EnhanceOptions | None = None, paths: ModelPaths | None = None,
+                candidates: Sequence[str] = (), notes: Sequence[str] = (),
+                executor: Executor | None = None, verbose: bool = False) -> ReconstructResult:
+    """Database, features, matches and models of ``variant`` in ``paths`` (default: the
+    workspace's main reconstruction); the report written beside them.
+
+    ``variant`` is ``original``, ``enhanced``, a colormap, or ``best-per-image`` choosing among
+    ``candidates`` (concrete variants). Per-image and per-pair work runs on ``executor``
+    (default: a local pool, one worker per core); mapping runs here, on its threads.
+    """
+    opts = opts or ReconstructOptions()
+    enhance_opts = enhance_opts or EnhanceOptions()
+    paths = paths or ws.models()
+    check_variant(variant, per_image=True)
+    if variant == PER_IMAGE and len(candidates) < 2:
+        raise OptionsError("best-per-image needs at least 2 candidate variants to choose from")
+    names = image_names(ws)
+    logs_to(ws.colmap_log, verbose)
+    recipe = recipes(ws, variant, opts, enhance_opts)
+    if variant == PER_IMAGE:
+        recipe["features"]["candidates"] = list(candidates)
+    choice: dict[str, str] = {}
+    costs = CostMeter()
+    with using(executor) as pool:
+        threads = pool.threads
+        state = StageState.load(paths.state_file, STEPS, valid=paths.database_path.exists())
+        # A repair killed halfway may have left added matches or pooled features behind.
+        if not state.current("features", recipe["features"]) or state.get("repairing"):
+            paths.remove_database()
+            state.clear()
+        with costs.stage("features") as workers:
+            import_cameras(paths.database_path, ws.source, names, opts)
+            if variant == PER_IMAGE:
+                choice = choose_per_image(ws, names, list(candidates), opts, enhance_opts, pool,
+                                          workers)
+                copy_features(paths.database_path, choice,
+                              {c: ws.per_image_models(c).database_path for c in candidates})
+            else:
+                extract_variant_features(paths.database_path, ws.source, variant, opts,
+                                         enhance_opts, workers, pool)
+        state.record("features", recipe["features"])
+        if not state.current("matching", recipe["matching"]):
+            with pycolmap.Database.open(str(paths.database_path)) as db:
+                db.clear_matches()
+                db.clear_two_view_geometries()
+            state.invalidate("matching")
+        with costs.stage("matching") as workers:
+            matched = match_database(paths.database_path, opts, pool, workers)
+        state.record("matching", recipe["matching"])
+        if matched.pairs_verified == 0:
+            raise TooFewMatchesError(
+                f"too few matches: no image pair has enough verified matches with features "
+                f"from '{variant}' (try --variant original, another colormap, or more overlap)",
+                ws.source)
+        models = read_models(paths) if state.current("mapping", recipe["mapping"]) else []
+        if not models:
+            models = _map_and_repair(ws, paths, names, variant, opts, enhance_opts, threads,
+                                     pool, costs, state, matched.pairs_verified)
+            state.record("mapping", recipe["mapping"])
+    warnings = list(notes)
+    comparison = measurements.warning_against_originals(ws, variant, models, opts)
+    if comparison:
+        warnings.insert(0, comparison)
+    report = build_report(variant, paths.database_path, models, costs, warnings)
+    report.repair = [Attempt(**a) for a in state.get("repair", [])]
+    if variant == PER_IMAGE:
+        choice = choice or atomic.read_json(ws.per_image_choice).get("choice", {})
+        report.per_image = {c: sorted(n for n, v in choice.items() if v == c)
+                            for c in candidates}
+    report.options = to_dict(opts)
+    report.write(paths.report_json, paths.report_md)
+    link_latest_log(ws.colmap_log)
+    measurements.record(ws, report, recipe)
+    return ReconstructResult(variant=variant, report=report, report_path=paths.report_json,
+                             model_dir=paths.model_dir(0))
+
+
+def _map_and_repair(ws: Workspace, paths: ModelPaths, names: list[str], variant: str,
+                    opts: ReconstructOptions, enhance_opts: EnhanceOptions, threads: int,
+                    executor: Executor, costs: CostMeter, state: StageState,
+                    pairs_verified: int) -> list:
+    """Map; when the result is not whole, try the repairs (recorded in ``state``)."""
+    with costs.stage("mapping"):
+        models = map_sparse(paths, ws.source, opts, threads, len(names)).models
+    attempts = []
+    if opts.repair != "off" and not is_whole(models, names):
+        with costs.stage("repair"):  # also when there is no model at all
+            state.note("repairing", True)
+            second = "enhanced" if variant == "original" else "original"
+            repaired, attempts = repair(
+                paths, ws.source, names, models, opts, threads, executor,
+                lambda name: features_of(ws.source, name, second, opts, enhance_opts))
+            if repaired is not models:
+                write_models(paths, repaired)
+                models = repaired
+    state.data.pop("repairing", None)  # finished: kept, or rolled back
+    state.note("repair", [dataclasses.asdict(a) for a in attempts])
+    if not models:
+        tried = f"; repairs tried: {', '.join(a.method for a in attempts)}" if attempts else ""
+        raise TooFewMatchesError(
+            f"too few matches: the mapper built no model from '{variant}' features "
+            f"({pairs_verified} verified pairs{tried})", ws.source)
+    return models
+
+
+def recipes(ws: Workspace, variant: str, opts: ReconstructOptions,
+            enhance_opts: EnhanceOptions) -> dict:
+    """What each step's output depends on (see the module docstring)."""
+    features = features_recipe(ws.source, variant, opts, enhance_opts)
+    matching = {"matcher": opts.matcher, "max_num_matches": opts.max_num_matches,
+                "seed": opts.seed}
+    if opts.matcher == "sequential":
+        matching.update(overlap=opts.sequential_overlap, loop_detection=opts.loop_detection)
+    if opts.matcher == "spatial":
+        matching["max_distance"] = opts.spatial_max_distance
+    if opts.matcher == "vocabtree" or opts.loop_detection:
+        matching["vocab_tree"] = opts.vocab_tree
+    mapping = {"mapper": opts.mapper, "min_model_size": opts.min_model_size, "seed": opts.seed,
+               "repair": opts.repair, "repair_window": opts.repair_window}
+    return {"features": features, "matching": matching, "mapping": mapping}

@@ -1,0 +1,348 @@
+"""Mend a reconstruction that split or left images out, and keep a repair only if it is sound.
+
+Repairs, in the order ``auto`` tries them (each alone by name), until one model holds every
+image:
+
+- ``window``: match every pair within ``repair_window`` images of each break (and of each
+  unregistered image) that the matcher did not try (sequential, spatial and vocabulary-tree
+  matching skip most pairs), and the break images' transitive pairs (linked through a common
+  neighbour but never tried), then map again.
+- ``pooled``: give each image at a break the keypoints of a second variant too (the originals,
+  or the enhanced images when the model is from the originals), minus those within
+  ``POOL_RADIUS`` px of one it has, so neither variant loses what the other found; then match
+  the pairs within the window again and map again. New keypoints are appended, so the
+  existing matches of these images stay valid, and a rollback restores the old features and
+  matches exactly.
+- ``relaxed``: map again with lower registration thresholds (:data:`cmapsfm.sfm.mapping.RELAXED`):
+  a weak link of 20-30 inliers, below COLMAP's 30, can then hold. pycolmap applies them to
+  every image, so the guard rails below decide.
+- ``merge``: align each smaller model to the largest through the images they share or the
+  points they have in common (through a shared image or the cross matches at the break), then
+  triangulate again and adjust (:mod:`cmapsfm.sfm.merge`); the mapper is not run again.
+
+Guard rails: a repair is kept only if the largest model gains images, or there are fewer
+models without the largest losing any; the mean reprojection error rises by at most
+``MAX_REPROJ_RISE`` px; and the cameras of every old model keep their layout: after a
+similarity alignment on the images it shares with the new largest model, none moves by more
+than ``MAX_POSE_SHIFT`` of that old model's extent. (A join through one bad pose can keep one
+side perfect and shrink the other to a dot; this rail catches it.)
+Otherwise it is rolled back (the matches a ``window`` repair added are deleted) and the report
+says why. Every attempt is recorded with its numbers before and after.
+"""
+
+from __future__ import annotations
+
+import logging
+import sqlite3
+import time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..core.colmap import pycolmap
+from ..core.executor import Executor
+from ..core.options import ReconstructOptions
+from ..core.workspace import ModelPaths
+from .groundtruth import similarity
+from .mapping import run_mapper
+from .matching import match_database
+from .merge import merge_models
+from .report import Attempt
+from .viewgraph import capture_breaks, capture_order, model_of, read_links
+
+log = logging.getLogger(__name__)
+
+#: Largest rise of the mean reprojection error a repair may cause, pixels.
+MAX_REPROJ_RISE = 0.5
+#: Largest camera-centre shift of already registered images, as a fraction of the model extent.
+MAX_POSE_SHIFT = 0.02
+#: Most transitive pairs the ``window`` repair adds per break image.
+TRANSITIVE_PAIRS = 20
+#: A second variant's keypoint within this distance (px) of one the image has is a duplicate.
+POOL_RADIUS = 1.5
+
+#: ``second_features(name) -> (keypoints (N, 6) float32, descriptors (N, 128) uint8)``: the
+#: second variant's features of one image, for the ``pooled`` repair.
+SecondFeatures = Callable[[str], tuple[np.ndarray, np.ndarray]]
+
+
+def state_of(models: list, names: list[str]) -> dict:
+    """Models' sizes, registered images, mean reprojection error of the largest."""
+    main = models[0] if models else None
+    return {"models": [m.num_reg_images() for m in models],
+            "registered_images": len(model_of(models)), "images": len(names),
+            "main_registered": main.num_reg_images() if main else 0,
+            "main_points3D": main.num_points3D() if main else 0,
+            "mean_reprojection_error":
+                round(main.compute_mean_reprojection_error(), 4) if main else 0.0}
+
+
+def is_whole(models: list, names: list[str]) -> bool:
+    return len(models) == 1 and models[0].num_reg_images() == len(names)
+
+
+def break_images(models: list, names: list[str]) -> list[str]:
+    """Images on either side of each break in capture order, and the unregistered ones."""
+    where = model_of(models)
+    order = capture_order(names)
+    out = []
+    for a, b in capture_breaks(order, where):
+        out += [n for n in (a, b) if n not in out]
+    return out + [n for n in order if n not in where and n not in out]
+
+
+def repair(paths: ModelPaths, source: Path, names: list[str], models: list,
+           opts: ReconstructOptions, threads: int, executor: Executor | None = None,
+           second_features: SecondFeatures | None = None) -> tuple[list, list[Attempt]]:
+    """Try the repairs ``opts.repair`` names; returns the models to keep and the attempts.
+
+    ``window`` and ``pooled`` match on ``executor`` (default: a local pool), as the matcher
+    does; ``second_features`` gives ``pooled`` its second variant.
+    """
+    methods = (["window", "pooled", "relaxed", "merge"] if opts.repair == "auto"
+               else [opts.repair])
+    attempts: list[Attempt] = []
+    for method in methods:
+        if is_whole(models, names):
+            break
+        start = time.perf_counter()
+        where = break_images(models, names)
+        before = state_of(models, names)
+        added: list[tuple[str, str]] = []
+        merged: list[str] = []
+        if method == "merge":
+            candidate, merged = merge_models(models, paths.database_path, source,
+                                             paths.sparse_dir, threads)
+            if not merged:
+                why = ("no model to merge: there is at most one" if len(models) < 2 else
+                       "no smaller model aligns with the largest: too few shared images and "
+                       "common points, or none that agree")
+                attempts.append(Attempt(method, where, before, before, False, why,
+                                        round(time.perf_counter() - start, 3)))
+                continue
+        elif method == "window":
+            added = _match_window(paths.database_path, names, where, opts, executor)
+            if not added:
+                attempts.append(Attempt(method, where, before, before, False,
+                                        "every pair within the window was already matched",
+                                        round(time.perf_counter() - start, 3)))
+                continue
+            candidate = run_mapper(paths, source, opts, threads, len(names))
+        elif method == "pooled":
+            if second_features is None:
+                attempts.append(Attempt(method, where, before, before, False,
+                                        "no second variant to pool features from",
+                                        round(time.perf_counter() - start, 3)))
+                continue
+            undo = _pool_features(paths.database_path, names, where, opts, executor,
+                                  second_features)
+            candidate = run_mapper(paths, source, opts, threads, len(names))
+        elif opts.mapper != "incremental":
+            attempts.append(Attempt(method, where, before, before, False,
+                                    "relaxed registration needs the incremental mapper",
+                                    round(time.perf_counter() - start, 3)))
+            continue
+        else:
+            candidate = run_mapper(paths, source, opts, threads, len(names), relaxed=True)
+        after = state_of(candidate, names)
+        kept, why = judge(models, candidate, before, after)
+        if merged:
+            why = f"{why} ({'; '.join(merged)})"
+        if not kept and added:
+            _delete_pairs(paths.database_path, added)
+        if not kept and method == "pooled":
+            undo()
+        attempts.append(Attempt(method, where, before, after, kept, why,
+                                round(time.perf_counter() - start, 3)))
+        log.info("repair %s: %s -> %s: %s", method, before["models"], after["models"], why)
+        if kept:
+            models = candidate
+    return models, attempts
+
+
+def judge(old: list, new: list, before: dict, after: dict) -> tuple[bool, str]:
+    """Whether to keep ``new`` over ``old`` (the guard rails of the module docstring)."""
+    gained = after["main_registered"] > before["main_registered"]
+    fewer = (len(after["models"]) < len(before["models"])
+             and after["main_registered"] >= before["main_registered"])
+    if not (gained or fewer):
+        return False, (f"no gain: largest model {before['main_registered']} -> "
+                       f"{after['main_registered']} images, {len(before['models'])} -> "
+                       f"{len(after['models'])} models")
+    rise = after["mean_reprojection_error"] - before["mean_reprojection_error"]
+    if rise > MAX_REPROJ_RISE:
+        return False, (f"mean reprojection error rose by {rise:.2f} px "
+                       f"(more than {MAX_REPROJ_RISE} px)")
+    # Every old model's cameras must keep their layout in the new largest model: a join
+    # through a bad pose can keep one side perfect and crush the other.
+    shifts = [pose_shift(m, new[0]) for m in old]
+    shifts = [x for x in shifts if x is not None]
+    shift = max(shifts) if shifts else None
+    if shift is not None and not np.isfinite(shift):
+        return False, "degenerate: the new model's cameras collapsed onto one another"
+    if shift is not None and shift > MAX_POSE_SHIFT:
+        return False, (f"registered cameras moved by {shift:.1%} of their model's extent "
+                       f"(more than {MAX_POSE_SHIFT:.0%})")
+    moved = "n/a" if shift is None else f"{shift:.2%}"
+    return True, (f"kept: largest model {before['main_registered']} -> "
+                  f"{after['main_registered']} images, {len(before['models'])} -> "
+                  f"{len(after['models'])} models, reprojection error "
+                  f"{before['mean_reprojection_error']} -> {after['mean_reprojection_error']} "
+                  f"px, cameras moved {moved} of the extent")
+
+
+def pose_shift(old, new) -> float | None:
+    """Largest camera-centre distance between ``old`` and ``new`` (aligned by a similarity on
+    their shared images) over ``old``'s extent; ``None`` with fewer than 3 shared images."""
+    a = {im.name: np.asarray(im.projection_center()) for im in old.images.values()
+         if im.has_pose}
+    b = {im.name: np.asarray(im.projection_center()) for im in new.images.values()
+         if im.has_pose}
+    shared = sorted(set(a) & set(b))
+    if len(shared) < 3:
+        return None
+    src = np.array([b[n] for n in shared])
+    dst = np.array([a[n] for n in shared])
+    extent = float(np.ptp(dst, axis=0).max())
+    if float(np.ptp(src, axis=0).max()) <= 1e-9 * max(extent, 1e-12):
+        return float("inf")  # the shared cameras coincide in the new model: it is degenerate
+    scale, R, t = similarity(src, dst)
+    moved = np.linalg.norm(scale * src @ R.T + t - dst, axis=1)
+    return float(moved.max() / extent) if extent > 0 else 0.0
+
+
+def _match_window(database: Path, names: list[str], where: list[str],
+                  opts: ReconstructOptions, executor: Executor | None) -> list[tuple[str, str]]:
+    """Match the untried pairs within ``window`` images (capture order) of the break images,
+    and their transitive pairs (:func:`transitive_pairs`)."""
+    order = capture_order(names)
+    index = {n: i for i, n in enumerate(order)}
+    links = read_links(database)[1]
+    with pycolmap.Database.open(str(database)) as db:
+        ids = {im.name: im.image_id for im in db.read_all_images()}
+        pairs = set()
+        window = opts.repair_window
+        for n in where:
+            i = index[n]
+            for j in range(max(0, i - window), min(len(order), i + window + 1)):
+                a, b = sorted((order[i], order[j]))
+                if a != b and not db.exists_matches(ids[a], ids[b]):
+                    pairs.add((a, b))
+        pairs |= {p for p in transitive_pairs(links, where)
+                  if not db.exists_matches(ids[p[0]], ids[p[1]])}
+    if not pairs:
+        return []
+    pairs_sorted = sorted(pairs)
+    _match_pairs(database, pairs_sorted, opts, executor)
+    return pairs_sorted
+
+
+def transitive_pairs(links: dict[tuple[str, str], int], where: list[str],
+                     most: int = TRANSITIVE_PAIRS) -> list[tuple[str, str]]:
+    """Pairs ``(n, c)`` for each break image ``n`` with a verified path ``n - b - c`` but no
+    link of its own, strongest path first (its weaker link), at most ``most`` per image.
+
+    COLMAP's transitive matcher does this for every image; here it is aimed at the break.
+    """
+    neighbours: dict[str, dict[str, int]] = {}
+    for (a, b), count in links.items():
+        neighbours.setdefault(a, {})[b] = count
+        neighbours.setdefault(b, {})[a] = count
+    out: set[tuple[str, str]] = set()
+    for n in where:
+        paths: dict[str, int] = {}
+        for b, first in neighbours.get(n, {}).items():
+            for c, second in neighbours.get(b, {}).items():
+                if c != n and c not in neighbours.get(n, {}):
+                    paths[c] = max(paths.get(c, 0), min(first, second))
+        for c in sorted(paths, key=lambda c: (-paths[c], c))[:most]:
+            out.add(tuple(sorted((n, c))))
+    return sorted(out)
+
+
+def _match_pairs(database: Path, pairs: list[tuple[str, str]], opts: ReconstructOptions,
+                 executor: Executor | None) -> None:
+    """Match and verify the named pairs into ``database``, as the matcher does."""
+    with pycolmap.Database.open(str(database)) as db:
+        ids = {im.name: im.image_id for im in db.read_all_images()}
+    match_database(database, opts, executor, pairs=[(ids[a], ids[b]) for a, b in pairs])
+
+
+def _pool_features(database: Path, names: list[str], where: list[str],
+                   opts: ReconstructOptions, executor: Executor | None,
+                   second_features: SecondFeatures) -> Callable[[], None]:
+    """Append the second variant's new keypoints to the ``where`` images, match their pairs
+    within ``opts.repair_window`` again; returns the function that undoes both exactly."""
+    order = capture_order(names)
+    index = {n: i for i, n in enumerate(order)}
+    window = opts.repair_window
+    pairs = sorted({tuple(sorted((n, order[j]))) for n in where
+                    for j in range(max(0, index[n] - window),
+                                   min(len(order), index[n] + window + 1)) if order[j] != n})
+    with pycolmap.Database.open(str(database)) as db:
+        ids = {im.name: im.image_id for im in db.read_all_images()}
+        old_features = {n: (db.read_keypoints(ids[n]),
+                            np.asarray(db.read_descriptors(ids[n]).data)) for n in where}
+        old_pairs = {}
+        for a, b in pairs:
+            if db.exists_matches(ids[a], ids[b]):
+                old_pairs[(a, b)] = (db.read_matches(ids[a], ids[b]),
+                                     db.read_two_view_geometry(ids[a], ids[b])
+                                     if db.exists_two_view_geometry(ids[a], ids[b]) else None)
+    pooled = {}
+    for n in where:
+        keypoints, descriptors = old_features[n]
+        extra_kp, extra_desc = second_features(n)
+        if len(keypoints) and len(extra_kp):
+            distance, _ = cKDTree(keypoints[:, :2]).query(extra_kp[:, :2])
+            new = distance > POOL_RADIUS
+        else:
+            new = np.ones(len(extra_kp), bool)
+        pooled[n] = (np.vstack([keypoints, extra_kp[new]]).astype(np.float32),
+                     np.vstack([descriptors, extra_desc[new]]).astype(np.uint8))
+        log.info("pooled %s: %d + %d keypoints", n, len(keypoints), int(new.sum()))
+    _write_features(database, ids, pooled)
+    _delete_pairs(database, pairs)
+    _match_pairs(database, pairs, opts, executor)
+
+    def undo() -> None:
+        _delete_pairs(database, pairs)
+        _write_features(database, ids, old_features)
+        with pycolmap.Database.open(str(database)) as db:
+            for (a, b), (matches, geometry) in old_pairs.items():
+                db.write_matches(ids[a], ids[b], matches)
+                if geometry is not None:
+                    db.write_two_view_geometry(ids[a], ids[b], geometry)
+
+    return undo
+
+
+def _write_features(database: Path, ids: dict[str, int],
+                    features: dict[str, tuple[np.ndarray, np.ndarray]]) -> None:
+    """Replace images' keypoints and descriptors (pycolmap can update keypoints only, so the
+    descriptors row is rewritten in COLMAP's own layout: rows, 128 columns, uint8 blob)."""
+    with pycolmap.Database.open(str(database)) as db:
+        for name, (keypoints, _) in features.items():
+            db.update_keypoints(ids[name], np.ascontiguousarray(keypoints, np.float32))
+    con = sqlite3.connect(str(database))
+    try:
+        with con:
+            for name, (_, descriptors) in features.items():
+                d = np.ascontiguousarray(descriptors, np.uint8)
+                con.execute("UPDATE descriptors SET rows = ?, cols = ?, data = ? "
+                            "WHERE image_id = ?", (len(d), 128, d.tobytes(), ids[name]))
+    finally:
+        con.close()
+
+
+def _delete_pairs(database: Path, pairs: list[tuple[str, str]]) -> None:
+    """Roll back a ``window`` repair: the matches and geometries it added."""
+    with pycolmap.Database.open(str(database)) as db:
+        ids = {im.name: im.image_id for im in db.read_all_images()}
+        for a, b in pairs:
+            if db.exists_matches(ids[a], ids[b]):
+                db.delete_matches(ids[a], ids[b])
+            if db.exists_two_view_geometry(ids[a], ids[b]):
+                db.delete_two_view_geometry(ids[a], ids[b])

@@ -1,0 +1,204 @@
+"""What a reconstruction achieved, counted from the database and the models (never estimated):
+the :class:`Report` behind ``reports/report.json``, ``report.md`` and ``--json``."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ..core import atomic
+from ..core.colmap import pycolmap
+from ..core.cost import CostMeter
+from .matching import pair_counts
+from .viewgraph import describe_breaks, link_health, read_links
+
+
+@dataclass
+class ModelStats:
+    """One model: registered images, points, track length, reprojection error."""
+
+    registered_images: int
+    points3D: int
+    mean_track_length: float
+    mean_reprojection_error: float
+    mean_observations_per_image: float = 0.0
+
+    @classmethod
+    def of(cls, rec) -> "ModelStats":
+        return cls(registered_images=rec.num_reg_images(), points3D=rec.num_points3D(),
+                   mean_track_length=round(rec.compute_mean_track_length(), 3),
+                   mean_reprojection_error=round(rec.compute_mean_reprojection_error(), 4),
+                   mean_observations_per_image=round(
+                       rec.compute_mean_observations_per_reg_image(), 1))
+
+
+@dataclass
+class Attempt:
+    """One repair attempt: where it worked, the numbers before and after, kept or not, why."""
+
+    method: str
+    where: list[str]
+    before: dict
+    after: dict
+    kept: bool
+    why: str
+    seconds: float
+
+
+@dataclass
+class Report:
+    """A reconstruction's report. The headline numbers are those of the largest model."""
+
+    variant: str
+    images: int
+    features: int
+    features_per_image: float
+    matched_pairs: int
+    verified_pairs: int
+    inlier_matches: int
+    registered_images: int
+    points3D: int
+    mean_track_length: float
+    mean_reprojection_error: float
+    models: list[ModelStats]
+    warnings: list[str]
+    diagnosis: list[str]
+    weakest_link: int
+    weakest_consecutive_link: int
+    p10_consecutive_link: int
+    view_graph: dict
+    stages: dict[str, dict]
+    seconds: float
+    repair: list[Attempt] = field(default_factory=list)
+    per_image: dict[str, list[str]] = field(default_factory=dict)
+    options: dict[str, Any] = field(default_factory=dict)
+    dense_points: int | None = None
+    dense: dict | None = None
+
+    def summary(self) -> dict:
+        """The ``--json`` object of ``reconstruct``."""
+        return {"images": self.images, "registered_images": self.registered_images,
+                "models": [m.registered_images for m in self.models],
+                "points3D": self.points3D, "features_per_image": self.features_per_image,
+                "inlier_matches": self.inlier_matches, "weakest_link": self.weakest_link,
+                "weakest_consecutive_link": self.weakest_consecutive_link,
+                "mean_track_length": self.mean_track_length,
+                "mean_reprojection_error": self.mean_reprojection_error,
+                "seconds": self.seconds}
+
+    def to_dict(self) -> dict:
+        out = dataclasses.asdict(self)
+        return {k: v for k, v in out.items() if v is not None}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "Report":
+        known = {f.name for f in dataclasses.fields(cls)}
+        values = {k: v for k, v in data.items() if k in known}
+        values["models"] = [ModelStats(**m) for m in data.get("models", [])]
+        values["repair"] = [Attempt(**a) for a in data.get("repair", [])]
+        return cls(**values)
+
+    def write(self, json_path: Path, md_path: Path) -> None:
+        atomic.write_text(json_path, json.dumps(self.to_dict(), indent=1) + "\n")
+        atomic.write_text(md_path, render_markdown(self))
+
+    @classmethod
+    def read(cls, json_path: Path) -> "Report | None":
+        data = atomic.read_json(json_path)
+        return cls.from_dict(data) if data else None
+
+
+def database_counts(database: Path) -> dict:
+    """Images, features and matches as stored in the COLMAP database."""
+    with pycolmap.Database.open(str(database)) as db:
+        images = db.num_images()
+        keypoints = db.num_keypoints()
+    matched, verified, inliers = pair_counts(database)
+    return {"images": images, "features": keypoints,
+            "features_per_image": round(keypoints / images, 1) if images else 0.0,
+            "matched_pairs": matched, "verified_pairs": verified, "inlier_matches": inliers}
+
+
+def build_report(variant: str, database: Path, models: list, costs: CostMeter,
+                 warnings: list[str]) -> Report:
+    """The report of ``models`` (largest first) built from ``database``."""
+    counts = database_counts(database)
+    names, links = read_links(database)
+    health = link_health(names, links)
+    stats = [ModelStats.of(m) for m in models]
+    main = stats[0] if stats else ModelStats(0, 0, 0.0, 0.0)
+    return Report(
+        variant=variant, **counts,
+        registered_images=main.registered_images, points3D=main.points3D,
+        mean_track_length=main.mean_track_length,
+        mean_reprojection_error=main.mean_reprojection_error,
+        models=stats, warnings=warnings,
+        diagnosis=describe_breaks(names, links, health, models),
+        weakest_link=_weakest(health["spanning_tree"]),
+        weakest_consecutive_link=_weakest(health["consecutive"]),
+        p10_consecutive_link=health["consecutive"]["p10"],
+        view_graph=health,
+        stages={k: vars(v) for k, v in costs.stages.items()},
+        seconds=round(sum(v.seconds for v in costs.stages.values()), 3))
+
+
+def _weakest(links: dict) -> int:
+    return links["weakest"][0]["inliers"] if links["weakest"] else 0
+
+
+def render_markdown(report: Report) -> str:
+    r = report
+    lines = [f"**Warning:** {w}\n" for w in r.warnings]  # first: do the originals do better?
+    lines += [f"**Split:** {d}\n" for d in r.diagnosis]  # then where the model split, if it did
+    lines += [f"# Reconstruction report: features from `{r.variant}`", "",
+              "| measure | value |", "|---|---:|"]
+    rows = [("images", r.images), ("features", r.features),
+            ("features per image", r.features_per_image),
+            ("matched image pairs", r.matched_pairs),
+            ("verified image pairs", r.verified_pairs),
+            ("inlier matches", r.inlier_matches),
+            ("models", len(r.models)),
+            ("registered images (largest model)", r.registered_images),
+            ("points3D", r.points3D),
+            ("mean track length", r.mean_track_length),
+            ("mean reprojection error (px)", r.mean_reprojection_error)]
+    if r.dense_points is not None:
+        rows.append(("dense points", r.dense_points))
+    lines += [f"| {k} | {v} |" for k, v in rows]
+    if len(r.models) > 1:
+        lines += ["", "| model | registered images | points3D |", "|---:|---:|---:|"]
+        lines += [f"| {k} | {m.registered_images} | {m.points3D} |"
+                  for k, m in enumerate(r.models)]
+    if r.repair:
+        lines += ["", "## Repairs tried", "",
+                  "| repair | models before | models after | reprojection error | kept | why |",
+                  "|---|---|---|---|---|---|"]
+        for a in r.repair:
+            lines.append(f"| {a.method} | {a.before['models']} | {a.after['models']} | "
+                         f"{a.before['mean_reprojection_error']} -> "
+                         f"{a.after['mean_reprojection_error']} | "
+                         f"{'yes' if a.kept else 'no'} | {a.why} |")
+    if r.per_image:
+        lines += ["", "## Features per image (best-per-image)", "",
+                  "| variant | images | names |", "|---|---:|---|"]
+        lines += [f"| {c} | {len(names)} | {', '.join(names)} |"
+                  for c, names in r.per_image.items()]
+    lines += ["", "## View graph (verified inlier matches per link)", "",
+              "| links | count | median | 10th percentile | weakest (named) |",
+              "|---|---:|---:|---:|---|"]
+    for key, label in (("consecutive", "consecutive in name order"),
+                       ("spanning_tree", "maximum spanning tree")):
+        g = r.view_graph[key]
+        named = "; ".join(f"{w['images'][0]} - {w['images'][1]}: {w['inliers']}"
+                          for w in g["weakest"])
+        lines.append(f"| {label} | {g['links']} | {g['median']} | {g['p10']} | {named} |")
+    lines.append(f"\nConnected parts of the match graph: {r.view_graph['components']}")
+    lines += ["", "| stage | seconds | CPU seconds | peak memory (MB) |", "|---|---:|---:|---:|"]
+    stages = dict(r.stages)
+    stages.update({f"dense: {k}": v for k, v in (r.dense or {}).get("stages", {}).items()})
+    lines += [f"| {k} | {v['seconds']} | {v['cpu_seconds']} | {v['peak_memory_mb']} |"
+              for k, v in stages.items()]
+    return "\n".join(lines) + "\n"

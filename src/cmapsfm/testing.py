@@ -1,0 +1,237 @@
+"""A ray-cast scene with known geometry, for testing and benchmarking dense reconstruction.
+
+A textured floor and back wall, a box on the floor and a slanted panel, seen by ``views``
+cameras on an arc. Everything is exact: the true depth of every pixel is known, and the sparse
+model (cameras, poses, points with tracks) is written as COLMAP would have estimated it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from .core.colmap import pycolmap
+from .image.imageio import write_image
+
+
+@dataclass(frozen=True)
+class Rect:
+    """A textured rectangle ``origin + a u + b v`` for ``a, b`` in [0, 1]."""
+
+    origin: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
+    texture: int  # index of its texture
+
+    @property
+    def normal(self) -> np.ndarray:
+        n = np.cross(self.u, self.v)
+        return n / np.linalg.norm(n)
+
+
+def scene_rects() -> list[Rect]:
+    """The scene, in metres: floor 4 x 3, wall 4 x 2, a 0.8 m box and a slanted 1 m panel."""
+    a = np.array
+    rects = [Rect(a([-2.0, 0.0, 0.0]), a([4.0, 0.0, 0.0]), a([0.0, 3.0, 0.0]), 0),   # floor z=0
+             Rect(a([-2.0, 3.0, 0.0]), a([4.0, 0.0, 0.0]), a([0.0, 0.0, 2.0]), 1)]   # wall y=3
+    o, s = a([-0.9, 1.2, 0.0]), 0.8  # box
+    ex, ey, ez = a([s, 0, 0.0]), a([0, s, 0.0]), a([0, 0, s])
+    rects += [Rect(o + ez, ex, ey, 2), Rect(o, ex, ez, 3), Rect(o, ez, ey, 4),
+              Rect(o + ex, ey, ez, 5), Rect(o + ey, ez, ex, 6)]
+    rects.append(Rect(a([0.4, 1.0, 0.1]), a([0.9, 0.3, 0.0]), a([0.0, 0.35, 0.9]), 7))  # panel
+    return rects
+
+
+def _textures(count: int, size: int, seed: int) -> list[np.ndarray]:
+    """Band-limited random textures (several octaves of smoothed noise) in [0.1, 0.9]."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(count):
+        tex = np.zeros((size, size), np.float32)
+        for octave, weight in ((4, 1.0), (16, 0.6), (64, 0.35), (size // 2, 0.25)):
+            noise = rng.random((octave, octave)).astype(np.float32)
+            tex += weight * cv2.resize(noise, (size, size), interpolation=cv2.INTER_CUBIC)
+        tex -= tex.min()
+        out.append(0.1 + 0.8 * tex / max(tex.max(), 1e-6))
+    return out
+
+
+@dataclass
+class View:
+    K: np.ndarray   # 3x3, COLMAP convention (pixel centres at +0.5)
+    R: np.ndarray   # world -> camera
+    t: np.ndarray
+    image: np.ndarray  # (H, W, 3) uint8
+    depth: np.ndarray  # (H, W) float32 z-depth of each pixel centre, 0 for background
+
+
+def look_at(centre: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World-to-camera ``R, t`` of a camera at ``centre`` looking at ``target`` (z up)."""
+    z = target - centre
+    z /= np.linalg.norm(z)
+    x = np.cross(z, [0.0, 0.0, 1.0])
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    R = np.stack([x, y, z])
+    return R, -R @ centre
+
+
+def render(rects: list[Rect], textures: list[np.ndarray], K: np.ndarray, R: np.ndarray,
+           t: np.ndarray, width: int, height: int, supersample: int = 2
+           ) -> tuple[np.ndarray, np.ndarray]:
+    """Ray-cast ``rects``: an RGB uint8 image and the z-depth at pixel centres."""
+    def cast(xs, ys):
+        centre = -R.T @ t
+        rays_cam = np.stack([(xs - K[0, 2]) / K[0, 0], (ys - K[1, 2]) / K[1, 1],
+                             np.ones_like(xs)], -1)
+        rays = rays_cam @ R  # camera -> world directions (R^T d)
+        best_t = np.full(xs.shape, np.inf)
+        value = np.zeros(xs.shape, np.float32)
+        tint = np.zeros(xs.shape, np.int32)
+        for rect in rects:
+            n = rect.normal
+            denom = rays @ n
+            with np.errstate(divide="ignore", invalid="ignore"):
+                tt = ((rect.origin - centre) @ n) / denom
+            p = centre + tt[..., None] * rays
+            rel = p - rect.origin
+            a = rel @ rect.u / (rect.u @ rect.u)
+            b = rel @ rect.v / (rect.v @ rect.v)
+            hit = (tt > 1e-6) & (tt < best_t) & (a >= 0) & (a <= 1) & (b >= 0) & (b <= 1)
+            tex = textures[rect.texture]
+            size = tex.shape[0] - 1
+            sample = cv2.remap(tex, (a * size).astype(np.float32), (b * size).astype(np.float32),
+                               cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+            best_t = np.where(hit, tt, best_t)
+            value = np.where(hit, sample, value)
+            tint = np.where(hit, rect.texture, tint)
+        z = np.where(np.isfinite(best_t), best_t * rays_cam[..., 2], 0)
+        return value, tint, z
+
+    s = supersample
+    ys, xs = np.mgrid[0:height * s, 0:width * s].astype(np.float64)
+    value, tint, _ = cast((xs + 0.5) / s, (ys + 0.5) / s)
+    gray = value.reshape(height, s, width, s).mean((1, 3))
+    tints = np.array([[0.55, 0.75, 0.9], [0.5, 0.85, 0.8], [0.8, 0.7, 0.5], [0.7, 0.6, 0.5],
+                      [0.6, 0.7, 0.6], [0.75, 0.65, 0.55], [0.65, 0.6, 0.7], [0.9, 0.6, 0.4]])
+    colour = tints[tint].reshape(height, s, width, s, 3).mean((1, 3))
+    image = np.clip(gray[..., None] * colour * 255 + 0.5, 0, 255).astype(np.uint8)
+    yc, xc = np.mgrid[0:height, 0:width].astype(np.float64)
+    _, _, depth = cast(xc + 0.5, yc + 0.5)
+    return image, depth.astype(np.float32)
+
+
+def _quaternion(R: np.ndarray) -> np.ndarray:
+    """``(w, x, y, z)`` of a rotation matrix."""
+    from scipy.spatial.transform import Rotation
+
+    x, y, z, w = Rotation.from_matrix(R).as_quat()
+    return np.array([w, x, y, z])
+
+
+def make_scene(folder: str | Path, *, width: int = 640, height: int = 480, views: int = 6,
+               points: int = 3000, seed: int = 0, angles: list[float] | None = None
+               ) -> tuple[Path, Path, list[View]]:
+    """Render the scene into ``folder/images`` and write its sparse model to ``folder/sparse``.
+
+    The cameras stand on an arc around the scene, ``views`` of them evenly from -35 to +35
+    degrees, or at ``angles`` (degrees) when given. Returns the images folder, the model folder
+    and the views (with true depth maps).
+    """
+    folder = Path(folder)
+    images_dir, model_dir = folder / "images", folder / "sparse"
+    images_dir.mkdir(parents=True, exist_ok=True)
+    model_dir.mkdir(parents=True, exist_ok=True)
+    rects = scene_rects()
+    textures = _textures(8, 512, seed)
+    f = 0.9 * width
+    K = np.array([[f, 0, width / 2], [0, f, height / 2], [0, 0, 1.0]])
+    target = np.array([0.0, 1.6, 0.5])
+    out: list[View] = []
+    if angles is None:
+        angles = [-35 + 70 * i / max(views - 1, 1) for i in range(views)]
+    for i, degrees in enumerate(angles):
+        angle = np.radians(degrees)
+        centre = np.array([3.6 * np.sin(angle), 1.6 - 3.6 * np.cos(angle), 1.9])
+        R, t = look_at(centre, target)
+        image, depth = render(rects, textures, K, R, t, width, height)
+        write_image(images_dir / f"view{i:02d}.png", image)
+        out.append(View(K=K, R=R, t=t, image=image, depth=depth))
+
+    # Sparse points: surface points seen (unoccluded) by at least two views.
+    rng = np.random.default_rng(seed + 1)
+    observations: list[list[tuple[float, float, int]]] = [[] for _ in out]
+    points3d: list[tuple[np.ndarray, list[tuple[int, int]]]] = []
+    for _ in range(points * 4):
+        if len(points3d) >= points:
+            break
+        v = out[int(rng.integers(len(out)))]
+        y, x = int(rng.integers(height)), int(rng.integers(width))
+        if v.depth[y, x] <= 0:
+            continue
+        ray = np.linalg.inv(v.K) @ [x + 0.5, y + 0.5, 1.0]
+        X = v.R.T @ (ray * v.depth[y, x] - v.t)
+        track = []
+        for j, w in enumerate(out):
+            pc = w.R @ X + w.t
+            if pc[2] <= 0:
+                continue
+            uv = (w.K @ pc)[:2] / pc[2]
+            col, row = int(uv[0]), int(uv[1])
+            if 0 <= col < width and 0 <= row < height and abs(w.depth[row, col] - pc[2]) < 0.01:
+                track.append((j, len(observations[j])))
+                observations[j].append((uv[0], uv[1], len(points3d) + 1))
+        if len(track) >= 2:
+            points3d.append((X, track))
+        else:  # keep only observations of accepted points
+            for j, _ in track:
+                observations[j].pop()
+    text = folder / "sparse_text"
+    text.mkdir(exist_ok=True)
+    (text / "cameras.txt").write_text(f"1 PINHOLE {width} {height} {f} {f} {width / 2} "
+                                      f"{height / 2}\n")
+    lines = []
+    for i, v in enumerate(out):
+        q = _quaternion(v.R)
+        lines.append(f"{i + 1} {q[0]} {q[1]} {q[2]} {q[3]} {v.t[0]} {v.t[1]} {v.t[2]} 1 "
+                     f"view{i:02d}.png")
+        lines.append(" ".join(f"{x} {y} {pid}" for x, y, pid in observations[i]))
+    (text / "images.txt").write_text("\n".join(lines) + "\n")
+    (text / "points3D.txt").write_text("".join(
+        f"{k + 1} {X[0]} {X[1]} {X[2]} 128 128 128 0 "
+        + " ".join(f"{j + 1} {idx}" for j, idx in track) + "\n"
+        for k, (X, track) in enumerate(points3d)))
+    rec = pycolmap.Reconstruction(str(text))
+    rec.write(str(model_dir))
+    return images_dir, model_dir, out
+
+
+def surface_samples(views: list[View], step: int = 2) -> np.ndarray:
+    """True surface points: every ``step``-th pixel of every view, back-projected, ``(N, 3)``."""
+    out = []
+    for v in views:
+        h, w = v.depth.shape
+        ys, xs = np.mgrid[0:h:step, 0:w:step]
+        z = v.depth[ys, xs]
+        keep = z > 0
+        rays = np.linalg.inv(v.K) @ np.stack([xs[keep] + 0.5, ys[keep] + 0.5,
+                                             np.ones(keep.sum())])
+        out.append((v.R.T @ (rays * z[keep] - v.t[:, None])).T)
+    return np.concatenate(out)
+
+
+def cloud_scores(points: np.ndarray, truth: np.ndarray, threshold: float) -> dict:
+    """ETH3D-style accuracy, completeness and F1 of ``points`` against ``truth`` at a
+    distance ``threshold`` (both ``(N, 3)``)."""
+    from scipy.spatial import cKDTree
+
+    if len(points) == 0:
+        return {"accuracy": 0.0, "completeness": 0.0, "f1": 0.0, "points": 0}
+    accuracy = float((cKDTree(truth).query(points)[0] <= threshold).mean())
+    completeness = float((cKDTree(points).query(truth)[0] <= threshold).mean())
+    f1 = 2 * accuracy * completeness / max(accuracy + completeness, 1e-12)
+    return {"accuracy": round(accuracy, 4), "completeness": round(completeness, 4),
+            "f1": round(f1, 4), "points": int(len(points))}
