@@ -38,8 +38,12 @@ EXPECTED = {("enhance",): ("enhance", "executor"), ("colormap", "list"): (),
             ("compare",): ("compare", "reconstruct", "executor")}
 
 
-def _other_value(cls: type, field: dataclasses.Field):
-    """A valid value of ``field`` other than its default."""
+#: Options that are valid only with others set too.
+COMPANIONS = {("reconstruct", "loop_detection"): {"matcher": "sequential", "vocab_tree": "t.bin"}}
+
+
+def _other_value(cls: type, field: dataclasses.Field, companions: dict):
+    """A valid value of ``field`` other than its default (with ``companions`` set)."""
     hint = typing.get_type_hints(cls)[field.name]
     default = field.default
     if hint is bool:
@@ -54,7 +58,7 @@ def _other_value(cls: type, field: dataclasses.Field):
         candidates = ["original,enhanced", "PINHOLE", "x.png"]
     for value in candidates:
         try:
-            cls(**{field.name: value})
+            cls(**{**companions, field.name: value})
             return value
         except OptionsError:
             continue
@@ -83,19 +87,22 @@ def test_flag_config_key_and_environment_variable_agree(path, cmd):
         for field in dataclasses.fields(cls):
             if path == ("compare",) and f"{stage}.{field.name}" == "reconstruct.dense":
                 continue
-            value = _other_value(cls, field)
-            long = flag_of(stage, field)[0]
-            if isinstance(value, bool):
-                args = [long if value else f"--no-{long[2:]}"]
-            else:
-                args = [long, str(value)]
+            companions = COMPANIONS.get((stage, field.name), {})
+            values = {**companions, field.name: _other_value(cls, field, companions)}
+            args, environ = [], {}
+            for key, value in values.items():
+                long = flag_of(stage, next(f for f in dataclasses.fields(cls) if f.name == key))[0]
+                if isinstance(value, bool):
+                    args.append(long if value else f"--no-{long[2:]}")
+                else:
+                    args += [long, str(value)]
+                environ[f"CMAPSFM_{stage.upper()}_{key.upper()}"] = \
+                    str(value).lower() if isinstance(value, bool) else str(value)
             ctx = cmd.make_context(path[-1], [*required, *args])
             flags, _ = split_flags(ctx.params)
             from_flag = resolve(stage, None, flags.get(stage), environ={})
-            from_config = resolve(stage, {stage: {field.name: value}}, environ={})
-            variable = f"CMAPSFM_{stage.upper()}_{field.name.upper()}"
-            from_env = resolve(stage, None, environ={variable: str(value).lower()
-                                                     if isinstance(value, bool) else str(value)})
+            from_config = resolve(stage, {stage: values}, environ={})
+            from_env = resolve(stage, None, environ=environ)
             assert from_flag == from_config == from_env != cls(), (path, stage, field.name)
             help_text = next(p.help for p in cmd.params if p.name == f"{stage}__{field.name}")
             assert field.metadata["help"] in help_text

@@ -77,6 +77,9 @@ def compare(ws: Workspace, opts: CompareOptions | None = None, *,
     atomic.write_text(ws.compare_json, json.dumps(
         {"verdict": verdict, "rows": rows, "ground_truth": opts.gt or None,
          "seconds": round(seconds, 3)}, indent=1) + "\n")
+    if all("failed" in row for row in rows):
+        raise TooFewMatchesError("no variant could be reconstructed:\n" + "\n".join(
+            f"  {row['variant']}: {row['failed']}" for row in rows), ws.source)
     return CompareResult(rows=rows, verdict=verdict, markdown_path=ws.compare_md,
                          csv_path=ws.compare_csv, seconds=seconds)
 

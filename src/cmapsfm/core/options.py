@@ -156,6 +156,11 @@ class ReconstructOptions:
 
     def __post_init__(self) -> None:
         _check(self.repair_window >= 1, "reconstruct.repair_window must be >= 1")
+        _check(not self.loop_detection or self.matcher == "sequential",
+               "reconstruct.loop_detection works with matcher = sequential only")
+        _check(bool(self.vocab_tree) or not (self.loop_detection or self.matcher == "vocabtree"),
+               "reconstruct.vocab_tree is needed for matcher = vocabtree and loop_detection "
+               "(cmapsfm never downloads one)")
         _check(self.sequential_overlap >= 1, "reconstruct.sequential_overlap must be >= 1")
         _check(self.spatial_max_distance > 0, "reconstruct.spatial_max_distance must be > 0")
         _check(self.max_num_matches >= 16, "reconstruct.max_num_matches must be >= 16")
@@ -237,6 +242,8 @@ class PreviewOptions:
     max_size: int = option(1024, "Long side the keypoints are counted at.")
     count_keypoints: bool = option(True, "Label each tile with its SIFT keypoint count "
                                          "(--no-count-keypoints is faster).")
+    force: bool = option(False, "Overwrite --output even when it is a file cmapsfm did not "
+                                "write (a photo, say).")
 
     def __post_init__(self) -> None:
         _check(64 <= self.tile_size <= 2000, "preview.tile_size must be in 64..2000")

@@ -15,13 +15,18 @@ Layout (all below the workspace root)::
     logs/                     colmap.log
     state/<stage>.jsonl       records of finished work, for resuming
 
-The input folder is never written to: a workspace inside it is refused.
+The input folder is never written to, by construction: every path the workspace hands out
+for writing or deleting goes through :func:`guard`, which refuses one that is, lies inside, or
+contains the input folder (symlinks resolved). A workspace inside the input folder, and an input
+folder inside what a workspace writes, are refused when the workspace is opened.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import shutil
+import sqlite3
 import tempfile
 import tomllib
 from pathlib import Path
@@ -35,14 +40,53 @@ from .errors import WorkspaceError
 from .options import to_dict
 
 
-class Workspace:
+def guard(path: Path, source: Path) -> Path:
+    """``path``, if writing or deleting it cannot touch the input folder ``source``.
+
+    Raises :class:`WorkspaceError` when ``path`` (symlinks resolved) is ``source``, lies inside
+    it, or is a folder ``source`` lies inside.
+    """
+    resolved, protected = Path(path).resolve(), Path(source).resolve()
+    if resolved == protected or protected in resolved.parents or resolved in protected.parents:
+        raise WorkspaceError(f"refusing to write or delete this path: it overlaps the input "
+                             f"folder {protected} (inputs are never written to)", path)
+    return Path(path)
+
+
+class _Layout:
+    """Paths below ``root``, each checked by :func:`guard` against the input folder."""
+
+    def __init__(self, root: Path, source: Path) -> None:
+        self.root = root
+        self.source = source
+
+    def _out(self, *parts: str) -> Path:
+        return guard(self.root.joinpath(*parts), self.source)
+
+    def clear_partial(self, folder: Path) -> None:
+        """Remove the ``.tmp-*`` files and folders a killed write left below ``folder`` (a
+        finished output never has such a name)."""
+        if not folder.is_dir():
+            return
+        for stale in sorted(folder.rglob(".tmp-*"), reverse=True):
+            stale = guard(stale, self.source)
+            if stale.is_dir() and not stale.is_symlink():
+                shutil.rmtree(stale, ignore_errors=True)
+            else:
+                stale.unlink(missing_ok=True)
+
+
+class Workspace(_Layout):
     """An output folder for one set of input images."""
 
     MANIFEST = "workspace.json"
+    #: What a workspace writes below its root: an input folder may lie in none of them.
+    OUTPUTS = ("workspace.json", "options.toml", "enhanced", "colormapped", "selection",
+               "database.db", "sparse", "dense", "reports", "compare", "per-image", "logs",
+               "state", ".write-test")
 
     def __init__(self, root: str | Path, source: Path) -> None:
-        self.root = Path(root).resolve()
-        self.source = source
+        super().__init__(Path(root).resolve(), source)
 
     # -- opening -------------------------------------------------------------------------------
     @classmethod
@@ -54,10 +98,7 @@ class Workspace:
         """
         root_path = Path(root).resolve()
         source_path = Path(source).resolve()
-        if root_path == source_path or source_path in root_path.parents:
-            raise WorkspaceError(
-                "workspace is inside the input folder; choose a folder outside it "
-                "(inputs are never written to)", root)
+        cls._check_apart(root_path, source_path, root)
         manifest = root_path / cls.MANIFEST
         if manifest.exists():
             recorded = cls._read_manifest(manifest)
@@ -72,7 +113,7 @@ class Workspace:
         ws = cls(root_path, source_path)
         ws._check_writable()
         if not manifest.exists():
-            atomic.write_text(manifest, json.dumps(
+            atomic.write_text(ws._out(cls.MANIFEST), json.dumps(
                 {"source": str(source_path), "cmapsfm": __version__}, indent=2) + "\n")
         return ws
 
@@ -88,7 +129,22 @@ class Workspace:
         ws = cls(root_path, Path(cls._read_manifest(manifest)))
         if not ws.source.is_dir():
             raise WorkspaceError(f"its input folder {ws.source} is missing", root)
+        cls._check_apart(root_path, ws.source.resolve(), root)
         return ws
+
+    @classmethod
+    def _check_apart(cls, root: Path, source: Path, given: str | Path) -> None:
+        """Refuse a workspace that is (inside) the input folder, or an input folder inside
+        anything the workspace writes."""
+        if root == source or source in root.parents:
+            raise WorkspaceError("workspace is inside the input folder; choose a folder outside "
+                                 "it (inputs are never written to)", given)
+        if root in source.parents:
+            top = source.relative_to(root).parts[0]
+            if top in cls.OUTPUTS or top.startswith("database.db"):
+                raise WorkspaceError(f"the input folder {source} lies in the workspace's {top}, "
+                                     "which the workspace writes; use other images or another "
+                                     "workspace", given)
 
     @staticmethod
     def _read_manifest(manifest: Path) -> str:
@@ -98,7 +154,7 @@ class Workspace:
             raise WorkspaceError("damaged workspace.json; use a new workspace", manifest) from None
 
     def _check_writable(self) -> None:
-        probe = self.root / ".write-test"
+        probe = self._out(".write-test")
         try:
             probe.write_bytes(b"")
             probe.unlink()
@@ -112,33 +168,34 @@ class Workspace:
 
     @property
     def enhanced_dir(self) -> Path:
-        return self.root / "enhanced"
+        return self._out("enhanced")
 
     def enhanced_path(self, name: str) -> Path:
-        return self.enhanced_dir / name
+        return self._out("enhanced", name)
 
     @property
     def colormapped_root(self) -> Path:
-        return self.root / "colormapped"
+        return self._out("colormapped")
 
     def colormapped_dir(self, colormap: str) -> Path:
-        return self.colormapped_root / colormap
+        return self._out("colormapped", colormap)
 
     def colormapped_path(self, colormap: str, name: str) -> Path:
-        return self.colormapped_dir(colormap) / name
+        return self._out("colormapped", colormap, name)
 
     @property
     def selection_dir(self) -> Path:
-        return self.root / "selection"
+        return self._out("selection")
 
     def selection_file(self, filename: str) -> Path:
         """``rounds.txt``, ``rounds.json``, ``ranking.json``, ``tournament.png``, ..."""
-        return self.selection_dir / filename
+        return self._out("selection", filename)
 
     def models(self, variant: str | None = None) -> "ModelPaths":
         """Where a reconstruction lives: the main one at the root, a compared variant's under
         ``compare/<variant>/``."""
-        return ModelPaths(self.root if variant is None else self.compare_dir / variant)
+        return ModelPaths(self.root if variant is None else self.compare_dir / variant,
+                          self.source)
 
     @property
     def database_path(self) -> Path:
@@ -153,62 +210,62 @@ class Workspace:
 
     @property
     def compare_dir(self) -> Path:
-        return self.root / "compare"
+        return self._out("compare")
 
     def per_image_models(self, candidate: str) -> "ModelPaths":
         """The database of one candidate of ``--variant best-per-image`` (features of every
         image, matches between sequence neighbours)."""
-        return ModelPaths(self.root / "per-image" / candidate)
+        return ModelPaths(self._out("per-image", candidate), self.source)
 
     @property
     def per_image_choice(self) -> Path:
         """``best-per-image``'s choice: each image's variant and the links that decided it."""
-        return self.root / "per-image" / "choice.json"
+        return self._out("per-image", "choice.json")
 
     @property
     def dense_dir(self) -> Path:
-        return self.root / "dense"
+        return self._out("dense")
 
     @property
     def dense_paths(self) -> "DensePaths":
-        return DensePaths(self.dense_dir)
+        return DensePaths(self.dense_dir, self.source)
 
     @property
     def reports_dir(self) -> Path:
-        return self.root / "reports"
+        return self._out("reports")
 
     @property
     def measurements_path(self) -> Path:
         """Registered images and points of every variant reconstructed here (for the safety
         check: do the originals do better?)."""
-        return self.reports_dir / "measurements.json"
+        return self._out("reports", "measurements.json")
 
     @property
     def compare_md(self) -> Path:
-        return self.reports_dir / "compare.md"
+        return self._out("reports", "compare.md")
 
     @property
     def compare_csv(self) -> Path:
-        return self.reports_dir / "compare.csv"
+        return self._out("reports", "compare.csv")
 
     @property
     def compare_json(self) -> Path:
-        return self.reports_dir / "compare.json"
+        return self._out("reports", "compare.json")
 
     @property
     def logs_dir(self) -> Path:
-        return self.root / "logs"
+        return self._out("logs")
 
     @property
     def colmap_log(self) -> Path:
-        return self.logs_dir / "colmap.log"
+        return self._out("logs", "colmap.log")
 
     @property
     def options_path(self) -> Path:
-        return self.root / "options.toml"
+        return self._out("options.toml")
 
     def state_path(self, stage: str) -> Path:
-        return self.root / "state" / f"{stage}.jsonl"
+        return self._out("state", f"{stage}.jsonl")
 
     # -- records -------------------------------------------------------------------------------
     def save_options(self, stage: str, opts: Any) -> Path:
@@ -227,23 +284,25 @@ class Workspace:
         return Ledger(self.state_path(stage))
 
 
-class ModelPaths:
+class ModelPaths(_Layout):
     """The files of one reconstruction: database, models, reports and its resume state."""
-
-    def __init__(self, root: Path) -> None:
-        self.root = root
 
     @property
     def database_path(self) -> Path:
-        return self.root / "database.db"
+        return self._out("database.db")
 
     @property
     def sparse_dir(self) -> Path:
-        return self.root / "sparse"
+        return self._out("sparse")
 
     def model_dir(self, index: int) -> Path:
         """``sparse/<index>``: COLMAP binary model; ``text/`` and ``points3D.ply`` inside."""
-        return self.sparse_dir / str(index)
+        return self._out("sparse", str(index))
+
+    @property
+    def new_sparse_dir(self) -> Path:
+        """Where a new set of models is written before it replaces ``sparse/`` whole."""
+        return self._out(".tmp-sparse-new")
 
     def has_model(self, index: int) -> bool:
         return (self.model_dir(index) / "images.bin").exists()
@@ -252,10 +311,11 @@ class ModelPaths:
         """A fresh ``sparse/.tmp-<label>-*`` folder: a model is built there, then renamed into
         place; a killed run's leftovers are :meth:`stale_staging_dirs`."""
         self.sparse_dir.mkdir(parents=True, exist_ok=True)
-        return Path(tempfile.mkdtemp(prefix=f".tmp-{label}-", dir=self.sparse_dir))
+        return guard(Path(tempfile.mkdtemp(prefix=f".tmp-{label}-", dir=self.sparse_dir)),
+                     self.source)
 
     def stale_staging_dirs(self) -> list[Path]:
-        return sorted(self.sparse_dir.glob(".tmp-*"))
+        return [guard(p, self.source) for p in sorted(self.sparse_dir.glob(".tmp-*"))]
 
     @staticmethod
     def text_dir(model_dir: Path) -> Path:
@@ -269,46 +329,60 @@ class ModelPaths:
 
     @property
     def reports_dir(self) -> Path:
-        return self.root / "reports"
+        return self._out("reports")
 
     @property
     def report_json(self) -> Path:
-        return self.reports_dir / "report.json"
+        return self._out("reports", "report.json")
 
     @property
     def report_md(self) -> Path:
-        return self.reports_dir / "report.md"
+        return self._out("reports", "report.md")
 
     @property
     def state_file(self) -> Path:
         """What the database and models were made from (a changed recipe starts them over)."""
-        return self.root / "state" / "reconstruct.json"
+        return self._out("state", "reconstruct.json")
+
+    def check_database(self) -> None:
+        """Raise :class:`WorkspaceError` when the database exists but SQLite finds it damaged
+        (COLMAP would fail on it halfway, or abort)."""
+        path = self.database_path
+        if not path.exists():
+            return
+        try:
+            con = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+            try:
+                verdict = con.execute("PRAGMA quick_check").fetchone()[0]
+            finally:
+                con.close()
+        except sqlite3.DatabaseError as err:
+            raise atomic.damaged(path, err) from None
+        if verdict != "ok":
+            raise atomic.damaged(path, verdict)
 
     def remove_database(self) -> None:
         """Delete the database with its SQLite journal files (all three go together)."""
         for suffix in ("", "-wal", "-shm", "-journal"):
-            Path(str(self.database_path) + suffix).unlink(missing_ok=True)
+            self._out("database.db" + suffix).unlink(missing_ok=True)
 
 
-class DensePaths:
+class DensePaths(_Layout):
     """The dense workspace, in COLMAP's layout so COLMAP's tools can read it too."""
-
-    def __init__(self, root: Path) -> None:
-        self.root = root
 
     @property
     def images(self) -> Path:
         """Undistorted ORIGINAL images."""
-        return self.root / "images"
+        return self._out("images")
 
     @property
     def sparse(self) -> Path:
         """The undistorted sparse model (PINHOLE cameras)."""
-        return self.root / "sparse"
+        return self._out("sparse")
 
     @property
     def stereo(self) -> Path:
-        return self.root / "stereo"
+        return self._out("stereo")
 
     @property
     def undistorted(self) -> tuple[Path, Path, Path]:
@@ -317,46 +391,45 @@ class DensePaths:
 
     @property
     def depth_maps_dir(self) -> Path:
-        return self.stereo / "depth_maps"
+        return self._out("stereo", "depth_maps")
 
     @property
     def normal_maps_dir(self) -> Path:
-        return self.stereo / "normal_maps"
+        return self._out("stereo", "normal_maps")
 
     @property
     def fusion_cfg(self) -> Path:
         """The images fusion reads, one name per line (COLMAP's ``fusion.cfg``)."""
-        return self.stereo / "fusion.cfg"
+        return self._out("stereo", "fusion.cfg")
 
     def depth_map(self, name: str, kind: str = "photometric") -> Path:
         """COLMAP's names: ``photometric`` from the sweep, ``geometric`` after the
         consistency check (quality, or COLMAP's PatchMatch)."""
-        return self.depth_maps_dir / f"{name}.{kind}.bin"
+        return self._out("stereo", "depth_maps", f"{name}.{kind}.bin")
 
     def normal_map(self, name: str, kind: str = "photometric") -> Path:
-        return self.normal_maps_dir / f"{name}.{kind}.bin"
+        return self._out("stereo", "normal_maps", f"{name}.{kind}.bin")
 
     @property
     def fused(self) -> Path:
-        return self.root / "fused.ply"
+        return self._out("fused.ply")
 
     @property
     def fused_vis(self) -> Path:
         """Which images see each fused point (COLMAP's Delaunay mesher reads it)."""
-        return self.root / "fused.ply.vis"
+        return self._out("fused.ply.vis")
 
     @property
     def mesh(self) -> Path:
-        return self.root / "mesh.ply"
+        return self._out("mesh.ply")
 
-    @staticmethod
-    def staging(final: Path) -> Path:
+    def staging(self, final: Path) -> Path:
         """Where COLMAP writes ``final`` before it is renamed into place."""
-        return final.with_name(".tmp-" + final.name)
+        return guard(final.with_name(".tmp-" + final.name), self.source)
 
     @property
     def state_file(self) -> Path:
-        return self.root / "state.json"
+        return self._out("state.json")
 
 
 class Ledger:
@@ -370,16 +443,25 @@ class Ledger:
         self.path = path
 
     def load(self) -> dict[str, dict[str, Any]]:
-        """The latest record of each key."""
+        """The latest record of each key.
+
+        A last line without its newline was torn by a kill and is ignored; any other line that
+        is not a record means the ledger is damaged (:class:`WorkspaceError`).
+        """
         records: dict[str, dict[str, Any]] = {}
-        if not self.path.exists():
+        try:
+            text = self.path.read_text(encoding="utf-8")
+        except FileNotFoundError:
             return records
-        for line in self.path.read_text(encoding="utf-8", errors="replace").splitlines():
+        except (OSError, ValueError) as err:
+            raise atomic.damaged(self.path, err) from None
+        lines = text.split("\n")
+        for number, line in enumerate(lines[:-1], 1):  # lines[-1]: "" or a torn last line
             try:
                 rec = json.loads(line)
                 records[rec["key"]] = rec
             except (ValueError, KeyError, TypeError):
-                continue
+                raise atomic.damaged(self.path, f"line {number} is not a record") from None
         return records
 
     def append(self, records: Iterator[dict[str, Any]] | list[dict[str, Any]]) -> None:

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.errors import WorkspaceError
+
 _TYPES = {"float": "f4", "float32": "f4", "double": "f8", "float64": "f8", "uchar": "u1",
           "uint8": "u1", "char": "i1", "int8": "i1", "ushort": "u2", "uint16": "u2",
           "short": "i2", "int16": "i2", "uint": "u4", "uint32": "u4", "int": "i4", "int32": "i4"}
@@ -34,11 +36,19 @@ def _header(path: Path) -> tuple[str, int, list[tuple[str, str]], int]:
 
 
 def vertex_count(path: str | Path) -> int:
-    """Vertices declared in the header; 0 if the file is missing or not a PLY."""
+    """Vertices declared in the header.
+
+    Raises
+    ------
+    WorkspaceError
+        The file is missing, unreadable or not a PLY.
+    """
     try:
         return _header(Path(path))[1]
-    except (OSError, ValueError, KeyError):
-        return 0
+    except OSError as err:
+        raise WorkspaceError(f"cannot read point cloud: {err.strerror}", path) from None
+    except (ValueError, KeyError, IndexError):
+        raise WorkspaceError("not a PLY point cloud (damaged?)", path) from None
 
 
 def read_vertices(path: str | Path) -> np.ndarray:

@@ -26,7 +26,7 @@ import numpy as np
 from ..core import atomic, progress
 from ..core.colmap import link_latest_log, logs_to, pycolmap
 from ..core.cost import CostMeter, own_peak_memory_mb
-from ..core.errors import CmapsfmError, TooFewMatchesError, WorkspaceError
+from ..core.errors import TooFewMatchesError, WorkspaceError
 from ..core.executor import Executor, resolve_jobs, using
 from ..core.options import DenseOptions, to_dict
 from ..core.state import StageState
@@ -90,6 +90,7 @@ def dense(ws: Workspace, opts: DenseOptions | None = None, *, verbose: bool = Fa
     ws.save_options("dense", opts)
     logs_to(ws.colmap_log, verbose)
     d = ws.dense_paths
+    ws.clear_partial(d.root)  # what a killed run was writing: never a finished output
     state = StageState.load(d.state_file, STEPS)
     costs = CostMeter()
     recipe_undistort = {"model": _stamp(model_dir / "images.bin"),
@@ -403,7 +404,8 @@ def _mesh(d: DensePaths, opts: DenseOptions) -> None:
     tmp = d.staging(d.mesh)
     pycolmap.poisson_meshing(str(d.fused), str(tmp), meshing)
     if not tmp.exists():
-        raise CmapsfmError("Poisson meshing wrote no mesh", d.fused)
+        raise TooFewMatchesError("Poisson meshing made no mesh from this cloud (too few or "
+                                 "too scattered points?)", d.fused)
     tmp.replace(d.mesh)
 
 

@@ -64,6 +64,7 @@ def run_batch(ws: Workspace, *, stage: str, task: ImageTask, output_dir: Path,
         With ``on_error="fail"``, the first bad image (outputs finished so far are kept).
     """
     start = time.perf_counter()
+    ws.clear_partial(output_dir)  # what a killed run was writing: never a finished output
     scan = scan_images(ws.source)
     result = BatchResult(output_dir=output_dir, images=len(scan.names) + len(scan.rejected))
     for name, why in scan.rejected:

@@ -219,11 +219,13 @@ def decode_image(data: bytes | np.ndarray, path: str | Path) -> np.ndarray:
 
 
 def encode_image(img: np.ndarray, suffix: str, *, jpeg_quality: int = 95,
-                 exif: bytes | None = None, full_chroma: bool = False) -> bytes:
+                 exif: bytes | None = None, full_chroma: bool = False,
+                 comment: str | None = None) -> bytes:
     """Encode an RGB/RGBA/gray array for ``suffix`` (``.jpg``, ``.png``, ``.tif``) with EXIF.
 
     ``full_chroma`` writes JPEG without chroma subsampling (4:4:4): colormaps put detail into
-    hue, which 4:2:0 subsampling would blur.
+    hue, which 4:2:0 subsampling would blur. ``comment`` is stored as a PNG ``tEXt`` chunk
+    (keyword ``Comment``) or a JPEG ``COM`` segment; :func:`read_comment` reads it back.
     """
     suffix = suffix.lower()
     if img.ndim == 3:
@@ -248,15 +250,47 @@ def encode_image(img: np.ndarray, suffix: str, *, jpeg_quality: int = 95,
         log.warning("EXIF is not copied into 16-bit colour TIFF images")
     elif exif:
         data = _with_exif(data, suffix, exif)
+    if comment is not None:
+        data = _with_comment(data, suffix, comment.encode("latin-1"))
     return data
 
 
+def _with_comment(data: bytes, suffix: str, text: bytes) -> bytes:
+    if suffix in (".jpg", ".jpeg"):  # a COM segment right after SOI
+        return data[:2] + b"\xff\xfe" + struct.pack(">H", len(text) + 2) + text + data[2:]
+    if suffix == ".png":  # a tEXt chunk right after IHDR
+        ihdr_end = 8 + 8 + struct.unpack(">I", data[8:12])[0] + 4
+        body = b"tEXt" + b"Comment\x00" + text
+        chunk = struct.pack(">I", len(body) - 4) + body
+        chunk += struct.pack(">I", zlib.crc32(body) & 0xFFFFFFFF)
+        return data[:ihdr_end] + chunk + data[ihdr_end:]
+    raise ValueError(f"comments are written into JPEG and PNG only, not {suffix}")
+
+
+def read_comment(path: str | Path) -> str | None:
+    """The comment :func:`encode_image` wrote into a JPEG or PNG, or ``None`` (none, or not an
+    image Pillow can open)."""
+    from PIL import Image
+
+    try:
+        with warnings.catch_warnings():  # the header only: no decompression bomb
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            with Image.open(path) as im:
+                value = im.info.get("Comment", im.info.get("comment"))
+    except Exception:
+        return None
+    if isinstance(value, bytes):
+        value = value.decode("latin-1")
+    return value
+
+
 def write_image(path: str | Path, img: np.ndarray, *, jpeg_quality: int = 95,
-                exif: bytes | None = None, full_chroma: bool = False) -> Path:
+                exif: bytes | None = None, full_chroma: bool = False,
+                comment: str | None = None) -> Path:
     """Write ``img`` atomically in the format of ``path``'s suffix (see :func:`encode_image`)."""
     path = Path(path)
     atomic.write_bytes(path, encode_image(img, path.suffix, jpeg_quality=jpeg_quality, exif=exif,
-                                          full_chroma=full_chroma))
+                                          full_chroma=full_chroma, comment=comment))
     return path
 
 

@@ -10,14 +10,14 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..core.errors import OptionsError
+from ..core.errors import OptionsError, WorkspaceError
 from ..core.executor import Executor, using
 from ..core.options import ColormapOptions, EnhanceOptions, PreviewOptions
-from ..core.workspace import Workspace
+from ..core.workspace import Workspace, guard
 from .batch import BatchResult, run_batch
 from .colormaps import COLORMAPS, check_name, colmap_gray, colormap_image
 from .enhance import enhance_image, pixel_signature
-from .imageio import read_exif, read_image, write_image
+from .imageio import read_comment, read_exif, read_image, write_image
 from .sift import SiftExtractor, resize_long_side
 
 
@@ -113,15 +113,27 @@ def preview(image: Path, opts: PreviewOptions, *,
     """``colormap preview``: :func:`preview_sheet` of ``image`` written to ``opts.output``."""
     if not opts.output:
         raise OptionsError("colormap preview needs -o/--output FILE")
-    output = Path(opts.output)
+    output = guard(Path(opts.output), Path(image).parent)
+    if output.suffix.lower() not in (".png", ".jpg", ".jpeg"):
+        raise OptionsError("the contact sheet is written as .png or .jpg", output)
+    if output.is_dir():
+        raise WorkspaceError("the output is a folder; name a .png or .jpg file", output)
+    if output.exists() and read_comment(output) != SHEET_COMMENT and not opts.force:
+        raise WorkspaceError("refusing to overwrite a file cmapsfm did not write; choose "
+                             "another -o or pass --force", output)
     start = time.perf_counter()
-    if output.resolve().parent == Path(image).resolve().parent and output.exists():
-        raise OptionsError("refusing to overwrite a file in the input's folder", output)
     sheet, counts = preview_sheet(read_image(image), tile_size=opts.tile_size,
                                   max_size=opts.max_size, enhance_opts=enhance_opts,
                                   count_keypoints=opts.count_keypoints)
-    write_image(output, sheet)
+    try:
+        write_image(output, sheet, comment=SHEET_COMMENT)
+    except OSError as err:
+        raise WorkspaceError(f"cannot write the contact sheet: {err.strerror}", output) from None
     return PreviewResult(output=output, keypoints=counts, seconds=time.perf_counter() - start)
+
+
+#: Written into every contact sheet, so a later preview may overwrite it without --force.
+SHEET_COMMENT = "cmapsfm colormap preview"
 
 
 def preview_sheet(img: np.ndarray, *, tile_size: int = 320, max_size: int = 1024,

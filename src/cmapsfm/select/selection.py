@@ -103,8 +103,10 @@ def select_colormap(ws: Workspace, opts: SelectOptions | None = None, *,
     ws.save_options("enhance", enhance_opts)
     ws.save_options("select", opts)
 
+    ws.clear_partial(ws.selection_dir)
     rounds_txt = ws.selection_file("rounds.txt")
-    atomic.write_text(rounds_txt, _header(opts, candidates, names))
+    written = [_header(opts, candidates, names)]  # the whole file is rewritten each round
+    atomic.write_text(rounds_txt, written[0])
     rounds_total = opts.repeats * _round_count(len(candidates), opts.drop, opts.keep)
     tournaments: list[Tournament] = []
     with PairScorer(ws, opts, enhance_opts, executor) as scorer:
@@ -114,7 +116,8 @@ def select_colormap(ws: Workspace, opts: SelectOptions | None = None, *,
                 seed = opts.seed + r
 
                 def record(rnd: Round, seed: int = seed) -> None:
-                    _append(rounds_txt, _round_text(rnd, seed, opts.score))
+                    written.append(_round_text(rnd, seed, opts.score))
+                    atomic.write_text(rounds_txt, "".join(written))
                     advance(1)
 
                 tournaments.append(run_tournament(
@@ -126,7 +129,8 @@ def select_colormap(ws: Workspace, opts: SelectOptions | None = None, *,
     winner = ranking[0]["name"]
     verdict = verdict_against_no_colormap(tournaments, winner, opts.score)
     seconds = time.perf_counter() - start
-    _append(rounds_txt, f"\nwinner: {winner}\n{verdict}\n")
+    written.append(f"\nwinner: {winner}\n{verdict}\n")
+    atomic.write_text(rounds_txt, "".join(written))
     atomic.write_text(ws.selection_file("rounds.json"),
                       json.dumps([t.to_dict() for t in tournaments], indent=1) + "\n")
     record = {"winner": winner, "verdict": verdict, "score": opts.score, "ranking": ranking,
@@ -160,11 +164,12 @@ def _hardest_pairs(ws: Workspace, scorer: PairScorer, names: list[str]) -> list[
 
 def read_ranking(ws: Workspace) -> list[dict] | None:
     """The ranking recorded by the last ``select-colormap`` in ``ws`` (best first), or ``None``."""
-    path = ws.selection_file("ranking.json")
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))["ranking"]
-    except (OSError, ValueError, KeyError):
+    record = atomic.read_json(ws.selection_file("ranking.json"))
+    if not record:
         return None
+    if not isinstance(record.get("ranking"), list) or not record["ranking"]:
+        raise atomic.damaged(ws.selection_file("ranking.json"), "no ranking in it")
+    return record["ranking"]
 
 
 def read_winner(ws: Workspace) -> str | None:
@@ -247,11 +252,6 @@ def _round_text(rnd: Round, seed: int, score: str) -> str:
 
 def _fmt(total: int | float) -> str:
     return str(total) if isinstance(total, int) else f"{total:.2f}"
-
-
-def _append(path: Path, text: str) -> None:
-    with open(path, "a", encoding="utf-8") as f:
-        f.write(text)
 
 
 # -- scoring --------------------------------------------------------------------------------------

@@ -55,11 +55,19 @@ def _strecha(folder: Path) -> dict[str, Pose]:
 
 def _middlebury(path: Path) -> dict[str, Pose]:
     poses = {}
-    for line in path.read_text().splitlines()[1:]:
+    try:
+        lines = path.read_text(encoding="utf-8", errors="replace").splitlines()[1:]
+    except OSError as err:
+        raise InputError(f"cannot read: {err.strerror}", path) from None
+    for line in lines:
         parts = line.split()
         if len(parts) != 22:
             continue
-        values = np.array(parts[1:], dtype=float)
+        try:
+            values = np.array(parts[1:], dtype=float)
+        except ValueError:
+            raise InputError(f"not a number in Middlebury parameter line {parts[0]!r}",
+                             path) from None
         rot, t = values[9:18].reshape(3, 3), values[18:21]
         poses[parts[0]] = Pose(R=rot, C=-rot.T @ t)
     if not poses:
@@ -68,7 +76,11 @@ def _middlebury(path: Path) -> dict[str, Pose]:
 
 
 def _colmap(folder: Path) -> dict[str, Pose]:
-    model = pycolmap.Reconstruction(str(folder))
+    try:
+        model = pycolmap.Reconstruction(str(folder))
+    except (ValueError, RuntimeError, OSError) as err:
+        reason = str(err).strip().splitlines()[-1] if str(err).strip() else type(err).__name__
+        raise InputError(f"not a readable COLMAP model ({reason})", folder) from None
     return {im.name: Pose(R=np.asarray(im.cam_from_world().rotation.matrix()),
                           C=np.asarray(im.projection_center()))
             for im in model.images.values() if im.has_pose}

@@ -12,7 +12,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..core import progress
+from ..core import atomic, progress
 from ..core.colmap import pycolmap
 from ..core.options import ReconstructOptions
 from ..core.workspace import ModelPaths
@@ -100,28 +100,27 @@ RELAXED = {
 
 
 def write_models(paths: ModelPaths, models: list) -> None:
-    """Replace ``sparse/`` with ``models``: binary, text and a coloured PLY each, largest first."""
-    for old in paths.sparse_dir.glob("[0-9]*"):
-        if old.is_dir() and old.name.isdigit() and int(old.name) >= len(models):
-            shutil.rmtree(old)
-    for k, rec in enumerate(models):
-        final = paths.model_dir(k)
-        staging = paths.new_staging_dir(str(k))
-        try:
-            rec.write(str(staging))
-            paths.text_dir(staging).mkdir()
-            rec.write_text(str(paths.text_dir(staging)))
-            rec.export_PLY(str(paths.ply(staging)))
-            if final.exists():
-                shutil.rmtree(final)
-            staging.rename(final)
-        except BaseException:
-            shutil.rmtree(staging, ignore_errors=True)
-            raise
+    """Replace ``sparse/`` with ``models``, largest first (binary, text and a coloured PLY
+    each), all at once: the old models stay in place until the new ones are complete."""
+    staging = paths.new_sparse_dir
+    shutil.rmtree(staging, ignore_errors=True)  # a killed run's unfinished set
+    try:
+        for k, rec in enumerate(models):
+            folder = staging / str(k)
+            paths.text_dir(folder).mkdir(parents=True)
+            rec.write(str(folder))
+            rec.write_text(str(paths.text_dir(folder)))
+            rec.export_PLY(str(paths.ply(folder)))
+        staging.mkdir(exist_ok=True)
+        atomic.replace_dir(staging, paths.sparse_dir)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
 
 
 def read_models(paths: ModelPaths) -> list:
     """The models in ``sparse/``, in order (``sparse/0`` the largest)."""
+    atomic.recover_dir(paths.sparse_dir)
     models = []
     k = 0
     while paths.has_model(k):

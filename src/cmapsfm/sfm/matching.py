@@ -244,5 +244,14 @@ def _vocab_tree(opts: ReconstructOptions) -> Path:
     path = Path(opts.vocab_tree)
     if not path.is_file() or path.stat().st_size == 0:
         raise OptionsError("vocabulary tree file not found or empty", path)
+    try:  # COLMAP aborts the process on a tree it cannot read; reading it here only raises
+        pycolmap.VisualIndex.read(str(path))
+    except (ValueError, RuntimeError) as err:
+        reason = str(err).split("] ", 1)[-1].split(". ")[0]
+        legacy = "legacy flann" in str(err)
+        raise OptionsError("not a vocabulary tree COLMAP 4 can read"
+                           + (" (a legacy flann-based tree: upgrade it with COLMAP's "
+                              "vocab_tree_upgrader)" if legacy else f" ({reason})"),
+                           path) from None
     return path
 

@@ -86,6 +86,8 @@ def build_model(ws: Workspace, variant: str, opts: ReconstructOptions | None = N
         if not state.current("features", recipe["features"]) or state.get("repairing"):
             paths.remove_database()
             state.clear()
+        else:
+            paths.check_database()
         with costs.stage("features") as workers:
             import_cameras(paths.database_path, ws.source, names, opts)
             if variant == PER_IMAGE:
