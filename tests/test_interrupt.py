@@ -17,6 +17,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Callable
 
 import pytest
 from conftest import ROOT, SAMPLES
@@ -30,16 +31,31 @@ def cli(*args) -> list[str]:
     return [sys.executable, "-m", "cmapsfm.cli", *map(str, args)]
 
 
-def kill_part_way(cmd: list[str], seconds: float) -> bool:
-    """Start ``cmd``, SIGKILL its process group after ``seconds``; True if it was still running."""
+def kill_when(cmd: list[str], ready: Callable[[], bool], delay: float,
+              timeout: float = 300) -> None:
+    """Start ``cmd``; once ``ready()`` (the stage has made its first output), wait ``delay``
+    seconds and SIGKILL its whole process group (workers too), as a batch scheduler or the OOM
+    killer would. Fails unless the kill landed on a running stage."""
     proc = subprocess.Popen(cmd, start_new_session=True, env=ENV, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
-    time.sleep(seconds)
-    alive = proc.poll() is None
-    if alive:
+    deadline = time.monotonic() + timeout
+    try:
+        while not ready():
+            assert proc.poll() is None, "the command ended before its first output"
+            assert time.monotonic() < deadline, "no first output in time"
+            time.sleep(0.02)
+        time.sleep(delay)
+        assert proc.poll() is None, "the command finished before the kill"
         os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait()
-    return alive
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+
+
+def ledger_lines(path: Path) -> int:
+    return path.read_text().count("\n") if path.exists() else 0
 
 
 def finish(cmd: list[str]) -> dict:
@@ -51,11 +67,15 @@ def finish(cmd: list[str]) -> dict:
 
 def digests(folder: Path, pattern: str = "*") -> dict[str, str]:
     return {p.name: hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(folder.glob(pattern)) if p.is_file()}
+            for p in sorted(folder.glob(pattern)) if p.is_file() and not p.name.startswith(".")}
 
 
 def no_partial_files(ws: Path) -> None:
     assert not [p for p in ws.rglob("*") if ".tmp" in p.name], "a partial file was left"
+
+
+#: Runs per kill point, each with its own seeded delay after the stage's first output.
+SEEDS = [1, 2, 3]
 
 
 @pytest.fixture(scope="module")
@@ -69,16 +89,19 @@ def many_images(tmp_path_factory) -> Path:
     return folder
 
 
-@pytest.mark.parametrize("seed", [1, 2])
+@pytest.mark.parametrize("seed", SEEDS)
 def test_killed_enhance_resumes_to_the_same_files(many_images, tmp_path, seed):
     reference = tmp_path / "reference"
     assert finish(cli("enhance", many_images, "-w", reference, "-j", "1"))["written"] == 48
     ws = tmp_path / "ws"
     cmd = cli("enhance", many_images, "-w", ws, "-j", "1")
-    kill_part_way(cmd, random.Random(seed).uniform(1.5, 3.5))
+    ledger = ws / "state" / "enhance.jsonl"
+    kill_when(cmd, lambda: ledger_lines(ledger) >= 1, random.Random(seed).uniform(0.0, 1.5))
     finished_before = digests(ws / "enhanced") if (ws / "enhanced").exists() else {}
+    assert 1 <= len(finished_before) < 48  # killed mid-stage
     times = {n: (ws / "enhanced" / n).stat().st_mtime_ns for n in finished_before}
     summary = finish(cmd)
+    assert summary["written"] >= 1
     assert summary["skipped"] >= len(finished_before) - 1  # at most the one being recorded
     assert summary["written"] + summary["skipped"] == 48
     redone = [n for n, t in times.items() if (ws / "enhanced" / n).stat().st_mtime_ns != t]
@@ -87,7 +110,8 @@ def test_killed_enhance_resumes_to_the_same_files(many_images, tmp_path, seed):
     no_partial_files(ws)
 
 
-def test_killed_select_colormap_resumes_to_the_same_ranking(tmp_path):
+@pytest.mark.parametrize("seed", SEEDS)
+def test_killed_select_colormap_resumes_to_the_same_ranking(tmp_path, seed):
     images = tmp_path / "images"
     images.mkdir()
     for src in sorted(SAMPLES.glob("*.jpg"))[:5]:
@@ -96,9 +120,10 @@ def test_killed_select_colormap_resumes_to_the_same_ranking(tmp_path):
     reference = finish(cli("select-colormap", images, "-w", tmp_path / "reference", *args))
     ws = tmp_path / "ws"
     cmd = cli("select-colormap", images, "-w", ws, *args)
-    kill_part_way(cmd, random.Random(7).uniform(4.0, 8.0))
     ledger = ws / "state" / "select.jsonl"
-    scored_before = len(ledger.read_text().splitlines()) if ledger.exists() else 0
+    kill_when(cmd, lambda: ledger_lines(ledger) >= 1, random.Random(seed).uniform(0.0, 1.0))
+    scored_before = ledger_lines(ledger)
+    assert not (ws / "selection" / "ranking.json").exists()  # killed mid-stage
     resumed = finish(cmd)
     assert resumed["winner"] == reference["winner"]
     assert resumed["ranking"] == reference["ranking"]
@@ -110,7 +135,8 @@ def test_killed_select_colormap_resumes_to_the_same_ranking(tmp_path):
     no_partial_files(ws)
 
 
-def test_killed_dense_resumes_to_the_same_cloud(tmp_path):
+@pytest.mark.parametrize("seed", SEEDS)
+def test_killed_dense_resumes_to_the_same_cloud(tmp_path, seed):
     from cmapsfm.core.workspace import Workspace
     from cmapsfm.dense.ply import vertex_count
     from cmapsfm.testing import make_scene
@@ -124,12 +150,68 @@ def test_killed_dense_resumes_to_the_same_cloud(tmp_path):
     args = ["--max-image-size", "640", "-j", "2"]
     reference = finish(cli("dense", "-w", workspaces["reference"].root, *args))
     cmd = cli("dense", "-w", workspaces["ws"].root, *args)
-    kill_part_way(cmd, random.Random(5).uniform(3.0, 6.0))
     d = workspaces["ws"].dense_paths
     maps = d.stereo / "depth_maps"
-    done_before = digests(maps) if maps.exists() else {}
+    kill_when(cmd, lambda: maps.exists() and any(maps.glob("*.bin")),
+              random.Random(seed).uniform(0.0, 0.6))
+    done_before = digests(maps, "*.bin")
+    assert 1 <= len(done_before) and not d.fused.exists()  # killed mid-stage
     resumed = finish(cmd)
     assert resumed["depth_maps_skipped"] >= len(done_before)
     assert digests(maps) == digests(workspaces["reference"].dense_paths.stereo / "depth_maps")
     assert resumed["dense_points"] == reference["dense_points"] == vertex_count(d.fused)
     no_partial_files(workspaces["ws"].root)
+
+
+@pytest.fixture(scope="module")
+def rendered(tmp_path_factory):
+    """10 rendered views of pycolmap's synthetic scene, and their reconstruction in one run."""
+    from cmapsfm.core.colmap import pycolmap
+
+    root = tmp_path_factory.mktemp("rendered")
+    options = pycolmap.SyntheticDatasetOptions()
+    options.num_rigs, options.num_cameras_per_rig, options.num_frames_per_rig = 1, 1, 10
+    truth = pycolmap.synthesize_dataset(options)
+    (root / "images").mkdir()
+    pycolmap.synthesize_images(pycolmap.SyntheticImageOptions(), truth, root / "images")
+    args = ["--variant", "original", "--max-image-size", "1024", "-j", "2", "-q"]
+    reference = finish(cli("reconstruct", root / "images", "-w", root / "reference", *args))
+    return root / "images", args, reference
+
+
+def _recorded(ws: Path, step: str) -> Callable[[], bool]:
+    state = ws / "state" / "reconstruct.json"
+
+    def ready() -> bool:
+        try:
+            return step in json.loads(state.read_text())
+        except (OSError, ValueError):
+            return False
+
+    return ready
+
+
+#: Where reconstruct is killed: while extracting (the database exists), while matching (the
+#: features are recorded), while mapping (the matches are recorded).
+KILL_POINTS = {"features": lambda ws: (lambda: (ws / "database.db").exists()),
+               "matching": lambda ws: _recorded(ws, "features"),
+               "mapping": lambda ws: _recorded(ws, "matching")}
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize("point", list(KILL_POINTS))
+def test_killed_reconstruct_resumes_to_the_same_model(rendered, tmp_path, point, seed):
+    images, args, reference = rendered
+    ws = tmp_path / "ws"
+    cmd = cli("reconstruct", images, "-w", ws, *args)
+    kill_when(cmd, KILL_POINTS[point](ws), random.Random(seed).uniform(0.0, 0.3))
+    assert not (ws / "reports" / "report.json").exists()  # killed mid-stage
+    got = finish(cmd)
+    for key in ("images", "registered_images", "features_per_image"):
+        assert got[key] == reference[key], key
+    # COLMAP seeds RANSAC once per verifier thread, not per pair: pairs verified after the
+    # resume draw other samples than in one run, so a few inliers (measured: 1 in 6,986) and
+    # the points triangulated from them may differ.
+    for key in ("inlier_matches", "points3D"):
+        assert abs(got[key] - reference[key]) <= 0.005 * reference[key], key
+    no_partial_files(ws)

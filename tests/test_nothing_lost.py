@@ -3,7 +3,6 @@ filed under its exit code with one line saying what happened."""
 
 from __future__ import annotations
 
-import hashlib
 import os
 import shutil
 import signal
@@ -16,6 +15,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 from conftest import ROOT, SAMPLES
+from conftest import digest_tree as checksums
 
 from cmapsfm.cli import main
 from cmapsfm.core import errors
@@ -31,11 +31,6 @@ FRAMES = sorted(SAMPLES.iterdir())
 
 def run(*args):
     return CliRunner().invoke(main, [str(a) for a in args])
-
-
-def checksums(folder: Path) -> dict[str, str]:
-    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(folder.rglob("*")) if p.is_file()}
 
 
 def one_line(result) -> str:
@@ -238,3 +233,40 @@ def test_a_closed_stdout_pipe_is_not_an_error():
     proc.stdout.close()  # like `| head -c0`: the reader is gone before anything is written
     err = proc.stderr.read()
     assert proc.wait() == 0 and err == b""
+
+
+# -- a result is a usable model or an error ------------------------------------------------------
+def _open_water(root: Path) -> Path:
+    """12 frames that share almost nothing: 3 neighbouring views of the ray-cast test scene (a
+    small cluster that can make a 3-image model) among 9 frames of unrelated noise (open water
+    with sensor noise)."""
+    from cmapsfm.testing import make_scene
+
+    views, _, _ = make_scene(root / "scene", views=3, angles=[-6.0, 0.0, 6.0])
+    rendered = sorted(views.iterdir())
+    frames = root / "frames"
+    frames.mkdir()
+    rng = np.random.default_rng(1)
+    for i in range(12):
+        if i in (4, 5, 6):
+            shutil.copy2(rendered[i - 4], frames / f"frame{i:02d}.png")
+        else:
+            water = rng.normal(110, 25, (480, 640, 3)).clip(0, 255).astype(np.uint8)
+            write_image(frames / f"frame{i:02d}.png", water)
+    return frames
+
+
+def test_a_scrap_is_exit_5_with_what_was_built_and_no_minutes_of_repairs(tmp_path):
+    frames = _open_water(tmp_path)
+    ws = tmp_path / "ws"
+    start = time.monotonic()
+    result = run("reconstruct", frames, "-w", ws, "--variant", "original",
+                 "--max-image-size", "640", "-q")
+    assert result.exit_code == errors.TOO_FEW_MATCHES, result.stderr
+    line = one_line(result)
+    assert "no usable model from 'original' features: the largest has 3 of 12 images " \
+        "registered, fewer than the minimum model size (6)" in line, line
+    assert "no repair tried: the match graph's largest connected part has 3 of 12" in line
+    assert not (ws / "sparse" / "0").exists()  # nothing passes for a result
+    assert (ws / "fragments" / "0" / "images.bin").exists()  # what was made is kept for a look
+    assert time.monotonic() - start < 120

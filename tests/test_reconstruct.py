@@ -1,6 +1,7 @@
 """reconstruct on pycolmap's synthetic scenes (known cameras) and on hand-made failures."""
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -13,8 +14,8 @@ from cmapsfm.core.workspace import Workspace
 from cmapsfm.image.imageio import read_image, write_image
 from cmapsfm.image.variants import variant_gray
 from cmapsfm.sfm.mapping import read_models
-from cmapsfm.sfm.measurements import better_than
-from cmapsfm.sfm.reconstruct import build_model
+from cmapsfm.sfm.measurements import originals_do_better
+from cmapsfm.sfm.reconstruct import build_model, recipes
 
 OPTS = ReconstructOptions(max_image_size=1024)
 
@@ -163,50 +164,30 @@ def test_unrelated_images_fail_with_too_few_matches(tmp_path):
     assert err.value.exit_code == errors.TOO_FEW_MATCHES
 
 
-def test_auto_falls_back_when_the_originals_measured_better(tmp_path, sample_images):
+def test_auto_falls_back_only_on_a_measurement_made_alike(tmp_path, sample_images):
+    """A measurement of the originals counts only when it was made with the same features
+    recipe (size, SIFT, cameras), matching and mapper: on fountain the verdict between the
+    originals and a variant reverses between 1024 px and 3072 px."""
     ws = Workspace.create(tmp_path / "ws", sample_images)
-    recipe = {"matching": {"matcher": "exhaustive"}, "mapping": {"mapper": "incremental"}}
+    opts = ReconstructOptions()
+
+    def recipe(variant: str, **changes) -> dict:
+        return recipes(ws, variant, replace(opts, **changes), EnhanceOptions())
+
     ws.reports_dir.mkdir(parents=True)
     ws.measurements_path.write_text(json.dumps({
-        "original": {"registered_images": 70, "points3D": 9000, "images": 70, "recipe": recipe},
-        "jet": {"registered_images": 48, "points3D": 9500, "images": 70, "recipe": recipe}}))
-    better = better_than(ws, "jet", ReconstructOptions())
-    assert better[0] == "original" and "70 registered images" in better[1]
-    assert better_than(ws, "jet", ReconstructOptions(mapper="global")) is None
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("kill_after", [1.5, 4.0, 7.0])
-def test_killed_reconstruct_resumes_to_the_same_model(scene, original_run, tmp_path, kill_after):
-    """SIGKILL the whole process group part-way (features, matching or mapping), then rerun."""
-    import os
-    import signal
-    import subprocess
-    import sys
-    import time
-
-    images, _ = scene
-    _, reference = original_run
-    ws = tmp_path / "ws"
-    cmd = [sys.executable, "-m", "cmapsfm.cli", "reconstruct", str(images), "-w", str(ws),
-           "--variant", "original", "--max-image-size", "1024", "-j", "2", "-q"]
-    proc = subprocess.Popen(cmd, start_new_session=True, stderr=subprocess.PIPE)
-    time.sleep(kill_after)
-    if proc.poll() is None:
-        os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait()
-    done = subprocess.run(cmd + ["--json"], capture_output=True, text=True)
-    assert done.returncode == 0, done.stderr
-    got = json.loads(done.stdout)
-    want = reference.summary()
-    for key in ("images", "registered_images", "features_per_image"):
-        assert got[key] == want[key], key
-    # COLMAP seeds RANSAC once per verifier thread, not per pair: pairs verified after the
-    # resume draw other samples than in one run, so a few inliers (measured: 1 in 6,986) and
-    # the points triangulated from them may differ.
-    for key in ("inlier_matches", "points3D"):
-        assert abs(got[key] - want[key]) <= 0.005 * want[key], key
-    assert not list(ws.rglob(".tmp-*"))  # no partial file left looking finished
+        "original": {"registered_images": 70, "points3D": 9000, "images": 70,
+                     "recipe": recipe("original")},
+        "jet": {"registered_images": 48, "points3D": 9500, "images": 70,
+                "recipe": recipe("jet")}}))
+    better = originals_do_better(ws, "jet", recipe("jet"))
+    assert "70 registered images and 9000 points against 48 and 9500" in better
+    assert originals_do_better(ws, "jet", recipe("jet"), (70, 9000)) is None  # a tie: keep
+    assert originals_do_better(ws, "jet", recipe("jet"), (70, 8999)) is not None  # points next
+    for changed in ({"max_image_size": 1024}, {"max_features": 4096}, {"camera_mode": "single"},
+                    {"matcher": "sequential"}, {"mapper": "global"}):
+        assert originals_do_better(ws, "jet", recipe("jet", **changed), (48, 9500)) is None, \
+            changed
 
 
 def test_auto_cameras_group_frames_without_exif_and_split_by_size_and_model(tmp_path):

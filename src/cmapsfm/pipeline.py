@@ -22,7 +22,7 @@ from .image.stages import enhance
 from .image.variants import NO_COLORMAP, PER_IMAGE, check_variant
 from .select.selection import SelectionResult, read_ranking, read_winner, select_colormap
 from .sfm import measurements
-from .sfm.reconstruct import ReconstructResult, build_model, image_names
+from .sfm.reconstruct import ReconstructResult, build_model, image_names, recipes
 
 log = logging.getLogger(__name__)
 
@@ -71,10 +71,11 @@ def reconstruct(ws: Workspace, opts: ReconstructOptions | None = None, *,
                 log.info("no colormap selected yet: running select-colormap first")
                 variant = select_colormap(ws, select_opts, enhance_opts=enhance_opts,
                                           executor=pool).winner
-            better = measurements.better_than(ws, variant, opts)
+            better = measurements.originals_do_better(
+                ws, variant, recipes(ws, variant, opts, enhance_opts))
             if better is not None:
-                notes.append(better[1])
-                variant = better[0]
+                notes.append(f"{better}; using the originals")
+                variant = "original"
         candidates: list[str] = []
         if variant == PER_IMAGE:
             candidates = expand_variants(ws, opts.per_image_candidates, select_opts=select_opts,
@@ -84,11 +85,13 @@ def reconstruct(ws: Workspace, opts: ReconstructOptions | None = None, *,
                              enhance_opts=enhance_opts, candidates=candidates, notes=notes,
                              executor=pool, verbose=verbose)
         if opts.variant == "auto" and variant != "original":
-            better = measurements.better_than(ws, variant, opts)
+            better = measurements.originals_do_better(
+                ws, variant, recipes(ws, variant, opts, enhance_opts))
             if better is not None:  # this run measured worse than the originals did
-                log.warning("%s", better[1])
-                result = build_model(ws, better[0], opts, enhance_opts=enhance_opts,
-                                     notes=[better[1]], executor=pool, verbose=verbose)
+                log.warning("%s; using the originals", better)
+                result = build_model(ws, "original", opts, enhance_opts=enhance_opts,
+                                     notes=[f"{better}; using the originals"], executor=pool,
+                                     verbose=verbose)
     return result
 
 

@@ -82,8 +82,8 @@ class Workspace(_Layout):
     MANIFEST = "workspace.json"
     #: What a workspace writes below its root: an input folder may lie in none of them.
     OUTPUTS = ("workspace.json", "options.toml", "enhanced", "colormapped", "selection",
-               "database.db", "sparse", "dense", "reports", "compare", "per-image", "logs",
-               "state", ".write-test")
+               "database.db", "sparse", "fragments", "dense", "reports", "compare", "per-image",
+               "logs", "state", ".write-test")
 
     def __init__(self, root: str | Path, source: Path) -> None:
         super().__init__(Path(root).resolve(), source)
@@ -285,7 +285,19 @@ class Workspace(_Layout):
 
 
 class ModelPaths(_Layout):
-    """The files of one reconstruction: database, models, reports and its resume state."""
+    """The files of one reconstruction: database, models, reports and its resume state.
+
+    Its models are in ``sparse/``; :attr:`fragments` is the same layout for the models the
+    mapper made that do not count as a result (kept in ``fragments/`` for inspection).
+    """
+
+    def __init__(self, root: Path, source: Path, models: str = "sparse") -> None:
+        super().__init__(root, source)
+        self._models = models
+
+    @property
+    def fragments(self) -> "ModelPaths":
+        return ModelPaths(self.root, self.source, "fragments")
 
     @property
     def database_path(self) -> Path:
@@ -293,16 +305,16 @@ class ModelPaths(_Layout):
 
     @property
     def sparse_dir(self) -> Path:
-        return self._out("sparse")
+        return self._out(self._models)
 
     def model_dir(self, index: int) -> Path:
         """``sparse/<index>``: COLMAP binary model; ``text/`` and ``points3D.ply`` inside."""
-        return self._out("sparse", str(index))
+        return self._out(self._models, str(index))
 
     @property
     def new_sparse_dir(self) -> Path:
         """Where a new set of models is written before it replaces ``sparse/`` whole."""
-        return self._out(".tmp-sparse-new")
+        return self._out(f".tmp-{self._models}-new")
 
     def has_model(self, index: int) -> bool:
         return (self.model_dir(index) / "images.bin").exists()

@@ -16,6 +16,7 @@ from ..core import atomic, progress
 from ..core.colmap import pycolmap
 from ..core.options import ReconstructOptions
 from ..core.workspace import ModelPaths
+from .usable import min_model_size
 
 log = logging.getLogger(__name__)
 
@@ -41,7 +42,7 @@ def run_mapper(paths: ModelPaths, source: Path, opts: ReconstructOptions, thread
 
     ``relaxed`` lowers the registration thresholds (see :data:`RELAXED`) for the repair stage.
     """
-    min_size = max(2, min(opts.min_model_size, num_images // 2))
+    min_size = min_model_size(opts.min_model_size, num_images)
     for stale in paths.stale_staging_dirs():  # left by a killed run; never a finished model
         shutil.rmtree(stale, ignore_errors=True)
     tmp = paths.new_staging_dir("mapping")

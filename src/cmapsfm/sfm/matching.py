@@ -236,6 +236,15 @@ def pair_counts(database: Path) -> tuple[int, int, int]:
     return int(matched), int(verified), int(inliers)
 
 
+def tried_pairs(database: Path) -> int:
+    """Image pairs matching has tried (a pair without verified inliers counts too)."""
+    con = sqlite3.connect(f"file:{database}?mode=ro", uri=True)
+    try:
+        return int(con.execute("SELECT COUNT(*) FROM two_view_geometries").fetchone()[0])
+    finally:
+        con.close()
+
+
 def _vocab_tree(opts: ReconstructOptions) -> Path:
     """The user's vocabulary tree file. COLMAP would download one (and abort offline) without."""
     if not opts.vocab_tree:

@@ -1,61 +1,59 @@
 """What each variant reconstructed in a workspace (``reports/measurements.json``), to say
-plainly when the original images do better than the variant features came from."""
+plainly when the original images do better than the variant features came from.
+
+Two measurements are compared only when they were made alike: the same features recipe apart
+from the variant (image size, SIFT settings, cameras), the same matching and the same mapper.
+"Better" is one rule for the warning and for ``--variant auto``'s fallback: more registered
+images, then more points.
+"""
 
 from __future__ import annotations
 
 from ..core import atomic
-from ..core.options import ReconstructOptions
 from ..core.workspace import Workspace
 from .report import Report
 
+#: Features-recipe keys that name the variant rather than how features were made.
+_VARIANT_KEYS = ("variant", "enhance", "candidates")
 
-def _measurements(ws: Workspace) -> dict:
-    return atomic.read_json(ws.measurements_path)
 
+def comparable(a: dict, b: dict) -> bool:
+    """Whether two reconstructions' recipes differ in nothing but the variant."""
+    def how(recipe: dict) -> tuple:
+        features = {k: v for k, v in recipe.get("features", {}).items()
+                    if k not in _VARIANT_KEYS}
+        return features, recipe.get("matching"), recipe.get("mapping", {}).get("mapper")
 
-def _comparable(recipe: dict, opts: ReconstructOptions) -> bool:
-    """A measurement counts only if it was made with the same matcher and mapper."""
-    return recipe.get("matching", {}).get("matcher") == opts.matcher and \
-        recipe.get("mapping", {}).get("mapper") == opts.mapper
+    return how(a) == how(b)
 
 
 def record(ws: Workspace, report: Report, recipe: dict) -> None:
     """Keep ``report``'s registered images and points under its variant."""
-    data = _measurements(ws)
+    data = atomic.read_json(ws.measurements_path)
     data[report.variant] = {"registered_images": report.registered_images,
                             "points3D": report.points3D, "images": report.images,
                             "recipe": recipe}
     atomic.write_json(ws.measurements_path, data)
 
 
-def better_than(ws: Workspace, variant: str, opts: ReconstructOptions
-                ) -> tuple[str, str] | None:
-    """``("original", sentence)`` when the originals, measured here with comparable options,
-    registered more images (then more points) than ``variant``; else ``None``."""
-    data = {k: v for k, v in _measurements(ws).items() if _comparable(v.get("recipe", {}), opts)}
-    if variant not in data or "original" not in data or variant == "original":
-        return None
-    mine, orig = data[variant], data["original"]
-    if (orig["registered_images"], orig["points3D"]) > (mine["registered_images"],
-                                                        mine["points3D"]):
-        return "original", (
-            f"the original images do better than '{variant}': {orig['registered_images']} "
-            f"registered images and {orig['points3D']} points against "
-            f"{mine['registered_images']} and {mine['points3D']}; using the originals")
-    return None
-
-
-def warning_against_originals(ws: Workspace, variant: str, models: list,
-                              opts: ReconstructOptions) -> str | None:
-    """A sentence for the report when the originals registered more images or points."""
+def originals_do_better(ws: Workspace, variant: str, recipe: dict,
+                        mine: tuple[int, int] | None = None) -> str | None:
+    """A plain sentence when the originals, measured here with a comparable recipe, registered
+    more images (or as many with more points) than ``variant`` did (``mine``: its registered
+    images and points; default: as measured here); else ``None``."""
     if variant == "original":
         return None
-    data = _measurements(ws).get("original")
-    if not data or not _comparable(data.get("recipe", {}), opts):
+    data = atomic.read_json(ws.measurements_path)
+    orig = data.get("original")
+    if orig is None or not comparable(orig.get("recipe", {}), recipe):
         return None
-    reg, pts = models[0].num_reg_images(), models[0].num_points3D()
-    if reg < data["registered_images"] or pts < data["points3D"]:
-        return (f"features from '{variant}' registered {reg} images with {pts} points; the "
-                f"original images registered {data['registered_images']} with "
-                f"{data['points3D']} points. The originals do better here.")
-    return None
+    if mine is None:
+        measured = data.get(variant)
+        if measured is None or not comparable(measured.get("recipe", {}), recipe):
+            return None
+        mine = (measured["registered_images"], measured["points3D"])
+    theirs = (orig["registered_images"], orig["points3D"])
+    if theirs <= tuple(mine):
+        return None
+    return (f"the original images do better than '{variant}': {theirs[0]} registered images "
+            f"and {theirs[1]} points against {mine[0]} and {mine[1]}")

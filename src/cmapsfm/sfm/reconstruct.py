@@ -23,12 +23,12 @@ from ..core.state import StageState
 from ..core.workspace import ModelPaths, Workspace
 from ..image.imageio import scan_images
 from ..image.variants import PER_IMAGE, check_variant
-from . import measurements
+from . import measurements, usable
 from .features import extract_variant_features, features_of, features_recipe, import_cameras
 from .mapping import map_sparse, read_models, write_models
 from .matching import match_database
 from .per_image import choose_per_image, copy_features
-from .repair import is_whole, repair
+from .repair import hopeless, is_whole, repair
 from .report import Attempt, Report, build_report
 
 log = logging.getLogger(__name__)
@@ -118,9 +118,12 @@ def build_model(ws: Workspace, variant: str, opts: ReconstructOptions | None = N
                                      pool, costs, state, matched.pairs_verified)
             state.record("mapping", recipe["mapping"])
     warnings = list(notes)
-    comparison = measurements.warning_against_originals(ws, variant, models, opts)
-    if comparison:
-        warnings.insert(0, comparison)
+    warnings += [f"a model the mapper made does not count and is kept in "
+                 f"{paths.fragments.sparse_dir}: {why}" for why in state.get("fragments", [])]
+    comparison = measurements.originals_do_better(
+        ws, variant, recipe, (models[0].num_reg_images(), models[0].num_points3D()))
+    if comparison and comparison not in warnings:
+        warnings.insert(0, comparison[0].upper() + comparison[1:] + ".")
     report = build_report(variant, paths.database_path, models, costs, warnings)
     report.repair = [Attempt(**a) for a in state.get("repair", [])]
     if variant == PER_IMAGE:
@@ -143,7 +146,12 @@ def _map_and_repair(ws: Workspace, paths: ModelPaths, names: list[str], variant:
     with costs.stage("mapping"):
         models = map_sparse(paths, ws.source, opts, threads, len(names)).models
     attempts = []
+    skipped = None
     if opts.repair != "off" and not is_whole(models, names):
+        skipped = hopeless(paths.database_path, names, opts)
+        if skipped:
+            log.info("no repair tried: %s", skipped)
+    if opts.repair != "off" and not is_whole(models, names) and not skipped:
         with costs.stage("repair"):  # also when there is no model at all
             state.note("repairing", True)
             second = "enhanced" if variant == "original" else "original"
@@ -155,12 +163,22 @@ def _map_and_repair(ws: Workspace, paths: ModelPaths, names: list[str], variant:
                 models = repaired
     state.data.pop("repairing", None)  # finished: kept, or rolled back
     state.note("repair", [dataclasses.asdict(a) for a in attempts])
+    tried = (f"; repairs tried: {', '.join(a.method for a in attempts)}" if attempts else
+             f"; no repair tried: {skipped}" if skipped else "")
     if not models:
-        tried = f"; repairs tried: {', '.join(a.method for a in attempts)}" if attempts else ""
         raise TooFewMatchesError(
             f"too few matches: the mapper built no model from '{variant}' features "
             f"({pairs_verified} verified pairs{tried})", ws.source)
-    return models
+    kept, fragments, reasons = usable.split(models, len(names), opts.min_model_size)
+    write_models(paths.fragments, fragments)  # kept for inspection, never taken as a result
+    if len(kept) < len(models):
+        write_models(paths, kept)
+    if not kept:
+        raise TooFewMatchesError(
+            f"no usable model from '{variant}' features: the largest has {reasons[0]}{tried}; "
+            f"the fragments are in {paths.fragments.sparse_dir}", ws.source)
+    state.note("fragments", reasons)
+    return kept
 
 
 def recipes(ws: Workspace, variant: str, opts: ReconstructOptions,

@@ -47,10 +47,11 @@ from ..core.options import ReconstructOptions
 from ..core.workspace import ModelPaths
 from .groundtruth import similarity
 from .mapping import run_mapper
-from .matching import match_database
+from .matching import match_database, tried_pairs
 from .merge import merge_models
 from .report import Attempt
-from .viewgraph import capture_breaks, capture_order, model_of, read_links
+from .usable import min_model_size
+from .viewgraph import capture_breaks, capture_order, component_sizes, model_of, read_links
 
 log = logging.getLogger(__name__)
 
@@ -91,6 +92,24 @@ def break_images(models: list, names: list[str]) -> list[str]:
     for a, b in capture_breaks(order, where):
         out += [n for n in (a, b) if n not in out]
     return out + [n for n in order if n not in where and n not in out]
+
+
+def hopeless(database: Path, names: list[str], opts: ReconstructOptions) -> str | None:
+    """Why no repair can make a model of the minimum size, or ``None`` if one might.
+
+    Every pair has been tried and the match graph's largest connected part holds fewer images
+    than a usable model needs: no matching or mapping setting joins images that share no
+    verified match (``pooled`` adds keypoints only to images already linked at a break).
+    """
+    size = min_model_size(opts.min_model_size, len(names))
+    links = read_links(database)[1]
+    largest = max(component_sizes(names, links), default=0)
+    every_pair = len(names) * (len(names) - 1) // 2
+    if largest < size and tried_pairs(database) >= every_pair:
+        return (f"the match graph's largest connected part has {largest} of {len(names)} "
+                f"images, fewer than a usable model needs ({size}), and every pair was "
+                "matched: no repair can join images that share no verified match")
+    return None
 
 
 def repair(paths: ModelPaths, source: Path, names: list[str], models: list,
@@ -147,7 +166,8 @@ def repair(paths: ModelPaths, source: Path, names: list[str], models: list,
         else:
             candidate = run_mapper(paths, source, opts, threads, len(names), relaxed=True)
         after = state_of(candidate, names)
-        kept, why = judge(models, candidate, before, after)
+        kept, why = judge(models, candidate, before, after,
+                          min_model_size(opts.min_model_size, len(names)))
         if merged:
             why = f"{why} ({'; '.join(merged)})"
         if not kept and added:
@@ -162,8 +182,10 @@ def repair(paths: ModelPaths, source: Path, names: list[str], models: list,
     return models, attempts
 
 
-def judge(old: list, new: list, before: dict, after: dict) -> tuple[bool, str]:
-    """Whether to keep ``new`` over ``old`` (the guard rails of the module docstring)."""
+def judge(old: list, new: list, before: dict, after: dict,
+          min_size: int = 2) -> tuple[bool, str]:
+    """Whether to keep ``new`` over ``old`` (the guard rails of the module docstring; the new
+    largest model must hold at least ``min_size`` images)."""
     gained = after["main_registered"] > before["main_registered"]
     fewer = (len(after["models"]) < len(before["models"])
              and after["main_registered"] >= before["main_registered"])
@@ -171,6 +193,9 @@ def judge(old: list, new: list, before: dict, after: dict) -> tuple[bool, str]:
         return False, (f"no gain: largest model {before['main_registered']} -> "
                        f"{after['main_registered']} images, {len(before['models'])} -> "
                        f"{len(after['models'])} models")
+    if after["main_registered"] < min_size:
+        return False, (f"the largest model would hold {after['main_registered']} images, "
+                       f"fewer than the minimum model size ({min_size})")
     rise = after["mean_reprojection_error"] - before["mean_reprojection_error"]
     if rise > MAX_REPROJ_RISE:
         return False, (f"mean reprojection error rose by {rise:.2f} px "

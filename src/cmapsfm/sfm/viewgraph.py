@@ -81,6 +81,25 @@ def maximum_spanning_tree(names: list[str], links: dict[tuple[str, str], int]
     return edges, len(names) - len(edges)
 
 
+def component_sizes(names: list[str], links: dict[tuple[str, str], int]) -> list[int]:
+    """The images in each connected part of the match graph, largest first."""
+    parent = {n: n for n in names}
+
+    def find(n: str) -> str:
+        while parent[n] != n:
+            parent[n] = parent[parent[n]]
+            n = parent[n]
+        return n
+
+    for a, b in links:
+        if a in parent and b in parent:
+            parent[find(a)] = find(b)
+    sizes: dict[str, int] = {}
+    for n in names:
+        sizes[find(n)] = sizes.get(find(n), 0) + 1
+    return sorted(sizes.values(), reverse=True)
+
+
 def _summary(edges: list[tuple[str, str, int]]) -> dict:
     if not edges:
         return {"links": 0, "median": 0, "p10": 0, "weakest": []}
