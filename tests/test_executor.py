@@ -165,9 +165,9 @@ def test_enhance_on_dask_equals_local_and_resumes(cluster, sample_images, tmp_pa
 def test_bad_image_on_dask_is_reported_like_locally(cluster, sample_images, tmp_path):
     (sample_images / "broken.jpg").write_bytes(b"\xff\xd8\xff\xe0 not really a jpeg")
     local = enhance(Workspace.create(tmp_path / "local", sample_images),
-                    EnhanceOptions(on_error="skip"))
+                    EnhanceOptions(), on_error="skip")
     ws = Workspace.create(tmp_path / "dask", sample_images)
-    skipped = enhance(ws, EnhanceOptions(on_error="skip"), executor=cluster)
+    skipped = enhance(ws, EnhanceOptions(), on_error="skip", executor=cluster)
     assert skipped.failures == local.failures and list(skipped.failures) == ["broken.jpg"]
     assert skipped.written == 4
     with pytest.raises(InputError, match="broken.jpg"):

@@ -3,6 +3,7 @@ filed under its exit code with one line saying what happened."""
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import signal
@@ -199,6 +200,7 @@ def test_a_bug_is_exit_1_in_one_line_with_the_traceback_only_with_v(tmp_path, mo
     assert verbose.exit_code == errors.INTERNAL and "Traceback" in verbose.stderr
 
 
+@pytest.mark.slow
 def test_sigint_exits_130_and_the_rerun_resumes(tmp_path):
     ws = tmp_path / "ws"
     cmd = [sys.executable, "-m", "cmapsfm.cli", "select-colormap", str(SAMPLES), "-w", str(ws),
@@ -256,6 +258,7 @@ def _open_water(root: Path) -> Path:
     return frames
 
 
+@pytest.mark.slow
 def test_a_scrap_is_exit_5_with_what_was_built_and_no_minutes_of_repairs(tmp_path):
     frames = _open_water(tmp_path)
     ws = tmp_path / "ws"
@@ -270,3 +273,34 @@ def test_a_scrap_is_exit_5_with_what_was_built_and_no_minutes_of_repairs(tmp_pat
     assert not (ws / "sparse" / "0").exists()  # nothing passes for a result
     assert (ws / "fragments" / "0" / "images.bin").exists()  # what was made is kept for a look
     assert time.monotonic() - start < 120
+
+
+# -- --on-error on every command that reads images ----------------------------------------------
+def _with_a_broken_frame(tmp_path: Path) -> Path:
+    folder = photos(tmp_path, 4)
+    data = FRAMES[5].read_bytes()
+    (folder / "zz_broken.jpg").write_bytes(data[: len(data) // 3])  # a transfer cut short
+    return folder
+
+
+@pytest.mark.parametrize("command", [
+    ("select-colormap", "--max-size", "320", "--candidates", "original,enhanced,pink"),
+    pytest.param(("reconstruct", "--variant", "original", "--max-image-size", "640"),
+                 marks=pytest.mark.slow),
+])
+def test_on_error_skip_goes_on_without_the_bad_image_and_still_exits_3(tmp_path, command):
+    folder = _with_a_broken_frame(tmp_path)
+    stop = run(command[0], folder, "-w", tmp_path / "stop", *command[1:])
+    assert stop.exit_code == errors.BAD_INPUT
+    assert "zz_broken.jpg: corrupt or truncated JPEG file" in one_line(stop)
+    ws = tmp_path / "skip"
+    skip = run(command[0], folder, "-w", ws, *command[1:], "--on-error", "skip")
+    assert skip.exit_code == errors.BAD_INPUT, skip.stderr
+    assert "skipped: " in skip.stderr and "zz_broken.jpg" in skip.stderr
+    if command[0] == "select-colormap":
+        ranking = json.loads((ws / "selection" / "ranking.json").read_text())
+        assert ranking["images"] == 4
+    else:
+        report = json.loads((ws / "reports" / "report.json").read_text())
+        assert report["images"] == 4 and list(report["unreadable"]) == ["zz_broken.jpg"]
+        assert "**Left out:** zz_broken.jpg" in (ws / "reports" / "report.md").read_text()

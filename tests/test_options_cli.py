@@ -29,13 +29,14 @@ def _commands(group: click.Group = main, prefix: tuple[str, ...] = ()):
 COMMANDS = list(_commands())
 #: The stages whose options each command takes as flags (compare leaves out ``dense``: it
 #: builds no dense model).
-EXPECTED = {("enhance",): ("enhance", "executor"), ("colormap", "list"): (),
-            ("colormap", "apply"): ("colormap", "executor"),
+EXPECTED = {("enhance",): ("enhance", "input", "executor"), ("colormap", "list"): (),
+            ("colormap", "apply"): ("colormap", "input", "executor"),
             ("colormap", "preview"): ("preview",),
-            ("select-colormap",): ("select", "executor"),
-            ("reconstruct",): ("reconstruct", "executor"), ("run",): ("reconstruct", "executor"),
-            ("dense",): ("dense", "executor"),
-            ("compare",): ("compare", "reconstruct", "executor")}
+            ("select-colormap",): ("select", "input", "executor"),
+            ("reconstruct",): ("reconstruct", "input", "executor"),
+            ("run",): ("reconstruct", "input", "executor"),
+            ("dense",): ("dense", "input", "executor"),
+            ("compare",): ("compare", "reconstruct", "input", "executor")}
 
 
 #: Options that are valid only with others set too.

@@ -208,6 +208,7 @@ def _batch_message(verb: str, result) -> str:
 def _exit_if_failed(failed: int) -> None:
     """``--on-error skip`` goes on past bad images, but a script must still learn of them."""
     if failed:
+        log.warning("%d image(s) left out as unreadable: exit %d", failed, errors.BAD_INPUT)
         sys.exit(errors.BAD_INPUT)
 
 
@@ -224,7 +225,7 @@ def main() -> None:
     """
 
 
-@command(main, "enhance", "enhance", "executor")
+@command(main, "enhance", "enhance", "input", "executor")
 @images_argument()
 @workspace_option
 def enhance_cmd(ctx: Context, images: Path | None, workspace: Path) -> None:
@@ -237,7 +238,7 @@ def enhance_cmd(ctx: Context, images: Path | None, workspace: Path) -> None:
     opts = ctx.opts("enhance")
     ws = ctx.workspace(images, workspace)
     with ctx.executor(ws) as executor:
-        result = enhance(ws, opts, executor=executor)
+        result = enhance(ws, opts, on_error=ctx.opts("input").on_error, executor=executor)
     ctx.emit(result.summary(), _batch_message("enhanced", result))
     _exit_if_failed(result.failed)
 
@@ -265,7 +266,7 @@ def colormap_list(ctx: Context) -> None:
         click.echo(f"{row['name']:<17} {shape:<16} {row['gray_min']:>3}..{row['gray_max']}")
 
 
-@command(colormap_group, "apply", "colormap", "executor")
+@command(colormap_group, "apply", "colormap", "input", "executor")
 @images_argument()
 @workspace_option
 def colormap_apply(ctx: Context, images: Path | None, workspace: Path) -> None:
@@ -276,7 +277,7 @@ def colormap_apply(ctx: Context, images: Path | None, workspace: Path) -> None:
     ws = ctx.workspace(images, workspace)
     with ctx.executor(ws) as executor:
         results = apply_colormaps(ws, opts, enhance_opts=ctx.opts("enhance"),
-                                  executor=executor)
+                                  on_error=ctx.opts("input").on_error, executor=executor)
     if not ctx.as_json and not ctx.quiet:
         for name, result in results.items():
             click.echo(_batch_message(f"colormap {name}:", result), err=True)
@@ -300,7 +301,7 @@ def colormap_preview(ctx: Context, image: Path) -> None:
         f"; most keypoints: {best} ({counts[best]})" if best else ""))
 
 
-@command(main, "select-colormap", "select", "executor")
+@command(main, "select-colormap", "select", "input", "executor")
 @images_argument()
 @workspace_option
 def select_cmd(ctx: Context, images: Path | None, workspace: Path) -> None:
@@ -315,12 +316,14 @@ def select_cmd(ctx: Context, images: Path | None, workspace: Path) -> None:
     opts = ctx.opts("select")
     ws = ctx.workspace(images, workspace)
     with ctx.executor(ws) as executor:
-        result = select_colormap(ws, opts, enhance_opts=ctx.opts("enhance"), executor=executor)
+        result = select_colormap(ws, opts, enhance_opts=ctx.opts("enhance"),
+                                 on_error=ctx.opts("input").on_error, executor=executor)
     top = ", ".join(f"{r['name']} ({r['score']})" for r in result.ranking[:5])
     ctx.emit(result.summary(),
              f"winner: {result.winner}\n{result.verdict}\nranking: {top}, ...\n"
              f"{result.summary()['rounds']} rounds in {result.seconds:.1f} s -> "
              f"{result.ranking_path.parent}")
+    _exit_if_failed(len(result.failures))
 
 
 def _run_message(result) -> str:
@@ -344,8 +347,9 @@ def _run_message(result) -> str:
 def _pipeline(ctx: Context, images: Path | None, workspace: Path, start: str) -> None:
     from .pipeline import PipelineOptions, run
 
-    opts = PipelineOptions(enhance=ctx.opts("enhance"), select=ctx.opts("select"),
-                           reconstruct=ctx.opts("reconstruct"), dense=ctx.opts("dense"))
+    opts = PipelineOptions(input=ctx.opts("input"), enhance=ctx.opts("enhance"),
+                           select=ctx.opts("select"), reconstruct=ctx.opts("reconstruct"),
+                           dense=ctx.opts("dense"))
     ws = ctx.workspace(images, workspace)
     with ctx.executor(ws) as executor:
         result = run(ws, opts, start=start, executor=executor, verbose=ctx.verbose)
@@ -353,9 +357,10 @@ def _pipeline(ctx: Context, images: Path | None, workspace: Path, start: str) ->
     if start == "reconstruct":
         summary.pop("variant")
     ctx.emit(summary, _run_message(result))
+    _exit_if_failed(len(result.failures))
 
 
-@command(main, "reconstruct", "reconstruct", "executor")
+@command(main, "reconstruct", "reconstruct", "input", "executor")
 @images_argument()
 @workspace_option
 def reconstruct_cmd(ctx: Context, images: Path | None, workspace: Path) -> None:
@@ -367,7 +372,7 @@ def reconstruct_cmd(ctx: Context, images: Path | None, workspace: Path) -> None:
     _pipeline(ctx, images, workspace, "reconstruct")
 
 
-@command(main, "run", "reconstruct", "executor")
+@command(main, "run", "reconstruct", "input", "executor")
 @images_argument(required=True)
 @workspace_option
 def run_cmd(ctx: Context, images: Path, workspace: Path) -> None:
@@ -379,7 +384,7 @@ def run_cmd(ctx: Context, images: Path, workspace: Path) -> None:
     _pipeline(ctx, images, workspace, "enhance")
 
 
-@command(main, "dense", "dense", "executor")
+@command(main, "dense", "dense", "input", "executor")
 @workspace_option
 def dense_cmd(ctx: Context, workspace: Path) -> None:
     """Dense point cloud on the CPU from the sparse model and the ORIGINAL images.
@@ -392,16 +397,19 @@ def dense_cmd(ctx: Context, workspace: Path) -> None:
     opts = ctx.opts("dense")
     ws = ctx.workspace(None, workspace)
     with ctx.executor(ws) as executor:
-        result = dense(ws, opts, verbose=ctx.verbose, executor=executor)
+        result = dense(ws, opts, verbose=ctx.verbose, on_error=ctx.opts("input").on_error,
+                       executor=executor)
     text = (f"{result.dense_points} dense points from {result.depth_maps} depth maps "
             f"({result.depth_maps_skipped} already done) in {result.seconds:.1f} s -> "
             f"{result.fused_path}")
     if result.mesh_path is not None:
         text += f"\nmesh: {result.mesh_vertices} vertices -> {result.mesh_path}"
     ctx.emit(result.summary(), text)
+    _exit_if_failed(len(result.failures))
 
 
-@command(main, "compare", "compare", "reconstruct", "executor", exclude=("reconstruct.dense",))
+@command(main, "compare", "compare", "reconstruct", "input", "executor",
+         exclude=("reconstruct.dense",))
 @images_argument()
 @workspace_option
 def compare_cmd(ctx: Context, images: Path | None, workspace: Path) -> None:
@@ -415,9 +423,11 @@ def compare_cmd(ctx: Context, images: Path | None, workspace: Path) -> None:
     with ctx.executor(ws) as executor:
         result = compare(ws, ctx.opts("compare"), reconstruct_opts=ctx.opts("reconstruct"),
                          enhance_opts=ctx.opts("enhance"), select_opts=ctx.opts("select"),
-                         executor=executor, verbose=ctx.verbose)
+                         on_error=ctx.opts("input").on_error, executor=executor,
+                         verbose=ctx.verbose)
     ctx.emit(result.summary(), f"{result.verdict}\n\n" + result.markdown_path.read_text()
              .split("\n\n", 1)[1] + f"-> {result.markdown_path}, {result.csv_path}")
+    _exit_if_failed(len(result.failures))
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -44,6 +44,11 @@ class CompareResult:
     csv_path: Path
     seconds: float
 
+    @property
+    def failures(self) -> dict[str, str]:
+        """Images left out with ``on_error="skip"`` (by any variant)."""
+        return {k: v for row in self.rows for k, v in row.get("unreadable", {}).items()}
+
     def summary(self) -> dict:
         return {"verdict": self.verdict, "rows": self.rows, "seconds": round(self.seconds, 3)}
 
@@ -51,8 +56,8 @@ class CompareResult:
 def compare(ws: Workspace, opts: CompareOptions | None = None, *,
             reconstruct_opts: ReconstructOptions | None = None,
             enhance_opts: EnhanceOptions | None = None,
-            select_opts: SelectOptions | None = None, executor: Executor | None = None,
-            verbose: bool = False) -> CompareResult:
+            select_opts: SelectOptions | None = None, on_error: str = "fail",
+            executor: Executor | None = None, verbose: bool = False) -> CompareResult:
     """Reconstruct every variant of ``opts.variants`` with the same ``reconstruct_opts``; write
     ``reports/compare.{md,csv,json}``.
 
@@ -68,7 +73,7 @@ def compare(ws: Workspace, opts: CompareOptions | None = None, *,
         variants = expand_variants(ws, opts.variants, select_opts=select_opts,
                                    enhance_opts=enhance_opts, executor=pool)
         rows = [_compare_one(ws, variant, reconstruct_opts, enhance_opts, truth, verbose, pool,
-                             select_opts) for variant in variants]
+                             select_opts, on_error) for variant in variants]
     verdict = best_variant_sentence(rows)
     columns = list(COLUMNS) + (list(GT_COLUMNS) if truth is not None else [])
     atomic.write_text(ws.compare_md, verdict + "\n\n" + _markdown(rows, columns))
@@ -86,7 +91,7 @@ def compare(ws: Workspace, opts: CompareOptions | None = None, *,
 
 def _compare_one(ws: Workspace, variant: str, opts: ReconstructOptions,
                  enhance_opts: EnhanceOptions, truth, verbose: bool, executor: Executor,
-                 select_opts: SelectOptions | None) -> dict:
+                 select_opts: SelectOptions | None, on_error: str) -> dict:
     """One table row: ``variant``'s model built and measured (or why it failed)."""
     paths = ws.models(variant)
     log.info("compare: reconstructing with features from '%s'", variant)
@@ -97,12 +102,14 @@ def _compare_one(ws: Workspace, variant: str, opts: ReconstructOptions,
                                      per_image=False)
     try:
         report = build_model(ws, variant, opts, enhance_opts=enhance_opts, paths=paths,
-                             candidates=candidates, executor=executor,
+                             candidates=candidates, on_error=on_error, executor=executor,
                              verbose=verbose).report
         values = report.to_dict()
         row = {k: values[k] for k in COLUMNS if k in values}
         row["models"] = len(report.models)
         row["variant"] = variant
+        if report.unreadable:
+            row["unreadable"] = report.unreadable
     except TooFewMatchesError as err:
         log.warning("%s", err)
         row = {"variant": variant, "registered_images": 0, "points3D": 0, "models": 0,

@@ -14,7 +14,13 @@ from typing import Literal
 
 from .core.errors import OptionsError
 from .core.executor import Executor, using
-from .core.options import DenseOptions, EnhanceOptions, ReconstructOptions, SelectOptions
+from .core.options import (
+    DenseOptions,
+    EnhanceOptions,
+    InputOptions,
+    ReconstructOptions,
+    SelectOptions,
+)
 from .core.workspace import Workspace
 from .dense.stage import DenseResult, dense
 from .image.batch import BatchResult
@@ -50,7 +56,7 @@ def expand_variants(ws: Workspace, spec: str, *, select_opts: SelectOptions | No
 
 def reconstruct(ws: Workspace, opts: ReconstructOptions | None = None, *,
                 enhance_opts: EnhanceOptions | None = None,
-                select_opts: SelectOptions | None = None,
+                select_opts: SelectOptions | None = None, on_error: str = "fail",
                 executor: Executor | None = None, verbose: bool = False) -> ReconstructResult:
     """The ``reconstruct`` stage: ``ws.source`` into ``ws.sparse_dir`` with features from
     ``opts.variant`` (``opts.dense`` is :func:`run`'s business).
@@ -70,7 +76,7 @@ def reconstruct(ws: Workspace, opts: ReconstructOptions | None = None, *,
             if variant is None:
                 log.info("no colormap selected yet: running select-colormap first")
                 variant = select_colormap(ws, select_opts, enhance_opts=enhance_opts,
-                                          executor=pool).winner
+                                          on_error=on_error, executor=pool).winner
             better = measurements.originals_do_better(
                 ws, variant, recipes(ws, variant, opts, enhance_opts))
             if better is not None:
@@ -83,15 +89,15 @@ def reconstruct(ws: Workspace, opts: ReconstructOptions | None = None, *,
                                          per_image=False)
         result = build_model(ws, check_variant(variant, per_image=True), opts,
                              enhance_opts=enhance_opts, candidates=candidates, notes=notes,
-                             executor=pool, verbose=verbose)
+                             on_error=on_error, executor=pool, verbose=verbose)
         if opts.variant == "auto" and variant != "original":
             better = measurements.originals_do_better(
                 ws, variant, recipes(ws, variant, opts, enhance_opts))
             if better is not None:  # this run measured worse than the originals did
                 log.warning("%s; using the originals", better)
                 result = build_model(ws, "original", opts, enhance_opts=enhance_opts,
-                                     notes=[f"{better}; using the originals"], executor=pool,
-                                     verbose=verbose)
+                                     notes=[f"{better}; using the originals"],
+                                     on_error=on_error, executor=pool, verbose=verbose)
     return result
 
 
@@ -99,6 +105,7 @@ def reconstruct(ws: Workspace, opts: ReconstructOptions | None = None, *,
 class PipelineOptions:
     """The options of every stage ``run`` calls."""
 
+    input: InputOptions = field(default_factory=InputOptions)
     enhance: EnhanceOptions = field(default_factory=EnhanceOptions)
     select: SelectOptions = field(default_factory=SelectOptions)
     reconstruct: ReconstructOptions = field(default_factory=ReconstructOptions)
@@ -113,6 +120,14 @@ class RunResult:
     selection: SelectionResult | None
     reconstruction: ReconstructResult
     dense: DenseResult | None
+
+    @property
+    def failures(self) -> dict[str, str]:
+        """Every image a stage left out with ``on_error="skip"``, with its error."""
+        out: dict[str, str] = {}
+        for part in (self.enhanced, self.selection, self.reconstruction, self.dense):
+            out.update(getattr(part, "failures", None) or {})
+        return out
 
     def summary(self) -> dict:
         out = {**self.reconstruction.summary(), "variant": self.reconstruction.variant}
@@ -131,19 +146,22 @@ def run(ws: Workspace, opts: PipelineOptions | None = None, *,
     and an earlier selection is taken as it is (one is run only if there is none).
     """
     opts = opts or PipelineOptions()
+    on_error = opts.input.on_error
     enhanced = selection = dense_result = None
     with using(executor) as pool:
         if start == "enhance":
-            enhanced = enhance(ws, opts.enhance, executor=pool)
+            enhanced = enhance(ws, opts.enhance, on_error=on_error, executor=pool)
             log.info("enhanced %d images: %d written, %d already done, %d failed, in %.1f s",
                      enhanced.images, enhanced.written, enhanced.skipped, enhanced.failed,
                      enhanced.seconds)
             if opts.reconstruct.variant == "auto":
                 selection = select_colormap(ws, opts.select, enhance_opts=opts.enhance,
-                                            executor=pool)
+                                            on_error=on_error, executor=pool)
                 log.info("selected: %s. %s", selection.winner, selection.verdict)
         reconstruction = reconstruct(ws, opts.reconstruct, enhance_opts=opts.enhance,
-                                     select_opts=opts.select, executor=pool, verbose=verbose)
+                                     select_opts=opts.select, on_error=on_error, executor=pool,
+                                     verbose=verbose)
         if opts.reconstruct.dense:
-            dense_result = dense(ws, opts.dense, executor=pool, verbose=verbose)
+            dense_result = dense(ws, opts.dense, on_error=on_error, executor=pool,
+                                 verbose=verbose)
     return RunResult(enhanced, selection, reconstruction, dense_result)

@@ -43,9 +43,6 @@ class EnhanceOptions:
         "lab", "CLAHE on the L channel of Lab (keeps hues) or on each channel."
     )
     jpeg_quality: int = option(95, "Quality of JPEG outputs (1-100).")
-    on_error: Literal["fail", "skip"] = option(
-        "fail", "On a bad image: stop with an error, or report it and go on."
-    )
 
     def __post_init__(self) -> None:
         _check(0 <= self.low_percentile < self.high_percentile <= 100,
@@ -53,6 +50,15 @@ class EnhanceOptions:
         _check(self.clahe_clip_limit > 0, "enhance.clahe_clip_limit must be > 0")
         _check(1 <= self.clahe_tiles <= 64, "enhance.clahe_tiles must be in 1..64")
         _check(1 <= self.jpeg_quality <= 100, "enhance.jpeg_quality must be in 1..100")
+
+
+@dataclass(frozen=True)
+class InputOptions:
+    """How every command that reads the input images treats a bad one."""
+
+    on_error: Literal["fail", "skip"] = option(
+        "fail", "On an unreadable, corrupt or unsupported image: stop with an error naming it "
+        "(exit 3), or name it in a warning, go on without it, and still exit 3 at the end.")
 
 
 @dataclass(frozen=True)
@@ -64,7 +70,6 @@ class ColormapOptions:
         "enhanced", "Colormap the enhanced images (the method) or the originals."
     )
     jpeg_quality: int = option(95, "Quality of JPEG outputs (1-100).")
-    on_error: Literal["fail", "skip"] = option("fail", "On a bad image: stop, or report and go on.")
 
     def __post_init__(self) -> None:
         _check(1 <= self.jpeg_quality <= 100, "colormap.jpeg_quality must be in 1..100")
@@ -263,7 +268,8 @@ class CompareOptions:
 
 
 #: The config-file table of each stage.
-STAGES: dict[str, type] = {"enhance": EnhanceOptions, "colormap": ColormapOptions,
+STAGES: dict[str, type] = {"input": InputOptions, "enhance": EnhanceOptions,
+                           "colormap": ColormapOptions,
                            "preview": PreviewOptions, "select": SelectOptions,
                            "reconstruct": ReconstructOptions, "dense": DenseOptions,
                            "compare": CompareOptions, "executor": ExecutorOptions}

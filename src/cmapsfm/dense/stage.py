@@ -31,6 +31,7 @@ from ..core.executor import Executor, resolve_jobs, using
 from ..core.options import DenseOptions, to_dict
 from ..core.state import StageState
 from ..core.workspace import DensePaths, Workspace
+from ..image.batch import readable_images
 from ..image.colormaps import colmap_gray
 from ..image.imageio import read_image
 from ..sfm.report import Report
@@ -59,6 +60,8 @@ class DenseResult:
     depth_maps_skipped: int
     stages: dict = field(default_factory=dict)
     seconds: float = 0.0
+    #: Images without a depth map with ``on_error="skip"``, each with its one-line error.
+    failures: dict[str, str] = field(default_factory=dict)
 
     def summary(self) -> dict:
         out = {"dense_points": self.dense_points, "depth_maps": self.depth_maps,
@@ -77,11 +80,12 @@ def planes_of(opts: DenseOptions) -> int:
 
 
 def dense(ws: Workspace, opts: DenseOptions | None = None, *, verbose: bool = False,
-          executor: Executor | None = None) -> DenseResult:
+          on_error: str = "fail", executor: Executor | None = None) -> DenseResult:
     """Dense cloud (and mesh) of ``ws``'s main sparse model; see the module docstring.
 
     Depth maps run on ``executor`` (default: a local pool, one worker per core); fusion and
-    meshing run here."""
+    meshing run here. An image that cannot be read stops the stage (``on_error="fail"``) or is
+    fused without (``"skip"``, listed in ``result.failures``)."""
     opts = opts or DenseOptions()
     start = time.perf_counter()
     model_dir = ws.sparse_model_dir(0)
@@ -110,7 +114,10 @@ def dense(ws: Workspace, opts: DenseOptions | None = None, *, verbose: bool = Fa
         shutil.rmtree(d.normal_maps_dir, ignore_errors=True)
         state.record("depth", recipe_depth)
     with costs.stage("depth maps") as workers:
-        names, skipped = compute_depth_maps(ws, opts, workers, executor)
+        failures: dict[str, str] = {}
+        with using(executor) as pool:
+            failures.update(readable_images(ws, on_error=on_error, executor=pool)[1])
+            names, skipped = compute_depth_maps(ws, opts, workers, pool, on_error, failures)
     with costs.stage("fusion"):
         recipe_fusion = {"maps": _maps_stamp(d, names, fusion_input(opts)),
                          "min_num_pixels": opts.min_num_pixels,
@@ -142,7 +149,7 @@ def dense(ws: Workspace, opts: DenseOptions | None = None, *, verbose: bool = Fa
                          dense_points=points, mesh_vertices=vertices, depth_maps=len(names),
                          depth_maps_skipped=skipped,
                          stages={k: vars(v) for k, v in costs.stages.items()},
-                         seconds=time.perf_counter() - start)
+                         seconds=time.perf_counter() - start, failures=failures)
     _add_to_report(ws, result, opts)
     return result
 
@@ -165,8 +172,11 @@ def fusion_input(opts: DenseOptions) -> str:
 
 
 def compute_depth_maps(ws: Workspace, opts: DenseOptions, workers_cost,
-                       executor: Executor | None = None) -> tuple[list[str], int]:
+                       executor: Executor | None = None, on_error: str = "fail",
+                       failures: dict[str, str] | None = None) -> tuple[list[str], int]:
     """Depth and normal maps of every undistorted image without one; returns (names, skipped).
+    With ``on_error="skip"`` an image whose map fails on its input is left out and added to
+    ``failures``.
 
     The maps are computed on ``executor`` (default: a local pool, one worker per core).
 
@@ -185,21 +195,31 @@ def compute_depth_maps(ws: Workspace, opts: DenseOptions, workers_cost,
     plans = plan_views(model, opts.num_sources)
     names = sorted(p["name"] for p in plans)
     todo = [p for p in plans if not d.depth_map(p["name"]).exists()]
+    failures = failures if failures is not None else {}
     with using(executor) as pool:
-        _run_tasks("depth maps", _DepthTask(d, opts), todo, pool, workers_cost)
+        _run_tasks("depth maps", _DepthTask(d, opts), todo, pool, workers_cost, on_error,
+                   failures)
+        plans = [p for p in plans if p["name"] not in failures]
         if kind == "geometric":
             # Reads only the neighbours' photometric maps, so the order does not matter.
             todo_geo = [p for p in plans if not d.depth_map(p["name"], "geometric").exists()]
-            _run_tasks("consistency", _ConsistencyTask(d, plans), todo_geo, pool, workers_cost)
+            _run_tasks("consistency", _ConsistencyTask(d, plans), todo_geo, pool, workers_cost,
+                       on_error, failures)
+    names = [n for n in names if n not in failures]
     return names, len([n for n in names if n in finished])
 
 
-def _run_tasks(label: str, task, items: list, executor: Executor, workers_cost) -> None:
-    """``task(item)`` for every item on ``executor``; the tasks write their own files."""
+def _run_tasks(label: str, task, items: list, executor: Executor, workers_cost,
+               on_error: str, failures: dict[str, str]) -> None:
+    """``task(item)`` for every plan on ``executor``; the tasks write their own files."""
     with progress.bar(label, len(items)) as advance:
         for outcome in executor.map(task, items):
-            _, cpu, peak = outcome.get()
-            workers_cost.add(0.0 if executor.in_process else cpu, peak)
+            if outcome.error is not None and on_error == "skip":
+                log.warning("skipped: %s", outcome.error)
+                failures[items[outcome.index]["name"]] = str(outcome.error)
+            else:
+                _, cpu, peak = outcome.get()
+                workers_cost.add(0.0 if executor.in_process else cpu, peak)
             advance(1)
 
 

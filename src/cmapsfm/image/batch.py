@@ -1,8 +1,9 @@
 """Run one per-image task over every input image: in parallel, resumable, failure-aware.
 
 Used by the stages that turn each input image into one output file (``enhance``, ``colormap
-apply``). An output is skipped on a rerun when the workspace ledger records it as finished from
-the same source file (size and modification time) with the same task signature.
+apply``), and by :func:`readable_images`, which checks that the images decode before a stage
+that reads them all. An image is skipped on a rerun when the workspace ledger records it as
+finished from the same source file (size and modification time) with the same task signature.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from ..core import progress
 from ..core.errors import CmapsfmError, InputError
 from ..core.executor import Executor, using
 from ..core.workspace import Workspace
-from .imageio import scan_images
+from .imageio import read_image, scan_images
 
 log = logging.getLogger(__name__)
 
@@ -37,7 +38,7 @@ class ImageTask(Protocol):
 class BatchResult:
     """Counts of one batch run; ``failures`` maps image names to their one-line error."""
 
-    output_dir: Path
+    output_dir: Path | None
     images: int = 0
     written: int = 0
     skipped: int = 0
@@ -51,8 +52,8 @@ class BatchResult:
                 "failed": self.failed, "seconds": round(self.seconds, 3)}
 
 
-def run_batch(ws: Workspace, *, stage: str, task: ImageTask, output_dir: Path,
-              output_path: Callable[[str], Path], executor: Executor | None = None,
+def run_batch(ws: Workspace, *, stage: str, task: ImageTask, output_dir: Path | None,
+              output_path: Callable[[str], Path] | None, executor: Executor | None = None,
               on_error: str = "fail",
               progress_label: str | None = None) -> BatchResult:
     """Apply ``task`` to every image of ``ws.source`` through ``executor`` (default: a local
@@ -64,7 +65,8 @@ def run_batch(ws: Workspace, *, stage: str, task: ImageTask, output_dir: Path,
         With ``on_error="fail"``, the first bad image (outputs finished so far are kept).
     """
     start = time.perf_counter()
-    ws.clear_partial(output_dir)  # what a killed run was writing: never a finished output
+    if output_dir is not None:  # what a killed run was writing: never a finished output
+        ws.clear_partial(output_dir)
     scan = scan_images(ws.source)
     result = BatchResult(output_dir=output_dir, images=len(scan.names) + len(scan.rejected))
     for name, why in scan.rejected:
@@ -84,12 +86,13 @@ def run_batch(ws: Workspace, *, stage: str, task: ImageTask, output_dir: Path,
                   "signature": task.signature}
         prev = done.get(name)
         if prev is not None and all(prev.get(k) == record[k] for k in record) \
-                and output_path(name).exists():
+                and (output_path is None or output_path(name).exists()):
             result.skipped += 1
         else:
             todo.append((name, record))
 
-    items = [(name, ws.input_path(name), output_path(name)) for name, _ in todo]
+    items = [(name, ws.input_path(name), output_path(name) if output_path else None)
+             for name, _ in todo]
     with progress.bar(progress_label or stage, len(todo)) as advance, \
             using(executor) as pool:
         for outcome in pool.map(_Apply(task), items):
@@ -120,3 +123,27 @@ def _fail(result: BatchResult, on_error: str, err: CmapsfmError, name: str) -> N
     log.warning("skipped: %s", err)
     result.failed += 1
     result.failures[name] = str(err)
+
+
+def readable_images(ws: Workspace, *, on_error: str = "fail",
+                    executor: Executor | None = None) -> tuple[list[str], dict[str, str]]:
+    """``(images that decode, {name: one-line error} of those that do not)``.
+
+    Each image is decoded once (a JPEG at a reduced DCT scale) and remembered by size and
+    modification time, so later stages and reruns check only new or changed files. With
+    ``on_error="fail"`` the first bad file raises :class:`InputError`; with ``"skip"`` it is
+    named in a warning and left out.
+    """
+    result = run_batch(ws, stage="readable", task=_Decodes(), output_dir=None, output_path=None,
+                       executor=executor, on_error=on_error, progress_label="checking images")
+    names = [n for n in scan_images(ws.source).names if n not in result.failures]
+    return names, result.failures
+
+
+class _Decodes:
+    """Picklable check: the image decodes (nothing is written)."""
+
+    signature = "decodes:1"
+
+    def __call__(self, name: str, src: Path, dst: None) -> None:
+        read_image(src, at_least=64)

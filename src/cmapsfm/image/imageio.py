@@ -192,7 +192,10 @@ def _decode_reduced_jpeg(data: np.ndarray, at_least: int) -> np.ndarray | None:
     if factor is None:
         return None
     color, gray = _REDUCED[factor]
-    img = cv2.imdecode(data, (gray if mode == "L" else color) | cv2.IMREAD_IGNORE_ORIENTATION)
+    try:
+        img = cv2.imdecode(data, (gray if mode == "L" else color) | cv2.IMREAD_IGNORE_ORIENTATION)
+    except cv2.error:  # the full decode then names the problem
+        return None
     if img is None or img.size == 0:
         return None
     return img if img.ndim == 2 else cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
@@ -207,7 +210,13 @@ def decode_image(data: bytes | np.ndarray, path: str | Path) -> np.ndarray:
     kind = next((k for magic, k in _MAGIC.items() if head.startswith(magic)), None)
     if kind is None:
         raise InputError("not a JPEG, PNG or TIFF image (unrecognised content)", path)
-    img = cv2.imdecode(buf, _READ_FLAGS)
+    try:
+        img = cv2.imdecode(buf, _READ_FLAGS)
+    except cv2.error as err:  # OpenCV asserts on what it will not decode, e.g. a huge size
+        if "CV_IO_MAX_IMAGE_PIXELS" in str(err):
+            raise InputError(f"{kind} header declares an image too large to decode (damaged "
+                             "header?)", path) from None
+        raise InputError(f"corrupt or truncated {kind} file", path) from None
     if img is None or img.size == 0:
         raise InputError(f"corrupt or truncated {kind} file", path)
     if img.dtype not in (np.uint8, np.uint16):

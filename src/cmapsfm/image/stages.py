@@ -4,7 +4,7 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -21,18 +21,19 @@ from .imageio import read_comment, read_exif, read_image, write_image
 from .sift import SiftExtractor, resize_long_side
 
 
-def enhance(ws: Workspace, opts: EnhanceOptions | None = None, *,
+def enhance(ws: Workspace, opts: EnhanceOptions | None = None, *, on_error: str = "fail",
             executor: Executor | None = None) -> BatchResult:
     """The ``enhance`` stage: every image of ``ws.source`` into ``ws.enhanced_dir``.
 
     Runs on ``executor`` (default: a local pool, one worker per core). Same names and formats
     as the originals, EXIF copied. A rerun skips images whose source and pixel options are
-    unchanged. Returns the counts; ``result.output_dir`` is where they went.
+    unchanged. Returns the counts; ``result.output_dir`` is where they went. ``on_error``:
+    stop at a bad image (``fail``), or leave it out and count it (``skip``).
     """
     opts = opts or EnhanceOptions()
     ws.save_options("enhance", opts)
     return run_batch(ws, stage="enhance", task=_EnhanceTask(opts), output_dir=ws.enhanced_dir,
-                     output_path=ws.enhanced_path, executor=executor, on_error=opts.on_error)
+                     output_path=ws.enhanced_path, executor=executor, on_error=on_error)
 
 
 class _EnhanceTask:
@@ -50,7 +51,7 @@ class _EnhanceTask:
 
 
 def apply_colormaps(ws: Workspace, opts: ColormapOptions | None = None, *,
-                    enhance_opts: EnhanceOptions | None = None,
+                    enhance_opts: EnhanceOptions | None = None, on_error: str = "fail",
                     executor: Executor | None = None) -> dict[str, BatchResult]:
     """Write ``C(gray(image))`` of every image into ``ws.colormapped_dir(name)`` for each map
     of ``opts.maps`` (``all``: the 22), on ``executor`` (default: a local pool).
@@ -63,13 +64,12 @@ def apply_colormaps(ws: Workspace, opts: ColormapOptions | None = None, *,
     chosen = list(COLORMAPS) if names == ["all"] else [check_name(n) for n in names]
     if not chosen:
         raise OptionsError("name at least one colormap (or 'all')")
-    enhance_opts = enhance_opts or EnhanceOptions(on_error=opts.on_error)
+    enhance_opts = enhance_opts or EnhanceOptions()
     ws.save_options("colormap", opts)
     results = {}
     with using(executor) as pool:
         if opts.source == "enhanced":
-            # The command's --on-error governs the enhancement it needs too.
-            enhance(ws, replace(enhance_opts, on_error=opts.on_error), executor=pool)
+            enhance(ws, enhance_opts, on_error=on_error, executor=pool)
             pixels_from, upstream = ws.enhanced_dir, pixel_signature(enhance_opts)
         else:
             pixels_from, upstream = ws.source, "original"
@@ -78,7 +78,7 @@ def apply_colormaps(ws: Workspace, opts: ColormapOptions | None = None, *,
             results[name] = run_batch(
                 ws, stage=f"colormap-{name}", task=task, output_dir=ws.colormapped_dir(name),
                 output_path=lambda n, name=name: ws.colormapped_path(name, n), executor=pool,
-                on_error=opts.on_error, progress_label=f"colormap {name}")
+                on_error=on_error, progress_label=f"colormap {name}")
     return results
 
 

@@ -20,9 +20,10 @@ import numpy as np
 
 from ..core import atomic, progress
 from ..core.errors import InputError, OptionsError
-from ..core.executor import Executor
+from ..core.executor import Executor, using
 from ..core.options import EnhanceOptions, SelectOptions, to_dict
 from ..core.workspace import Workspace
+from ..image.batch import readable_images
 from ..image.colormaps import COLORMAPS, check_name
 from ..image.imageio import scan_images, sequence_order
 from ..image.variants import NO_COLORMAP
@@ -57,6 +58,8 @@ class SelectionResult:
     verdict: str
     seconds: float
     timing: Timing = field(default_factory=Timing)
+    #: Images left out with ``on_error="skip"``, each with its one-line error.
+    failures: dict[str, str] = field(default_factory=dict)
 
     def summary(self) -> dict:
         """The ``--json`` object."""
@@ -70,11 +73,13 @@ class SelectionResult:
 
 # -- the stage -------------------------------------------------------------------------------------
 def select_colormap(ws: Workspace, opts: SelectOptions | None = None, *,
-                    enhance_opts: EnhanceOptions | None = None,
+                    enhance_opts: EnhanceOptions | None = None, on_error: str = "fail",
                     executor: Executor | None = None) -> SelectionResult:
     """Run ``opts.repeats`` tournaments on ``ws.source``; write ``ws.selection_dir``.
 
     Candidate evaluations run on ``executor`` (default: a local pool, one worker per core).
+    An image that does not decode stops the selection (``on_error="fail"``) or is left out
+    (``"skip"``, listed in ``result.failures``).
 
     Writes ``rounds.txt`` (appended round by round), ``rounds.json``, ``ranking.json`` and
     ``tournament.png``.
@@ -93,13 +98,19 @@ def select_colormap(ws: Workspace, opts: SelectOptions | None = None, *,
     if opts.keep >= len(candidates):
         raise OptionsError(f"keep ({opts.keep}) must be less than the number of candidates "
                            f"({len(candidates)})")
-    scan = scan_images(ws.source)
-    for name, why in scan.rejected:
-        log.warning("ignored: %s", InputError(why, ws.source / name))
-    if len(scan.names) < 2:
-        raise InputError(f"need at least 2 images to compare colormaps, found {len(scan.names)}",
+    with using(executor) as pool:
+        return _select(ws, opts, enhance_opts, candidates, on_error, pool, start)
+
+
+def _select(ws: Workspace, opts: SelectOptions, enhance_opts: EnhanceOptions,
+            candidates: list[str], on_error: str, executor: Executor,
+            start: float) -> SelectionResult:
+    readable, failures = readable_images(ws, on_error=on_error, executor=executor)
+    if len(readable) < 2:
+        raise InputError(f"need at least 2 images to compare colormaps, found {len(readable)}",
                          ws.source)
-    names = sequence_order(scan.names, opts.order)
+    good = set(readable)
+    names = [n for n in sequence_order(scan_images(ws.source).names, opts.order) if n in good]
     ws.save_options("enhance", enhance_opts)
     ws.save_options("select", opts)
 
@@ -143,7 +154,7 @@ def select_colormap(ws: Workspace, opts: SelectOptions | None = None, *,
     atomic.write_text(ranking_path, json.dumps(record, indent=1) + "\n")
     return SelectionResult(ranking_path=ranking_path, winner=winner, ranking=ranking,
                            tournaments=tournaments, verdict=verdict, seconds=seconds,
-                           timing=timing)
+                           timing=timing, failures=failures)
 
 
 def _hardest_pairs(ws: Workspace, scorer: PairScorer, names: list[str]) -> list[int]:

@@ -8,6 +8,7 @@ changed recipe redoes that step and those after it, never silently mixes two.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import logging
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,6 +22,7 @@ from ..core.executor import Executor, using
 from ..core.options import EnhanceOptions, ReconstructOptions, to_dict
 from ..core.state import StageState
 from ..core.workspace import ModelPaths, Workspace
+from ..image.batch import readable_images
 from ..image.imageio import scan_images
 from ..image.variants import PER_IMAGE, check_variant
 from . import measurements, usable
@@ -46,6 +48,11 @@ class ReconstructResult:
     def summary(self) -> dict:
         return self.report.summary()
 
+    @property
+    def failures(self) -> dict[str, str]:
+        """Images left out with ``on_error="skip"``."""
+        return self.report.unreadable
+
 
 def image_names(ws: Workspace) -> list[str]:
     """The input images; fewer than 2 cannot be reconstructed."""
@@ -58,13 +65,16 @@ def image_names(ws: Workspace) -> list[str]:
 def build_model(ws: Workspace, variant: str, opts: ReconstructOptions | None = None, *,
                 enhance_opts: EnhanceOptions | None = None, paths: ModelPaths | None = None,
                 candidates: Sequence[str] = (), notes: Sequence[str] = (),
-                executor: Executor | None = None, verbose: bool = False) -> ReconstructResult:
+                on_error: str = "fail", executor: Executor | None = None,
+                verbose: bool = False) -> ReconstructResult:
     """Database, features, matches and models of ``variant`` in ``paths`` (default: the
     workspace's main reconstruction); the report written beside them.
 
     ``variant`` is ``original``, ``enhanced``, a colormap, or ``best-per-image`` choosing among
     ``candidates`` (concrete variants). Per-image and per-pair work runs on ``executor``
-    (default: a local pool, one worker per core); mapping runs here, on its threads.
+    (default: a local pool, one worker per core); mapping runs here, on its threads. An image
+    that does not decode stops it (``on_error="fail"``) or is left out (``"skip"``, listed in
+    the report).
     """
     opts = opts or ReconstructOptions()
     enhance_opts = enhance_opts or EnhanceOptions()
@@ -72,7 +82,7 @@ def build_model(ws: Workspace, variant: str, opts: ReconstructOptions | None = N
     check_variant(variant, per_image=True)
     if variant == PER_IMAGE and len(candidates) < 2:
         raise OptionsError("best-per-image needs at least 2 candidate variants to choose from")
-    names = image_names(ws)
+    image_names(ws)
     logs_to(ws.colmap_log, verbose)
     recipe = recipes(ws, variant, opts, enhance_opts)
     if variant == PER_IMAGE:
@@ -81,6 +91,12 @@ def build_model(ws: Workspace, variant: str, opts: ReconstructOptions | None = N
     costs = CostMeter()
     with using(executor) as pool:
         threads = pool.threads
+        names, unreadable = readable_images(ws, on_error=on_error, executor=pool)
+        if len(names) < 2:
+            raise InputError(f"need at least 2 readable images to reconstruct, found "
+                             f"{len(names)}", ws.source)
+        # A fixed or a newly broken file changes the images mapped: map them again.
+        recipe["mapping"]["images"] = hashlib.sha256("\n".join(names).encode()).hexdigest()
         state = StageState.load(paths.state_file, STEPS, valid=paths.database_path.exists())
         # A repair killed halfway may have left added matches or pooled features behind.
         if not state.current("features", recipe["features"]) or state.get("repairing"):
@@ -131,6 +147,7 @@ def build_model(ws: Workspace, variant: str, opts: ReconstructOptions | None = N
         report.per_image = {c: sorted(n for n, v in choice.items() if v == c)
                             for c in candidates}
     report.options = to_dict(opts)
+    report.unreadable = unreadable
     report.write(paths.report_json, paths.report_md)
     link_latest_log(ws.colmap_log)
     measurements.record(ws, report, recipe)

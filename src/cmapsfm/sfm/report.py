@@ -77,6 +77,8 @@ class Report:
     options: dict[str, Any] = field(default_factory=dict)
     dense_points: int | None = None
     dense: dict | None = None
+    #: Images left out because they do not decode (``--on-error skip``), with the reason.
+    unreadable: dict[str, str] = field(default_factory=dict)
 
     def summary(self) -> dict:
         """The ``--json`` object of ``reconstruct``."""
@@ -153,6 +155,7 @@ def render_markdown(report: Report) -> str:
     r = report
     lines = [f"**Warning:** {w}\n" for w in r.warnings]  # first: do the originals do better?
     lines += [f"**Split:** {d}\n" for d in r.diagnosis]  # then where the model split, if it did
+    lines += [f"**Left out:** {name}: {why}\n" for name, why in r.unreadable.items()]
     lines += [f"# Reconstruction report: features from `{r.variant}`", "",
               "| measure | value |", "|---|---:|"]
     rows = [("images", r.images), ("features", r.features),
