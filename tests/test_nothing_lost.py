@@ -115,7 +115,7 @@ def test_an_output_folder_linked_into_the_inputs_is_refused(tmp_path):
     ws = Workspace.create(tmp_path / "ws", folder)
     (ws.root / "enhanced").symlink_to(folder)
     before = checksums(folder)
-    refused = run("enhance", "-w", ws.root)
+    refused = run("enhance", "-w", ws.root, "-q")
     assert refused.exit_code == errors.WORKSPACE and "overlaps the input folder" in one_line(
         refused)
     assert checksums(folder) == before
@@ -142,7 +142,7 @@ def test_user_files_colmap_would_choke_on_are_usage_or_input_errors(tmp_path):
     tree.write_bytes(np.random.default_rng(0).bytes(4096))
     bad_tree = run("reconstruct", photos(tmp_path), "-w", tmp_path / "ws", "--variant",
                    "original", "--max-image-size", "320", "--matcher", "vocabtree",
-                   "--vocab-tree", tree)
+                   "--vocab-tree", tree, "-q")
     assert bad_tree.exit_code == errors.USAGE
     assert "not a vocabulary tree COLMAP 4 can read" in one_line(bad_tree)
     loop = run("reconstruct", "-w", tmp_path / "ws", "--loop-detection")
@@ -174,7 +174,7 @@ def test_damaged_state_is_reported_not_read_as_empty(tmp_path):
     database = ws / "database.db"
     size = database.stat().st_size
     (ws / "state" / "reconstruct.json").write_text('{"features": {"variant"')
-    damaged = run(*args)
+    damaged = run(*args, "-q")
     assert damaged.exit_code == errors.WORKSPACE
     assert "workspace state damaged" in one_line(damaged) and "reconstruct.json" in damaged.stderr
     assert database.stat().st_size == size  # not deleted as if nothing had been done
@@ -193,7 +193,7 @@ def test_a_bug_is_exit_1_in_one_line_with_the_traceback_only_with_v(tmp_path, mo
         raise ZeroDivisionError("deliberate")
 
     monkeypatch.setattr("cmapsfm.image.stages.enhance", broken)
-    result = run("enhance", photos(tmp_path), "-w", tmp_path / "ws")
+    result = run("enhance", photos(tmp_path), "-w", tmp_path / "ws", "-q")
     assert result.exit_code == errors.INTERNAL
     assert one_line(result).startswith("cmapsfm: internal error: ZeroDivisionError: deliberate")
     verbose = run("enhance", "-w", tmp_path / "ws", "-v")
@@ -290,7 +290,7 @@ def _with_a_broken_frame(tmp_path: Path) -> Path:
 ])
 def test_on_error_skip_goes_on_without_the_bad_image_and_still_exits_3(tmp_path, command):
     folder = _with_a_broken_frame(tmp_path)
-    stop = run(command[0], folder, "-w", tmp_path / "stop", *command[1:])
+    stop = run(command[0], folder, "-w", tmp_path / "stop", *command[1:], "-q")
     assert stop.exit_code == errors.BAD_INPUT
     assert "zz_broken.jpg: corrupt or truncated JPEG file" in one_line(stop)
     ws = tmp_path / "skip"

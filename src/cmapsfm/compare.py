@@ -15,7 +15,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from .core import atomic
+from .core import atomic, progress
 from .core.errors import TooFewMatchesError
 from .core.executor import Executor, using
 from .core.options import CompareOptions, EnhanceOptions, ReconstructOptions, SelectOptions
@@ -53,6 +53,7 @@ class CompareResult:
         return {"verdict": self.verdict, "rows": self.rows, "seconds": round(self.seconds, 3)}
 
 
+@progress.logged("compare")
 def compare(ws: Workspace, opts: CompareOptions | None = None, *,
             reconstruct_opts: ReconstructOptions | None = None,
             enhance_opts: EnhanceOptions | None = None,

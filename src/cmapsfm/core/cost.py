@@ -9,6 +9,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
 
+from . import progress
+
 
 @dataclass
 class StageCost:
@@ -32,9 +34,11 @@ class WorkerCost:
 
 @dataclass
 class CostMeter:
-    """Wall, CPU (this process and its workers) and peak resident memory per stage."""
+    """Wall, CPU (this process and its workers) and peak resident memory per stage; each
+    measured block is also a :func:`cmapsfm.core.progress.step` named ``prefix: name``."""
 
     stages: dict[str, StageCost] = field(default_factory=dict)
+    prefix: str = ""
 
     @contextmanager
     def stage(self, name: str) -> Iterator[WorkerCost]:
@@ -44,7 +48,8 @@ class CostMeter:
         cpu = _cpu_seconds()
         workers = WorkerCost()
         try:
-            yield workers
+            with progress.step(f"{self.prefix}: {name}" if self.prefix else name):
+                yield workers
         finally:
             self.stages[name] = StageCost(
                 seconds=round(time.perf_counter() - wall, 3),

@@ -96,7 +96,7 @@ def dense(ws: Workspace, opts: DenseOptions | None = None, *, verbose: bool = Fa
     d = ws.dense_paths
     ws.clear_partial(d.root)  # what a killed run was writing: never a finished output
     state = StageState.load(d.state_file, STEPS)
-    costs = CostMeter()
+    costs = CostMeter(prefix="dense")
     recipe_undistort = {"model": _stamp(model_dir / "images.bin"),
                         "max_image_size": opts.max_image_size}
     with costs.stage("undistort"):

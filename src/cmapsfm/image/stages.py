@@ -10,6 +10,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ..core import progress
 from ..core.errors import OptionsError, WorkspaceError
 from ..core.executor import Executor, using
 from ..core.options import ColormapOptions, EnhanceOptions, PreviewOptions
@@ -21,6 +22,7 @@ from .imageio import read_comment, read_exif, read_image, write_image
 from .sift import SiftExtractor, resize_long_side
 
 
+@progress.logged("enhance")
 def enhance(ws: Workspace, opts: EnhanceOptions | None = None, *, on_error: str = "fail",
             executor: Executor | None = None) -> BatchResult:
     """The ``enhance`` stage: every image of ``ws.source`` into ``ws.enhanced_dir``.
@@ -50,6 +52,7 @@ class _EnhanceTask:
                     exif=read_exif(src))
 
 
+@progress.logged("colormap apply")
 def apply_colormaps(ws: Workspace, opts: ColormapOptions | None = None, *,
                     enhance_opts: EnhanceOptions | None = None, on_error: str = "fail",
                     executor: Executor | None = None) -> dict[str, BatchResult]:

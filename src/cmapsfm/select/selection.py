@@ -72,6 +72,7 @@ class SelectionResult:
 
 
 # -- the stage -------------------------------------------------------------------------------------
+@progress.logged("select-colormap")
 def select_colormap(ws: Workspace, opts: SelectOptions | None = None, *,
                     enhance_opts: EnhanceOptions | None = None, on_error: str = "fail",
                     executor: Executor | None = None) -> SelectionResult:

@@ -88,7 +88,7 @@ def build_model(ws: Workspace, variant: str, opts: ReconstructOptions | None = N
     if variant == PER_IMAGE:
         recipe["features"]["candidates"] = list(candidates)
     choice: dict[str, str] = {}
-    costs = CostMeter()
+    costs = CostMeter(prefix=f"reconstruct ({variant})")
     with using(executor) as pool:
         threads = pool.threads
         names, unreadable = readable_images(ws, on_error=on_error, executor=pool)
