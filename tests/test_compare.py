@@ -7,7 +7,7 @@ from conftest import DATASETS
 from cmapsfm.compare import compare
 from cmapsfm.core.colmap import pycolmap
 from cmapsfm.core.errors import InputError
-from cmapsfm.core.options import CompareOptions, ReconstructOptions
+from cmapsfm.core.options import CompareOptions, FeatureOptions, ReconstructOptions
 from cmapsfm.core.workspace import Workspace
 from cmapsfm.sfm.groundtruth import load_ground_truth, similarity
 
@@ -51,14 +51,17 @@ def test_compare_on_a_synthetic_scene_with_its_true_cameras(tmp_path):
     gt.mkdir()
     truth.write(str(gt))
     ws = Workspace.create(tmp_path / "ws", images)
-    result = compare(ws, CompareOptions(variants="original,enhanced", gt=str(gt)))
+    # COLMAP's fixed threshold: rendered views have few keypoints, and adaptation triples the
+    # time here (tests/test_density.py tests it)
+    result = compare(ws, CompareOptions(variants="original,enhanced", gt=str(gt)),
+                     feature_opts=FeatureOptions(min_features=0))
     assert [r["variant"] for r in result.rows] == ["original", "enhanced"]
     for row in result.rows:
         assert row["registered_images"] == 8 and row["evaluated_images"] == 8
         assert row["centre_error_max_fraction"] < 0.01 and row["rotation_error_max_deg"] < 0.5
     text = result.markdown_path.read_text()
     assert text.splitlines()[0] == result.verdict and "| original |" in text
-    assert result.csv_path.read_text().splitlines()[0].startswith("variant,images,")
+    assert result.csv_path.read_text().splitlines()[0].startswith("variant,min_features,images,")
     assert (ws.compare_dir / "enhanced" / "sparse" / "0" / "images.bin").exists()
 
 

@@ -175,6 +175,7 @@ def test_bad_image_on_dask_is_reported_like_locally(cluster, sample_images, tmp_
                 executor=cluster)
 
 
+@pytest.mark.slow
 def test_select_colormap_on_dask_equals_local(cluster, sample_images, tmp_path):
     opts = SelectOptions(**SELECT)
     local = select_colormap(Workspace.create(tmp_path / "local", sample_images), opts)

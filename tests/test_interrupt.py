@@ -96,7 +96,8 @@ def test_killed_enhance_resumes_to_the_same_files(many_images, tmp_path, seed):
     ws = tmp_path / "ws"
     cmd = cli("enhance", many_images, "-w", ws, "-j", "1")
     ledger = ws / "state" / "enhance.jsonl"
-    kill_when(cmd, lambda: ledger_lines(ledger) >= 1, random.Random(seed).uniform(0.0, 1.5))
+    # 48 frames take about 1.5 s: a kill within 0.4 s of the first lands mid-stage
+    kill_when(cmd, lambda: ledger_lines(ledger) >= 1, random.Random(seed).uniform(0.0, 0.4))
     finished_before = digests(ws / "enhanced") if (ws / "enhanced").exists() else {}
     assert 1 <= len(finished_before) < 48  # killed mid-stage
     times = {n: (ws / "enhanced" / n).stat().st_mtime_ns for n in finished_before}

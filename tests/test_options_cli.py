@@ -32,11 +32,11 @@ COMMANDS = list(_commands())
 EXPECTED = {("enhance",): ("enhance", "input", "executor"), ("colormap", "list"): (),
             ("colormap", "apply"): ("colormap", "input", "executor"),
             ("colormap", "preview"): ("preview",),
-            ("select-colormap",): ("select", "input", "executor"),
-            ("reconstruct",): ("reconstruct", "input", "executor"),
-            ("run",): ("reconstruct", "input", "executor"),
+            ("select-colormap",): ("select", "features", "input", "executor"),
+            ("reconstruct",): ("reconstruct", "features", "input", "executor"),
+            ("run",): ("reconstruct", "features", "input", "executor"),
             ("dense",): ("dense", "input", "executor"),
-            ("compare",): ("compare", "reconstruct", "input", "executor")}
+            ("compare",): ("compare", "reconstruct", "features", "input", "executor")}
 
 
 #: Options that are valid only with others set too.
@@ -56,7 +56,7 @@ def _other_value(cls: type, field: dataclasses.Field, companions: dict):
     elif hint is float:
         candidates = [default + 0.5, default / 2, default * 2]
     else:
-        candidates = ["original,enhanced", "PINHOLE", "x.png"]
+        candidates = ["original,enhanced", "PINHOLE", "x.png", "0,2000"]
     for value in candidates:
         try:
             cls(**{**companions, field.name: value})

@@ -9,10 +9,10 @@ import sqlite3
 import numpy as np
 
 from cmapsfm.core.colmap import pycolmap
+from cmapsfm.core.executor import LocalExecutor
 from cmapsfm.core.options import EnhanceOptions, ReconstructOptions
 from cmapsfm.core.workspace import Workspace
-from cmapsfm.pipeline import reconstruct
-from cmapsfm.sfm.per_image import SWITCH_MARGIN, decide
+from cmapsfm.sfm.per_image import SWITCH_MARGIN, choose_per_image, decide
 from cmapsfm.sfm.reconstruct import build_model
 
 
@@ -83,16 +83,22 @@ def test_changed_enhancement_redoes_the_enhanced_candidates_only(tmp_path):
     does. A rerun with another CLAHE clip limit keeps the first and redoes the second."""
     images = _synthetic_views(tmp_path / "images")
     ws = Workspace.create(tmp_path / "ws", images)
-    opts = ReconstructOptions(max_image_size=640, repair="off", variant="best-per-image",
-                              per_image_candidates="original,pink")
-    reconstruct(ws, opts)
+    opts = ReconstructOptions(max_image_size=640)
+    names = sorted(p.name for p in images.iterdir())
+    executor = LocalExecutor()
+
+    def choose(enhance_opts: EnhanceOptions) -> None:  # the scratch databases, no mapping
+        choose_per_image(ws, names, ["original", "pink"], opts, enhance_opts, executor)
+
+    choose(EnhanceOptions())
     dbs = {c: ws.per_image_models(c).database_path for c in ("original", "pink")}
     for path in dbs.values():  # a table COLMAP knows nothing of: gone if the file is remade
         with sqlite3.connect(path) as con:
             con.execute("CREATE TABLE marker (x INTEGER)")
         con.close()
     pink_before = _keypoints(dbs["pink"])
-    reconstruct(ws, opts, enhance_opts=EnhanceOptions(clahe_clip_limit=3.0))
+    choose(EnhanceOptions(clahe_clip_limit=3.0))
+    executor.close()
     assert _has_marker(dbs["original"]) and not _has_marker(dbs["pink"])
     pink_after = _keypoints(dbs["pink"])
     assert any(len(pink_after[n]) != len(pink_before[n]) for n in pink_after)

@@ -9,7 +9,7 @@ import pytest
 from cmapsfm.core import errors
 from cmapsfm.core.colmap import pycolmap
 from cmapsfm.core.errors import TooFewMatchesError
-from cmapsfm.core.options import EnhanceOptions, ReconstructOptions
+from cmapsfm.core.options import EnhanceOptions, FeatureOptions, ReconstructOptions
 from cmapsfm.core.workspace import Workspace
 from cmapsfm.image.imageio import read_image, write_image
 from cmapsfm.image.variants import variant_gray
@@ -18,6 +18,9 @@ from cmapsfm.sfm.measurements import originals_do_better
 from cmapsfm.sfm.reconstruct import build_model, recipes
 
 OPTS = ReconstructOptions(max_image_size=1024)
+#: COLMAP's fixed SIFT threshold: rendered views have few keypoints, and adaptation triples the
+#: time of these tests (tests/test_density.py tests it).
+FIXED = FeatureOptions(min_features=0)
 
 
 @pytest.fixture(scope="module")
@@ -38,7 +41,8 @@ def scene(tmp_path_factory):
 def original_run(scene, tmp_path_factory):
     images, truth = scene
     ws = Workspace.create(tmp_path_factory.mktemp("ws") / "ws", images)
-    return ws, build_model(ws, "original", OPTS, enhance_opts=EnhanceOptions())
+    return ws, build_model(ws, "original", OPTS, enhance_opts=EnhanceOptions(),
+                           feature_opts=FIXED)
 
 
 def centre_errors(model, truth) -> np.ndarray:
@@ -96,7 +100,9 @@ def test_variant_features_but_original_cameras_and_colours(scene, tmp_path):
         (src / (p.stem + ".jpg")).write_bytes(
             encode_image(read_image(p), ".jpg", jpeg_quality=98, exif=exif))
     ws = Workspace.create(tmp_path / "ws", src)
-    result = build_model(ws, "bone", OPTS, enhance_opts=EnhanceOptions())
+    # COLMAP's own fixed threshold, to compare with its extractor below
+    result = build_model(ws, "bone", OPTS, enhance_opts=EnhanceOptions(),
+                         feature_opts=FeatureOptions(min_features=0))
     assert result.report.registered_images >= 8
 
     plain_db = tmp_path / "plain.db"
@@ -141,13 +147,14 @@ def test_variant_features_but_original_cameras_and_colours(scene, tmp_path):
 def test_rerun_resumes_and_a_changed_matcher_rematches(scene, original_run):
     images, _ = scene
     ws, first = original_run
-    again = build_model(ws, "original", OPTS, enhance_opts=EnhanceOptions())
+    again = build_model(ws, "original", OPTS, enhance_opts=EnhanceOptions(), feature_opts=FIXED)
     assert "mapping" not in again.report.stages  # the finished models were kept
     assert again.report.registered_images == first.report.registered_images
     assert again.report.features == first.report.features
     sequential = ReconstructOptions(max_image_size=1024, matcher="sequential",
                                     sequential_overlap=3)
-    redone = build_model(ws, "original", sequential, enhance_opts=EnhanceOptions())
+    redone = build_model(ws, "original", sequential, enhance_opts=EnhanceOptions(),
+                         feature_opts=FIXED)
     assert "mapping" in redone.report.stages
     assert redone.report.matched_pairs < first.report.matched_pairs  # 3 neighbours, not all
 
@@ -160,7 +167,7 @@ def test_unrelated_images_fail_with_too_few_matches(tmp_path):
         write_image(src / f"n{i}.png", rng.integers(0, 256, (240, 320, 3)).astype(np.uint8))
     ws = Workspace.create(tmp_path / "ws", src)
     with pytest.raises(TooFewMatchesError) as err:
-        build_model(ws, "original", OPTS, enhance_opts=EnhanceOptions())
+        build_model(ws, "original", OPTS, enhance_opts=EnhanceOptions(), feature_opts=FIXED)
     assert err.value.exit_code == errors.TOO_FEW_MATCHES
 
 

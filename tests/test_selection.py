@@ -11,7 +11,7 @@ from conftest import SAMPLES
 from cmapsfm.core.colmap import pycolmap
 from cmapsfm.core.errors import InputError, OptionsError
 from cmapsfm.core.executor import LocalExecutor
-from cmapsfm.core.options import EnhanceOptions, SelectOptions
+from cmapsfm.core.options import EnhanceOptions, FeatureOptions, SelectOptions
 from cmapsfm.core.workspace import Workspace
 from cmapsfm.image.colormaps import colormap_image
 from cmapsfm.image.enhance import enhance_image
@@ -20,15 +20,18 @@ from cmapsfm.image.sift import match, resize_long_side
 from cmapsfm.select.scorer import PairScorer
 from cmapsfm.select.selection import parse_candidates, select_colormap
 
-#: The tests' tournaments are small: in this process, no pool to start.
+#: The tests' tournaments are small: in this process, no pool to start; and at COLMAP's fixed
+#: SIFT threshold (adaptation doubles their time; tests/test_density.py tests it).
 ONE = LocalExecutor(1)
+FIXED = FeatureOptions(min_features=0)
+RUN = dict(executor=ONE, feature_opts=FIXED)
 
 FAST = dict(max_size=400, candidates="original,enhanced,bone,jet,hsv")
 
 
 def test_same_seed_same_tournament_and_all_records_written(sample_images, tmp_path):
     a, b = (select_colormap(Workspace.create(tmp_path / ws, sample_images), SelectOptions(**FAST),
-                            executor=ONE) for ws in ("a", "b"))
+                            **RUN) for ws in ("a", "b"))
     assert [t.to_dict() for t in a.tournaments] == [t.to_dict() for t in b.tournaments]
     assert len(a.tournaments[0].rounds) == 4 and len(a.ranking) == 5
     sel = tmp_path / "a" / "selection"
@@ -47,7 +50,7 @@ def test_same_seed_same_tournament_and_all_records_written(sample_images, tmp_pa
 
 def test_drop_two_keep_two_and_repeats_report_agreement(sample_images, tmp_path):
     ws = Workspace.create(tmp_path / "ws", sample_images)
-    result = select_colormap(ws, SelectOptions(**FAST, drop=2, keep=2, repeats=2), executor=ONE)
+    result = select_colormap(ws, SelectOptions(**FAST, drop=2, keep=2, repeats=2), **RUN)
     assert [len(t.rounds) for t in result.tournaments] == [2, 2]
     assert [t.seed for t in result.tournaments] == [0, 1]
     assert all(len(t.rounds[0].dropped) == 2 and len(t.rounds[1].dropped) == 1
@@ -62,7 +65,7 @@ def test_hard_pairs_and_robust_score_on_real_pixels(sample_images, tmp_path):
     """--pairs hard scores every consecutive pair on the originals first, plays the hardest in
     round one, and the tournament reuses those scores for 'original'."""
     ws = Workspace.create(tmp_path / "ws", sample_images)
-    result = select_colormap(ws, SelectOptions(**FAST, pairs="hard", score="weakest"), executor=ONE)
+    result = select_colormap(ws, SelectOptions(**FAST, pairs="hard", score="weakest"), **RUN)
     difficulty = json.loads(ws.selection_file("difficulty.json").read_text())
     assert len(difficulty) == 3  # 4 images, 3 consecutive pairs
     counts = [d["original_inliers"] for d in difficulty]
@@ -75,8 +78,8 @@ def test_hard_pairs_and_robust_score_on_real_pixels(sample_images, tmp_path):
 
 def test_rerun_reuses_finished_pairs(sample_images, tmp_path):
     ws = Workspace.create(tmp_path / "ws", sample_images)
-    first = select_colormap(ws, SelectOptions(**FAST), executor=ONE)
-    again = select_colormap(ws, SelectOptions(**FAST), executor=ONE)
+    first = select_colormap(ws, SelectOptions(**FAST), **RUN)
+    again = select_colormap(ws, SelectOptions(**FAST), **RUN)
     assert again.timing.extractions == 0 and again.timing.pairs_scored == 0
     assert again.ranking == first.ranking
 
@@ -90,7 +93,7 @@ def test_a_pair_without_matches_still_ranks(tmp_path):
         noise = cv2.GaussianBlur(rng.integers(0, 256, (200, 240, 3)).astype(np.uint8), (3, 3), 0)
         write_image(src / f"n{i}.png", noise)
     result = select_colormap(Workspace.create(tmp_path / "ws", src), SelectOptions(**FAST),
-                             executor=ONE)
+                             **RUN)
     assert all(s.inliers == 0 for r in result.tournaments[0].rounds for s in r.scores.values())
     assert [r["name"] for r in result.ranking][0] == "original"  # ties favour no colormap
     assert result.verdict.startswith("No colormap wins")
@@ -102,12 +105,12 @@ def test_one_image_bad_candidates_and_bad_order_file_are_clear_errors(sample_ima
     shutil.copy2(next(sample_images.iterdir()), single)
     with pytest.raises(InputError, match="need at least 2 images"):
         select_colormap(Workspace.create(tmp_path / "ws1", single), SelectOptions(**FAST),
-                        executor=ONE)
+                        **RUN)
     with pytest.raises(OptionsError, match="unknown colormap 'jett'"):
         parse_candidates("bone,jett")
     with pytest.raises(OptionsError, match="keep"):
         select_colormap(Workspace.create(tmp_path / "ws2", sample_images),
-                        SelectOptions(**{**FAST, "candidates": "bone,jet"}, keep=2), executor=ONE)
+                        SelectOptions(**{**FAST, "candidates": "bone,jet"}, keep=2), **RUN)
     order = tmp_path / "order.txt"
     order.write_text("missing.jpg\n")
     with pytest.raises(InputError, match="not in the input folder, first 'missing.jpg'"):
@@ -128,7 +131,7 @@ def test_unordered_images_via_order_file(sample_images, tmp_path):
     order = tmp_path / "order.txt"
     order.write_text("\n".join(names[::-1]) + "\n")
     result = select_colormap(Workspace.create(tmp_path / "ws", sample_images),
-                             SelectOptions(**FAST, order=str(order)), executor=ONE)
+                             SelectOptions(**FAST, order=str(order)), **RUN)
     for r in result.tournaments[0].rounds:
         assert names.index(r.pair[0]) == names.index(r.pair[1]) + 1  # successor in that order
 
@@ -143,7 +146,8 @@ def test_tone_curve_path_equals_extracting_from_written_colormapped_files(tmp_pa
         shutil.copy2(SAMPLES / n, src / n)
     opts = SelectOptions(**{**FAST, "candidates": f"original,{colormap}"})
     ws = Workspace.create(tmp_path / "ws", src)
-    with PairScorer(ws, opts, EnhanceOptions()) as scorer:
+    # COLMAP's fixed threshold, as the files are extracted below
+    with PairScorer(ws, opts, EnhanceOptions(), density=FeatureOptions(min_features=0)) as scorer:
         shortcut = scorer.evaluate(tuple(names), [colormap])[colormap]
         shortcut_features = [scorer._features[(n, colormap)] for n in names]
 

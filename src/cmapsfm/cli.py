@@ -301,7 +301,7 @@ def colormap_preview(ctx: Context, image: Path) -> None:
         f"; most keypoints: {best} ({counts[best]})" if best else ""))
 
 
-@command(main, "select-colormap", "select", "input", "executor")
+@command(main, "select-colormap", "select", "features", "input", "executor")
 @images_argument()
 @workspace_option
 def select_cmd(ctx: Context, images: Path | None, workspace: Path) -> None:
@@ -317,6 +317,7 @@ def select_cmd(ctx: Context, images: Path | None, workspace: Path) -> None:
     ws = ctx.workspace(images, workspace)
     with ctx.executor(ws) as executor:
         result = select_colormap(ws, opts, enhance_opts=ctx.opts("enhance"),
+                                 feature_opts=ctx.opts("features"),
                                  on_error=ctx.opts("input").on_error, executor=executor)
     top = ", ".join(f"{r['name']} ({r['score']})" for r in result.ranking[:5])
     ctx.emit(result.summary(),
@@ -341,13 +342,16 @@ def _run_message(result) -> str:
                  f"report: {result.reconstruction.report_path}")
     if result.dense is not None:
         lines.append(f"dense: {result.dense.dense_points} points -> {result.dense.fused_path}")
+    if r.checked:  # the verdict on the variant against the originals closes the output
+        lines.append(r.checked)
     return "\n".join(lines)
 
 
 def _pipeline(ctx: Context, images: Path | None, workspace: Path, start: str) -> None:
     from .pipeline import PipelineOptions, run
 
-    opts = PipelineOptions(input=ctx.opts("input"), enhance=ctx.opts("enhance"),
+    opts = PipelineOptions(input=ctx.opts("input"), features=ctx.opts("features"),
+                           enhance=ctx.opts("enhance"),
                            select=ctx.opts("select"), reconstruct=ctx.opts("reconstruct"),
                            dense=ctx.opts("dense"))
     ws = ctx.workspace(images, workspace)
@@ -360,7 +364,7 @@ def _pipeline(ctx: Context, images: Path | None, workspace: Path, start: str) ->
     _exit_if_failed(len(result.failures))
 
 
-@command(main, "reconstruct", "reconstruct", "input", "executor")
+@command(main, "reconstruct", "reconstruct", "features", "input", "executor")
 @images_argument()
 @workspace_option
 def reconstruct_cmd(ctx: Context, images: Path | None, workspace: Path) -> None:
@@ -372,7 +376,7 @@ def reconstruct_cmd(ctx: Context, images: Path | None, workspace: Path) -> None:
     _pipeline(ctx, images, workspace, "reconstruct")
 
 
-@command(main, "run", "reconstruct", "input", "executor")
+@command(main, "run", "reconstruct", "features", "input", "executor")
 @images_argument(required=True)
 @workspace_option
 def run_cmd(ctx: Context, images: Path, workspace: Path) -> None:
@@ -408,7 +412,7 @@ def dense_cmd(ctx: Context, workspace: Path) -> None:
     _exit_if_failed(len(result.failures))
 
 
-@command(main, "compare", "compare", "reconstruct", "input", "executor",
+@command(main, "compare", "compare", "reconstruct", "features", "input", "executor",
          exclude=("reconstruct.dense",))
 @images_argument()
 @workspace_option
@@ -423,6 +427,7 @@ def compare_cmd(ctx: Context, images: Path | None, workspace: Path) -> None:
     with ctx.executor(ws) as executor:
         result = compare(ws, ctx.opts("compare"), reconstruct_opts=ctx.opts("reconstruct"),
                          enhance_opts=ctx.opts("enhance"), select_opts=ctx.opts("select"),
+                         feature_opts=ctx.opts("features"),
                          on_error=ctx.opts("input").on_error, executor=executor,
                          verbose=ctx.verbose)
     ctx.emit(result.summary(), f"{result.verdict}\n\n" + result.markdown_path.read_text()

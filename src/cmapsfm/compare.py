@@ -12,13 +12,19 @@ import io
 import json
 import logging
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from .core import atomic, progress
 from .core.errors import TooFewMatchesError
 from .core.executor import Executor, using
-from .core.options import CompareOptions, EnhanceOptions, ReconstructOptions, SelectOptions
+from .core.options import (
+    CompareOptions,
+    EnhanceOptions,
+    FeatureOptions,
+    ReconstructOptions,
+    SelectOptions,
+)
 from .core.workspace import Workspace
 from .image.variants import PER_IMAGE
 from .pipeline import expand_variants
@@ -28,8 +34,8 @@ from .sfm.reconstruct import build_model
 
 log = logging.getLogger(__name__)
 
-COLUMNS = ("variant", "images", "features_per_image", "verified_pairs", "inlier_matches",
-           "weakest_link", "weakest_consecutive_link", "p10_consecutive_link",
+COLUMNS = ("variant", "min_features", "images", "features_per_image", "verified_pairs",
+           "inlier_matches", "weakest_link", "weakest_consecutive_link", "p10_consecutive_link",
            "models", "registered_images", "points3D", "mean_track_length",
            "mean_reprojection_error", "seconds")
 GT_COLUMNS = ("centre_error_median", "centre_error_max", "centre_error_median_fraction",
@@ -57,9 +63,11 @@ class CompareResult:
 def compare(ws: Workspace, opts: CompareOptions | None = None, *,
             reconstruct_opts: ReconstructOptions | None = None,
             enhance_opts: EnhanceOptions | None = None,
-            select_opts: SelectOptions | None = None, on_error: str = "fail",
+            select_opts: SelectOptions | None = None,
+            feature_opts: FeatureOptions | None = None, on_error: str = "fail",
             executor: Executor | None = None, verbose: bool = False) -> CompareResult:
-    """Reconstruct every variant of ``opts.variants`` with the same ``reconstruct_opts``; write
+    """Reconstruct every variant of ``opts.variants`` (at every density of
+    ``opts.densities``) with the same ``reconstruct_opts``; write
     ``reports/compare.{md,csv,json}``.
 
     Per-image and per-pair work runs on ``executor`` (one local pool for all variants by
@@ -67,14 +75,21 @@ def compare(ws: Workspace, opts: CompareOptions | None = None, *,
     opts = opts or CompareOptions()
     reconstruct_opts = reconstruct_opts or ReconstructOptions()
     enhance_opts = enhance_opts or EnhanceOptions()
+    feature_opts = feature_opts or FeatureOptions()
+    densities = [int(v) for v in opts.densities.split(",") if v.strip()]
     start = time.perf_counter()
     truth = load_ground_truth(opts.gt) if opts.gt else None
     ws.save_options("compare", opts)
     with using(executor) as pool:
         variants = expand_variants(ws, opts.variants, select_opts=select_opts,
-                                   enhance_opts=enhance_opts, executor=pool)
-        rows = [_compare_one(ws, variant, reconstruct_opts, enhance_opts, truth, verbose, pool,
-                             select_opts, on_error) for variant in variants]
+                                   enhance_opts=enhance_opts, feature_opts=feature_opts,
+                                   executor=pool)
+        settings = [(v, replace(feature_opts, min_features=d), f"{v}@{d}")
+                    for v in variants for d in densities] or \
+            [(v, feature_opts, v) for v in variants]
+        rows = [_compare_one(ws, variant, label, reconstruct_opts, enhance_opts, density, truth,
+                             verbose, pool, select_opts, on_error)
+                for variant, density, label in settings]
     verdict = best_variant_sentence(rows)
     columns = list(COLUMNS) + (list(GT_COLUMNS) if truth is not None else [])
     atomic.write_text(ws.compare_md, verdict + "\n\n" + _markdown(rows, columns))
@@ -90,31 +105,33 @@ def compare(ws: Workspace, opts: CompareOptions | None = None, *,
                          csv_path=ws.compare_csv, seconds=seconds)
 
 
-def _compare_one(ws: Workspace, variant: str, opts: ReconstructOptions,
-                 enhance_opts: EnhanceOptions, truth, verbose: bool, executor: Executor,
-                 select_opts: SelectOptions | None, on_error: str) -> dict:
-    """One table row: ``variant``'s model built and measured (or why it failed)."""
-    paths = ws.models(variant)
-    log.info("compare: reconstructing with features from '%s'", variant)
+def _compare_one(ws: Workspace, variant: str, label: str, opts: ReconstructOptions,
+                 enhance_opts: EnhanceOptions, density: FeatureOptions, truth, verbose: bool,
+                 executor: Executor, select_opts: SelectOptions | None, on_error: str) -> dict:
+    """One table row: ``variant``'s model at ``density`` built and measured (or why it
+    failed), in ``compare/<label>/``."""
+    paths = ws.models(label)
+    log.info("compare: reconstructing with features from '%s'", label)
     candidates = []
     if variant == PER_IMAGE:
         candidates = expand_variants(ws, opts.per_image_candidates, select_opts=select_opts,
-                                     enhance_opts=enhance_opts, executor=executor,
-                                     per_image=False)
+                                     enhance_opts=enhance_opts, feature_opts=density,
+                                     executor=executor, per_image=False)
     try:
-        report = build_model(ws, variant, opts, enhance_opts=enhance_opts, paths=paths,
-                             candidates=candidates, on_error=on_error, executor=executor,
-                             verbose=verbose).report
+        report = build_model(ws, variant, opts, enhance_opts=enhance_opts,
+                             feature_opts=density, paths=paths, candidates=candidates,
+                             on_error=on_error, executor=executor, verbose=verbose).report
         values = report.to_dict()
         row = {k: values[k] for k in COLUMNS if k in values}
         row["models"] = len(report.models)
-        row["variant"] = variant
+        row["variant"] = label
+        row["min_features"] = density.min_features
         if report.unreadable:
             row["unreadable"] = report.unreadable
     except TooFewMatchesError as err:
         log.warning("%s", err)
-        row = {"variant": variant, "registered_images": 0, "points3D": 0, "models": 0,
-               "failed": str(err)}
+        row = {"variant": label, "min_features": density.min_features, "registered_images": 0,
+               "points3D": 0, "models": 0, "failed": str(err)}
     if truth is not None and row.get("models"):
         row.update(accuracy(read_models(paths)[0], truth))
     return row
@@ -127,7 +144,7 @@ def _key(row: dict) -> tuple:
 def best_variant_sentence(rows: list[dict]) -> str:
     """The table's first line: which variant did best, and whether it beat the originals."""
     best = max(rows, key=_key)
-    original = next((r for r in rows if r["variant"] == "original"), None)
+    original = next((r for r in rows if r["variant"].split("@")[0] == "original"), None)
     if original is None:
         return (f"Best: '{best['variant']}' ({best.get('registered_images', 0)} registered "
                 f"images, {best.get('points3D', 0)} points); 'original' was not compared.")

@@ -3,6 +3,8 @@
 ``reconstruct`` resolves ``--variant auto`` (the tournament's winner, selecting first when
 there is none, and the originals instead when this workspace measured them doing better) and
 the ``topN`` candidates of ``best-per-image``, then builds the model (:mod:`cmapsfm.sfm`).
+``auto`` never ends below the originals: when the variant's model is not whole (it split, or
+left images out), the originals are built with the same options too and the better is kept.
 ``run`` is ``enhance``, ``select-colormap``, ``reconstruct`` and, when asked, ``dense``.
 """
 
@@ -17,6 +19,7 @@ from .core.executor import Executor, using
 from .core.options import (
     DenseOptions,
     EnhanceOptions,
+    FeatureOptions,
     InputOptions,
     ReconstructOptions,
     SelectOptions,
@@ -35,6 +38,7 @@ log = logging.getLogger(__name__)
 
 def expand_variants(ws: Workspace, spec: str, *, select_opts: SelectOptions | None = None,
                     enhance_opts: EnhanceOptions | None = None,
+                    feature_opts: FeatureOptions | None = None,
                     executor: Executor | None = None, per_image: bool = True) -> list[str]:
     """``original,enhanced,top3,jet`` -> variant names; ``topN`` is the selection's best N
     colormaps (running select-colormap first if needed)."""
@@ -43,7 +47,8 @@ def expand_variants(ws: Workspace, spec: str, *, select_opts: SelectOptions | No
         if item.startswith("top") and item[3:].isdigit():
             ranking = read_ranking(ws)
             if ranking is None:
-                select_colormap(ws, select_opts, enhance_opts=enhance_opts, executor=executor)
+                select_colormap(ws, select_opts, enhance_opts=enhance_opts,
+                                feature_opts=feature_opts, executor=executor)
                 ranking = read_ranking(ws)
             maps = [r["name"] for r in ranking if r["name"] not in NO_COLORMAP]
             out += maps[: int(item[3:])]
@@ -56,7 +61,8 @@ def expand_variants(ws: Workspace, spec: str, *, select_opts: SelectOptions | No
 
 def reconstruct(ws: Workspace, opts: ReconstructOptions | None = None, *,
                 enhance_opts: EnhanceOptions | None = None,
-                select_opts: SelectOptions | None = None, on_error: str = "fail",
+                select_opts: SelectOptions | None = None,
+                feature_opts: FeatureOptions | None = None, on_error: str = "fail",
                 executor: Executor | None = None, verbose: bool = False) -> ReconstructResult:
     """The ``reconstruct`` stage: ``ws.source`` into ``ws.sparse_dir`` with features from
     ``opts.variant`` (``opts.dense`` is :func:`run`'s business).
@@ -76,29 +82,73 @@ def reconstruct(ws: Workspace, opts: ReconstructOptions | None = None, *,
             if variant is None:
                 log.info("no colormap selected yet: running select-colormap first")
                 variant = select_colormap(ws, select_opts, enhance_opts=enhance_opts,
-                                          on_error=on_error, executor=pool).winner
+                                          feature_opts=feature_opts, on_error=on_error,
+                                          executor=pool).winner
             better = measurements.originals_do_better(
-                ws, variant, recipes(ws, variant, opts, enhance_opts))
+                ws, variant, recipes(ws, variant, opts, enhance_opts, feature_opts))
             if better is not None:
                 notes.append(f"{better}; using the originals")
                 variant = "original"
         candidates: list[str] = []
         if variant == PER_IMAGE:
             candidates = expand_variants(ws, opts.per_image_candidates, select_opts=select_opts,
-                                         enhance_opts=enhance_opts, executor=pool,
-                                         per_image=False)
+                                         enhance_opts=enhance_opts, feature_opts=feature_opts,
+                                         executor=pool, per_image=False)
         result = build_model(ws, check_variant(variant, per_image=True), opts,
-                             enhance_opts=enhance_opts, candidates=candidates, notes=notes,
-                             on_error=on_error, executor=pool, verbose=verbose)
-        if opts.variant == "auto" and variant != "original":
+                             enhance_opts=enhance_opts, feature_opts=feature_opts,
+                             candidates=candidates, notes=notes, on_error=on_error,
+                             executor=pool, verbose=verbose)
+        if opts.variant == "auto" and variant != "original" and not _whole(result):
+            result = _check_against_originals(ws, result, opts, enhance_opts, feature_opts,
+                                              on_error, pool, verbose)
+        elif opts.variant == "auto" and variant != "original":
             better = measurements.originals_do_better(
-                ws, variant, recipes(ws, variant, opts, enhance_opts))
+                ws, variant, recipes(ws, variant, opts, enhance_opts, feature_opts))
             if better is not None:  # this run measured worse than the originals did
                 log.warning("%s; using the originals", better)
                 result = build_model(ws, "original", opts, enhance_opts=enhance_opts,
+                                     feature_opts=feature_opts,
                                      notes=[f"{better}; using the originals"],
                                      on_error=on_error, executor=pool, verbose=verbose)
     return result
+
+
+def _whole(result: ReconstructResult) -> bool:
+    report = result.report
+    return len(report.models) == 1 and report.registered_images == report.images
+
+
+def _check_against_originals(ws: Workspace, result: ReconstructResult,
+                             opts: ReconstructOptions, enhance_opts: EnhanceOptions,
+                             feature_opts: FeatureOptions | None, on_error: str,
+                             executor: Executor, verbose: bool) -> ReconstructResult:
+    """Build the originals beside a variant whose model is not whole; keep the better by
+    registered images, then points. The other stays in ``checked/<variant>/``."""
+    variant, main = result.variant, ws.models()
+    mine = result.report
+    main.move_to(ws.checked_models(variant))
+    if ws.checked_models("original").exists():  # checked before: resume that build
+        ws.checked_models("original").move_to(main)
+    log.info("'%s' gave %d of %d images in %d model(s): building the originals to check",
+             variant, mine.registered_images, mine.images, len(mine.models))
+    originals = build_model(ws, "original", opts, enhance_opts=enhance_opts,
+                            feature_opts=feature_opts, on_error=on_error, executor=executor,
+                            verbose=verbose)
+    theirs = originals.report
+    told = (f"features from '{variant}' gave {mine.registered_images}/{mine.images} images in "
+            f"{len(mine.models)} model(s) with {mine.points3D} points; the originals, built "
+            f"to check, gave {theirs.registered_images}/{theirs.images} in "
+            f"{len(theirs.models)} with {theirs.points3D}")
+    if (theirs.registered_images, theirs.points3D) > (mine.registered_images, mine.points3D):
+        kept, sentence = originals, f"{told}: kept the originals ('{variant}' is in checked/)"
+    else:
+        main.move_to(ws.checked_models("original"))
+        ws.checked_models(variant).move_to(main)
+        kept, sentence = result, f"{told}: kept '{variant}' (the originals are in checked/)"
+    log.warning("%s", sentence)
+    kept.report.checked = sentence[0].upper() + sentence[1:] + "."
+    kept.report.write(main.report_json, main.report_md)
+    return kept
 
 
 @dataclass(frozen=True)
@@ -106,6 +156,7 @@ class PipelineOptions:
     """The options of every stage ``run`` calls."""
 
     input: InputOptions = field(default_factory=InputOptions)
+    features: FeatureOptions = field(default_factory=FeatureOptions)
     enhance: EnhanceOptions = field(default_factory=EnhanceOptions)
     select: SelectOptions = field(default_factory=SelectOptions)
     reconstruct: ReconstructOptions = field(default_factory=ReconstructOptions)
@@ -156,11 +207,12 @@ def run(ws: Workspace, opts: PipelineOptions | None = None, *,
                      enhanced.seconds)
             if opts.reconstruct.variant == "auto":
                 selection = select_colormap(ws, opts.select, enhance_opts=opts.enhance,
-                                            on_error=on_error, executor=pool)
+                                            feature_opts=opts.features, on_error=on_error,
+                                            executor=pool)
                 log.info("selected: %s. %s", selection.winner, selection.verdict)
         reconstruction = reconstruct(ws, opts.reconstruct, enhance_opts=opts.enhance,
-                                     select_opts=opts.select, on_error=on_error, executor=pool,
-                                     verbose=verbose)
+                                     select_opts=opts.select, feature_opts=opts.features,
+                                     on_error=on_error, executor=pool, verbose=verbose)
         if opts.reconstruct.dense:
             dense_result = dense(ws, opts.dense, on_error=on_error, executor=pool,
                                  verbose=verbose)

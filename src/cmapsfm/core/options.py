@@ -76,6 +76,27 @@ class ColormapOptions:
 
 
 @dataclass(frozen=True)
+class FeatureOptions:
+    """How densely SIFT detects: the same for the tournament and the reconstruction, so the
+    tournament judges the features the model will get."""
+
+    min_features: int = option(
+        2000, "An image with fewer keypoints is detected again with half the peak threshold, "
+        "down to --min-peak-threshold (OpenSfM's feature_min_frames); 0 turns this off.")
+    peak_threshold: float = option(0.02 / 3, "SIFT's peak threshold to start from (COLMAP's).")
+    min_peak_threshold: float = option(
+        0.0067 / 16, "The lowest peak threshold adaptation goes to (4 halvings; below it the "
+        "count saturates on sensor noise).")
+    dsp: bool = option(False, "Domain-size pooling (COLMAP's; about 4x slower extraction).")
+    affine_shape: bool = option(False, "Estimate affine keypoint shapes (COLMAP's option).")
+
+    def __post_init__(self) -> None:
+        _check(self.min_features >= 0, "features.min_features must be >= 0")
+        _check(0 < self.min_peak_threshold <= self.peak_threshold,
+               "features.min_peak_threshold must be in (0, peak_threshold]")
+
+
+@dataclass(frozen=True)
 class SelectOptions:
     """Options of ``select-colormap``: the elimination tournament (method.md §3)."""
 
@@ -265,10 +286,18 @@ class CompareOptions:
     gt: str = option(
         "", "Ground-truth cameras: a COLMAP model folder, a folder of Strecha .camera files, "
         "or a Middlebury *_par.txt.")
+    densities: str = option(
+        "", "Comma-separated --min-features values: each variant is reconstructed at each "
+        "(e.g. 0,2000); empty: at --min-features only.")
+
+    def __post_init__(self) -> None:
+        for value in (v.strip() for v in self.densities.split(",") if v.strip()):
+            _check(value.isdigit(), f"compare.densities must be whole numbers, not {value!r}")
 
 
 #: The config-file table of each stage.
-STAGES: dict[str, type] = {"input": InputOptions, "enhance": EnhanceOptions,
+STAGES: dict[str, type] = {"input": InputOptions, "features": FeatureOptions,
+                           "enhance": EnhanceOptions,
                            "colormap": ColormapOptions,
                            "preview": PreviewOptions, "select": SelectOptions,
                            "reconstruct": ReconstructOptions, "dense": DenseOptions,

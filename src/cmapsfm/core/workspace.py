@@ -82,8 +82,8 @@ class Workspace(_Layout):
     MANIFEST = "workspace.json"
     #: What a workspace writes below its root: an input folder may lie in none of them.
     OUTPUTS = ("workspace.json", "options.toml", "enhanced", "colormapped", "selection",
-               "database.db", "sparse", "fragments", "dense", "reports", "compare", "per-image",
-               "logs", "state", ".write-test")
+               "database.db", "sparse", "fragments", "dense", "reports", "compare", "checked",
+               "per-image", "logs", "state", ".write-test")
 
     def __init__(self, root: str | Path, source: Path) -> None:
         super().__init__(Path(root).resolve(), source)
@@ -212,6 +212,11 @@ class Workspace(_Layout):
     def compare_dir(self) -> Path:
         return self._out("compare")
 
+    def checked_models(self, variant: str) -> "ModelPaths":
+        """Where ``--variant auto`` keeps the reconstruction it did not choose when it checked
+        a variant's broken model against the originals."""
+        return ModelPaths(self._out("checked", variant), self.source)
+
     def per_image_models(self, candidate: str) -> "ModelPaths":
         """The database of one candidate of ``--variant best-per-image`` (features of every
         image, matches between sequence neighbours)."""
@@ -317,7 +322,12 @@ class ModelPaths(_Layout):
         return self._out(f".tmp-{self._models}-new")
 
     def has_model(self, index: int) -> bool:
-        return (self.model_dir(index) / "images.bin").exists()
+        return self.images_file(self.model_dir(index)).exists()
+
+    @staticmethod
+    def images_file(model_dir: Path) -> Path:
+        """A COLMAP binary model's image records: written last, so it marks a complete model."""
+        return model_dir / "images.bin"
 
     def new_staging_dir(self, label: str) -> Path:
         """A fresh ``sparse/.tmp-<label>-*`` folder: a model is built there, then renamed into
@@ -372,6 +382,26 @@ class ModelPaths(_Layout):
             raise atomic.damaged(path, err) from None
         if verdict != "ok":
             raise atomic.damaged(path, verdict)
+
+    def _own_files(self) -> list[Path]:
+        return [self._out("database.db" + s) for s in ("", "-wal", "-shm", "-journal")] + [
+            self.sparse_dir, self.fragments.sparse_dir, self.state_file, self.report_json,
+            self.report_md]
+
+    def move_to(self, other: "ModelPaths") -> None:
+        """Move this reconstruction (database, models, fragments, state, report) to ``other``,
+        replacing what is there; renames only, nothing is copied."""
+        for mine, theirs in zip(self._own_files(), other._own_files()):
+            if theirs.is_dir():
+                shutil.rmtree(theirs)
+            else:
+                theirs.unlink(missing_ok=True)
+            if mine.exists():
+                theirs.parent.mkdir(parents=True, exist_ok=True)
+                os.replace(mine, theirs)
+
+    def exists(self) -> bool:
+        return self.database_path.exists()
 
     def remove_database(self) -> None:
         """Delete the database with its SQLite journal files (all three go together)."""

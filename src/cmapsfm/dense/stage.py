@@ -30,7 +30,7 @@ from ..core.errors import TooFewMatchesError, WorkspaceError
 from ..core.executor import Executor, resolve_jobs, using
 from ..core.options import DenseOptions, to_dict
 from ..core.state import StageState
-from ..core.workspace import DensePaths, Workspace
+from ..core.workspace import DensePaths, ModelPaths, Workspace
 from ..image.batch import readable_images
 from ..image.colormaps import colmap_gray
 from ..image.imageio import read_image
@@ -97,11 +97,11 @@ def dense(ws: Workspace, opts: DenseOptions | None = None, *, verbose: bool = Fa
     ws.clear_partial(d.root)  # what a killed run was writing: never a finished output
     state = StageState.load(d.state_file, STEPS)
     costs = CostMeter(prefix="dense")
-    recipe_undistort = {"model": _stamp(model_dir / "images.bin"),
+    recipe_undistort = {"model": _stamp(ModelPaths.images_file(model_dir)),
                         "max_image_size": opts.max_image_size}
     with costs.stage("undistort"):
         if not state.current("undistort", recipe_undistort) or \
-                not (d.sparse / "images.bin").exists():
+                not ModelPaths.images_file(d.sparse).exists():
             state.clear()
             _undistort(ws, model_dir, opts)
             state.record("undistort", recipe_undistort)
@@ -329,7 +329,7 @@ _MODELS: dict[tuple[str, str], object] = {}
 
 def _model(path: Path):
     """The undistorted model, read once per worker (again if undistortion ran again)."""
-    key = (str(path), _stamp(path / "images.bin"))
+    key = (str(path), _stamp(ModelPaths.images_file(path)))
     if key not in _MODELS:
         _MODELS[key] = pycolmap.Reconstruction(str(path))
     return _MODELS[key]

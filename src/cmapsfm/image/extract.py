@@ -14,11 +14,11 @@ import numpy as np
 
 from ..core.cost import own_peak_memory_mb
 from ..core.errors import InputError
-from ..core.options import EnhanceOptions
+from ..core.options import EnhanceOptions, FeatureOptions
 from .colormaps import colmap_gray
 from .enhance import enhance_image, pixel_signature
 from .imageio import read_image
-from .sift import Features, extractor, resize_long_side
+from .sift import Features, extract_dense_enough, resize_long_side
 from .variants import check_variant, gray_of_variant, variant_gray
 
 log = logging.getLogger(__name__)
@@ -35,6 +35,7 @@ class Extracted:
 
     features: Features
     size: tuple[int, int]  # (width, height) of the image the keypoints' coordinates refer to
+    peak_threshold: float  # the one the features were found with (see FeatureOptions)
     prepare_seconds: float
     extract_seconds: float
     cpu_seconds: float
@@ -58,6 +59,7 @@ class VariantFeatures:
     max_size: int
     max_features: int
     first_octave: int
+    density: FeatureOptions = FeatureOptions()
     downscale_first: bool = False
 
     def __call__(self, item: tuple[str, str]) -> Extracted:
@@ -75,10 +77,15 @@ class VariantFeatures:
             if gray is not full:
                 scale = (full.shape[1] / gray.shape[1], full.shape[0] / gray.shape[0])
         t1 = time.perf_counter()
-        features = extractor(self.max_features, self.first_octave).extract(gray, scale)
+        d = self.density
+        features, threshold = extract_dense_enough(
+            gray, max_num_features=self.max_features, first_octave=self.first_octave,
+            min_features=d.min_features, peak_threshold=d.peak_threshold,
+            min_peak_threshold=d.min_peak_threshold, dsp=d.dsp, affine_shape=d.affine_shape,
+            scale=scale)
         if len(features) == 0:
             log.warning("no features in %s (%s)", self.source / name, variant)
-        return Extracted(features, size, t1 - t0, time.perf_counter() - t1,
+        return Extracted(features, size, threshold, t1 - t0, time.perf_counter() - t1,
                          time.process_time() - cpu, own_peak_memory_mb())
 
     def _prepared(self, name: str) -> tuple[np.ndarray, np.ndarray]:

@@ -51,12 +51,17 @@ class SiftExtractor:
     at ~4x the cost; ``0`` starts at the image's own resolution.
     """
 
-    def __init__(self, max_num_features: int = 8192, first_octave: int = -1) -> None:
+    def __init__(self, max_num_features: int = 8192, first_octave: int = -1,
+                 peak_threshold: float = 0.02 / 3, dsp: bool = False,
+                 affine_shape: bool = False) -> None:
         opts = pycolmap.FeatureExtractionOptions()
         opts.num_threads = 1
         opts.max_image_size = 1 << 20  # callers resize, so keypoints are rescaled as COLMAP does
         opts.sift.max_num_features = int(max_num_features)
         opts.sift.first_octave = int(first_octave)
+        opts.sift.peak_threshold = float(peak_threshold)
+        opts.sift.domain_size_pooling = bool(dsp)
+        opts.sift.estimate_affine_shape = bool(affine_shape)
         self._extractor = pycolmap.FeatureExtractor.create(opts)
 
     def extract(self, gray: np.ndarray, scale: tuple[float, float] | None = None) -> Features:
@@ -88,14 +93,39 @@ class SiftExtractor:
 _EXTRACTORS = threading.local()
 
 
-def extractor(max_num_features: int = 8192, first_octave: int = -1) -> SiftExtractor:
+def extractor(max_num_features: int = 8192, first_octave: int = -1,
+              peak_threshold: float = 0.02 / 3, dsp: bool = False,
+              affine_shape: bool = False) -> SiftExtractor:
     """This thread's extractor with these settings, made once (pycolmap's are not shared
     between threads, and making one costs more than extracting a small image)."""
     cache = _EXTRACTORS.__dict__
-    key = (int(max_num_features), int(first_octave))
+    key = (int(max_num_features), int(first_octave), float(peak_threshold), bool(dsp),
+           bool(affine_shape))
     if key not in cache:
         cache[key] = SiftExtractor(*key)
     return cache[key]
+
+
+def extract_dense_enough(gray: np.ndarray, *, max_num_features: int, first_octave: int,
+                         min_features: int, peak_threshold: float, min_peak_threshold: float,
+                         dsp: bool = False, affine_shape: bool = False,
+                         scale: tuple[float, float] | None = None) -> tuple[Features, float]:
+    """SIFT of ``gray``, detected again with half the peak threshold while it finds fewer than
+    ``min_features`` keypoints, down to ``min_peak_threshold``; returns the features and the
+    threshold they were found with. An image that has enough at the first try costs nothing
+    extra.
+
+    Parameters
+    ----------
+    gray : ndarray, shape (H, W), dtype uint8
+    """
+    threshold = peak_threshold
+    while True:
+        features = extractor(max_num_features, first_octave, threshold, dsp,
+                             affine_shape).extract(gray, scale)
+        if len(features) >= min_features or threshold <= min_peak_threshold:
+            return features, threshold
+        threshold = max(threshold / 2, min_peak_threshold)
 
 
 def match(a: Features, b: Features, max_ratio: float = 0.8, max_distance: float = 0.7,

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 from ..core.errors import InputError
 from ..core.executor import Executor, LocalExecutor
-from ..core.options import EnhanceOptions, SelectOptions
+from ..core.options import EnhanceOptions, FeatureOptions, SelectOptions
 from ..core.workspace import Workspace
 from ..image.enhance import pixel_signature
 from ..image.extract import VariantFeatures
@@ -52,7 +52,8 @@ class PairScorer:
     """
 
     def __init__(self, ws: Workspace, opts: SelectOptions, enhance_opts: EnhanceOptions,
-                 executor: Executor | None = None) -> None:
+                 executor: Executor | None = None,
+                 density: FeatureOptions | None = None) -> None:
         self.ws = ws
         self.opts = opts
         self.timing = Timing()
@@ -60,11 +61,12 @@ class PairScorer:
         self._feature_bytes = 0
         self._sizes: dict[str, tuple[int, int]] = {}
         self._stamps: dict[str, str] = {}
+        density = density or FeatureOptions()
         self._extract = VariantFeatures(ws.source, enhance_opts, opts.max_size,
-                                        opts.max_features, opts.first_octave,
+                                        opts.max_features, opts.first_octave, density,
                                         downscale_first=True)
         self._signature = (f"select:{opts.max_size},{opts.max_features},{opts.first_octave},"
-                           f"{pixel_signature(enhance_opts)}")
+                           f"{pixel_signature(enhance_opts)},{_density_signature(density)}")
         self._ledger = ws.ledger("select")
         self._scores: dict[str, PairScore] = {
             key: PairScore(rec["matches"], rec["inliers"])
@@ -167,3 +169,9 @@ def _score_pair(item) -> tuple[PairScore, tuple[float, float]]:
     t1 = time.perf_counter()
     inliers = verified_inliers(feats_a, feats_b, matches, size_a, size_b)
     return PairScore(int(len(matches)), int(inliers)), (t1 - t0, time.perf_counter() - t1)
+
+
+def _density_signature(density: FeatureOptions) -> str:
+    d = density
+    return f"density:{d.min_features},{d.peak_threshold},{d.min_peak_threshold},{d.dsp}," \
+           f"{d.affine_shape}"

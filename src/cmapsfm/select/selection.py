@@ -21,7 +21,7 @@ import numpy as np
 from ..core import atomic, progress
 from ..core.errors import InputError, OptionsError
 from ..core.executor import Executor, using
-from ..core.options import EnhanceOptions, SelectOptions, to_dict
+from ..core.options import EnhanceOptions, FeatureOptions, SelectOptions, to_dict
 from ..core.workspace import Workspace
 from ..image.batch import readable_images
 from ..image.colormaps import COLORMAPS, check_name
@@ -74,7 +74,8 @@ class SelectionResult:
 # -- the stage -------------------------------------------------------------------------------------
 @progress.logged("select-colormap")
 def select_colormap(ws: Workspace, opts: SelectOptions | None = None, *,
-                    enhance_opts: EnhanceOptions | None = None, on_error: str = "fail",
+                    enhance_opts: EnhanceOptions | None = None,
+                    feature_opts: FeatureOptions | None = None, on_error: str = "fail",
                     executor: Executor | None = None) -> SelectionResult:
     """Run ``opts.repeats`` tournaments on ``ws.source``; write ``ws.selection_dir``.
 
@@ -100,11 +101,12 @@ def select_colormap(ws: Workspace, opts: SelectOptions | None = None, *,
         raise OptionsError(f"keep ({opts.keep}) must be less than the number of candidates "
                            f"({len(candidates)})")
     with using(executor) as pool:
-        return _select(ws, opts, enhance_opts, candidates, on_error, pool, start)
+        return _select(ws, opts, enhance_opts, feature_opts or FeatureOptions(), candidates,
+                       on_error, pool, start)
 
 
 def _select(ws: Workspace, opts: SelectOptions, enhance_opts: EnhanceOptions,
-            candidates: list[str], on_error: str, executor: Executor,
+            density: FeatureOptions, candidates: list[str], on_error: str, executor: Executor,
             start: float) -> SelectionResult:
     readable, failures = readable_images(ws, on_error=on_error, executor=executor)
     if len(readable) < 2:
@@ -121,7 +123,8 @@ def _select(ws: Workspace, opts: SelectOptions, enhance_opts: EnhanceOptions,
     atomic.write_text(rounds_txt, written[0])
     rounds_total = opts.repeats * _round_count(len(candidates), opts.drop, opts.keep)
     tournaments: list[Tournament] = []
-    with PairScorer(ws, opts, enhance_opts, executor) as scorer:
+    ws.save_options("features", density)
+    with PairScorer(ws, opts, enhance_opts, executor, density) as scorer:
         hardest = _hardest_pairs(ws, scorer, names) if opts.pairs == "hard" else None
         with progress.bar("select-colormap", rounds_total) as advance:
             for r in range(opts.repeats):

@@ -9,8 +9,9 @@ coordinates, as COLMAP does when it downscales.
 
 from __future__ import annotations
 
+import dataclasses
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +21,7 @@ from ..core.colmap import pycolmap
 from ..core.cost import WorkerCost
 from ..core.errors import InputError, OptionsError
 from ..core.executor import Executor, using
-from ..core.options import EnhanceOptions, ReconstructOptions
+from ..core.options import EnhanceOptions, FeatureOptions, ReconstructOptions
 from ..image.enhance import pixel_signature
 from ..image.extract import VariantFeatures
 from ..image.variants import check_variant
@@ -36,26 +37,29 @@ class ExtractionResult:
     skipped: int
     keypoints: int
     seconds: float
+    #: The peak threshold each extracted image's features were found with.
+    peak_thresholds: dict[str, float] = field(default_factory=dict)
 
 
 def features_recipe(source: Path, variant: str, opts: ReconstructOptions,
-                    enhance_opts: EnhanceOptions) -> dict:
+                    enhance_opts: EnhanceOptions, density: FeatureOptions | None = None) -> dict:
     """What ``variant``'s features of the images in ``source`` depend on: a database made from
     another recipe is made again. The originals do not depend on the enhancement options."""
     recipe = {"variant": variant, "source": str(source),
               "max_image_size": opts.max_image_size, "max_features": opts.max_features,
               "first_octave": opts.first_octave, "camera_model": opts.camera_model,
-              "camera_mode": opts.camera_mode}
+              "camera_mode": opts.camera_mode,
+              "density": dataclasses.asdict(density or FeatureOptions())}
     if variant != "original":
         recipe["enhance"] = pixel_signature(enhance_opts)
     return recipe
 
 
-def extraction_task(source: Path, opts: ReconstructOptions,
-                    enhance_opts: EnhanceOptions) -> VariantFeatures:
-    """The per-image SIFT task at the reconstruction's size and settings."""
+def extraction_task(source: Path, opts: ReconstructOptions, enhance_opts: EnhanceOptions,
+                    density: FeatureOptions | None = None) -> VariantFeatures:
+    """The per-image SIFT task at the reconstruction's size, settings and density."""
     return VariantFeatures(source, enhance_opts, opts.max_image_size, opts.max_features,
-                           opts.first_octave)
+                           opts.first_octave, density or FeatureOptions())
 
 
 def import_cameras(database: Path, source: Path, names: list[str],
@@ -120,7 +124,8 @@ def _check_camera_model(name: str) -> str:
 def extract_variant_features(database: Path, source: Path, variant: str,
                              opts: ReconstructOptions, enhance_opts: EnhanceOptions,
                              workers_cost: WorkerCost | None = None,
-                             executor: Executor | None = None) -> ExtractionResult:
+                             executor: Executor | None = None,
+                             density: FeatureOptions | None = None) -> ExtractionResult:
     """SIFT of ``variant``'s pixels for every image in ``database`` that has no keypoints yet.
 
     Images run on ``executor`` (default: a local pool, one worker per core); the database is
@@ -133,8 +138,9 @@ def extract_variant_features(database: Path, source: Path, variant: str,
     with pycolmap.Database.open(str(database)) as db:
         images = db.read_all_images()
         todo = [(im.image_id, im.name) for im in images if not db.exists_keypoints(im.image_id)]
-    task = extraction_task(source, opts, enhance_opts)
+    task = extraction_task(source, opts, enhance_opts, density)
     total = 0
+    thresholds: dict[str, float] = {}
     with progress.bar(f"features ({variant})", len(todo)) as advance, \
             using(executor) as pool, pycolmap.Database.open(str(database)) as db:
         for outcome in pool.map(task, [(name, variant) for _, name in todo]):
@@ -143,6 +149,7 @@ def extract_variant_features(database: Path, source: Path, variant: str,
             workers_cost.add(0.0 if pool.in_process else extracted.cpu_seconds,
                              extracted.peak_memory_mb)
             features = extracted.features
+            thresholds[todo[outcome.index][1]] = extracted.peak_threshold
             # Descriptors first: an image counts as done once its keypoints exist.
             db.write_descriptors(image_id, pycolmap.FeatureDescriptors(
                 pycolmap.FeatureExtractorType.SIFT, features.descriptors))
@@ -151,12 +158,13 @@ def extract_variant_features(database: Path, source: Path, variant: str,
             advance(1)
     return ExtractionResult(images=len(images), extracted=len(todo),
                             skipped=len(images) - len(todo), keypoints=total,
-                            seconds=time.perf_counter() - start)
+                            seconds=time.perf_counter() - start, peak_thresholds=thresholds)
 
 
 def features_of(source: Path, name: str, variant: str, opts: ReconstructOptions,
-                enhance_opts: EnhanceOptions) -> tuple[np.ndarray, np.ndarray]:
+                enhance_opts: EnhanceOptions, density: FeatureOptions | None = None
+                ) -> tuple[np.ndarray, np.ndarray]:
     """``variant``'s keypoints (N, 6) float32 and descriptors (N, 128) uint8 of one image, in
     original-image coordinates, as :func:`extract_variant_features` stores them."""
-    features = extraction_task(source, opts, enhance_opts)((name, variant)).features
+    features = extraction_task(source, opts, enhance_opts, density)((name, variant)).features
     return features.keypoints, features.descriptors

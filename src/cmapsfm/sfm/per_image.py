@@ -26,7 +26,7 @@ from ..core import atomic
 from ..core.colmap import pycolmap
 from ..core.cost import WorkerCost
 from ..core.executor import Executor
-from ..core.options import EnhanceOptions, ReconstructOptions
+from ..core.options import EnhanceOptions, FeatureOptions, ReconstructOptions
 from ..core.workspace import Workspace
 from .features import extract_variant_features, features_recipe, import_cameras
 from .matching import match_database
@@ -41,8 +41,8 @@ SWITCH_MARGIN = 1.25
 
 def choose_per_image(ws: Workspace, names: list[str], candidates: list[str],
                      opts: ReconstructOptions, enhance_opts: EnhanceOptions,
-                     executor: Executor,
-                     workers_cost: WorkerCost | None = None) -> dict[str, str]:
+                     executor: Executor, workers_cost: WorkerCost | None = None,
+                     density: FeatureOptions | None = None) -> dict[str, str]:
     """``{image name: variant}``, decided as the module docstring says; written to
     ``ws.per_image_choice`` with every image's link strength under every candidate.
 
@@ -53,7 +53,7 @@ def choose_per_image(ws: Workspace, names: list[str], candidates: list[str],
     strength: dict[str, dict[str, int]] = {}
     for candidate in candidates:
         links = _neighbour_links(ws, order, candidate, opts, enhance_opts, executor,
-                                 workers_cost)
+                                 workers_cost, density)
         strength[candidate] = {name: _weakest_neighbour_link(order, i, links)
                                for i, name in enumerate(order)}
     base, choice = decide(strength, candidates)
@@ -105,17 +105,18 @@ def copy_features(database: Path, choice: dict[str, str],
 
 def _neighbour_links(ws: Workspace, order: list[str], candidate: str,
                      opts: ReconstructOptions, enhance_opts: EnhanceOptions,
-                     executor: Executor, workers_cost) -> dict[tuple[str, str], int]:
+                     executor: Executor, workers_cost,
+                     density: FeatureOptions | None) -> dict[tuple[str, str], int]:
     """Verified inliers between capture-order neighbours with ``candidate``'s features."""
     paths = ws.per_image_models(candidate)
-    recipe = features_recipe(ws.source, candidate, opts, enhance_opts)
+    recipe = features_recipe(ws.source, candidate, opts, enhance_opts, density)
     state = atomic.read_json(paths.state_file)
     if state.get("recipe") != recipe:
         paths.remove_database()
         atomic.write_json(paths.state_file, {"recipe": recipe})
     import_cameras(paths.database_path, ws.source, order, opts)
     extract_variant_features(paths.database_path, ws.source, candidate, opts, enhance_opts,
-                             workers_cost, executor)
+                             workers_cost, executor, density)
     with pycolmap.Database.open(str(paths.database_path)) as db:
         ids = {im.name: im.image_id for im in db.read_all_images()}
     match_database(paths.database_path, opts, executor, workers_cost,

@@ -19,7 +19,7 @@ from ..core.colmap import link_latest_log, logs_to, pycolmap
 from ..core.cost import CostMeter
 from ..core.errors import InputError, OptionsError, TooFewMatchesError
 from ..core.executor import Executor, using
-from ..core.options import EnhanceOptions, ReconstructOptions, to_dict
+from ..core.options import EnhanceOptions, FeatureOptions, ReconstructOptions, to_dict
 from ..core.state import StageState
 from ..core.workspace import ModelPaths, Workspace
 from ..image.batch import readable_images
@@ -63,7 +63,8 @@ def image_names(ws: Workspace) -> list[str]:
 
 
 def build_model(ws: Workspace, variant: str, opts: ReconstructOptions | None = None, *,
-                enhance_opts: EnhanceOptions | None = None, paths: ModelPaths | None = None,
+                enhance_opts: EnhanceOptions | None = None,
+                feature_opts: FeatureOptions | None = None, paths: ModelPaths | None = None,
                 candidates: Sequence[str] = (), notes: Sequence[str] = (),
                 on_error: str = "fail", executor: Executor | None = None,
                 verbose: bool = False) -> ReconstructResult:
@@ -78,13 +79,14 @@ def build_model(ws: Workspace, variant: str, opts: ReconstructOptions | None = N
     """
     opts = opts or ReconstructOptions()
     enhance_opts = enhance_opts or EnhanceOptions()
+    feature_opts = feature_opts or FeatureOptions()
     paths = paths or ws.models()
     check_variant(variant, per_image=True)
     if variant == PER_IMAGE and len(candidates) < 2:
         raise OptionsError("best-per-image needs at least 2 candidate variants to choose from")
     image_names(ws)
     logs_to(ws.colmap_log, verbose)
-    recipe = recipes(ws, variant, opts, enhance_opts)
+    recipe = recipes(ws, variant, opts, enhance_opts, feature_opts)
     if variant == PER_IMAGE:
         recipe["features"]["candidates"] = list(candidates)
     choice: dict[str, str] = {}
@@ -108,12 +110,15 @@ def build_model(ws: Workspace, variant: str, opts: ReconstructOptions | None = N
             import_cameras(paths.database_path, ws.source, names, opts)
             if variant == PER_IMAGE:
                 choice = choose_per_image(ws, names, list(candidates), opts, enhance_opts, pool,
-                                          workers)
+                                          workers, feature_opts)
                 copy_features(paths.database_path, choice,
                               {c: ws.per_image_models(c).database_path for c in candidates})
             else:
-                extract_variant_features(paths.database_path, ws.source, variant, opts,
-                                         enhance_opts, workers, pool)
+                extracted = extract_variant_features(paths.database_path, ws.source, variant,
+                                                     opts, enhance_opts, workers, pool,
+                                                     feature_opts)
+                state.note("peak_thresholds", {**state.get("peak_thresholds", {}),
+                                               **extracted.peak_thresholds})
         state.record("features", recipe["features"])
         if not state.current("matching", recipe["matching"]):
             with pycolmap.Database.open(str(paths.database_path)) as db:
@@ -130,8 +135,9 @@ def build_model(ws: Workspace, variant: str, opts: ReconstructOptions | None = N
                 ws.source)
         models = read_models(paths) if state.current("mapping", recipe["mapping"]) else []
         if not models:
-            models = _map_and_repair(ws, paths, names, variant, opts, enhance_opts, threads,
-                                     pool, costs, state, matched.pairs_verified)
+            models = _map_and_repair(ws, paths, names, variant, opts, enhance_opts,
+                                     feature_opts, threads, pool, costs, state,
+                                     matched.pairs_verified)
             state.record("mapping", recipe["mapping"])
     warnings = list(notes)
     warnings += [f"a model the mapper made does not count and is kept in "
@@ -146,8 +152,10 @@ def build_model(ws: Workspace, variant: str, opts: ReconstructOptions | None = N
         choice = choice or atomic.read_json(ws.per_image_choice).get("choice", {})
         report.per_image = {c: sorted(n for n, v in choice.items() if v == c)
                             for c in candidates}
-    report.options = to_dict(opts)
+    report.options = {**to_dict(opts), "features": to_dict(feature_opts)}
     report.unreadable = unreadable
+    report.peak_thresholds = {n: t for n, t in state.get("peak_thresholds", {}).items()
+                              if n in set(names)}
     report.write(paths.report_json, paths.report_md)
     link_latest_log(ws.colmap_log)
     measurements.record(ws, report, recipe)
@@ -156,7 +164,8 @@ def build_model(ws: Workspace, variant: str, opts: ReconstructOptions | None = N
 
 
 def _map_and_repair(ws: Workspace, paths: ModelPaths, names: list[str], variant: str,
-                    opts: ReconstructOptions, enhance_opts: EnhanceOptions, threads: int,
+                    opts: ReconstructOptions, enhance_opts: EnhanceOptions,
+                    feature_opts: FeatureOptions, threads: int,
                     executor: Executor, costs: CostMeter, state: StageState,
                     pairs_verified: int) -> list:
     """Map; when the result is not whole, try the repairs (recorded in ``state``)."""
@@ -174,7 +183,8 @@ def _map_and_repair(ws: Workspace, paths: ModelPaths, names: list[str], variant:
             second = "enhanced" if variant == "original" else "original"
             repaired, attempts = repair(
                 paths, ws.source, names, models, opts, threads, executor,
-                lambda name: features_of(ws.source, name, second, opts, enhance_opts))
+                lambda name: features_of(ws.source, name, second, opts, enhance_opts,
+                                         feature_opts))
             if repaired is not models:
                 write_models(paths, repaired)
                 models = repaired
@@ -199,9 +209,9 @@ def _map_and_repair(ws: Workspace, paths: ModelPaths, names: list[str], variant:
 
 
 def recipes(ws: Workspace, variant: str, opts: ReconstructOptions,
-            enhance_opts: EnhanceOptions) -> dict:
+            enhance_opts: EnhanceOptions, feature_opts: FeatureOptions | None = None) -> dict:
     """What each step's output depends on (see the module docstring)."""
-    features = features_recipe(ws.source, variant, opts, enhance_opts)
+    features = features_recipe(ws.source, variant, opts, enhance_opts, feature_opts)
     matching = {"matcher": opts.matcher, "max_num_matches": opts.max_num_matches,
                 "seed": opts.seed}
     if opts.matcher == "sequential":

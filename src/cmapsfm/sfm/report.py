@@ -79,6 +79,10 @@ class Report:
     dense: dict | None = None
     #: Images left out because they do not decode (``--on-error skip``), with the reason.
     unreadable: dict[str, str] = field(default_factory=dict)
+    #: The SIFT peak threshold each image's features were found with (``--min-features``).
+    peak_thresholds: dict[str, float] = field(default_factory=dict)
+    #: ``--variant auto``'s check of a broken model against the originals, and what it kept.
+    checked: str | None = None
 
     def summary(self) -> dict:
         """The ``--json`` object of ``reconstruct``."""
@@ -153,7 +157,8 @@ def _weakest(links: dict) -> int:
 
 def render_markdown(report: Report) -> str:
     r = report
-    lines = [f"**Warning:** {w}\n" for w in r.warnings]  # first: do the originals do better?
+    lines = [f"**Checked against the originals:** {r.checked}\n"] if r.checked else []
+    lines += [f"**Warning:** {w}\n" for w in r.warnings]  # do the originals do better?
     lines += [f"**Split:** {d}\n" for d in r.diagnosis]  # then where the model split, if it did
     lines += [f"**Left out:** {name}: {why}\n" for name, why in r.unreadable.items()]
     lines += [f"# Reconstruction report: features from `{r.variant}`", "",
@@ -170,6 +175,11 @@ def render_markdown(report: Report) -> str:
             ("mean reprojection error (px)", r.mean_reprojection_error)]
     if r.dense_points is not None:
         rows.append(("dense points", r.dense_points))
+    start = r.options.get("features", {}).get("peak_threshold")
+    if r.peak_thresholds and start is not None:
+        lowered = [t for t in r.peak_thresholds.values() if t < start]
+        rows.append(("images detected again with a lower SIFT threshold",
+                     f"{len(lowered)} (lowest {min(lowered):.5f})" if lowered else "0"))
     lines += [f"| {k} | {v} |" for k, v in rows]
     if len(r.models) > 1:
         lines += ["", "| model | registered images | points3D |", "|---:|---:|---:|"]

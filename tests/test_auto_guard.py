@@ -1,0 +1,61 @@
+"""``--variant auto`` never ends below the originals: when the chosen variant's model is not
+whole, the originals are built with the same options too, and the better is kept."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from cmapsfm.core import atomic
+from cmapsfm.core.options import EnhanceOptions, ReconstructOptions
+from cmapsfm.core.workspace import Workspace
+from cmapsfm.image.colormaps import tone_curve
+from cmapsfm.image.imageio import read_image, write_image
+from cmapsfm.pipeline import reconstruct
+from cmapsfm.testing import make_scene
+
+#: Enhancement that leaves these frames as they are: the stretch is pinned by a black and a
+#: white pixel, and CLAHE with a clip this low redistributes everything into a flat histogram.
+AS_THEY_ARE = EnhanceOptions(clahe_clip_limit=0.01)
+
+
+@pytest.fixture(scope="module")
+def half_dark(tmp_path_factory):
+    """10 views of the ray-cast scene; the last 5 dark (gray 10..40), where the 'ocean'
+    colormap's tone curve keeps 3 gray levels and the originals keep 30."""
+    assert len(set(tone_curve("ocean")[10:41])) <= 3
+    root = tmp_path_factory.mktemp("guard")
+    views, _, _ = make_scene(root / "scene", views=10)
+    frames = root / "frames"
+    frames.mkdir()
+    for i, path in enumerate(sorted(views.iterdir())):
+        img = read_image(path).astype(np.float32)
+        if i >= 5:
+            img = 10 + (img - img.min()) / (img.max() - img.min()) * 30
+        img = np.clip(np.rint(img), 0, 255).astype(np.uint8)
+        img[:2, :2], img[:2, 2:4] = 0, 255
+        write_image(frames / path.name, img)
+    return frames
+
+
+@pytest.mark.slow
+def test_auto_keeps_the_originals_where_the_variant_splits(half_dark, tmp_path):
+    ws = Workspace.create(tmp_path / "ws", half_dark)
+    ws.selection_dir.mkdir(parents=True)  # the tournament's verdict, as select-colormap writes
+    atomic.write_text(ws.selection_file("ranking.json"), json.dumps(
+        {"winner": "ocean", "ranking": [{"name": "ocean", "score": 1},
+                                        {"name": "original", "score": 0}]}))
+    opts = ReconstructOptions(max_image_size=640, repair="off")
+    result = reconstruct(ws, opts, enhance_opts=AS_THEY_ARE)
+    assert result.variant == "original" and result.report.registered_images == 10
+    assert result.report.checked.startswith("Features from 'ocean' gave ")
+    assert "the originals, built to check, gave 10/10 in 1" in result.report.checked
+    assert "kept the originals" in result.report.checked
+    checked = json.loads(ws.checked_models("ocean").report_json.read_text())
+    assert checked["registered_images"] < 10 or len(checked["models"]) > 1
+    assert "**Checked against the originals:**" in ws.models().report_md.read_text()
+    again = reconstruct(ws, opts, enhance_opts=AS_THEY_ARE)  # the measurement now decides
+    assert again.variant == "original" and "mapping" not in again.report.stages
+    assert again.report.registered_images == 10
