@@ -35,7 +35,7 @@ EXPECTED = {("enhance",): ("enhance", "input", "executor"), ("colormap", "list")
             ("select-colormap",): ("select", "features", "input", "executor"),
             ("reconstruct",): ("reconstruct", "features", "input", "executor"),
             ("run",): ("reconstruct", "features", "input", "executor"),
-            ("dense",): ("dense", "input", "executor"),
+            ("dense",): ("dense", "input", "executor"), ("export",): ("export",),
             ("compare",): ("compare", "reconstruct", "features", "input", "executor")}
 
 

@@ -177,3 +177,16 @@ def test_tone_curve_path_equals_extracting_from_written_colormapped_files(tmp_pa
 
     long_way = match(*(Features(kp.astype(np.float32), np.asarray(d.data)) for kp, d in from_files))
     assert len(long_way) == shortcut.matches
+
+
+def test_a_rerun_says_it_reused_the_work_and_keeps_its_timings(sample_images, tmp_path):
+    ws = Workspace.create(tmp_path / "ws", sample_images)
+    first = select_colormap(ws, SelectOptions(**FAST), **RUN)
+    recorded = json.loads(ws.selection_file("ranking.json").read_text())
+    again = select_colormap(ws, SelectOptions(**FAST), **RUN)
+    assert again.reused_seconds == recorded["seconds"] == round(first.seconds, 3)
+    assert again.cost().startswith(f"reused: {len(first.tournaments[0].rounds)} rounds from an "
+                                   "earlier run")
+    assert json.loads(ws.selection_file("ranking.json").read_text())["timing"] == \
+        recorded["timing"]
+    assert first.reused_seconds is None and first.cost().endswith(" s")

@@ -322,8 +322,7 @@ def select_cmd(ctx: Context, images: Path | None, workspace: Path) -> None:
     top = ", ".join(f"{r['name']} ({r['score']})" for r in result.ranking[:5])
     ctx.emit(result.summary(),
              f"winner: {result.winner}\n{result.verdict}\nranking: {top}, ...\n"
-             f"{result.summary()['rounds']} rounds in {result.seconds:.1f} s -> "
-             f"{result.ranking_path.parent}")
+             f"{result.cost()} -> {result.ranking_path.parent}")
     _exit_if_failed(len(result.failures))
 
 
@@ -410,6 +409,22 @@ def dense_cmd(ctx: Context, workspace: Path) -> None:
         text += f"\nmesh: {result.mesh_vertices} vertices -> {result.mesh_path}"
     ctx.emit(result.summary(), text)
     _exit_if_failed(len(result.failures))
+
+
+@command(main, "export", "export")
+@workspace_option
+def export_cmd(ctx: Context, workspace: Path) -> None:
+    """Write the main sparse model for other tools: COLMAP, nerfstudio, PLY.
+
+    colmap and nerfstudio write WS/export/images (the undistorted originals) and
+    WS/export/sparse/0; nerfstudio adds WS/export/transforms.json; ply writes
+    WS/export/sparse.ply (points and camera centres).
+    """
+    from .sfm.export import export
+
+    result = export(ctx.workspace(None, workspace), ctx.opts("export"))
+    ctx.emit(result.summary(), f"{result.format}: {result.images} images, {result.points} "
+             f"points -> " + ", ".join(str(p) for p in result.paths))
 
 
 @command(main, "compare", "compare", "reconstruct", "features", "input", "executor",

@@ -29,7 +29,13 @@ from .dense.stage import DenseResult, dense
 from .image.batch import BatchResult
 from .image.stages import enhance
 from .image.variants import NO_COLORMAP, PER_IMAGE, check_variant
-from .select.selection import SelectionResult, read_ranking, read_winner, select_colormap
+from .select.selection import (
+    SelectionResult,
+    read_ranking,
+    read_selection,
+    read_winner,
+    select_colormap,
+)
 from .sfm import measurements
 from .sfm.reconstruct import ReconstructResult, build_model, image_names, recipes
 
@@ -98,7 +104,7 @@ def reconstruct(ws: Workspace, opts: ReconstructOptions | None = None, *,
                              enhance_opts=enhance_opts, feature_opts=feature_opts,
                              candidates=candidates, notes=notes, on_error=on_error,
                              executor=pool, verbose=verbose)
-        if opts.variant == "auto" and variant != "original" and not _whole(result):
+        if opts.variant == "auto" and variant != "original" and not result.report.whole:
             result = _check_against_originals(ws, result, opts, enhance_opts, feature_opts,
                                               on_error, pool, verbose)
         elif opts.variant == "auto" and variant != "original":
@@ -110,12 +116,20 @@ def reconstruct(ws: Workspace, opts: ReconstructOptions | None = None, *,
                                      feature_opts=feature_opts,
                                      notes=[f"{better}; using the originals"],
                                      on_error=on_error, executor=pool, verbose=verbose)
+        if opts.variant == "auto":
+            _note_selection(ws, result)
     return result
 
 
-def _whole(result: ReconstructResult) -> bool:
-    report = result.report
-    return len(report.models) == 1 and report.registered_images == report.images
+def _note_selection(ws: Workspace, result: ReconstructResult) -> None:
+    """Put the tournament's verdict (and a link to its chart) into the report."""
+    record = read_selection(ws)
+    if not record:
+        return
+    result.report.selection = {"winner": record.get("winner"), "verdict": record.get("verdict"),
+                               "chart": "../selection/tournament.png"}
+    paths = ws.models()
+    result.report.write(paths.report_json, paths.report_md)
 
 
 def _check_against_originals(ws: Workspace, result: ReconstructResult,
@@ -209,7 +223,8 @@ def run(ws: Workspace, opts: PipelineOptions | None = None, *,
                 selection = select_colormap(ws, opts.select, enhance_opts=opts.enhance,
                                             feature_opts=opts.features, on_error=on_error,
                                             executor=pool)
-                log.info("selected: %s. %s", selection.winner, selection.verdict)
+                log.info("selected: %s (%s). %s", selection.winner, selection.cost(),
+                         selection.verdict)
         reconstruction = reconstruct(ws, opts.reconstruct, enhance_opts=opts.enhance,
                                      select_opts=opts.select, feature_opts=opts.features,
                                      on_error=on_error, executor=pool, verbose=verbose)

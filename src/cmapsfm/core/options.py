@@ -237,6 +237,21 @@ class DenseOptions:
 
 
 @dataclass(frozen=True)
+class ExportOptions:
+    """Options of ``export``: the main sparse model in a layout other tools read."""
+
+    format: Literal["colmap", "nerfstudio", "ply"] = option(
+        "colmap", "colmap: undistorted original images + sparse/0 (COLMAP's GUI, 3D Gaussian "
+        "Splatting, nerfstudio's colmap data); nerfstudio: the same plus transforms.json; ply: "
+        "the sparse points in their colours and the camera centres.")
+    max_image_size: int = option(0, "Long side of the undistorted images; 0: full size.")
+
+    def __post_init__(self) -> None:
+        _check(self.max_image_size == 0 or self.max_image_size >= 64,
+               "export.max_image_size must be 0 or >= 64")
+
+
+@dataclass(frozen=True)
 class ExecutorOptions:
     """Where per-image and per-pair work runs, and how much of it at once (every stage)."""
 
@@ -301,7 +316,8 @@ STAGES: dict[str, type] = {"input": InputOptions, "features": FeatureOptions,
                            "colormap": ColormapOptions,
                            "preview": PreviewOptions, "select": SelectOptions,
                            "reconstruct": ReconstructOptions, "dense": DenseOptions,
-                           "compare": CompareOptions, "executor": ExecutorOptions}
+                           "compare": CompareOptions, "export": ExportOptions,
+                           "executor": ExecutorOptions}
 
 
 def _check(condition: bool, message: str) -> None:

@@ -82,8 +82,8 @@ class Workspace(_Layout):
     MANIFEST = "workspace.json"
     #: What a workspace writes below its root: an input folder may lie in none of them.
     OUTPUTS = ("workspace.json", "options.toml", "enhanced", "colormapped", "selection",
-               "database.db", "sparse", "fragments", "dense", "reports", "compare", "checked",
-               "per-image", "logs", "state", ".write-test")
+               "database.db", "sparse", "fragments", "dense", "export", "reports", "compare",
+               "checked", "per-image", "logs", "state", ".write-test")
 
     def __init__(self, root: str | Path, source: Path) -> None:
         super().__init__(Path(root).resolve(), source)
@@ -226,6 +226,14 @@ class Workspace(_Layout):
     def per_image_choice(self) -> Path:
         """``best-per-image``'s choice: each image's variant and the links that decided it."""
         return self._out("per-image", "choice.json")
+
+    @property
+    def export_dir(self) -> Path:
+        """``export/``: undistorted images, ``sparse/0``, ``transforms.json``, ``sparse.ply``."""
+        return self._out("export")
+
+    def export_file(self, *parts: str) -> Path:
+        return self._out("export", *parts)
 
     @property
     def dense_dir(self) -> Path:

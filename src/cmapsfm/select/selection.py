@@ -60,6 +60,15 @@ class SelectionResult:
     timing: Timing = field(default_factory=Timing)
     #: Images left out with ``on_error="skip"``, each with its one-line error.
     failures: dict[str, str] = field(default_factory=dict)
+    #: What the earlier run that scored every pair took, when this one only reused it.
+    reused_seconds: float | None = None
+
+    def cost(self) -> str:
+        """``23 rounds in 61.0 s``, or ``reused: 23 rounds from an earlier run, 61 s``."""
+        rounds = sum(len(t.rounds) for t in self.tournaments)
+        if self.reused_seconds is not None:
+            return f"reused: {rounds} rounds from an earlier run, {self.reused_seconds:.0f} s"
+        return f"{rounds} rounds in {self.seconds:.1f} s"
 
     def summary(self) -> dict:
         """The ``--json`` object."""
@@ -153,12 +162,18 @@ def _select(ws: Workspace, opts: SelectOptions, enhance_opts: EnhanceOptions,
               "options": to_dict(opts), "enhance": to_dict(enhance_opts)}
     if len(tournaments) > 1:
         record["repeats"] = agreement(tournaments)
+    earlier = read_selection(ws)
+    reused = timing.pairs_scored == 0 and timing.extractions == 0 and \
+        earlier.get("options") == record["options"] and "seconds" in earlier
+    if reused:  # every pair came from the ledger: keep what the work really cost
+        record["seconds"], record["timing"] = earlier["seconds"], earlier["timing"]
     ranking_path = ws.selection_file("ranking.json")
     draw_tournament(tournaments, ranking, ws.selection_file("tournament.png"))
     atomic.write_text(ranking_path, json.dumps(record, indent=1) + "\n")
     return SelectionResult(ranking_path=ranking_path, winner=winner, ranking=ranking,
                            tournaments=tournaments, verdict=verdict, seconds=seconds,
-                           timing=timing, failures=failures)
+                           timing=timing, failures=failures,
+                           reused_seconds=earlier["seconds"] if reused else None)
 
 
 def _hardest_pairs(ws: Workspace, scorer: PairScorer, names: list[str]) -> list[int]:
@@ -177,9 +192,14 @@ def _hardest_pairs(ws: Workspace, scorer: PairScorer, names: list[str]) -> list[
     return order
 
 
+def read_selection(ws: Workspace) -> dict:
+    """The record ``select-colormap`` last wrote (``ranking.json``), or ``{}``."""
+    return atomic.read_json(ws.selection_file("ranking.json"))
+
+
 def read_ranking(ws: Workspace) -> list[dict] | None:
     """The ranking recorded by the last ``select-colormap`` in ``ws`` (best first), or ``None``."""
-    record = atomic.read_json(ws.selection_file("ranking.json"))
+    record = read_selection(ws)
     if not record:
         return None
     if not isinstance(record.get("ranking"), list) or not record["ranking"]:

@@ -83,6 +83,25 @@ class Report:
     peak_thresholds: dict[str, float] = field(default_factory=dict)
     #: ``--variant auto``'s check of a broken model against the originals, and what it kept.
     checked: str | None = None
+    #: The cameras of the largest model: ``[{"model", "width", "height", "focal_length"}]``.
+    cameras: list[dict] = field(default_factory=list)
+    #: The tournament behind ``--variant auto``: its winner, verdict and chart, when it ran.
+    selection: dict | None = None
+
+    @property
+    def whole(self) -> bool:
+        """One model holding every image."""
+        return len(self.models) == 1 and self.registered_images == self.images
+
+    def verdict(self) -> str:
+        """The report's first sentence."""
+        if not self.models:
+            return f"No model from '{self.variant}' features."
+        shape = "one model" if len(self.models) == 1 else f"{len(self.models)} models"
+        return (f"Features from '{self.variant}': {self.registered_images} of {self.images} "
+                f"images registered ({shape}, the largest with {self.points3D:,} points, mean "
+                f"track length {self.mean_track_length:.2f}, reprojection error "
+                f"{self.mean_reprojection_error:.2f} px) in {self.seconds:.0f} s.")
 
     def summary(self) -> dict:
         """The ``--json`` object of ``reconstruct``."""
@@ -148,7 +167,10 @@ def build_report(variant: str, database: Path, models: list, costs: CostMeter,
         p10_consecutive_link=health["consecutive"]["p10"],
         view_graph=health,
         stages={k: vars(v) for k, v in costs.stages.items()},
-        seconds=round(sum(v.seconds for v in costs.stages.values()), 3))
+        seconds=round(sum(v.seconds for v in costs.stages.values()), 3),
+        cameras=[{"model": c.model.name, "width": int(c.width), "height": int(c.height),
+                  "focal_length": round(float(c.mean_focal_length()), 2)}
+                 for c in (models[0].cameras.values() if models else [])])
 
 
 def _weakest(links: dict) -> int:
@@ -157,14 +179,19 @@ def _weakest(links: dict) -> int:
 
 def render_markdown(report: Report) -> str:
     r = report
-    lines = [f"**Checked against the originals:** {r.checked}\n"] if r.checked else []
+    lines = [f"**{r.verdict()}**\n"]
+    if r.selection:
+        lines.append(f"Selection: {r.selection['verdict']} "
+                     f"([tournament chart]({r.selection['chart']}))\n")
+    lines += [f"**Checked against the originals:** {r.checked}\n"] if r.checked else []
     lines += [f"**Warning:** {w}\n" for w in r.warnings]  # do the originals do better?
     lines += [f"**Split:** {d}\n" for d in r.diagnosis]  # then where the model split, if it did
     lines += [f"**Left out:** {name}: {why}\n" for name, why in r.unreadable.items()]
     lines += [f"# Reconstruction report: features from `{r.variant}`", "",
               "| measure | value |", "|---|---:|"]
     rows = [("images", r.images), ("features", r.features),
-            ("features per image", r.features_per_image),
+            ("features per image (a keypoint counts once per orientation, so this may pass "
+             "--max-features)", r.features_per_image),
             ("matched image pairs", r.matched_pairs),
             ("verified image pairs", r.verified_pairs),
             ("inlier matches", r.inlier_matches),
@@ -180,6 +207,9 @@ def render_markdown(report: Report) -> str:
         lowered = [t for t in r.peak_thresholds.values() if t < start]
         rows.append(("images detected again with a lower SIFT threshold",
                      f"{len(lowered)} (lowest {min(lowered):.5f})" if lowered else "0"))
+    rows += [(f"camera {k}", f"{c['model']} {c['width']}x{c['height']}, focal length "
+              f"{c['focal_length']:.1f} px") for k, c in enumerate(r.cameras)]
+    rows.append(("total time (s)", r.seconds))
     lines += [f"| {k} | {v} |" for k, v in rows]
     if len(r.models) > 1:
         lines += ["", "| model | registered images | points3D |", "|---:|---:|---:|"]
@@ -214,4 +244,11 @@ def render_markdown(report: Report) -> str:
     stages.update({f"dense: {k}": v for k, v in (r.dense or {}).get("stages", {}).items()})
     lines += [f"| {k} | {v['seconds']} | {v['cpu_seconds']} | {v['peak_memory_mb']} |"
               for k, v in stages.items()]
+    lines += ["", "## Next", "",
+              "- `cmapsfm dense -w WS` makes a dense point cloud (and `--mesh` a mesh) from the "
+              "original images.",
+              "- `cmapsfm export -w WS --format colmap|nerfstudio|ply` writes the model for "
+              "COLMAP's GUI, 3D Gaussian Splatting, nerfstudio or MeshLab.",
+              "- COLMAP's GUI opens `sparse/0` (File > Import model, images from the input "
+              "folder); MeshLab opens `sparse/0/points3D.ply`."]
     return "\n".join(lines) + "\n"
