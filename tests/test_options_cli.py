@@ -52,7 +52,7 @@ def _other_value(cls: type, field: dataclasses.Field, companions: dict):
     elif typing.get_origin(hint) is typing.Literal:
         candidates = [c for c in typing.get_args(hint) if c != default]
     elif hint is int:
-        candidates = [default + 2, default + 1, default - 1, 16]
+        candidates = [default + 2, default + 1, default - 1, 16, 640]
     elif hint is float:
         candidates = [default + 0.5, default / 2, default * 2]
     else:
