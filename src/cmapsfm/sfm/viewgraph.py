@@ -61,42 +61,45 @@ def read_links(database: Path) -> tuple[list[str], dict[tuple[str, str], int]]:
     return list(names.values()), links
 
 
+class _Forest:
+    """Union-find over image names."""
+
+    def __init__(self, names: list[str]) -> None:
+        self.parent = {n: n for n in names}
+
+    def find(self, n: str) -> str:
+        while self.parent[n] != n:
+            self.parent[n] = self.parent[self.parent[n]]
+            n = self.parent[n]
+        return n
+
+    def join(self, a: str, b: str) -> bool:
+        """Join the parts of ``a`` and ``b``; whether they were apart."""
+        ra, rb = self.find(a), self.find(b)
+        self.parent[ra] = rb
+        return ra != rb
+
+
 def maximum_spanning_tree(names: list[str], links: dict[tuple[str, str], int]
                           ) -> tuple[list[tuple[str, str, int]], int]:
     """Kruskal on descending inliers: the tree's (or forest's) edges and its component count."""
-    parent = {n: n for n in names}
-
-    def find(n: str) -> str:
-        while parent[n] != n:
-            parent[n] = parent[parent[n]]
-            n = parent[n]
-        return n
-
-    edges = []
-    for (a, b), count in sorted(links.items(), key=lambda kv: (-kv[1], kv[0])):
-        ra, rb = find(a), find(b)
-        if ra != rb:
-            parent[ra] = rb
-            edges.append((a, b, count))
+    forest = _Forest(names)
+    edges = [(a, b, count) for (a, b), count in sorted(links.items(),
+                                                       key=lambda kv: (-kv[1], kv[0]))
+             if forest.join(a, b)]
     return edges, len(names) - len(edges)
 
 
 def component_sizes(names: list[str], links: dict[tuple[str, str], int]) -> list[int]:
     """The images in each connected part of the match graph, largest first."""
-    parent = {n: n for n in names}
-
-    def find(n: str) -> str:
-        while parent[n] != n:
-            parent[n] = parent[parent[n]]
-            n = parent[n]
-        return n
-
+    forest = _Forest(names)
     for a, b in links:
-        if a in parent and b in parent:
-            parent[find(a)] = find(b)
+        if a in forest.parent and b in forest.parent:
+            forest.join(a, b)
     sizes: dict[str, int] = {}
     for n in names:
-        sizes[find(n)] = sizes.get(find(n), 0) + 1
+        root = forest.find(n)
+        sizes[root] = sizes.get(root, 0) + 1
     return sorted(sizes.values(), reverse=True)
 
 
