@@ -224,3 +224,25 @@ def test_auto_cameras_group_frames_without_exif_and_split_by_size_and_model(tmp_
     assert len(set(camera_of.values())) == 4
     assert camera_of["frame0.png"] == camera_of["frame2.png"] != camera_of["small.png"]
     assert camera_of["photo0.jpg"] == camera_of["photo1.jpg"] != camera_of["photo2.jpg"]
+
+
+@pytest.mark.slow
+def test_the_global_mapper_end_to_end(tmp_path):
+    """``--mapper global`` (GLOMAP) through the whole command: every view registered, cameras
+    where the ray-cast scene put them."""
+    from click.testing import CliRunner
+
+    from cmapsfm.cli import main
+    from cmapsfm.testing import make_scene
+
+    images, model, _ = make_scene(tmp_path / "scene", views=8)
+    result = CliRunner().invoke(main, ["reconstruct", str(images), "-w", str(tmp_path / "ws"),
+                                       "--variant", "original", "--mapper", "global",
+                                       "--max-image-size", "640", "--json", "-q"])
+    assert result.exit_code == 0, result.stderr
+    assert json.loads(result.stdout)["registered_images"] == 8
+    built = read_models(Workspace.open(tmp_path / "ws").models())[0]
+    truth = pycolmap.Reconstruction(str(model))
+    errors = centre_errors(built, truth)
+    assert np.max(errors) < 0.02 * np.ptp([im.projection_center() for im in
+                                           truth.images.values()], axis=0).max()
