@@ -4,10 +4,14 @@ import numpy as np
 import pytest
 
 from cmapsfm.core.colmap import pycolmap
-from cmapsfm.core.options import EnhanceOptions, ReconstructOptions
+from cmapsfm.core.options import EnhanceOptions, FeatureOptions, ReconstructOptions
 from cmapsfm.core.workspace import Workspace
 from cmapsfm.sfm.reconstruct import build_model
 from cmapsfm.sfm.viewgraph import maximum_spanning_tree, read_links, view_graph_health
+
+#: COLMAP's fixed SIFT threshold: the engineered weak links below are weak at that density
+#: (adaptation finds more keypoints on these rendered views and strengthens them).
+FIXED = FeatureOptions(min_features=0)
 
 LINKS = {(0, 1): 100, (1, 2): 50, (2, 3): 10, (3, 4): 80, (0, 2): 30, (1, 3): 20}
 
@@ -82,8 +86,8 @@ def test_two_unrelated_scenes_are_reported_as_a_split(tmp_path):
         for k, src in enumerate(sorted(scene_images.iterdir())):
             src.rename(images / f"{prefix}{k}{src.suffix}")
     ws = Workspace.create(tmp_path / "ws", images)
-    result = build_model(ws, "original",
-                         ReconstructOptions(max_image_size=640), enhance_opts=EnhanceOptions())
+    result = build_model(ws, "original", ReconstructOptions(max_image_size=640),
+                         enhance_opts=EnhanceOptions(), feature_opts=FIXED)
     report = result.report
     assert len(report.models) == 2 and report.view_graph["components"] == 2
     assert report.weakest_consecutive_link == 0
@@ -99,7 +103,8 @@ def test_two_unrelated_scenes_are_reported_as_a_split(tmp_path):
     assert "already matched" in report.repair[0].why
     assert "no smaller model aligns" in report.repair[3].why
     md = ws.models().report_md.read_text().splitlines()
-    assert md[0].startswith("**Split:** The reconstruction split into 2 models")
+    assert md[0].startswith("**Features from 'original': ") and "(2 models" in md[0]
+    assert any(ln.startswith("**Split:** The reconstruction split into 2 models") for ln in md)
     assert "maximum spanning tree" in ws.models().report_md.read_text()
 
 
@@ -135,14 +140,14 @@ def test_a_weak_link_splits_and_the_repair_joins_it(weak_link, tmp_path):
     images, views = weak_link
     ws = Workspace.create(tmp_path / "off", images)
     split = build_model(ws, "original", ReconstructOptions(**SEQUENTIAL, repair="off"),
-                        enhance_opts=EnhanceOptions()).report
+                        enhance_opts=EnhanceOptions(), feature_opts=FIXED).report
     assert split.models[0].registered_images == 5 and len(split.models) == 2
     assert "view04.png (model" in " ".join(split.diagnosis) and split.repair == []
 
     ws = Workspace.create(tmp_path / method, images)
     report = build_model(ws, "original",
                          ReconstructOptions(**SEQUENTIAL, repair=method),
-                         enhance_opts=EnhanceOptions()).report
+                         enhance_opts=EnhanceOptions(), feature_opts=FIXED).report
     assert [m.registered_images for m in report.models] == [10]
     assert report.diagnosis == []
     kept = [a for a in report.repair if a.kept]
@@ -176,7 +181,7 @@ def test_relaxed_alone_joins_it_soundly_with_one_shared_camera(weak_link, tmp_pa
     ws = Workspace.create(tmp_path / "ws", images)
     report = build_model(ws, "original",
                          ReconstructOptions(**SEQUENTIAL, repair="relaxed"),
-                         enhance_opts=EnhanceOptions()).report
+                         enhance_opts=EnhanceOptions(), feature_opts=FIXED).report
     (attempt,) = report.repair
     assert attempt.kept and attempt.after["models"] == [10]
     # Looser than window's joint (< 1%): measured 2.4% of the extent.
@@ -196,7 +201,7 @@ def test_a_join_that_bends_the_model_is_rolled_back(weak_link, tmp_path):
     report = build_model(ws, "original",
                          ReconstructOptions(**SEQUENTIAL, repair="relaxed",
                                             camera_mode="per-image"),
-                         enhance_opts=EnhanceOptions()).report
+                         enhance_opts=EnhanceOptions(), feature_opts=FIXED).report
     (attempt,) = report.repair
     assert attempt.method == "relaxed" and not attempt.kept
     assert attempt.after["models"] == [10] and "moved by" in attempt.why
@@ -222,7 +227,7 @@ def test_pooled_features_append_dedupe_and_roll_back_exactly(weak_link, tmp_path
     images, _ = weak_link
     ws = Workspace.create(tmp_path / "ws", images)
     opts = ReconstructOptions(**SEQUENTIAL, repair="off")
-    build_model(ws, "original", opts, enhance_opts=EnhanceOptions())
+    build_model(ws, "original", opts, enhance_opts=EnhanceOptions(), feature_opts=FIXED)
     database = ws.models().database_path
     kp_before, desc_before, links_before = _features_and_links(database)
     where = ["view04.png", "view05.png"]
@@ -264,7 +269,7 @@ def test_pooled_repair_without_a_gain_is_rolled_back(weak_link, tmp_path):
     ws = Workspace.create(tmp_path / "ws", images)
     report = build_model(ws, "original",
                          ReconstructOptions(**SEQUENTIAL, repair="pooled", repair_window=1),
-                         enhance_opts=EnhanceOptions()).report
+                         enhance_opts=EnhanceOptions(), feature_opts=FIXED).report
     (attempt,) = report.repair
     assert attempt.method == "pooled" and not attempt.kept
     assert attempt.where == ["view04.png", "view05.png"] and "no gain" in attempt.why
@@ -272,8 +277,8 @@ def test_pooled_repair_without_a_gain_is_rolled_back(weak_link, tmp_path):
         counts = [len(db.read_keypoints(im.image_id)) for im in db.read_all_images()
                   if im.name in attempt.where]
     reference = Workspace.create(tmp_path / "ref", images)
-    build_model(reference, "original",
-                ReconstructOptions(**SEQUENTIAL, repair="off"), enhance_opts=EnhanceOptions())
+    build_model(reference, "original", ReconstructOptions(**SEQUENTIAL, repair="off"),
+                enhance_opts=EnhanceOptions(), feature_opts=FIXED)
     with pycolmap.Database.open(str(reference.models().database_path)) as db:
         expected = [len(db.read_keypoints(im.image_id)) for im in db.read_all_images()
                     if im.name in attempt.where]
