@@ -16,6 +16,9 @@ from cmapsfm.core.colmap import pycolmap
 from cmapsfm.core.workspace import Workspace
 from cmapsfm.testing import make_scene
 
+#: Three undistortions of the scene: heavy enough for the slow suite.
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def workspace(tmp_path_factory):
