@@ -45,6 +45,8 @@ class BatchResult:
     failed: int = 0
     seconds: float = 0.0
     failures: dict[str, str] = field(default_factory=dict)
+    #: The usable image names the run found in the input folder (failed ones included).
+    names: list[str] = field(default_factory=list)
 
     def summary(self) -> dict:
         """The ``--json`` object: images, written, skipped, failed, seconds."""
@@ -68,7 +70,8 @@ def run_batch(ws: Workspace, *, stage: str, task: ImageTask, output_dir: Path | 
     if output_dir is not None:  # what a killed run was writing: never a finished output
         ws.clear_partial(output_dir)
     scan = scan_images(ws.source)
-    result = BatchResult(output_dir=output_dir, images=len(scan.names) + len(scan.rejected))
+    result = BatchResult(output_dir=output_dir, images=len(scan.names) + len(scan.rejected),
+                         names=list(scan.names))
     for name, why in scan.rejected:
         _fail(result, on_error, InputError(why, ws.input_path(name)), name)
 
@@ -136,8 +139,7 @@ def readable_images(ws: Workspace, *, on_error: str = "fail",
     """
     result = run_batch(ws, stage="readable", task=_Decodes(), output_dir=None, output_path=None,
                        executor=executor, on_error=on_error, progress_label="checking images")
-    names = [n for n in scan_images(ws.source).names if n not in result.failures]
-    return names, result.failures
+    return [n for n in result.names if n not in result.failures], result.failures
 
 
 class _Decodes:

@@ -84,7 +84,6 @@ def build_model(ws: Workspace, variant: str, opts: ReconstructOptions | None = N
     check_variant(variant, per_image=True)
     if variant == PER_IMAGE and len(candidates) < 2:
         raise OptionsError("best-per-image needs at least 2 candidate variants to choose from")
-    image_names(ws)
     logs_to(ws.colmap_log, verbose)
     recipe = recipes(ws, variant, opts, enhance_opts, feature_opts)
     if variant == PER_IMAGE:
