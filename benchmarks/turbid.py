@@ -80,10 +80,22 @@ def _gt(dataset: Path) -> Path | None:
     return par[0] if par else gt
 
 
+def _auto_row(ws: Workspace, opts: ReconstructOptions, truth) -> dict:
+    try:
+        auto = reconstruct(ws, opts).report
+    except TooFewMatchesError:
+        return {"variant": "auto", "registered_images": 0}
+    err = accuracy(read_models(ws.models())[0], truth).get("centre_error_median")
+    return {"variant": f"auto ({auto.variant})", "registered_images": auto.registered_images,
+            "models": len(auto.models), "points3D": auto.points3D,
+            "mean_track_length": auto.mean_track_length, "centre_error_median": err}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--datasets", default="strecha_fountain-P11,middlebury_templeRing")
-    parser.add_argument("--levels", default="mild,moderate,severe")
+    parser.add_argument("--levels", default="clean,mild,moderate,severe",
+                        help="clean: the originals as they are, the baseline for the error")
     parser.add_argument("--size", type=int, default=1024)
     parser.add_argument("--count", type=int, default=30)
     args = parser.parse_args()
@@ -99,29 +111,22 @@ def main() -> None:
             clean = first_images(dataset / "images", args.count, Path(tmp) / name / "clean")
             opts = ReconstructOptions(max_image_size=args.size)
             for level_name in args.levels.split(","):
-                folder = make_turbid(clean, Path(tmp) / name / level_name / "images",
-                                     LEVELS[level_name])
-                ws = Workspace.create(Path(tmp) / name / level_name / "ws", folder)
+                baseline = level_name == "clean"
+                folder = clean if baseline else make_turbid(
+                    clean, Path(tmp) / name / level_name / "images", LEVELS[level_name])
+                ws = Workspace.create(Path(tmp) / name / f"ws-{level_name}", folder)
+                variants, densities = ("original", "0") if baseline else (
+                    "original,enhanced,top1", "0,2000")
                 try:
-                    result = compare(ws, CompareOptions(variants="original,enhanced,top1",
-                                                        densities="0,2000",
+                    result = compare(ws, CompareOptions(variants=variants, densities=densities,
                                                         gt=str(_gt(dataset))),
                                      reconstruct_opts=opts)
                     rows = result.rows
                 except TooFewMatchesError as err:  # every row failed
                     rows = [{"variant": ln.split(":")[0].strip(), "registered_images": 0}
                             for ln in str(err).splitlines()[1:]]
-                try:
-                    auto = reconstruct(ws, opts).report
-                    model = read_models(ws.models())[0]
-                    err = accuracy(model, truth).get("centre_error_median")
-                    rows.append({"variant": f"auto ({auto.variant})",
-                                 "registered_images": auto.registered_images,
-                                 "models": len(auto.models), "points3D": auto.points3D,
-                                 "mean_track_length": auto.mean_track_length,
-                                 "centre_error_median": err})
-                except TooFewMatchesError:
-                    rows.append({"variant": "auto", "registered_images": 0})
+                if not baseline:
+                    rows.append(_auto_row(ws, opts, truth))
                 for row in rows:
                     err = row.get("centre_error_median")
                     print(f"{name:<24}{level_name:<10}{row['variant']:<20}"

@@ -1,7 +1,8 @@
 """Make the pictures in the docs from the code and from a real run.
 
     python docs/make_figures.py architecture          # docs/architecture.png, from the imports
-    python docs/make_figures.py model WS              # docs/sample-model.png, from WS/sparse/0
+    python docs/make_figures.py page WS               # docs/report-page.jpg: the top of WS's
+                                                      # report.html in headless Chromium
 
 The architecture picture is drawn from the package as it is: each wing's modules are listed
 from its folder and an arrow is drawn only where grimp finds an import between two wings.
@@ -29,6 +30,7 @@ WINGS = {
     "cli": (1.0, 5.2, "click commands made from the options"),
     "compare": (2.35, 4.5, "one model per variant, one row each"),
     "pipeline": (1.0, 3.8, "run(), auto, topN, the originals' guard"),
+    "page": (-0.1, 3.1, "report.html, compare.html"),
     "dense": (2.35, 3.0, "undistort, sweep / PatchMatch, fusion, mesh"),
     "select": (-0.1, 2.0, "the tournament"),
     "sfm": (1.65, 1.9, "one variant's sparse model"),
@@ -37,7 +39,8 @@ WINGS = {
 }
 #: What flows along an import, for the arrows that exist.
 DATA = {("pipeline", "select"): "winner, ranking", ("pipeline", "sfm"): "variant, candidates",
-        ("pipeline", "dense"): "options", ("sfm", "image"): "features of the variant",
+        ("pipeline", "dense"): "options", ("pipeline", "page"): "the workspace",
+        ("sfm", "image"): "features of the variant",
         ("select", "image"): "features of each candidate", ("dense", "sfm"): "sparse/0, report",
         ("compare", "pipeline"): "topN", ("image", "core"): "paths, options, executor",
         ("cli", "pipeline"): "options", ("cli", "compare"): "options"}
@@ -105,52 +108,49 @@ def architecture(path: Path) -> None:
     plt.close(fig)
 
 
-def model(workspace: Path, path: Path) -> None:
-    from cmapsfm.core.workspace import Workspace
-    from cmapsfm.sfm.mapping import read_models
+def page(workspace: Path, path: Path, width: int = 900, top: int = 2250) -> None:
+    """The top ``top`` pixels (at 1300 px wide) of a full-page screenshot of
+    ``WS/reports/report.html`` in headless Chromium, scaled to ``width``."""
+    import base64
 
-    ws = Workspace.open(workspace)
-    models = read_models(ws.models())
-    if not models:
-        raise SystemExit(f"{workspace}: no sparse model")
-    rec = models[0]
-    xyz = np.array([p.xyz for p in rec.points3D.values()])
-    rgb = np.array([p.color for p in rec.points3D.values()]) / 255.0
-    centres = np.array([im.projection_center() for im in rec.images.values() if im.has_pose])
-    # Principal axes of the cameras and points: "above" looks down the axis of least spread.
-    mean = xyz.mean(0)
-    _, _, vt = np.linalg.svd(xyz - mean, full_matrices=False)
-    p, c = (xyz - mean) @ vt.T, (centres - mean) @ vt.T
-    keep = np.all(np.abs(p - np.median(p, 0)) < 4 * np.percentile(np.abs(p), 90, 0), 1)
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4.6))
-    for ax, (i, j), title in ((axes[0], (0, 1), "from above"), (axes[1], (0, 2), "from the side")):
-        ax.scatter(p[keep, i], p[keep, j], c=rgb[keep], s=1.5, linewidths=0)
-        ax.plot(c[:, i], c[:, j], "-o", color="#d62728", ms=3, lw=1, label="cameras")
-        ax.set_aspect("equal")
-        ax.set_title(title)
-        ax.set_xticks([])
-        ax.set_yticks([])
-    axes[0].legend(loc="upper right", fontsize=8)
-    fig.suptitle(f"{rec.num_reg_images()} images registered, {rec.num_points3D():,} points "
-                 "(colours from the original images)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    import cv2
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    html = workspace / "reports" / "report.html"
+    if not html.exists():
+        raise SystemExit(f"{html}: no page (run 'cmapsfm report -w {workspace}')")
+    opts = webdriver.ChromeOptions()
+    for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--window-size=1300,900"):
+        opts.add_argument(arg)
+    opts.binary_location = "/usr/bin/chromium"
+    driver = webdriver.Chrome(service=Service("/usr/bin/chromedriver"), options=opts)
+    try:
+        driver.get(html.resolve().as_uri())
+        shot = driver.execute_cdp_cmd("Page.captureScreenshot",
+                                      {"format": "png", "captureBeyondViewport": True})
+    finally:
+        driver.quit()
+    img = cv2.imdecode(np.frombuffer(base64.b64decode(shot["data"]), np.uint8), cv2.IMREAD_COLOR)
+    img = img[:top]
+    img = cv2.resize(img, (width, round(img.shape[0] * width / img.shape[1])),
+                     interpolation=cv2.INTER_AREA)
+    cv2.imwrite(str(path), img, [cv2.IMWRITE_JPEG_QUALITY, 85])
 
 
 def cli() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="what", required=True)
     sub.add_parser("architecture")
-    m = sub.add_parser("model")
-    m.add_argument("workspace", type=Path)
+    sub.add_parser("page").add_argument("workspace", type=Path)
     args = parser.parse_args()
     if args.what == "architecture":
-        architecture(DOCS / "architecture.png")
-        print(f"wrote {DOCS / 'architecture.png'}")
+        out = DOCS / "architecture.png"
+        architecture(out)
     else:
-        model(args.workspace, DOCS / "sample-model.png")
-        print(f"wrote {DOCS / 'sample-model.png'}")
+        out = DOCS / "report-page.jpg"
+        page(args.workspace, out)
+    print(f"wrote {out}")
     return 0
 
 

@@ -63,6 +63,9 @@ def test_compare_on_a_synthetic_scene_with_its_true_cameras(tmp_path):
     assert text.splitlines()[0] == result.verdict and "| original |" in text
     assert result.csv_path.read_text().splitlines()[0].startswith("variant,min_features,images,")
     assert (ws.compare_dir / "enhanced" / "sparse" / "0" / "images.bin").exists()
+    page = ws.compare_html.read_text()  # one column per variant, each with its model drawn
+    assert page.count("<h3>") == 2 and "enhanced: the largest model" in page
+    assert page.count('src="data:image/png;base64,') == 4
 
 
 @pytest.mark.slow

@@ -36,6 +36,7 @@ EXPECTED = {("enhance",): ("enhance", "input", "executor"), ("colormap", "list")
             ("reconstruct",): ("reconstruct", "features", "input", "executor"),
             ("run",): ("reconstruct", "features", "input", "executor"),
             ("dense",): ("dense", "input", "executor"), ("export",): ("export",),
+            ("report",): ("report",),
             ("compare",): ("compare", "reconstruct", "features", "input", "executor")}
 
 

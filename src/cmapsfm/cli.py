@@ -341,6 +341,7 @@ def _run_message(result) -> str:
                  f"report: {result.reconstruction.report_path}")
     if result.dense is not None:
         lines.append(f"dense: {result.dense.dense_points} points -> {result.dense.fused_path}")
+    lines.append(f"page: {result.page.path}")
     if r.checked:  # the verdict on the variant against the originals closes the output
         lines.append(r.checked)
     return "\n".join(lines)
@@ -352,7 +353,7 @@ def _pipeline(ctx: Context, images: Path | None, workspace: Path, start: str) ->
     opts = PipelineOptions(input=ctx.opts("input"), features=ctx.opts("features"),
                            enhance=ctx.opts("enhance"),
                            select=ctx.opts("select"), reconstruct=ctx.opts("reconstruct"),
-                           dense=ctx.opts("dense"))
+                           dense=ctx.opts("dense"), report=ctx.opts("report"))
     ws = ctx.workspace(images, workspace)
     with ctx.executor(ws) as executor:
         result = run(ws, opts, start=start, executor=executor, verbose=ctx.verbose)
@@ -396,18 +397,20 @@ def dense_cmd(ctx: Context, workspace: Path) -> None:
     --mesh, mesh.ply). A rerun skips finished depth maps.
     """
     from .dense.stage import dense
+    from .page import report_page
 
     opts = ctx.opts("dense")
     ws = ctx.workspace(None, workspace)
     with ctx.executor(ws) as executor:
         result = dense(ws, opts, verbose=ctx.verbose, on_error=ctx.opts("input").on_error,
                        executor=executor)
+    page = report_page(ws, ctx.opts("report"))
     text = (f"{result.dense_points} dense points from {result.depth_maps} depth maps "
             f"({result.depth_maps_skipped} already done) in {result.seconds:.1f} s -> "
             f"{result.fused_path}")
     if result.mesh_path is not None:
         text += f"\nmesh: {result.mesh_vertices} vertices -> {result.mesh_path}"
-    ctx.emit(result.summary(), text)
+    ctx.emit(result.summary(), text + f"\npage: {page.path}")
     _exit_if_failed(len(result.failures))
 
 
@@ -434,7 +437,8 @@ def export_cmd(ctx: Context, workspace: Path) -> None:
 def compare_cmd(ctx: Context, images: Path | None, workspace: Path) -> None:
     """Reconstruct each variant with the same options; one table row each (Markdown, CSV).
 
-    Writes WS/compare/<variant>/ and WS/reports/compare.md, compare.csv, compare.json.
+    Writes WS/compare/<variant>/ and WS/reports/compare.md, compare.csv, compare.json and
+    compare.html (the variants side by side).
     """
     from .compare import compare
 
@@ -442,12 +446,33 @@ def compare_cmd(ctx: Context, images: Path | None, workspace: Path) -> None:
     with ctx.executor(ws) as executor:
         result = compare(ws, ctx.opts("compare"), reconstruct_opts=ctx.opts("reconstruct"),
                          enhance_opts=ctx.opts("enhance"), select_opts=ctx.opts("select"),
-                         feature_opts=ctx.opts("features"),
+                         feature_opts=ctx.opts("features"), report_opts=ctx.opts("report"),
                          on_error=ctx.opts("input").on_error, executor=executor,
                          verbose=ctx.verbose)
     ctx.emit(result.summary(), f"{result.verdict}\n\n" + result.markdown_path.read_text()
-             .split("\n\n", 1)[1] + f"-> {result.markdown_path}, {result.csv_path}")
+             .split("\n\n", 1)[1] + f"-> {result.markdown_path}, {result.csv_path}, "
+             f"{ws.compare_html}")
     _exit_if_failed(len(result.failures))
+
+
+@command(main, "report", "report")
+@workspace_option
+@click.option("--open", "open_page", is_flag=True, help="Open the page in the web browser.")
+def report_cmd(ctx: Context, workspace: Path, open_page: bool) -> None:
+    """Build WS/reports/report.html again from what is in the workspace now.
+
+    run, reconstruct, dense and compare write it too. One file that works offline: verdict,
+    enhancement, selection, view graph, the model, the weakest link, repairs, dense, cost.
+    """
+    from .page import report_page
+
+    result = report_page(ctx.workspace(None, workspace), ctx.opts("report"))
+    ctx.emit(result.summary(), f"wrote {result.path} ({', '.join(result.sections)}) in "
+             f"{result.seconds:.1f} s")
+    if open_page:
+        import webbrowser
+
+        webbrowser.open(result.path.resolve().as_uri())
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -23,10 +23,12 @@ from .core.options import (
     EnhanceOptions,
     FeatureOptions,
     ReconstructOptions,
+    ReportOptions,
     SelectOptions,
 )
 from .core.workspace import Workspace
 from .image.variants import PER_IMAGE
+from .page import compare_page
 from .pipeline import expand_variants
 from .sfm.groundtruth import accuracy, load_ground_truth
 from .sfm.mapping import read_models
@@ -64,11 +66,12 @@ def compare(ws: Workspace, opts: CompareOptions | None = None, *,
             reconstruct_opts: ReconstructOptions | None = None,
             enhance_opts: EnhanceOptions | None = None,
             select_opts: SelectOptions | None = None,
-            feature_opts: FeatureOptions | None = None, on_error: str = "fail",
+            feature_opts: FeatureOptions | None = None,
+            report_opts: ReportOptions | None = None, on_error: str = "fail",
             executor: Executor | None = None, verbose: bool = False) -> CompareResult:
     """Reconstruct every variant of ``opts.variants`` (at every density of
     ``opts.densities``) with the same ``reconstruct_opts``; write
-    ``reports/compare.{md,csv,json}``.
+    ``reports/compare.{md,csv,json}`` and ``compare.html``.
 
     Per-image and per-pair work runs on ``executor`` (one local pool for all variants by
     default)."""
@@ -98,6 +101,7 @@ def compare(ws: Workspace, opts: CompareOptions | None = None, *,
     atomic.write_text(ws.compare_json, json.dumps(
         {"verdict": verdict, "rows": rows, "ground_truth": opts.gt or None,
          "seconds": round(seconds, 3)}, indent=1) + "\n")
+    compare_page(ws, rows, verdict, report_opts)
     if all("failed" in row for row in rows):
         raise TooFewMatchesError("no variant could be reconstructed:\n" + "\n".join(
             f"  {row['variant']}: {row['failed']}" for row in rows), ws.source)

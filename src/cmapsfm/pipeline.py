@@ -5,7 +5,8 @@ there is none, and the originals instead when this workspace measured them doing
 the ``topN`` candidates of ``best-per-image``, then builds the model (:mod:`cmapsfm.sfm`).
 ``auto`` never ends below the originals: when the variant's model is not whole (it split, or
 left images out), the originals are built with the same options too and the better is kept.
-``run`` is ``enhance``, ``select-colormap``, ``reconstruct`` and, when asked, ``dense``.
+``run`` is ``enhance``, ``select-colormap``, ``reconstruct`` and, when asked, ``dense``, then
+the HTML report.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from .core.options import (
     FeatureOptions,
     InputOptions,
     ReconstructOptions,
+    ReportOptions,
     SelectOptions,
 )
 from .core.workspace import Workspace
@@ -29,6 +31,7 @@ from .dense.stage import DenseResult, dense
 from .image.batch import BatchResult
 from .image.stages import enhance
 from .image.variants import NO_COLORMAP, PER_IMAGE, check_variant
+from .page import PageResult, report_page
 from .select.selection import (
     SelectionResult,
     read_ranking,
@@ -175,6 +178,7 @@ class PipelineOptions:
     select: SelectOptions = field(default_factory=SelectOptions)
     reconstruct: ReconstructOptions = field(default_factory=ReconstructOptions)
     dense: DenseOptions = field(default_factory=DenseOptions)
+    report: ReportOptions = field(default_factory=ReportOptions)
 
 
 @dataclass
@@ -185,6 +189,7 @@ class RunResult:
     selection: SelectionResult | None
     reconstruction: ReconstructResult
     dense: DenseResult | None
+    page: PageResult
 
     @property
     def failures(self) -> dict[str, str]:
@@ -231,4 +236,5 @@ def run(ws: Workspace, opts: PipelineOptions | None = None, *,
         if opts.reconstruct.dense:
             dense_result = dense(ws, opts.dense, on_error=on_error, executor=pool,
                                  verbose=verbose)
-    return RunResult(enhanced, selection, reconstruction, dense_result)
+    page = report_page(ws, opts.report)
+    return RunResult(enhanced, selection, reconstruction, dense_result, page)

@@ -310,6 +310,20 @@ class CompareOptions:
             _check(value.isdigit(), f"compare.densities must be whole numbers, not {value!r}")
 
 
+@dataclass(frozen=True)
+class ReportOptions:
+    """Options of the HTML report (``reports/report.html``, ``compare.html``)."""
+
+    samples: int = option(3, "Images shown side by side as original, enhanced and the variant "
+                             "used, and as depth maps: spread through the capture order.")
+    max_points: int = option(150_000, "Points drawn in each cloud view (counts are always of "
+                                      "every point).")
+
+    def __post_init__(self) -> None:
+        _check(0 <= self.samples <= 24, "report.samples must be in 0..24")
+        _check(self.max_points >= 1000, "report.max_points must be >= 1000")
+
+
 #: The config-file table of each stage.
 STAGES: dict[str, type] = {"input": InputOptions, "features": FeatureOptions,
                            "enhance": EnhanceOptions,
@@ -317,6 +331,7 @@ STAGES: dict[str, type] = {"input": InputOptions, "features": FeatureOptions,
                            "preview": PreviewOptions, "select": SelectOptions,
                            "reconstruct": ReconstructOptions, "dense": DenseOptions,
                            "compare": CompareOptions, "export": ExportOptions,
+                           "report": ReportOptions,
                            "executor": ExecutorOptions}
 
 

@@ -36,8 +36,8 @@ import tomli_w
 
 from .. import __version__
 from . import atomic
-from .errors import WorkspaceError
-from .options import to_dict
+from .errors import OptionsError, WorkspaceError
+from .options import STAGES, to_dict
 
 
 def guard(path: Path, source: Path) -> Path:
@@ -258,6 +258,16 @@ class Workspace(_Layout):
         return self._out("reports", "compare.md")
 
     @property
+    def report_html(self) -> Path:
+        """The run's page: every stage that ran, pictures embedded."""
+        return self._out("reports", "report.html")
+
+    @property
+    def compare_html(self) -> Path:
+        """``compare``'s page: the variants side by side."""
+        return self._out("reports", "compare.html")
+
+    @property
     def compare_csv(self) -> Path:
         return self._out("reports", "compare.csv")
 
@@ -281,6 +291,16 @@ class Workspace(_Layout):
         return self._out("state", f"{stage}.jsonl")
 
     # -- records -------------------------------------------------------------------------------
+    def saved_options(self, stage: str) -> Any:
+        """The options ``stage`` last ran with in this workspace (its defaults when it has not
+        run, or when the record does not fit today's options)."""
+        cls = STAGES[stage]
+        try:
+            data = tomllib.loads(self.options_path.read_text(encoding="utf-8")).get(stage, {})
+            return cls(**{k: v for k, v in data.items() if k in cls.__dataclass_fields__})
+        except (OSError, tomllib.TOMLDecodeError, TypeError, ValueError, OptionsError):
+            return cls()
+
     def save_options(self, stage: str, opts: Any) -> Path:
         """Record the resolved options of ``stage`` in ``options.toml`` (other stages kept)."""
         data: dict[str, Any] = {}

@@ -164,13 +164,20 @@ def _passing(best: np.ndarray, first: np.ndarray, second: np.ndarray, max_ratio:
 
 def verified_inliers(a: Features, b: Features, matches: np.ndarray,
                      size_a: tuple[int, int], size_b: tuple[int, int]) -> int:
-    """How many of ``matches`` survive COLMAP's two-view geometric verification.
+    """How many of ``matches`` survive COLMAP's two-view geometric verification
+    (:func:`verified_matches`)."""
+    return len(verified_matches(a, b, matches, size_a, size_b))
+
+
+def verified_matches(a: Features, b: Features, matches: np.ndarray,
+                     size_a: tuple[int, int], size_b: tuple[int, int]) -> np.ndarray:
+    """The ``matches`` (M, 2) that survive COLMAP's two-view geometric verification.
 
     ``size_*`` are ``(width, height)``; cameras are SIMPLE_RADIAL with COLMAP's default focal
     guess (1.2 x the longer side), as the reconstruction would start from without EXIF.
     """
     if len(matches) < 15:  # COLMAP's default min_num_inliers
-        return 0
+        return np.zeros((0, 2), np.uint32)
     cams = [pycolmap.Camera.create_from_model_id(0, pycolmap.CameraModelId.SIMPLE_RADIAL,
                                    1.2 * max(w, h), w, h) for w, h in (size_a, size_b)]
     options = pycolmap.TwoViewGeometryOptions()
@@ -178,7 +185,7 @@ def verified_inliers(a: Features, b: Features, matches: np.ndarray,
     geometry = pycolmap.estimate_two_view_geometry(
         cams[0], a.xy, cams[1], b.xy,
         matches.astype(np.uint32), options)
-    return int(len(geometry.inlier_matches))
+    return np.asarray(geometry.inlier_matches, np.uint32).reshape(-1, 2)
 
 
 def resize_long_side(img: np.ndarray, max_size: int) -> np.ndarray:

@@ -20,6 +20,7 @@ from .colormaps import COLORMAPS, check_name, colmap_gray, colormap_image
 from .enhance import enhance_image, pixel_signature
 from .imageio import read_comment, read_exif, read_image, write_image
 from .sift import SiftExtractor, resize_long_side
+from .tiles import as_rgb8, label
 
 
 @progress.logged("enhance")
@@ -162,8 +163,8 @@ def preview_sheet(img: np.ndarray, *, tile_size: int = 320, max_size: int = 1024
     small = resize_long_side(img, max_size)
     enhanced_gray = colmap_gray(enhance_image(small, enhance_opts))
     tiles: list[tuple[str, np.ndarray, np.ndarray]] = [
-        ("original", _as_rgb8(small), colmap_gray(small)),
-        ("enhanced", _as_rgb8(enhance_image(small, enhance_opts)), enhanced_gray),
+        ("original", as_rgb8(small), colmap_gray(small)),
+        ("enhanced", as_rgb8(enhance_image(small, enhance_opts)), enhanced_gray),
     ]
     for name in COLORMAPS:
         rgb = colormap_image(enhanced_gray, name)
@@ -180,22 +181,7 @@ def preview_sheet(img: np.ndarray, *, tile_size: int = 320, max_size: int = 1024
     for i, (name, rgb, _) in enumerate(tiles):
         r, c = divmod(i, cols)
         tile = cv2.resize(rgb, (tile_size, tile_h), interpolation=cv2.INTER_AREA)
-        label = f"{name}  {counts[name]} kp" if counts else name
-        _label(tile, label)
+        text = f"{name}  {counts[name]} kp" if counts else name
+        label(tile, text)
         sheet[r * tile_h:(r + 1) * tile_h, c * tile_size:(c + 1) * tile_size] = tile
     return sheet, counts
-
-
-def _as_rgb8(img: np.ndarray) -> np.ndarray:
-    if img.dtype == np.uint16:
-        img = (img // 257).astype(np.uint8)
-    if img.ndim == 2:
-        return cv2.cvtColor(img, cv2.COLOR_GRAY2RGB)
-    return np.ascontiguousarray(img[..., :3])
-
-
-def _label(tile: np.ndarray, text: str) -> None:
-    font, scale, thick = cv2.FONT_HERSHEY_SIMPLEX, 0.45, 1
-    (tw, th), base = cv2.getTextSize(text, font, scale, thick)
-    cv2.rectangle(tile, (0, 0), (tw + 8, th + base + 6), (0, 0, 0), -1)
-    cv2.putText(tile, text, (4, th + 4), font, scale, (255, 255, 255), thick, cv2.LINE_AA)

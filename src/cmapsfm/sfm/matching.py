@@ -219,6 +219,20 @@ def _matches(db, a: int, b: int) -> np.ndarray:
     return np.asarray(db.read_matches(a, b), dtype=np.uint32)
 
 
+def verified_points(database: Path, name_a: str, name_b: str) -> tuple[np.ndarray, np.ndarray]:
+    """The verified inlier matches between two images of ``database`` as two (N, 2) arrays of
+    pixel positions (``name_a``'s, then ``name_b``'s); empty when the pair was not verified."""
+    with pycolmap.Database.open(str(database)) as db:
+        ids = {im.name: im.image_id for im in db.read_all_images()}
+        a, b = ids[name_a], ids[name_b]
+        if not db.exists_two_view_geometry(a, b):
+            return np.zeros((0, 2)), np.zeros((0, 2))
+        pairs = np.asarray(db.read_two_view_geometry(a, b).inlier_matches).reshape(-1, 2)
+        xy_a = np.asarray(db.read_keypoints(a))[:, :2]
+        xy_b = np.asarray(db.read_keypoints(b))[:, :2]
+    return xy_a[pairs[:, 0]], xy_b[pairs[:, 1]]
+
+
 def pair_counts(database: Path) -> tuple[int, int, int]:
     """(pairs with at least one match, pairs with verified inliers, inlier matches in all).
 

@@ -1,0 +1,41 @@
+"""What the page draws of a model, as plain arrays: points, colours, cameras."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .figures import Frame, frame_of
+
+
+@dataclass
+class Scene:
+    """Points (N, 3) float, colours (N, 3) uint8, and per registered image its centre,
+    viewing direction, up direction and model index."""
+
+    points: np.ndarray
+    colours: np.ndarray
+    cameras: list[tuple[np.ndarray, np.ndarray, int]]
+    ups: np.ndarray
+
+    def frame(self) -> Frame:
+        centres = np.array([c[0] for c in self.cameras]).reshape(-1, 3)
+        return frame_of(self.points if len(self.points) else centres, centres, self.ups)
+
+
+def scene_of(rec, model: int = 0) -> Scene:
+    """The points and cameras of a pycolmap ``Reconstruction``."""
+    ids = list(rec.points3D)
+    points = np.array([rec.points3D[i].xyz for i in ids], float).reshape(-1, 3)
+    colours = np.array([rec.points3D[i].color for i in ids], np.uint8).reshape(-1, 3)
+    cameras, ups = [], []
+    for image in rec.images.values():
+        if not image.has_pose:
+            continue
+        pose = image.cam_from_world()
+        r = np.asarray(pose.rotation.matrix())
+        centre = -r.T @ np.asarray(pose.translation)
+        cameras.append((centre, r.T @ np.array([0.0, 0.0, 1.0]), model))
+        ups.append(r.T @ np.array([0.0, -1.0, 0.0]))  # image rows grow downwards
+    return Scene(points, colours, cameras, np.array(ups).reshape(-1, 3))

@@ -1,0 +1,364 @@
+"""The sections of ``report.html``, in page order; each returns ``None`` when its stage did
+not run. Everything shown is read from the workspace: the report, the selection record, the
+database, the models and the dense outputs."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..core.options import EnhanceOptions, ReportOptions
+from ..core.workspace import Workspace
+from ..dense.ply import read_vertices, vertex_count
+from ..dense.stereo import read_colmap_array
+from ..image.colormaps import colmap_gray
+from ..image.imageio import read_image
+from ..image.sift import SiftExtractor, match, resize_long_side, verified_matches
+from ..sfm.matching import verified_points
+from ..sfm.report import Report
+from ..sfm.viewgraph import capture_order, inliers_between, model_of
+from . import figures, pictures
+from .html import Section, esc, paragraph, picture, table
+from .scene import scene_of
+
+
+@dataclass
+class Sources:
+    """What the sections read, loaded once."""
+
+    ws: Workspace
+    opts: ReportOptions
+    enhance_opts: EnhanceOptions
+    report: Report | None
+    selection: dict
+    names: list[str]
+    links: dict[tuple[str, str], int]
+    models: list
+
+    @property
+    def order(self) -> list[str]:
+        return capture_order(self.names)
+
+    def samples(self, names: list[str] | None = None) -> list[str]:
+        """``opts.samples`` names spread evenly through ``names`` (capture order)."""
+        names = self.order if names is None else names
+        k = min(self.opts.samples, len(names))
+        if not k:
+            return []
+        return [names[i] for i in np.linspace(0, len(names) - 1, k).round().astype(int)]
+
+
+def verdict(src: Sources) -> Section | None:
+    r = src.report
+    if r is None:
+        return None
+    whole = r.whole
+    body = [f'<p class="verdict {"good" if whole else "bad"}">{esc(r.verdict())}</p>']
+    body += [paragraph(f"Checked against the originals: {r.checked}")] if r.checked else []
+    body += [paragraph(f"Warning: {w}", "bad") for w in r.warnings]
+    body += [paragraph(f"Split: {d}", "bad") for d in r.diagnosis]
+    body += [paragraph(f"Left out: {name}: {why}", "bad") for name, why in r.unreadable.items()]
+    if r.selection:
+        body.append(paragraph(f"Selection: {r.selection['verdict']}"))
+    rows = [("features from", r.variant), ("images", r.images),
+            ("registered (largest model)", r.registered_images), ("models", len(r.models)),
+            ("points", r.points3D), ("mean track length", r.mean_track_length),
+            ("mean reprojection error (px)", r.mean_reprojection_error),
+            ("features per image*", r.features_per_image),
+            ("verified image pairs", r.verified_pairs), ("inlier matches", r.inlier_matches)]
+    start = r.options.get("features", {}).get("peak_threshold")
+    if r.peak_thresholds and start is not None:
+        lowered = [t for t in r.peak_thresholds.values() if t < start]
+        rows.append(("images detected again with a lower SIFT threshold",
+                     f"{len(lowered)} (lowest {min(lowered):.5f})" if lowered else "0"))
+    rows += [(f"camera {k}", f"{c['model']} {c['width']}x{c['height']}, focal length "
+              f"{c['focal_length']:.1f} px") for k, c in enumerate(r.cameras)]
+    if r.dense_points is not None:
+        rows.append(("dense points", r.dense_points))
+    rows.append(("total time (s)", round(_total_seconds(src), 1)))
+    body.append(table(("measure", "value"), rows))
+    body.append(paragraph("* COLMAP stores a keypoint once per orientation it finds, so "
+                          "features per image may pass --max-features.", "note"))
+    return Section("verdict", "Verdict", "".join(body))
+
+
+def enhancement(src: Sources) -> Section | None:
+    if not src.ws.enhanced_dir.is_dir() or not src.names:
+        return None
+    variant = src.report.variant if src.report else (src.selection.get("winner") or "enhanced")
+    body = []
+    for name in src.samples():
+        strip, _ = pictures.variant_strip(read_image(src.ws.input_path(name)), variant,
+                                          src.enhance_opts)
+        body.append(picture(pictures.jpeg(strip), f"{name}: original, enhanced, {variant}",
+                            mime="image/jpeg", caption=name))
+    body.append(paragraph(
+        f"Keypoints counted on each tile with pycolmap's SIFT at {pictures.COUNT_SIZE} px "
+        "(first octave 0), as 'cmapsfm colormap preview' counts them; the model's own "
+        "features are in the verdict's table.", "note"))
+    return Section("enhancement", "Enhancement", "".join(body))
+
+
+def selection(src: Sources) -> Section | None:
+    record = src.selection
+    if not record:
+        return None
+    body = [paragraph(record.get("verdict", ""))]
+    chart = src.ws.selection_file("tournament.png")
+    if chart.exists():
+        body.append(picture(chart.read_bytes(), "the tournament, round by round",
+                            caption="Left: each candidate's score on each round's pair as a "
+                            "percentage of the best score on that pair, averaged over the "
+                            "rounds it played; a line ends where the candidate was dropped. "
+                            "Right: the ranking."))
+    ranking = record.get("ranking", [])
+    if record.get("repeats"):
+        agree = record["repeats"]
+        body.append(paragraph(f"{agree['tournaments']} tournaments: "
+                              f"{agree['most_frequent_winner']} won {agree['agreement']:.0%} "
+                              "of them."))
+        body.append(table(("candidate", "first places", "top 4", "mean place"),
+                          [(r["name"], r["score"], r.get("top4", ""), r.get("mean_place", ""))
+                           for r in ranking]))
+    else:
+        against = _against_winner(src.ws, record.get("winner"))
+        body.append(table(
+            ("candidate", f"total ({record.get('score', 'inliers')})", "rounds played",
+             f"% of {record.get('winner')} over the rounds both played"),
+            [(r["name"], r["score"], *against.get(r["name"], ("", ""))) for r in ranking]))
+    seconds = record.get("seconds")
+    if seconds is not None:
+        body.append(paragraph(f"{record.get('images', '?')} images, {seconds:.0f} s.", "note"))
+    return Section("selection", "Selection", "".join(body))
+
+
+def view_graph(src: Sources) -> Section | None:
+    if src.report is None or len(src.names) < 2:
+        return None
+    order = src.order
+    inliers = [inliers_between(src.links, a, b) for a, b in zip(order, order[1:])]
+    weakest = [tuple(w["images"]) for w in src.report.view_graph["consecutive"]["weakest"]]
+    where = model_of(src.models)
+    body = [picture(figures.link_bars(order, inliers, where, weakest),
+                    "verified inliers between consecutive images",
+                    caption="Verified inliers between each image and the next in capture "
+                    "order (log scale), coloured by the model holding both. Weakest: " +
+                    "; ".join(f"{a} - {b}: {inliers_between(src.links, a, b)}"
+                              for a, b in weakest) + ".")]
+    body.append(picture(figures.pair_matrix(order, src.links), "pair matrix",
+                        caption="Every verified pair, in capture order.", width=620))
+    parts = [(f"model {k}", m.num_reg_images(), m.num_points3D())
+             for k, m in enumerate(src.models)]
+    missing = [n for n in order if n not in where]
+    if missing:
+        parts.append(("not registered", len(missing), 0))
+    body.append(paragraph(f"The match graph has {src.report.view_graph['components']} "
+                          "connected part(s)."))
+    body.append(table(("part", "images", "points"), parts))
+    return Section("view-graph", "View graph", "".join(body))
+
+
+def model(src: Sources) -> Section | None:
+    if not src.models:
+        return None
+    body = []
+    for k, rec in enumerate(src.models[:3]):
+        scene = scene_of(rec, k)
+        body.append(picture(
+            figures.cloud_views(scene.points, scene.colours, scene.frame(),
+                                cameras=scene.cameras, max_points=src.opts.max_points),
+            f"model {k} from above and from the side",
+            caption=f"Model {k}: {rec.num_reg_images()} cameras (arrows: viewing direction), "
+                    f"{rec.num_points3D():,} points in their colours (at most "
+                    f"{src.opts.max_points:,} drawn)."))
+    if len(src.models) > 3:
+        body.append(paragraph(f"{len(src.models) - 3} smaller model(s) not drawn."))
+    where = model_of(src.models)
+    missing = [n for n in src.order if n not in where]
+    if missing:
+        thumbs = "".join(picture(pictures.jpeg(pictures.fit_width(
+            resize_long_side(read_image(src.ws.input_path(n)), 400), 160)), n,
+            mime="image/jpeg", caption=n) for n in missing[:24])
+        body.append(paragraph(f"{len(missing)} image(s) not registered"
+                              f"{' (first 24 shown)' if len(missing) > 24 else ''}:"))
+        body.append(f'<div class="cols">{thumbs}</div>')
+    return Section("model", "The model", "".join(body))
+
+
+def weakest_link(src: Sources) -> Section | None:
+    r = src.report
+    if r is None or not r.view_graph["consecutive"]["weakest"]:
+        return None
+    a, b = r.view_graph["consecutive"]["weakest"][0]["images"]
+    body = [paragraph(f"The weakest link in capture order: {a} and {b}.")]
+    panels = [_link_panel(src, src.ws.database_path, a, b, f"'{r.variant}' (this model)")]
+    if r.variant != "original":
+        database = _originals_database(src.ws)
+        panels.append(_link_panel(src, database, a, b, "'original' (its database)")
+                      if database else _fresh_link_panel(src, a, b))
+    body.append("".join(panels))
+    return Section("weakest-link", "The weakest link, shown", "".join(body))
+
+
+def repairs(src: Sources) -> Section | None:
+    r = src.report
+    if r is None or not r.repair:
+        return None
+
+    def state(s: dict) -> str:
+        return (f"{' + '.join(str(m) for m in s['models']) or 'none'} "
+                f"({s.get('main_points3D', '?')} points)")
+
+    rows = [(a.method, ", ".join(a.where[:3]) + ("..." if len(a.where) > 3 else ""),
+             state(a.before), state(a.after), "kept" if a.kept else "rolled back", a.why,
+             a.seconds) for a in r.repair]
+    return Section("repairs", "Repairs", table(
+        ("repair", "where", "models before", "models after", "result", "why", "seconds"),
+        rows, numeric_from=6))
+
+
+def dense(src: Sources) -> Section | None:
+    d = src.ws.dense_paths
+    if not d.fused.exists():
+        return None
+    count = vertex_count(d.fused)
+    scene = scene_of(src.models[0]) if src.models else None
+    body = [paragraph(f"{count:,} dense points in {d.fused.name}.")]
+    for path, what in ((d.fused, "fused point cloud"), (d.mesh, "mesh vertices")):
+        if not path.exists():
+            continue
+        xyz, rgb = _cloud(path)
+        frame = scene.frame() if scene else figures.frame_of(xyz, np.zeros((0, 3)),
+                                                             np.zeros((0, 3)))
+        body.append(picture(figures.cloud_views(
+            xyz, rgb, frame, cameras=scene.cameras if scene else [],
+            max_points=src.opts.max_points),
+            f"{what} from above and from the side",
+            caption=f"{path.name}: {len(xyz):,} {what.split()[-1]}, at most "
+                    f"{src.opts.max_points:,} drawn."))
+    def depth_of(name: str) -> Path | None:
+        for kind in ("geometric", "photometric"):
+            if d.depth_map(name, kind).exists():
+                return d.depth_map(name, kind)
+        return None
+
+    thumbs = [picture(pictures.jpeg(pictures.depth_picture(read_colmap_array(depth_of(n)))),
+                      f"depth map of {n}", mime="image/jpeg", caption=n)
+              for n in src.samples([n for n in src.order if depth_of(n)])]
+    if thumbs:
+        body.append(f'<div class="cols">{"".join(thumbs)}</div>')
+        body.append(paragraph("Depth maps: near is warm, far is cool, black has no depth.",
+                              "note"))
+    return Section("dense", "Dense", "".join(body))
+
+
+def cost(src: Sources) -> Section | None:
+    stages = _stages(src)
+    if not stages:
+        return None
+    rows = [(k, v.get("seconds"), v.get("cpu_seconds"), v.get("peak_memory_mb"))
+            for k, v in stages.items()]
+    return Section("cost", "Cost", picture(figures.cost_bars(stages), "cost per stage") +
+                   table(("stage", "seconds", "CPU seconds", "peak memory (MB)"), rows) +
+                   paragraph(f"Total: {_total_seconds(src):.1f} s.", "note"))
+
+
+def next_steps(src: Sources) -> Section | None:
+    if src.report is None:
+        return None
+    items = []
+    if not src.ws.dense_paths.fused.exists():
+        items.append("<code>cmapsfm dense -w WS</code> makes a dense point cloud "
+                     "(<code>--mesh</code>: a mesh) from the original images.")
+    items += ["<code>cmapsfm export -w WS --format colmap|nerfstudio|ply</code> writes the "
+              "model for COLMAP's GUI, 3D Gaussian Splatting, nerfstudio or MeshLab.",
+              "COLMAP's GUI opens <code>sparse/0</code> (File &gt; Import model, images from "
+              "the input folder); MeshLab opens <code>sparse/0/points3D.ply</code>."]
+    return Section("next", "Next", "<ul>" + "".join(f"<li>{i}</li>" for i in items) + "</ul>")
+
+
+SECTIONS = (verdict, enhancement, selection, view_graph, model, weakest_link, repairs, dense,
+            cost, next_steps)
+
+
+# -- helpers -------------------------------------------------------------------------------------
+def _stages(src: Sources) -> dict[str, dict]:
+    out: dict[str, dict] = {}
+    if src.selection.get("seconds") is not None:
+        out["select-colormap"] = {"seconds": src.selection["seconds"],
+                                  "cpu_seconds": None, "peak_memory_mb": None}
+    if src.report is not None:
+        out.update(src.report.stages)
+        out.update({f"dense: {k}": v for k, v in (src.report.dense or {}).get("stages",
+                                                                             {}).items()})
+    return out
+
+
+def _against_winner(ws: Workspace, winner: str | None) -> dict[str, tuple[int, str]]:
+    """``{candidate: (rounds played, its count as a % of the winner's over shared rounds)}``
+    from the first tournament in ``rounds.json``."""
+    path = ws.selection_file("rounds.json")
+    tournaments = json.loads(path.read_text(encoding="utf-8")) if path.exists() else []
+    if not tournaments or winner is None:
+        return {}
+    first = tournaments[0]
+    key = "matches" if first.get("score") == "matches" else "inliers"
+    out = {}
+    for c in first.get("candidates", []):
+        played = [r["scores"] for r in first["rounds"] if c in r["scores"]]
+        shared = [s for s in played if winner in s]
+        theirs = sum(s[winner][key] for s in shared)
+        share = f"{100 * sum(s[c][key] for s in shared) / theirs:.1f}" if theirs else ""
+        out[c] = (len(played), share)
+    return out
+
+
+def _total_seconds(src: Sources) -> float:
+    return sum(float(v.get("seconds") or 0) for v in _stages(src).values())
+
+
+def _cloud(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    v = read_vertices(path)
+    xyz = np.stack([v["x"], v["y"], v["z"]], axis=1).astype(float)
+    if {"red", "green", "blue"} <= set(v.dtype.names):
+        rgb = np.stack([v["red"], v["green"], v["blue"]], axis=1).astype(np.uint8)
+    else:
+        rgb = np.full((len(v), 3), 90, np.uint8)
+    return xyz, rgb
+
+
+def _originals_database(ws: Workspace) -> Path | None:
+    for paths in (ws.checked_models("original"), ws.models("original")):
+        if paths.database_path.exists():
+            return paths.database_path
+    return None
+
+
+def _link_panel(src: Sources, database: Path, a: str, b: str, label: str) -> str:
+    xy_a, xy_b = verified_points(database, a, b)
+    img = pictures.matches_picture(read_image(src.ws.input_path(a)),
+                                   read_image(src.ws.input_path(b)), xy_a, xy_b,
+                                   title=f"{label}: {len(xy_a):,} verified matches")
+    return picture(pictures.jpeg(img), f"matches {a} - {b}", mime="image/jpeg",
+                   caption=f"Features from {label}, drawn on the original images.")
+
+
+def _fresh_link_panel(src: Sources, a: str, b: str) -> str:
+    """The originals' matches across the link, found now (no originals' database here)."""
+    imgs = [read_image(src.ws.input_path(n)) for n in (a, b)]
+    small = [resize_long_side(i, pictures.COUNT_SIZE) for i in imgs]
+    sift = SiftExtractor(first_octave=0)
+    feats = [sift.extract(colmap_gray(s)) for s in small]
+    pairs = verified_matches(feats[0], feats[1], match(feats[0], feats[1]),
+                             small[0].shape[1::-1], small[1].shape[1::-1])
+    scale = [i.shape[1] / s.shape[1] for i, s in zip(imgs, small)]
+    xy_a = feats[0].xy[pairs[:, 0]] * scale[0]
+    xy_b = feats[1].xy[pairs[:, 1]] * scale[1]
+    img = pictures.matches_picture(imgs[0], imgs[1], xy_a, xy_b,
+                                   title=f"'original': {len(xy_a):,} verified matches")
+    return picture(pictures.jpeg(img), f"original matches {a} - {b}", mime="image/jpeg",
+                   caption=f"The originals' matches, found now at {pictures.COUNT_SIZE} px "
+                           "(this workspace has no originals' database).")
