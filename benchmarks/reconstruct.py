@@ -63,7 +63,9 @@ def plain_pycolmap(images: Path, out: Path, opts: ReconstructOptions) -> tuple[f
     seconds = time.perf_counter() - start
     best = max(models.values(), key=lambda r: r.num_reg_images()) if models else None
     return seconds, {"registered": best.num_reg_images() if best else 0,
-                     "points3D": best.num_points3D() if best else 0}
+                     "points3D": best.num_points3D() if best else 0,
+                     "models": sorted((m.num_reg_images() for m in models.values()),
+                                      reverse=True)}
 
 
 def main() -> None:

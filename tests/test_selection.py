@@ -190,3 +190,23 @@ def test_a_rerun_says_it_reused_the_work_and_keeps_its_timings(sample_images, tm
     assert json.loads(ws.selection_file("ranking.json").read_text())["timing"] == \
         recorded["timing"]
     assert first.reused_seconds is None and first.cost().endswith(" s")
+
+
+def test_the_race_on_real_frames_scores_its_first_rounds_coarse(tmp_path):
+    images = tmp_path / "images"
+    images.mkdir()
+    for src in sorted(SAMPLES.glob("*.jpg"))[:8]:
+        shutil.copy2(src, images / src.name)
+    ws = Workspace.create(tmp_path / "ws", images)
+    opts = SelectOptions(schedule="race", max_size=480, coarse_size=240, min_pairs=3,
+                         max_rounds=7, candidates="original,enhanced,bone,turbo")
+    result = select_colormap(ws, opts, **RUN)
+    rounds = result.tournaments[0].rounds
+    assert len({r.pair for r in rounds}) == len(rounds) <= 7
+    assert all(len(r.scores) == 4 for r in rounds[:3])  # nobody out before 3 pairs
+    # the coarse rounds came from smaller images: fewer matches than the same pair at 480 px
+    full = PairScorer(ws, opts, EnhanceOptions(), ONE, FIXED).evaluate(rounds[0].pair,
+                                                                        ["original"])
+    assert rounds[0].scores["original"].matches < full["original"].matches
+    assert result.timing.extractions >= 2 * 4
+    assert "schedule race" in ws.selection_file("rounds.txt").read_text().splitlines()[0]

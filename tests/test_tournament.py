@@ -4,7 +4,13 @@ import numpy as np
 import pytest
 
 from cmapsfm.core.errors import OptionsError
-from cmapsfm.select.tournament import PairSchedule, PairScore, agreement, run_tournament
+from cmapsfm.select.tournament import (
+    PairSchedule,
+    PairScore,
+    agreement,
+    run_race,
+    run_tournament,
+)
 
 NAMES = [f"f{i:02d}.jpg" for i in range(6)]
 
@@ -159,3 +165,81 @@ def test_hard_pairs_put_the_broken_link_in_round_one():
     hardest = [hard] + [i for i in range(9) if i != hard]
     t = run_tournament(names, ["broken", "steady"], evaluate, hardest_first=hardest)
     assert t.rounds[0].pair == (names[hard], names[hard + 1]) and t.winner == "steady"
+
+
+# -- the racing schedule -------------------------------------------------------------------------
+LONG = [f"f{i:02d}.jpg" for i in range(40)]
+
+
+def table(means: dict[str, float], spread: float, seed: int = 0):
+    """A score table: on pair i, candidate c gets inliers ``means[c] * noise_i,c`` (log-normal
+    noise of ``spread``), the same value whenever the pair is asked again."""
+    rng = np.random.default_rng(seed)
+    cells = {(a, b, c): max(0, round(m * float(np.exp(rng.normal(0, spread)))))
+             for a, b in zip(LONG, LONG[1:]) for c, m in means.items()}
+    calls = []
+
+    def evaluate(pair, remaining):
+        calls.append((pair, list(remaining)))
+        return {c: PairScore(2 * cells[(*pair, c)], cells[(*pair, c)]) for c in remaining}
+
+    evaluate.calls = calls
+    return evaluate
+
+
+def test_the_race_never_drops_on_fewer_than_min_pairs_even_a_hopeless_candidate():
+    means = {"original": 1000.0, "good": 1100.0, "hopeless": 1.0}
+    evaluate = table(means, 0.2)
+    t = run_race(LONG, list(means), evaluate, min_pairs=6, max_rounds=20)
+    dropped = {c: r.index for r in t.rounds for c in r.dropped}
+    assert dropped["hopeless"] == 6  # zero inliers from round 1, out only at round 6
+    for s in t.ranking:  # nobody was dropped with fewer than 6 pairs played beside the leader
+        assert s.eliminated_in is None or s.rounds >= 6
+    assert all(len(remaining) == 3 for _, remaining in evaluate.calls[:6])
+
+
+def test_the_race_keeps_a_close_second_and_drops_the_clearly_worse():
+    means = {"original": 950.0, "best": 1000.0, "half": 500.0, "tenth": 100.0}
+    t = run_race(LONG, list(means), table(means, 0.3, seed=1), min_pairs=8, max_rounds=24)
+    dropped = {c for r in t.rounds for c in r.dropped}
+    assert dropped == {"half", "tenth"}  # 5% behind over 24 noisy pairs is no evidence
+    assert {s.name for s in t.ranking[:2]} == {"best", "original"}
+    assert len(t.rounds) == 24 and t.ranking[0].rounds == 24
+
+
+def test_the_race_is_a_fair_race_every_survivor_plays_every_pair():
+    means = {c: 100.0 * (k + 1) for k, c in enumerate("abcdefgh")}
+    evaluate = table(means, 0.25, seed=2)
+    t = run_race(LONG, list(means), evaluate, min_pairs=5, max_rounds=30)
+    assert t.winner == "h"
+    survivors_before = list(means)
+    for rnd in t.rounds:
+        assert set(rnd.scores) == set(survivors_before)
+        survivors_before = [c for c in survivors_before if c not in rnd.dropped]
+    assert len(evaluate.calls) == len(t.rounds)
+
+
+def test_coarse_rounds_are_scored_by_the_coarse_callback_only():
+    means = {"a": 300.0, "b": 300.0, "c": 20.0}  # a and b race to the end
+    full, coarse = table(means, 0.0), table(means, 0.0)
+    t = run_race(LONG, list(means), full, coarse=coarse, coarse_rounds=4, min_pairs=4,
+                 max_rounds=10)
+    assert len(coarse.calls) == 4 and len(full.calls) == 6 and len(t.rounds) == 10
+
+
+def test_race_settings_are_checked():
+    means = {"a": 1.0, "b": 2.0}
+    with pytest.raises(OptionsError, match="min_pairs"):
+        run_race(LONG, list(means), table(means, 0.1), min_pairs=1)
+    with pytest.raises(OptionsError, match="max_rounds"):
+        run_race(LONG, list(means), table(means, 0.1), min_pairs=9, max_rounds=8)
+
+
+def test_a_short_sequence_is_raced_on_each_pair_once_and_nobody_drops_on_too_few():
+    means = {"a": 300.0, "b": 100.0, "c": 1.0}
+    evaluate = table(means, 0.0)
+    t = run_race(LONG[:6], list(means), evaluate, min_pairs=8, max_rounds=24)
+    pairs = [pair for pair, _ in evaluate.calls]
+    assert len(pairs) == 5 == len(set(pairs))  # 6 images: 5 pairs, none twice
+    assert not any(r.dropped for r in t.rounds)
+    assert [s.name for s in t.ranking] == ["a", "b", "c"]

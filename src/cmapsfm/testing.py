@@ -80,9 +80,10 @@ def look_at(centre: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndar
 
 
 def render(rects: list[Rect], textures: list[np.ndarray], K: np.ndarray, R: np.ndarray,
-           t: np.ndarray, width: int, height: int, supersample: int = 2
-           ) -> tuple[np.ndarray, np.ndarray]:
-    """Ray-cast ``rects``: an RGB uint8 image and the z-depth at pixel centres."""
+           t: np.ndarray, width: int, height: int, supersample: int = 2,
+           tints: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Ray-cast ``rects``: an RGB uint8 image and the z-depth at pixel centres. ``tints``
+    (one RGB row per texture, 0..1) colour the textures; the background is black."""
     def cast(xs, ys):
         centre = -R.T @ t
         rays_cam = np.stack([(xs - K[0, 2]) / K[0, 0], (ys - K[1, 2]) / K[1, 1],
@@ -115,8 +116,10 @@ def render(rects: list[Rect], textures: list[np.ndarray], K: np.ndarray, R: np.n
     ys, xs = np.mgrid[0:height * s, 0:width * s].astype(np.float64)
     value, tint, _ = cast((xs + 0.5) / s, (ys + 0.5) / s)
     gray = value.reshape(height, s, width, s).mean((1, 3))
-    tints = np.array([[0.55, 0.75, 0.9], [0.5, 0.85, 0.8], [0.8, 0.7, 0.5], [0.7, 0.6, 0.5],
-                      [0.6, 0.7, 0.6], [0.75, 0.65, 0.55], [0.65, 0.6, 0.7], [0.9, 0.6, 0.4]])
+    if tints is None:
+        tints = np.array([[0.55, 0.75, 0.9], [0.5, 0.85, 0.8], [0.8, 0.7, 0.5], [0.7, 0.6, 0.5],
+                          [0.6, 0.7, 0.6], [0.75, 0.65, 0.55], [0.65, 0.6, 0.7],
+                          [0.9, 0.6, 0.4]])
     colour = tints[tint].reshape(height, s, width, s, 3).mean((1, 3))
     image = np.clip(gray[..., None] * colour * 255 + 0.5, 0, 255).astype(np.uint8)
     yc, xc = np.mgrid[0:height, 0:width].astype(np.float64)
@@ -207,6 +210,56 @@ def make_scene(folder: str | Path, *, width: int = 640, height: int = 480, views
     rec = pycolmap.Reconstruction(str(text))
     rec.write(str(model_dir))
     return images_dir, model_dir, out
+
+
+def _box(origin: np.ndarray, size: np.ndarray) -> list[tuple[np.ndarray, np.ndarray,
+                                                               np.ndarray, np.ndarray]]:
+    """The five faces of a box standing on its base: ``(origin, u, v, outward normal)``."""
+    ex, ey, ez = (np.eye(3) * size)
+    centre = origin + size / 2
+    faces = [(origin + ez, ex, ey), (origin, ex, ez), (origin, ez, ey), (origin + ex, ey, ez),
+             (origin + ey, ez, ex)]
+    out = []
+    for o, u, v in faces:
+        n = np.cross(u, v)
+        n = n / np.linalg.norm(n)
+        out.append((o, u, v, n if (o + (u + v) / 2 - centre) @ n > 0 else -n))
+    return out
+
+
+def make_ring(folder: str | Path, *, views: int = 48, width: int = 640, height: int = 480,
+              contrast: float = 0.04, seed: int = 0) -> Path:
+    """A matte, nearly textureless object on black, seen by ``views`` cameras on a full ring:
+    two stacked boxes, shaded by one distant light, their albedo varying by only ``contrast``
+    (a fraction of its mean) so that SIFT at COLMAP's fixed threshold finds little but edges.
+    Renders ``folder/images/view00.png`` on; returns the images folder."""
+    folder = Path(folder)
+    images_dir = folder / "images"
+    images_dir.mkdir(parents=True, exist_ok=True)
+    faces = _box(np.array([-0.4, -0.4, 0.0]), np.array([0.8, 0.8, 0.8])) + \
+        _box(np.array([-0.25, -0.1, 0.8]), np.array([0.4, 0.35, 0.3]))
+    light = np.array([0.45, -0.35, 0.82])
+    light /= np.linalg.norm(light)
+    rects, textures = [], []
+    rng = np.random.default_rng(seed)
+    for k, (o, u, v, n) in enumerate(faces):
+        # fine grain only (a few pixels across on the faces), in [-1, 1]
+        grain = cv2.GaussianBlur(rng.normal(size=(128, 128)).astype(np.float32), (0, 0), 1.0)
+        grain = np.clip(grain / (3 * grain.std()), -1, 1)
+        shade = 0.3 + 0.65 * max(float(n @ light), 0.0)
+        textures.append((shade * (1 + contrast * grain)).astype(np.float32))
+        rects.append(Rect(o, u, v, k))
+    tints = np.full((len(faces), 3), 0.92)
+    f = 0.9 * width
+    K = np.array([[f, 0, width / 2], [0, f, height / 2], [0, 0, 1.0]])
+    target = np.array([0.0, 0.0, 0.5])
+    for i in range(views):
+        angle = 2 * np.pi * i / views
+        centre = np.array([2.2 * np.cos(angle), 2.2 * np.sin(angle), 1.5])
+        R, t = look_at(centre, target)
+        image, _ = render(rects, textures, K, R, t, width, height, tints=tints)
+        write_image(images_dir / f"view{i:02d}.png", image)
+    return images_dir
 
 
 def surface_samples(views: list[View], step: int = 2) -> np.ndarray:

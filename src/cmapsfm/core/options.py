@@ -105,8 +105,20 @@ class SelectOptions:
         "'original' (no processing); 'all' is the 22 maps plus both.")
     seed: int = option(0, "Random seed of the first tournament; the same seed gives the same "
                           "result.")
-    drop: int = option(1, "Candidates dropped per round (the worst totals).")
+    schedule: Literal["race", "paper"] = option(
+        "paper", "race: every survivor scored on the same growing set of pairs, one dropped only "
+        "when it trails the leader with confidence over at least --min-pairs pairs; paper: drop "
+        "--drop worst totals every round (the paper's Algorithm 1).")
+    drop: int = option(1, "paper: candidates dropped per round (the worst totals).")
     keep: int = option(1, "Stop when this many remain (1 ranks every candidate).")
+    min_pairs: int = option(8, "race: no candidate is dropped before it has played this many "
+                               "pairs beside the leader.")
+    max_rounds: int = option(24, "race: most pairs played; the survivors are then ranked by "
+                                 "their totals over the same pairs.")
+    confidence: float = option(2.5, "race: standard errors by which a candidate's mean "
+                                    "log-ratio to the leader must stay below zero to drop it.")
+    coarse_size: int = option(512, "race: long side the first --min-pairs rounds are scored at "
+                                   "(0: all at --max-size).")
     repeats: int = option(1, "Tournaments to run, with seeds seed, seed+1, ...; reports agreement.")
     max_size: int = option(1024, "Long side the images are downscaled to before enhancing.")
     score: Literal["inliers", "matches", "log-inliers", "weakest"] = option(
@@ -127,6 +139,11 @@ class SelectOptions:
 
     def __post_init__(self) -> None:
         _check(self.drop >= 1, "select.drop must be >= 1")
+        _check(2 <= self.min_pairs <= self.max_rounds,
+               "select.min_pairs must be >= 2 and <= select.max_rounds")
+        _check(self.confidence >= 0, "select.confidence must be >= 0")
+        _check(self.coarse_size == 0 or self.coarse_size >= 64,
+               "select.coarse_size must be 0 or >= 64")
         _check(self.keep >= 1, "select.keep must be >= 1")
         _check(self.repeats >= 1, "select.repeats must be >= 1")
         _check(self.max_size >= 64, "select.max_size must be >= 64")

@@ -41,6 +41,10 @@ class Timing:
     def to_dict(self) -> dict:
         return {k: round(v, 3) if isinstance(v, float) else v for k, v in vars(self).items()}
 
+    def plus(self, other: "Timing") -> "Timing":
+        """Both timings summed (a race's coarse and full-size scorers)."""
+        return Timing(**{k: v + getattr(other, k) for k, v in vars(self).items()})
+
 
 class PairScorer:
     """Scores candidates on image pairs through an executor, with caches; a context manager.

@@ -13,7 +13,7 @@ from __future__ import annotations
 import json
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +29,7 @@ from ..image.imageio import scan_images, sequence_order
 from ..image.variants import NO_COLORMAP
 from .plot import draw_tournament
 from .scorer import PairScorer, Timing
-from .tournament import Round, Tournament, agreement, run_tournament
+from .tournament import Round, Tournament, agreement, run_race, run_tournament
 
 log = logging.getLogger(__name__)
 
@@ -130,9 +130,13 @@ def _select(ws: Workspace, opts: SelectOptions, enhance_opts: EnhanceOptions,
     rounds_txt = ws.selection_file("rounds.txt")
     written = [_header(opts, candidates, names)]  # the whole file is rewritten each round
     atomic.write_text(rounds_txt, written[0])
-    rounds_total = opts.repeats * _round_count(len(candidates), opts.drop, opts.keep)
+    rounds_total = opts.repeats * (opts.max_rounds if opts.schedule == "race" else
+                                   _round_count(len(candidates), opts.drop, opts.keep))
     tournaments: list[Tournament] = []
     ws.save_options("features", density)
+    coarse_size = min(opts.coarse_size or opts.max_size, opts.max_size)
+    coarse = PairScorer(ws, replace(opts, max_size=coarse_size), enhance_opts, executor, density) \
+        if opts.schedule == "race" and coarse_size < opts.max_size else None
     with PairScorer(ws, opts, enhance_opts, executor, density) as scorer:
         hardest = _hardest_pairs(ws, scorer, names) if opts.pairs == "hard" else None
         with progress.bar("select-colormap", rounds_total) as advance:
@@ -144,10 +148,19 @@ def _select(ws: Workspace, opts: SelectOptions, enhance_opts: EnhanceOptions,
                     atomic.write_text(rounds_txt, "".join(written))
                     advance(1)
 
-                tournaments.append(run_tournament(
-                    names, candidates, scorer.evaluate, seed=seed, drop=opts.drop,
-                    keep=opts.keep, score=opts.score, hardest_first=hardest, on_round=record))
-        timing = scorer.timing
+                if opts.schedule == "race":
+                    tournaments.append(run_race(
+                        names, candidates, scorer.evaluate, seed=seed, keep=opts.keep,
+                        score=opts.score, min_pairs=opts.min_pairs, max_rounds=opts.max_rounds,
+                        z=opts.confidence, coarse=coarse.evaluate if coarse else None,
+                        coarse_rounds=opts.min_pairs,
+                        hardest_first=hardest, on_round=record))
+                else:
+                    tournaments.append(run_tournament(
+                        names, candidates, scorer.evaluate, seed=seed, drop=opts.drop,
+                        keep=opts.keep, score=opts.score, hardest_first=hardest,
+                        on_round=record))
+        timing = scorer.timing.plus(coarse.timing) if coarse else scorer.timing
 
     ranking = _overall_ranking(tournaments)
     winner = ranking[0]["name"]
@@ -269,10 +282,12 @@ def verdict_against_no_colormap(tournaments: list[Tournament], winner: str, scor
 
 
 def _header(opts: SelectOptions, candidates: list[str], names: list[str]) -> str:
+    schedule = (f"race (min pairs {opts.min_pairs}, max rounds {opts.max_rounds}, confidence "
+                f"{opts.confidence}, coarse size {opts.coarse_size})"
+                if opts.schedule == "race" else f"paper (drop {opts.drop})")
     return (f"cmapsfm select-colormap: {len(names)} images, {len(candidates)} candidates, "
-            f"score {opts.score}, pairs {opts.pairs}, drop {opts.drop}, keep {opts.keep}, "
-            f"seed {opts.seed}, "
-            f"repeats {opts.repeats}, max size {opts.max_size}\n")
+            f"schedule {schedule}, score {opts.score}, pairs {opts.pairs}, keep {opts.keep}, "
+            f"seed {opts.seed}, repeats {opts.repeats}, max size {opts.max_size}\n")
 
 
 def _round_text(rnd: Round, seed: int, score: str) -> str:
@@ -281,7 +296,7 @@ def _round_text(rnd: Round, seed: int, score: str) -> str:
     for c in sorted(rnd.totals, key=lambda c: -rnd.totals[c]):
         s = rnd.scores[c]
         lines.append(f"  {c:<18}{s.matches:>9}{s.inliers:>9}{_fmt(rnd.totals[c]):>10}")
-    lines.append(f"  dropped: {', '.join(rnd.dropped)}")
+    lines.append(f"  dropped: {', '.join(rnd.dropped) or '-'}")
     return "\n".join(lines) + "\n"
 
 

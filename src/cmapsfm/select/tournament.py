@@ -15,6 +15,12 @@ A candidate's total over the pairs it played is, by ``score``:
   its weakest link.
 
 All remaining candidates are scored on every pair, so their totals always cover the same pairs.
+
+:func:`run_race` is the racing schedule: no candidate is dropped on a handful of pairs. All
+survivors are scored on the same growing set of pairs; one is dropped only when, over at least
+``min_pairs`` pairs, its per-pair log-ratio to the leader is below zero with confidence (its
+mean plus ``z`` standard errors is still negative); early rounds may be scored at a lower
+resolution (``coarse``), where a per-pair ratio between candidates is still a fair comparison.
 """
 
 from __future__ import annotations
@@ -209,6 +215,85 @@ def run_tournament(names: Sequence[str], candidates: Sequence[str],
     result.ranking = [Standing(c, totals[c], played[c], None) for c in survivors]
     result.ranking += list(reversed(eliminated))
     return result
+
+
+def run_race(names: Sequence[str], candidates: Sequence[str],
+             evaluate: Callable[[tuple[str, str], list[str]], dict[str, PairScore]], *,
+             seed: int = 0, keep: int = 1, score: str = "inliers", min_pairs: int = 8,
+             max_rounds: int = 24, z: float = 2.5,
+             coarse: Callable[[tuple[str, str], list[str]], dict[str, PairScore]] | None = None,
+             coarse_rounds: int = 0, hardest_first: Sequence[int] | None = None,
+             on_round: Callable[[Round], None] | None = None) -> Tournament:
+    """Race ``candidates`` over pairs of ``names`` (see the module docstring).
+
+    Round ``k`` (from 1) is scored by ``coarse`` when ``k <= coarse_rounds``, else by
+    ``evaluate``. A pair is never played twice (repeats are no new evidence), so the race
+    ends when ``keep`` remain, after ``max_rounds`` rounds, or when every consecutive pair has
+    been played (with fewer pairs than ``min_pairs``, nobody is dropped); survivors
+    are ranked by their totals (``score``) over the pairs they all played, the eliminated after
+    them, the last dropped first. Ties favour the candidate listed first.
+    """
+    candidates = list(candidates)
+    if len(set(candidates)) != len(candidates):
+        raise OptionsError("candidates are listed twice: " + ", ".join(
+            c for c, n in Counter(candidates).items() if n > 1))
+    if keep >= len(candidates):
+        raise OptionsError(f"keep ({keep}) must be less than the number of candidates "
+                           f"({len(candidates)}): there is nothing to eliminate")
+    if score not in SCORES:
+        raise OptionsError(f"score must be one of {', '.join(SCORES)}, not {score!r}")
+    if min_pairs < 2 or max_rounds < min_pairs:
+        raise OptionsError(f"need 2 <= min_pairs ({min_pairs}) <= max_rounds ({max_rounds})")
+    order = {c: i for i, c in enumerate(candidates)}
+    schedule = PairSchedule(names, np.random.default_rng(seed), hardest_first)
+    result = Tournament(seed=seed, score=score, candidates=candidates)
+    values: dict[str, list[int]] = {c: [] for c in candidates}
+    logs: dict[str, list[float]] = {c: [] for c in candidates}
+    eliminated: list[Standing] = []
+    remaining = list(candidates)
+    rounds = min(max_rounds, len(names) - 1)
+    while len(remaining) > keep and len(result.rounds) < rounds:
+        index = len(result.rounds) + 1
+        pair = schedule.next()
+        scorer = coarse if coarse is not None and index <= coarse_rounds else evaluate
+        scores = scorer(pair, list(remaining))
+        for c in remaining:
+            values[c].append(scores[c].get(score))
+            logs[c].append(math.log1p(scores[c].inliers if score != "matches"
+                                      else scores[c].matches))
+        totals = {c: total_of(values[c], score) for c in remaining}
+        leader = min(remaining, key=lambda c: (-totals[c], order[c]))
+        behind = {c: _confidently_behind(logs[c], logs[leader], min_pairs, z)
+                  for c in remaining if c != leader}
+        dropped = sorted((c for c, out in behind.items() if out is not None),
+                         key=lambda c: (behind[c], -order[c]))
+        dropped = dropped[:len(remaining) - keep]
+        rnd = Round(index=index, pair=pair, scores={c: scores[c] for c in remaining},
+                    totals=totals, dropped=dropped)
+        result.rounds.append(rnd)
+        eliminated += [Standing(c, totals[c], len(values[c]), index) for c in dropped]
+        remaining = [c for c in remaining if c not in dropped]
+        if on_round is not None:
+            on_round(rnd)
+    totals = {c: total_of(values[c], score) for c in remaining}
+    survivors = sorted(remaining, key=lambda c: (-totals[c], order[c]))
+    result.ranking = [Standing(c, totals[c], len(values[c]), None) for c in survivors]
+    result.ranking += list(reversed(eliminated))
+    return result
+
+
+def _confidently_behind(mine: Sequence[float], leader: Sequence[float], min_pairs: int,
+                        z: float) -> float | None:
+    """The mean per-pair log-ratio to the leader (over the pairs both played, the last
+    ``len(mine)`` of the leader's) when it is below zero with confidence ``z``, else ``None``.
+    Never on fewer than ``min_pairs`` pairs."""
+    n = len(mine)
+    if n < min_pairs:
+        return None
+    d = np.asarray(mine, float) - np.asarray(leader[-n:], float)
+    spread = max(float(d.std(ddof=1)), 0.01)  # a constant gap still has some doubt
+    mean = float(d.mean())
+    return mean if mean + z * spread / math.sqrt(n) < 0 else None
 
 
 def agreement(tournaments: Sequence[Tournament], top: int = 4) -> dict:
