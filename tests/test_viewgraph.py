@@ -99,9 +99,11 @@ def test_two_unrelated_scenes_are_reported_as_a_split(tmp_path):
                for line in first)
     # The repairs were tried, found nothing to join, and were rolled back.
     assert [(a.method, a.kept) for a in report.repair] == [
-        ("window", False), ("pooled", False), ("relaxed", False), ("merge", False)]
+        ("window", False), ("pooled", False), ("relaxed", False), ("merge", False),
+        ("global", False), ("restart", False)]
     assert "already matched" in report.repair[0].why
     assert "no smaller model aligns" in report.repair[3].why
+    assert all("every image of its part" in a.why for a in report.repair[4:])
     md = ws.models().report_md.read_text().splitlines()
     assert md[0].startswith("**Features from 'original': ") and "(2 models" in md[0]
     assert any(ln.startswith("**Split:** The reconstruction split into 2 models") for ln in md)
@@ -157,6 +159,26 @@ def test_a_weak_link_splits_and_the_repair_joins_it(weak_link, tmp_path):
     assert "## Repairs tried" in ws.models().report_md.read_text()
     # The joined model's cameras are where the scene's true cameras are.
     assert _centre_error(read_models(ws.models())[0], views) < 0.01
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", ["global", "restart"])
+def test_global_and_restart_repairs_keep_only_a_sound_join(weak_link, tmp_path, method):
+    from cmapsfm.sfm.mapping import read_models
+
+    images, views = weak_link
+    ws = Workspace.create(tmp_path / "ws", images)
+    report = build_model(ws, "original", ReconstructOptions(**SEQUENTIAL, repair=method),
+                         enhance_opts=EnhanceOptions(), feature_opts=FIXED).report
+    (attempt,) = report.repair
+    assert attempt.method == method and attempt.before["models"] == [5, 5]
+    models = read_models(ws.models())
+    if method == "global":  # solved all at once, ~28 inliers are enough (incremental: 30)
+        assert attempt.kept and [m.num_reg_images() for m in models] == [10]
+        assert _centre_error(models[0], views) < 0.04  # measured 2.9%, as relaxed's 2.4%
+    else:  # the link is below the threshold from every seed: each named, none kept
+        assert [f"seed {k}: 5 + 5" in attempt.why for k in (1, 2, 3)] == [True] * 3
+        assert not attempt.kept and [m.num_reg_images() for m in models] == [5, 5]
 
 
 def _centre_error(model, views) -> float:

@@ -185,13 +185,17 @@ class ReconstructOptions:
     first_octave: int = option(-1, "SIFT's first octave (COLMAP's default -1 doubles the image).")
     min_model_size: int = option(10, "Smallest model kept, in registered images "
                                      "(lowered to half the images for small sets).")
-    repair: Literal["auto", "off", "window", "pooled", "relaxed", "merge"] = option(
+    repair: Literal["auto", "off", "window", "pooled", "relaxed", "merge", "global",
+                    "restart"] = option(
         "auto", "When the model splits or leaves images out: auto tries window, pooled, "
-        "relaxed, then merge; window matches the untried pairs near each break; pooled adds "
-        "a second variant's keypoints to the break images and matches them again; relaxed "
-        "maps again with lower registration thresholds; merge aligns the smaller models to "
-        "the largest through shared images or cross matches and adjusts them together; a "
-        "repair is kept only if it passes the guard rails.")
+        "relaxed, merge, global, then restart; window matches the untried pairs near each "
+        "break; pooled adds a second variant's keypoints to the break images and matches them "
+        "again; relaxed maps again with lower registration thresholds; merge aligns the smaller "
+        "models to the largest through shared images or cross matches and adjusts them "
+        "together; global maps with the global mapper (GLOMAP); restart maps again from "
+        "--restarts other seeds and keeps the best; a repair is kept only if it passes the "
+        "guard rails.")
+    restarts: int = option(3, "Seeds (seed+1, seed+2, ...) the restart repair maps from.")
     repair_window: int = option(5, "Images on each side of a break whose pairs window matches.")
     seed: int = option(0, "Random seed of RANSAC and the mapper, for repeatable models.")
     dense: bool = option(False, "Finish with 'dense' (its options from the config file's "
@@ -199,6 +203,7 @@ class ReconstructOptions:
 
     def __post_init__(self) -> None:
         _check(self.repair_window >= 1, "reconstruct.repair_window must be >= 1")
+        _check(self.restarts >= 1, "reconstruct.restarts must be >= 1")
         _check(not self.loop_detection or self.matcher == "sequential",
                "reconstruct.loop_detection works with matcher = sequential only")
         _check(bool(self.vocab_tree) or not (self.loop_detection or self.matcher == "vocabtree"),

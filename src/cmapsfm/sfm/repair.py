@@ -19,6 +19,12 @@ image:
 - ``merge``: align each smaller model to the largest through the images they share or the
   points they have in common (through a shared image or the cross matches at the break), then
   triangulate again and adjust (:mod:`cmapsfm.sfm.merge`); the mapper is not run again.
+- ``global``: map with the global mapper (GLOMAP), which solves every camera at once from
+  the whole match graph instead of growing one model pair by pair.
+- ``restart``: map again from ``restarts`` other seeds (another initial pair, other RANSAC
+  samples); each is judged by the guard rails and the best that passes is kept. With more
+  than one thread COLMAP's incremental mapper is not repeatable even from one seed, so a
+  break that sits on a knife's edge is a coin toss; several tosses make it a choice.
 
 Guard rails: a repair is kept only if the largest model gains images, or there are fewer
 models without the largest losing any; the mean reprojection error rises by at most
@@ -35,6 +41,7 @@ from __future__ import annotations
 import logging
 import sqlite3
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Callable
 
@@ -51,7 +58,14 @@ from .matching import match_database, tried_pairs
 from .merge import merge_models
 from .report import Attempt
 from .usable import min_model_size
-from .viewgraph import capture_breaks, capture_order, component_sizes, model_of, read_links
+from .viewgraph import (
+    capture_breaks,
+    capture_order,
+    component_sizes,
+    model_of,
+    part_of,
+    read_links,
+)
 
 log = logging.getLogger(__name__)
 
@@ -120,8 +134,8 @@ def repair(paths: ModelPaths, source: Path, names: list[str], models: list,
     ``window`` and ``pooled`` match on ``executor`` (default: a local pool), as the matcher
     does; ``second_features`` gives ``pooled`` its second variant.
     """
-    methods = (["window", "pooled", "relaxed", "merge"] if opts.repair == "auto"
-               else [opts.repair])
+    methods = (["window", "pooled", "relaxed", "merge", "global", "restart"]
+               if opts.repair == "auto" else [opts.repair])
     attempts: list[Attempt] = []
     for method in methods:
         if is_whole(models, names):
@@ -158,6 +172,22 @@ def repair(paths: ModelPaths, source: Path, names: list[str], models: list,
             undo = _pool_features(paths.database_path, names, where, opts, executor,
                                   second_features)
             candidate = run_mapper(paths, source, opts, threads, len(names))
+        elif method in ("global", "restart") and _part_is_whole(paths, names, models):
+            attempts.append(Attempt(method, where, before, before, False,
+                                    "the largest model holds every image of its part of the "
+                                    "match graph: no mapping joins images with no verified "
+                                    "match to it", round(time.perf_counter() - start, 3)))
+            continue
+        elif method == "global":
+            if opts.mapper == "global":
+                attempts.append(Attempt(method, where, before, before, False,
+                                        "the model is from the global mapper already",
+                                        round(time.perf_counter() - start, 3)))
+                continue
+            candidate = run_mapper(paths, source, replace(opts, mapper="global"), threads,
+                                   len(names))
+        elif method == "restart":
+            candidate, why = _best_restart(paths, source, names, models, before, opts, threads)
         elif opts.mapper != "incremental":
             attempts.append(Attempt(method, where, before, before, False,
                                     "relaxed registration needs the incremental mapper",
@@ -166,8 +196,9 @@ def repair(paths: ModelPaths, source: Path, names: list[str], models: list,
         else:
             candidate = run_mapper(paths, source, opts, threads, len(names), relaxed=True)
         after = state_of(candidate, names)
-        kept, why = judge(models, candidate, before, after,
-                          min_model_size(opts.min_model_size, len(names)))
+        kept, judged = judge(models, candidate, before, after,
+                             min_model_size(opts.min_model_size, len(names)))
+        why = f"{judged} ({why})" if method == "restart" else judged
         if merged:
             why = f"{why} ({'; '.join(merged)})"
         if not kept and added:
@@ -180,6 +211,37 @@ def repair(paths: ModelPaths, source: Path, names: list[str], models: list,
         if kept:
             models = candidate
     return models, attempts
+
+
+def _part_is_whole(paths: ModelPaths, names: list[str], models: list) -> bool:
+    """Whether the largest model already registers its whole connected part of the graph."""
+    if not models:
+        return False
+    members = {im.name for im in models[0].images.values() if im.has_pose}
+    part = part_of(names, read_links(paths.database_path)[1], next(iter(members)))
+    return part <= members
+
+
+def _best_restart(paths: ModelPaths, source: Path, names: list[str], models: list,
+                  before: dict, opts: ReconstructOptions, threads: int) -> tuple[list, str]:
+    """The best of ``opts.restarts`` mappings from seeds ``seed+1...`` that pass the guard
+    rails (most images in the largest model, then fewer models, then points), or the last
+    one tried when none passes; and what each seed gave."""
+    size = min_model_size(opts.min_model_size, len(names))
+    best, best_key, tried, last = None, None, [], models
+    for k in range(1, opts.restarts + 1):
+        seed = opts.seed + k
+        candidate = run_mapper(paths, source, replace(opts, seed=seed), threads, len(names))
+        after = state_of(candidate, names)
+        tried.append(f"seed {seed}: {' + '.join(map(str, after['models'])) or 'none'}")
+        last = candidate
+        if judge(models, candidate, before, after, size)[0]:
+            key = (after["main_registered"], -len(after["models"]), after["main_points3D"])
+            if best_key is None or key > best_key:
+                best, best_key = candidate, key
+        if is_whole(candidate, names) and best is candidate:
+            break  # nothing can do better than one model with every image
+    return (best if best is not None else last), "; ".join(tried)
 
 
 def judge(old: list, new: list, before: dict, after: dict,

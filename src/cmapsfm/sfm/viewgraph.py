@@ -103,6 +103,16 @@ def component_sizes(names: list[str], links: dict[tuple[str, str], int]) -> list
     return sorted(sizes.values(), reverse=True)
 
 
+def part_of(names: list[str], links: dict[tuple[str, str], int], image: str) -> set[str]:
+    """The images of the match graph's connected part that holds ``image``."""
+    forest = _Forest(names)
+    for a, b in links:
+        if a in forest.parent and b in forest.parent:
+            forest.join(a, b)
+    root = forest.find(image)
+    return {n for n in names if forest.find(n) == root}
+
+
 def _summary(edges: list[tuple[str, str, int]]) -> dict:
     if not edges:
         return {"links": 0, "median": 0, "p10": 0, "weakest": []}
