@@ -83,6 +83,7 @@ def reconstruct(ws: Workspace, opts: ReconstructOptions | None = None, *,
     enhance_opts = enhance_opts or EnhanceOptions()
     image_names(ws)  # a folder that cannot be reconstructed fails before any selection
     ws.save_options("reconstruct", opts)
+    ws.save_options("features", feature_opts or FeatureOptions())
     with using(executor) as pool:
         notes: list[str] = []
         variant = opts.variant

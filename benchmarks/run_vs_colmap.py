@@ -1,0 +1,64 @@
+"""The whole ``cmapsfm run`` (defaults) against plain pycolmap on the originals, one run each,
+back to back on the same images.
+
+    python benchmarks/run_vs_colmap.py [--datasets samples strecha_fountain-P11 ...]
+                                       [--max-images 50] [--gap 0]
+
+Plain pycolmap: cameras grouped as cmapsfm groups them, SIFT on the original files, exhaustive
+matching, incremental mapping, at the same size (``reconstruct.py``'s ``plain_pycolmap``).
+cmapsfm: ``run`` with its defaults (enhance, select-colormap, reconstruct with adaptive density
+and repairs, the report page). Wall and CPU seconds per stage as the report records them;
+``--gap N`` leaves N images out after the first half (``benchmarks/repair.py``'s split).
+Targets: <= 1.5x plain's wall time when nothing needs repair, <= 2x when a repair joins.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+from bench_inputs import each_dataset
+from reconstruct import plain_pycolmap
+
+from cmapsfm.core.options import ReconstructOptions
+from cmapsfm.core.workspace import Workspace
+from cmapsfm.pipeline import run
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--datasets", nargs="+", default=["samples", "strecha_fountain-P11"])
+    parser.add_argument("--max-images", type=int, default=50)
+    parser.add_argument("--gap", type=int, default=0)
+    args = parser.parse_args()
+    print(f"{'dataset':<26}{'pipeline':<10}{'wall s':>8}{'ratio':>7}{'registered':>12}"
+          f"{'models':>8}{'points':>8}  stages (wall s / CPU s)", flush=True)
+    for name, images, scratch in each_dataset(args.datasets, args.max_images, args.gap):
+        count = len(list(images.iterdir()))
+        label = f"{name} ({count}{f', gap {args.gap}' if args.gap else ''})"
+        out = scratch / "plain"
+        out.mkdir()
+        plain_s, plain = plain_pycolmap(images.resolve(), out, ReconstructOptions())
+        print(f"{label:<26}{'plain':<10}{plain_s:>8.0f}{1:>7.2f}"
+              f"{plain['registered']:>7}/{count:<4}{len(plain['models']):>8}"
+              f"{plain['points3D']:>8}", flush=True)
+        ws = Workspace.create(scratch / "ws", images)
+        start = time.perf_counter()
+        result = run(ws)
+        seconds = time.perf_counter() - start
+        r = result.reconstruction.report
+        stages = {"enhance": {"seconds": result.enhanced.seconds, "cpu_seconds": None},
+                  "select": {"seconds": result.selection.seconds, "cpu_seconds": None},
+                  **r.stages, "page": {"seconds": result.page.seconds, "cpu_seconds": None}}
+        shown = ", ".join(f"{k} {v['seconds']:.0f}" + (f"/{v['cpu_seconds']:.0f}"
+                                                      if v.get("cpu_seconds") else "")
+                          for k, v in stages.items())
+        repaired = [a.method for a in r.repair if a.kept]
+        print(f"{'':<26}{'cmapsfm':<10}{seconds:>8.0f}{seconds / plain_s:>7.2f}"
+              f"{r.registered_images:>7}/{count:<4}{len(r.models):>8}{r.points3D:>8}  "
+              f"{shown}; variant {r.variant}"
+              + (f"; repaired by {', '.join(repaired)}" if repaired else ""), flush=True)
+
+
+if __name__ == "__main__":
+    main()
