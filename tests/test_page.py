@@ -14,8 +14,10 @@ from conftest import SAMPLES
 
 from cmapsfm.core.colmap import pycolmap
 from cmapsfm.core.errors import WorkspaceError
+from cmapsfm.core.executor import LocalExecutor
 from cmapsfm.core.options import (
     DenseOptions,
+    FeatureOptions,
     ReconstructOptions,
     ReportOptions,
     SelectOptions,
@@ -26,6 +28,7 @@ from cmapsfm.image.imageio import read_image
 from cmapsfm.page import figures, pictures, report_page
 from cmapsfm.page.html import table
 from cmapsfm.pipeline import PipelineOptions, run
+from cmapsfm.select.selection import select_colormap
 from cmapsfm.sfm.matching import verified_points
 
 CHROMIUM, CHROMEDRIVER = Path("/usr/bin/chromium"), Path("/usr/bin/chromedriver")
@@ -87,6 +90,17 @@ def test_a_workspace_with_nothing_run_has_no_page(tmp_path):
     shutil.copytree(SAMPLES, images)
     with pytest.raises(WorkspaceError, match="nothing to report yet"):
         report_page(Workspace.create(tmp_path / "ws", images))
+
+
+def test_after_a_selection_alone_the_page_shows_what_it_chose(sample_images, tmp_path):
+    ws = Workspace.create(tmp_path / "ws", sample_images)
+    select_colormap(ws, SelectOptions(max_size=400, candidates="original,enhanced,bone"),
+                    feature_opts=FeatureOptions(min_features=0), executor=LocalExecutor(1))
+    page = report_page(ws, ReportOptions(samples=2))
+    assert page.sections == ["enhancement", "selection", "cost"]
+    html = ws.report_html.read_text()
+    assert html.count('alt="frame_') == 2
+    assert "% of " in html and "rounds played" in html
 
 
 # -- the sample run, in a real browser ----------------------------------------------------------

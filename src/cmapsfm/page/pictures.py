@@ -28,7 +28,7 @@ def fit_width(img: np.ndarray, width: int) -> np.ndarray:
 
 
 def variant_strip(img: np.ndarray, variant: str, enhance_opts: EnhanceOptions | None = None,
-                  *, width: int = 380) -> tuple[np.ndarray, dict[str, int]]:
+                  *, width: int = 380, note: str = "used") -> tuple[np.ndarray, dict[str, int]]:
     """Original | enhanced | ``variant`` of one image, side by side, each tile labelled with
     its SIFT keypoint count (pycolmap's SIFT at :data:`COUNT_SIZE` px, first octave 0).
 
@@ -36,6 +36,7 @@ def variant_strip(img: np.ndarray, variant: str, enhance_opts: EnhanceOptions | 
     ----------
     img : ndarray, shape (H, W), (H, W, 3) or (H, W, 4), dtype uint8 or uint16
     variant : the variant the model's features came from (a colormap adds a third tile)
+    note : what its tile's label says of it
 
     Returns
     -------
@@ -52,7 +53,8 @@ def variant_strip(img: np.ndarray, variant: str, enhance_opts: EnhanceOptions | 
     drawn = []
     for name, rgb in tiles:
         tile = fit_width(rgb, width)
-        label(tile, f"{name}{' (used)' if name == variant else ''}: {counts[name]:,} keypoints")
+        label(tile, f"{name}{f' ({note})' if name == variant else ''}: {counts[name]:,} "
+                    "keypoints")
         drawn.append(tile)
     return np.hstack(drawn), counts
 

@@ -11,6 +11,7 @@ from ..core import atomic, progress
 from ..core.errors import WorkspaceError
 from ..core.options import ReportOptions
 from ..core.workspace import Workspace
+from ..image.imageio import scan_images
 from ..select.selection import read_selection
 from ..sfm.mapping import read_models
 from ..sfm.report import Report
@@ -43,7 +44,8 @@ def load_sources(ws: Workspace, opts: ReportOptions) -> Sources:
     if report is None and not selection and not models:
         raise WorkspaceError("nothing to report yet: run 'cmapsfm run', 'select-colormap' or "
                              "'reconstruct' first", ws.root)
-    names, links = read_links(ws.database_path) if ws.database_path.exists() else ([], {})
+    names, links = read_links(ws.database_path) if ws.database_path.exists() else \
+        (scan_images(ws.source).names, {})
     return Sources(ws=ws, opts=opts, enhance_opts=ws.saved_options("enhance"), report=report,
                    selection=selection, names=names, links=links, models=models)
 

@@ -86,13 +86,14 @@ def verdict(src: Sources) -> Section | None:
 
 
 def enhancement(src: Sources) -> Section | None:
-    if not src.ws.enhanced_dir.is_dir() or not src.names:
+    if not (src.ws.enhanced_dir.is_dir() or src.selection) or not src.names:
         return None
     variant = src.report.variant if src.report else (src.selection.get("winner") or "enhanced")
+    note = "used" if src.report else "the selection's winner"
     body = []
     for name in src.samples():
         strip, _ = pictures.variant_strip(read_image(src.ws.input_path(name)), variant,
-                                          src.enhance_opts)
+                                          src.enhance_opts, note=note)
         body.append(picture(pictures.jpeg(strip), f"{name}: original, enhanced, {variant}",
                             mime="image/jpeg", caption=name))
     body.append(paragraph(
