@@ -26,7 +26,7 @@ ONE = LocalExecutor(1)
 FIXED = FeatureOptions(min_features=0)
 RUN = dict(executor=ONE, feature_opts=FIXED)
 
-FAST = dict(max_size=400, candidates="original,enhanced,bone,jet,hsv")
+FAST = dict(max_size=400, candidates="original,enhanced,bone,jet,hsv", schedule="paper")
 
 
 def test_same_seed_same_tournament_and_all_records_written(sample_images, tmp_path):
@@ -199,7 +199,7 @@ def test_the_race_on_real_frames_scores_its_first_rounds_coarse(tmp_path):
         shutil.copy2(src, images / src.name)
     ws = Workspace.create(tmp_path / "ws", images)
     opts = SelectOptions(schedule="race", max_size=480, coarse_size=240, min_pairs=3,
-                         max_rounds=7, candidates="original,enhanced,bone,turbo")
+                         max_rounds=7, candidates="original,enhanced,bone,turbo")  # 7 >= 2 x 3
     result = select_colormap(ws, opts, **RUN)
     rounds = result.tournaments[0].rounds
     assert len({r.pair for r in rounds}) == len(rounds) <= 7

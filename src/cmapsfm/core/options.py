@@ -106,7 +106,7 @@ class SelectOptions:
     seed: int = option(0, "Random seed of the first tournament; the same seed gives the same "
                           "result.")
     schedule: Literal["race", "paper"] = option(
-        "paper", "race: every survivor scored on the same growing set of pairs, one dropped only "
+        "race", "race: every survivor scored on the same growing set of pairs, one dropped only "
         "when it trails the leader with confidence over at least --min-pairs pairs; paper: drop "
         "--drop worst totals every round (the paper's Algorithm 1).")
     drop: int = option(1, "paper: candidates dropped per round (the worst totals).")
@@ -118,7 +118,8 @@ class SelectOptions:
     confidence: float = option(2.5, "race: standard errors by which a candidate's mean "
                                     "log-ratio to the leader must stay below zero to drop it.")
     coarse_size: int = option(512, "race: long side the first --min-pairs rounds are scored at "
-                                   "(0: all at --max-size).")
+                                   "when at least as many rounds follow at --max-size (0: "
+                                   "every round at --max-size).")
     repeats: int = option(1, "Tournaments to run, with seeds seed, seed+1, ...; reports agreement.")
     max_size: int = option(1024, "Long side the images are downscaled to before enhancing.")
     score: Literal["inliers", "matches", "log-inliers", "weakest"] = option(

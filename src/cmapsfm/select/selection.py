@@ -134,9 +134,12 @@ def _select(ws: Workspace, opts: SelectOptions, enhance_opts: EnhanceOptions,
                                    _round_count(len(candidates), opts.drop, opts.keep))
     tournaments: list[Tournament] = []
     ws.save_options("features", density)
+    # Coarse rounds only where as many full-size rounds follow them: on a short sequence the
+    # ranking would otherwise be decided at the coarse size.
     coarse_size = min(opts.coarse_size or opts.max_size, opts.max_size)
     coarse = PairScorer(ws, replace(opts, max_size=coarse_size), enhance_opts, executor, density) \
-        if opts.schedule == "race" and coarse_size < opts.max_size else None
+        if opts.schedule == "race" and coarse_size < opts.max_size \
+        and min(opts.max_rounds, len(names) - 1) >= 2 * opts.min_pairs else None
     with PairScorer(ws, opts, enhance_opts, executor, density) as scorer:
         hardest = _hardest_pairs(ws, scorer, names) if opts.pairs == "hard" else None
         with progress.bar("select-colormap", rounds_total) as advance:
