@@ -157,6 +157,12 @@ def test_a_weak_link_splits_and_the_repair_joins_it(weak_link, tmp_path):
     assert kept[0].before["models"] == [5, 5] and kept[0].after["models"] == [10]
     assert "view04.png" in kept[0].where and "view05.png" in kept[0].where
     assert "## Repairs tried" in ws.models().report_md.read_text()
+    from cmapsfm.page import report_page
+
+    page = report_page(ws)  # the page lists every attempt, the rolled back ones too
+    assert "repairs" in page.sections
+    html = ws.report_html.read_text()
+    assert html.count("rolled back") == len(report.repair) - 1 and ">kept<" in html
     # The joined model's cameras are where the scene's true cameras are.
     assert _centre_error(read_models(ws.models())[0], views) < 0.01
 
