@@ -100,7 +100,7 @@ def test_two_unrelated_scenes_are_reported_as_a_split(tmp_path):
     # The repairs were tried, found nothing to join, and were rolled back.
     assert [(a.method, a.kept) for a in report.repair] == [
         ("window", False), ("pooled", False), ("relaxed", False), ("merge", False),
-        ("global", False), ("restart", False)]
+        ("restart", False)]
     assert "already matched" in report.repair[0].why
     assert "no smaller model aligns" in report.repair[3].why
     assert all("every image of its part" in a.why for a in report.repair[4:])

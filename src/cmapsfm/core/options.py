@@ -189,11 +189,12 @@ class ReconstructOptions:
     repair: Literal["auto", "off", "window", "pooled", "relaxed", "merge", "global",
                     "restart"] = option(
         "auto", "When the model splits or leaves images out: auto tries window, pooled, "
-        "relaxed, merge, global, then restart; window matches the untried pairs near each "
+        "relaxed, merge, then restart; window matches the untried pairs near each "
         "break; pooled adds a second variant's keypoints to the break images and matches them "
         "again; relaxed maps again with lower registration thresholds; merge aligns the smaller "
         "models to the largest through shared images or cross matches and adjusts them "
-        "together; global maps with the global mapper (GLOMAP); restart maps again from "
+        "together; global maps with the global mapper (GLOMAP; not in auto: on a sparse ring it "
+        "made confident, wrong cameras); restart maps again from "
         "--restarts other seeds and keeps the best; a repair is kept only if it passes the "
         "guard rails.")
     restarts: int = option(3, "Seeds (seed+1, seed+2, ...) the restart repair maps from.")

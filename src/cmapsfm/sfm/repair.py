@@ -1,7 +1,7 @@
 """Mend a reconstruction that split or left images out, and keep a repair only if it is sound.
 
 Repairs, in the order ``auto`` tries them (each alone by name), until one model holds every
-image:
+image (``global`` only by name):
 
 - ``window``: match every pair within ``repair_window`` images of each break (and of each
   unregistered image) that the matcher did not try (sequential, spatial and vocabulary-tree
@@ -20,7 +20,10 @@ image:
   points they have in common (through a shared image or the cross matches at the break), then
   triangulate again and adjust (:mod:`cmapsfm.sfm.merge`); the mapper is not run again.
 - ``global``: map with the global mapper (GLOMAP), which solves every camera at once from
-  the whole match graph instead of growing one model pair by pair.
+  the whole match graph instead of growing one model pair by pair. Not in ``auto``: on
+  dinoSparseRing (16 views 22.5 degrees apart, links of 17-20 inliers) it turned a 3-image
+  model into 16 images that pass every guard rail with cameras wrong by 134 degrees; the rails
+  compare a repair with the model it replaces and cannot see that.
 - ``restart``: map again from ``restarts`` other seeds (another initial pair, other RANSAC
   samples); each is judged by the guard rails and the best that passes is kept. With more
   than one thread COLMAP's incremental mapper is not repeatable even from one seed, so a
@@ -134,7 +137,7 @@ def repair(paths: ModelPaths, source: Path, names: list[str], models: list,
     ``window`` and ``pooled`` match on ``executor`` (default: a local pool), as the matcher
     does; ``second_features`` gives ``pooled`` its second variant.
     """
-    methods = (["window", "pooled", "relaxed", "merge", "global", "restart"]
+    methods = (["window", "pooled", "relaxed", "merge", "restart"]
                if opts.repair == "auto" else [opts.repair])
     attempts: list[Attempt] = []
     for method in methods:
