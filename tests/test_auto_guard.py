@@ -59,3 +59,31 @@ def test_auto_keeps_the_originals_where_the_variant_splits(half_dark, tmp_path):
     again = reconstruct(ws, opts, enhance_opts=AS_THEY_ARE)  # the measurement now decides
     assert again.variant == "original" and "mapping" not in again.report.stages
     assert again.report.registered_images == 10
+
+
+@pytest.mark.slow
+def test_auto_builds_the_originals_where_the_variant_gives_no_model(tmp_path):
+    """8 of 10 views dark (gray 8..20), where 'ocean' maps every level to 1: its features make
+    no model of the minimum size at all; the originals' 13 levels make one of every image."""
+    views, _, _ = make_scene(tmp_path / "scene", views=10)
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    for i, path in enumerate(sorted(views.iterdir())):
+        img = read_image(path).astype(np.float32)
+        if i >= 2:
+            img = 8 + (img - img.min()) / (img.max() - img.min()) * 12
+        img = np.clip(np.rint(img), 0, 255).astype(np.uint8)
+        img[:2, :2], img[:2, 2:4] = 0, 255
+        write_image(frames / path.name, img)
+    assert len(set(tone_curve("ocean")[8:21])) == 1
+    ws = Workspace.create(tmp_path / "ws", frames)
+    ws.selection_dir.mkdir(parents=True)
+    atomic.write_text(ws.selection_file("ranking.json"), json.dumps(
+        {"winner": "ocean", "ranking": [{"name": "ocean", "score": 1},
+                                        {"name": "original", "score": 0}]}))
+    result = reconstruct(ws, ReconstructOptions(max_image_size=640, repair="off"),
+                         enhance_opts=AS_THEY_ARE)
+    assert result.variant == "original" and result.report.registered_images == 10
+    assert result.report.checked.startswith("Features from 'ocean' gave no usable model")
+    assert "kept the originals" in result.report.checked
+    assert ws.checked_models("ocean").database_path.exists()  # kept for a look, not lost

@@ -4,7 +4,8 @@
 there is none, and the originals instead when this workspace measured them doing better) and
 the ``topN`` candidates of ``best-per-image``, then builds the model (:mod:`cmapsfm.sfm`).
 ``auto`` never ends below the originals: when the variant's model is not whole (it split, or
-left images out), the originals are built with the same options too and the better is kept.
+left images out) or there is no usable model at all, the originals are built with the same
+options too and the better is kept.
 ``run`` is ``enhance``, ``select-colormap``, ``reconstruct`` and, when asked, ``dense``, then
 the HTML report.
 """
@@ -15,7 +16,7 @@ import logging
 from dataclasses import dataclass, field
 from typing import Literal
 
-from .core.errors import OptionsError
+from .core.errors import OptionsError, TooFewMatchesError
 from .core.executor import Executor, using
 from .core.options import (
     DenseOptions,
@@ -104,11 +105,18 @@ def reconstruct(ws: Workspace, opts: ReconstructOptions | None = None, *,
             candidates = expand_variants(ws, opts.per_image_candidates, select_opts=select_opts,
                                          enhance_opts=enhance_opts, feature_opts=feature_opts,
                                          executor=pool, per_image=False)
-        result = build_model(ws, check_variant(variant, per_image=True), opts,
-                             enhance_opts=enhance_opts, feature_opts=feature_opts,
-                             candidates=candidates, notes=notes, on_error=on_error,
-                             executor=pool, verbose=verbose)
-        if opts.variant == "auto" and variant != "original" and not result.report.whole:
+        try:
+            result = build_model(ws, check_variant(variant, per_image=True), opts,
+                                 enhance_opts=enhance_opts, feature_opts=feature_opts,
+                                 candidates=candidates, notes=notes, on_error=on_error,
+                                 executor=pool, verbose=verbose)
+        except TooFewMatchesError as failed:
+            if opts.variant != "auto" or variant == "original":
+                raise
+            result = _originals_after_failure(ws, variant, failed, opts, enhance_opts,
+                                              feature_opts, on_error, pool, verbose)
+        if opts.variant == "auto" and variant != "original" and not result.report.whole \
+                and result.variant != "original":
             result = _check_against_originals(ws, result, opts, enhance_opts, feature_opts,
                                               on_error, pool, verbose)
         elif opts.variant == "auto" and variant != "original":
@@ -134,6 +142,35 @@ def _note_selection(ws: Workspace, result: ReconstructResult) -> None:
                                "chart": "../selection/tournament.png"}
     paths = ws.models()
     result.report.write(paths.report_json, paths.report_md)
+
+
+def _originals_after_failure(ws: Workspace, variant: str, failed: TooFewMatchesError,
+                             opts: ReconstructOptions, enhance_opts: EnhanceOptions,
+                             feature_opts: FeatureOptions | None, on_error: str,
+                             executor: Executor, verbose: bool) -> ReconstructResult:
+    """``auto``'s variant gave no usable model: build the originals with the same options;
+    the variant's database and fragments stay in ``checked/<variant>/``."""
+    main = ws.models()
+    main.move_to(ws.checked_models(variant))
+    if ws.checked_models("original").exists():  # checked before: resume that build
+        ws.checked_models("original").move_to(main)
+    log.warning("'%s' gave no usable model: building the originals to check", variant)
+    try:
+        originals = build_model(ws, "original", opts, enhance_opts=enhance_opts,
+                                feature_opts=feature_opts, on_error=on_error,
+                                executor=executor, verbose=verbose)
+    except TooFewMatchesError as also:
+        raise TooFewMatchesError(f"{failed}; the originals, built to check, gave no usable "
+                                 f"model either: {also}") from None
+    theirs = originals.report
+    sentence = (f"Features from '{variant}' gave no usable model ({failed}); the originals, "
+                f"built to check, gave {theirs.registered_images}/{theirs.images} images in "
+                f"{len(theirs.models)} model(s) with {theirs.points3D} points: kept the "
+                f"originals ('{variant}' is in checked/).")
+    log.warning("%s", sentence)
+    originals.report.checked = sentence
+    originals.report.write(main.report_json, main.report_md)
+    return originals
 
 
 def _check_against_originals(ws: Workspace, result: ReconstructResult,
