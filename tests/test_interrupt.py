@@ -22,6 +22,8 @@ from typing import Callable
 import pytest
 from conftest import ROOT, SAMPLES
 
+from cmapsfm.core import errors
+
 pytestmark = pytest.mark.slow
 
 ENV = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
@@ -216,3 +218,37 @@ def test_killed_reconstruct_resumes_to_the_same_model(rendered, tmp_path, point,
     for key in ("inlier_matches", "points3D"):
         assert abs(got[key] - reference[key]) <= 0.005 * reference[key], key
     no_partial_files(ws)
+
+
+def test_sigterm_to_the_main_process_alone_stops_its_workers(tmp_path):
+    """``kill PID`` (not the process group): the run unwinds as on Ctrl-C, its worker
+    processes end with it, and it exits 143; a rerun finishes what was left."""
+    import psutil
+
+    images = tmp_path / "images"
+    images.mkdir()
+    frames = sorted(SAMPLES.glob("*.jpg"))
+    for k in range(48):
+        shutil.copy2(frames[k % len(frames)], images / f"f{k:03d}.jpg")
+    cmd = cli("enhance", images, "-w", tmp_path / "ws", "-j", "2", "-q")
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, env=ENV)
+    main = psutil.Process(proc.pid)
+    for _ in range(600):  # until both workers run
+        workers = [c for c in main.children(recursive=True) if c.status() != "zombie"]
+        if len(workers) >= 3:  # the forkserver and its two workers
+            break
+        time.sleep(0.05)
+    else:
+        proc.kill()
+        pytest.fail("no workers started")
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == errors.TERMINATED, err
+    assert "terminated; rerun the same command to resume" in err
+    gone, alive = psutil.wait_procs(workers, timeout=15)
+    assert not alive, [p.pid for p in alive]
+    again = subprocess.run(cmd[:-1] + ["--json"], capture_output=True, text=True, timeout=300,
+                           env=ENV)
+    assert again.returncode == 0, again.stderr
+    summary = json.loads(again.stdout)
+    assert summary["written"] + summary["skipped"] == 48 and summary["skipped"] >= 0

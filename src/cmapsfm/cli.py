@@ -17,7 +17,9 @@ import dataclasses
 import functools
 import json
 import logging
+import signal
 import sys
+import threading
 import traceback
 import typing
 from pathlib import Path
@@ -144,6 +146,10 @@ def _setup_logging(verbose: bool, quiet: bool) -> None:
     root.propagate = False
 
 
+def _terminated(signum: int, frame: Any) -> None:
+    raise errors.Terminated()
+
+
 def command(group: click.Group, name: str, *stages: str, exclude: tuple[str, ...] = (),
             **kwargs: Any) -> Callable:
     """A subcommand with the common flags, the flags of ``stages``' options, and the
@@ -162,6 +168,8 @@ def command(group: click.Group, name: str, *stages: str, exclude: tuple[str, ...
         @functools.wraps(fn)
         def wrapper(config, as_json, verbose, quiet, **params):
             _setup_logging(verbose, quiet)
+            if threading.current_thread() is threading.main_thread():
+                signal.signal(signal.SIGTERM, _terminated)
             progress.set_enabled(not quiet and not as_json)
             try:
                 flags, rest = split_flags(params)
@@ -177,6 +185,9 @@ def command(group: click.Group, name: str, *stages: str, exclude: tuple[str, ...
             except KeyboardInterrupt:
                 click.echo("cmapsfm: interrupted; rerun the same command to resume", err=True)
                 sys.exit(errors.INTERRUPTED)
+            except errors.Terminated:
+                click.echo("cmapsfm: terminated; rerun the same command to resume", err=True)
+                sys.exit(errors.TERMINATED)
             except Exception as err:  # a bug: say so, show the traceback only with -v
                 if verbose:
                     traceback.print_exc()
@@ -221,7 +232,7 @@ def main() -> None:
     Features are found on enhanced or colormapped images; the model is built from the originals.
     Inputs are never modified. Exit codes: 0 ok, 1 internal error, 2 usage/options, 3 bad input
     image or folder, 4 workspace problem, 5 too few matches, 6 Dask cluster problem,
-    130 interrupted.
+    130 interrupted, 143 terminated (SIGTERM).
     """
 
 

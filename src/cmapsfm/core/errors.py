@@ -17,6 +17,12 @@ WORKSPACE = 4
 TOO_FEW_MATCHES = 5
 CLUSTER = 6
 INTERRUPTED = 130
+TERMINATED = 143  # 128 + SIGTERM, as a shell reports a process the signal ended
+
+
+class Terminated(BaseException):
+    """SIGTERM reached the main process (``kill PID``, a scheduler's ``scancel``): unwinds
+    like Ctrl-C, so the workers are stopped and nothing half-written is left behind."""
 
 
 class CmapsfmError(Exception):

@@ -149,12 +149,26 @@ class LocalExecutor(Executor):
             finished = True
         finally:
             if not finished:  # an error, an interrupt or a consumer that stopped early
-                self.close()
+                self._stop_workers()
 
     def close(self) -> None:
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
+
+    def _stop_workers(self) -> None:
+        """End the pool now, running tasks too: their results are no longer wanted, and a
+        scheduler that sent SIGTERM sends SIGKILL soon after."""
+        pool, self._pool = self._pool, None
+        if pool is None:
+            return
+        # concurrent.futures has no public way to stop running tasks; its processes are known
+        workers = list((getattr(pool, "_processes", None) or {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for worker in workers:
+            worker.terminate()
+        for worker in workers:
+            worker.join(5)
 
 
 #: Items larger than this go to the workers by ``scatter``, not inside the task graph.
