@@ -242,13 +242,21 @@ def test_sigterm_to_the_main_process_alone_stops_its_workers(tmp_path):
         proc.kill()
         pytest.fail("no workers started")
     proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=60)
+    try:
+        _, err = proc.communicate(timeout=60)
+        _, alive = psutil.wait_procs(workers, timeout=15)
+    finally:  # a failed run must not leave its processes behind
+        if proc.poll() is None:
+            proc.kill()
+        for worker in workers:
+            if worker.is_running() and worker.status() != "zombie":
+                worker.kill()
     assert proc.returncode == errors.TERMINATED, err
     assert "terminated; rerun the same command to resume" in err
-    gone, alive = psutil.wait_procs(workers, timeout=15)
     assert not alive, [p.pid for p in alive]
     again = subprocess.run(cmd[:-1] + ["--json"], capture_output=True, text=True, timeout=300,
                            env=ENV)
     assert again.returncode == 0, again.stderr
     summary = json.loads(again.stdout)
-    assert summary["written"] + summary["skipped"] == 48 and summary["skipped"] >= 0
+    assert summary["written"] + summary["skipped"] == 48 and summary["failed"] == 0
+    assert len(list((tmp_path / "ws" / "enhanced").glob("*.jpg"))) == 48
