@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator
 
 from .. import __version__
-from .errors import ClusterError, CmapsfmError
+from .errors import ClusterError, CmapsfmError, Terminated
 from .options import ExecutorOptions
 
 log = logging.getLogger(__name__)
@@ -147,9 +147,12 @@ class LocalExecutor(Executor):
                 value, error = future.result()
                 yield Outcome(i, value, error)
             finished = True
+        except Terminated:  # SIGTERM reached this process alone: its workers must end too
+            self._stop_workers()
+            raise
         finally:
-            if not finished:  # an error, an interrupt or a consumer that stopped early
-                self._stop_workers()
+            if not finished:  # an error, Ctrl-C (the workers got it too), or a consumer that
+                self.close()  # stopped early
 
     def close(self) -> None:
         if self._pool is not None:
@@ -164,11 +167,10 @@ class LocalExecutor(Executor):
             return
         # concurrent.futures has no public way to stop running tasks; its processes are known
         workers = list((getattr(pool, "_processes", None) or {}).values())
-        pool.shutdown(wait=False, cancel_futures=True)
         for worker in workers:
             worker.terminate()
-        for worker in workers:
-            worker.join(5)
+        # then let the pool's own thread see them gone and release its queues and locks
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 #: Items larger than this go to the workers by ``scatter``, not inside the task graph.
