@@ -18,7 +18,7 @@ from ..image.colormaps import colmap_gray
 from ..image.imageio import read_image
 from ..image.sift import SiftExtractor, match, resize_long_side, verified_matches
 from ..sfm.matching import verified_points
-from ..sfm.report import Report
+from ..sfm.report import Report, detail_rows
 from ..sfm.viewgraph import capture_order, inliers_between, model_of
 from . import figures, pictures
 from .html import Section, esc, paragraph, picture, table
@@ -69,13 +69,7 @@ def verdict(src: Sources) -> Section | None:
             ("mean reprojection error (px)", r.mean_reprojection_error),
             ("features per image*", r.features_per_image),
             ("verified image pairs", r.verified_pairs), ("inlier matches", r.inlier_matches)]
-    start = r.options.get("features", {}).get("peak_threshold")
-    if r.peak_thresholds and start is not None:
-        lowered = [t for t in r.peak_thresholds.values() if t < start]
-        rows.append(("images detected again with a lower SIFT threshold",
-                     f"{len(lowered)} (lowest {min(lowered):.5f})" if lowered else "0"))
-    rows += [(f"camera {k}", f"{c['model']} {c['width']}x{c['height']}, focal length "
-              f"{c['focal_length']:.1f} px") for k, c in enumerate(r.cameras)]
+    rows += detail_rows(r)
     if r.dense_points is not None:
         rows.append(("dense points", r.dense_points))
     rows.append(("total time (s)", round(_total_seconds(src), 1)))

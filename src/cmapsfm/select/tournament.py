@@ -163,6 +163,20 @@ class PairSchedule:
         return self._names[i], self._names[i + 1]
 
 
+def _checked(candidates: Sequence[str], keep: int, score: str) -> list[str]:
+    """``candidates`` as a list, after the checks every schedule needs."""
+    candidates = list(candidates)
+    if len(set(candidates)) != len(candidates):
+        raise OptionsError("candidates are listed twice: " + ", ".join(
+            c for c, n in Counter(candidates).items() if n > 1))
+    if keep >= len(candidates):
+        raise OptionsError(f"keep ({keep}) must be less than the number of candidates "
+                           f"({len(candidates)}): there is nothing to eliminate")
+    if score not in SCORES:
+        raise OptionsError(f"score must be one of {', '.join(SCORES)}, not {score!r}")
+    return candidates
+
+
 def run_tournament(names: Sequence[str], candidates: Sequence[str],
                    evaluate: Callable[[tuple[str, str], list[str]], dict[str, PairScore]], *,
                    seed: int = 0, drop: int = 1, keep: int = 1, score: str = "inliers",
@@ -176,15 +190,7 @@ def run_tournament(names: Sequence[str], candidates: Sequence[str],
     first makes ties favour no colormap). The ranking lists survivors by total, then the
     eliminated, the last dropped first.
     """
-    candidates = list(candidates)
-    if len(set(candidates)) != len(candidates):
-        raise OptionsError("candidates are listed twice: " + ", ".join(
-            c for c, n in Counter(candidates).items() if n > 1))
-    if keep >= len(candidates):
-        raise OptionsError(f"keep ({keep}) must be less than the number of candidates "
-                           f"({len(candidates)}): there is nothing to eliminate")
-    if score not in SCORES:
-        raise OptionsError(f"score must be one of {', '.join(SCORES)}, not {score!r}")
+    candidates = _checked(candidates, keep, score)
     order = {c: i for i, c in enumerate(candidates)}
     schedule = PairSchedule(names, np.random.default_rng(seed), hardest_first)
     result = Tournament(seed=seed, score=score, candidates=candidates)
@@ -233,15 +239,7 @@ def run_race(names: Sequence[str], candidates: Sequence[str],
     are ranked by their totals (``score``) over the pairs they all played, the eliminated after
     them, the last dropped first. Ties favour the candidate listed first.
     """
-    candidates = list(candidates)
-    if len(set(candidates)) != len(candidates):
-        raise OptionsError("candidates are listed twice: " + ", ".join(
-            c for c, n in Counter(candidates).items() if n > 1))
-    if keep >= len(candidates):
-        raise OptionsError(f"keep ({keep}) must be less than the number of candidates "
-                           f"({len(candidates)}): there is nothing to eliminate")
-    if score not in SCORES:
-        raise OptionsError(f"score must be one of {', '.join(SCORES)}, not {score!r}")
+    candidates = _checked(candidates, keep, score)
     if min_pairs < 2 or max_rounds < min_pairs:
         raise OptionsError(f"need 2 <= min_pairs ({min_pairs}) <= max_rounds ({max_rounds})")
     order = {c: i for i, c in enumerate(candidates)}

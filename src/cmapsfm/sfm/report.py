@@ -177,6 +177,20 @@ def _weakest(links: dict) -> int:
     return links["weakest"][0]["inliers"] if links["weakest"] else 0
 
 
+def detail_rows(r: Report) -> list[tuple[str, str]]:
+    """The lowered SIFT thresholds and the cameras, as the report's table rows (report.md and
+    the HTML page show the same)."""
+    rows: list[tuple[str, str]] = []
+    start = r.options.get("features", {}).get("peak_threshold")
+    if r.peak_thresholds and start is not None:
+        lowered = [t for t in r.peak_thresholds.values() if t < start]
+        rows.append(("images detected again with a lower SIFT threshold",
+                     f"{len(lowered)} (lowest {min(lowered):.5f})" if lowered else "0"))
+    rows += [(f"camera {k}", f"{c['model']} {c['width']}x{c['height']}, focal length "
+              f"{c['focal_length']:.1f} px") for k, c in enumerate(r.cameras)]
+    return rows
+
+
 def render_markdown(report: Report) -> str:
     r = report
     lines = [f"**{r.verdict()}**\n"]
@@ -202,13 +216,7 @@ def render_markdown(report: Report) -> str:
             ("mean reprojection error (px)", r.mean_reprojection_error)]
     if r.dense_points is not None:
         rows.append(("dense points", r.dense_points))
-    start = r.options.get("features", {}).get("peak_threshold")
-    if r.peak_thresholds and start is not None:
-        lowered = [t for t in r.peak_thresholds.values() if t < start]
-        rows.append(("images detected again with a lower SIFT threshold",
-                     f"{len(lowered)} (lowest {min(lowered):.5f})" if lowered else "0"))
-    rows += [(f"camera {k}", f"{c['model']} {c['width']}x{c['height']}, focal length "
-              f"{c['focal_length']:.1f} px") for k, c in enumerate(r.cameras)]
+    rows += detail_rows(r)
     rows.append(("total time (s)", r.seconds))
     lines += [f"| {k} | {v} |" for k, v in rows]
     if len(r.models) > 1:
