@@ -44,3 +44,33 @@ def each_dataset(names: list[str], max_images: int, gap: int = 0
                 continue
             scratch = Path(tmp) / name
             yield name, first_images(source, max_images, scratch / "images", gap), scratch
+
+
+def fountain_crops(count: int, into: Path, size: int = 1500) -> Path:
+    """``count`` JPEG frames of ``size`` x ``size`` px cut from fountain-P11 (3072x2048), in an
+    order where each frame overlaps the next: the 11 views at one crop window, then back
+    through them at the next window, the window sliding across the image. A stand-in for a
+    dive's frames at the issue's size; consecutive pairs are real multi-view pairs (or one
+    view at two nearby windows where the sweep turns)."""
+    import cv2
+    import numpy as np
+
+    from cmapsfm.image.imageio import read_image
+
+    folder = DATASETS / "strecha_fountain-P11" / "images"
+    views = sequence_order(scan_images(folder).names, None)
+    windows = -(-count // len(views))
+    into.mkdir(parents=True)
+    pictures = [read_image(folder / v) for v in views]
+    height, width = pictures[0].shape[:2]
+    for k in range(count):
+        w, i = divmod(k, len(views))
+        view = i if w % 2 == 0 else len(views) - 1 - i
+        t = w / max(windows - 1, 1)
+        x = round(t * (width - size))
+        y = round((height - size) * (0.5 + 0.5 * np.sin(2 * np.pi * t)))
+        crop = np.ascontiguousarray(pictures[view][y:y + size, x:x + size, ::-1])
+        if not cv2.imwrite(str(into / f"frame_{k:04d}.jpg"), crop,
+                           [cv2.IMWRITE_JPEG_QUALITY, 92]):
+            raise OSError(f"cannot write {into}")
+    return into

@@ -5,28 +5,33 @@ tournament against the race, replayed on real score tables.
                                    [--max-images 30] [--seeds 20] [--select-size 1024]
 
 For each dataset every candidate (the 22 maps, enhanced, original) is scored once on every
-consecutive pair at the selection's size. The reference ranking is by each candidate's total
-over all pairs, the most evidence the selection could have. Each schedule then runs with
-``--seeds`` seeds against that table (the same counts a real selection would get) and is
-judged by Spearman's rho of its ranking against the reference, how often its winner is the
-reference's winner (or within 2% of its total), where it ranks ``original``, and the
-candidate-pair evaluations it needed (what costs time). The race's coarse first rounds are not
-replayed here (they need a second table); the real timing is in docs/performance.md.
+consecutive pair at the selection's size, and once at the race's coarse size. The reference
+ranking is by each candidate's total over all pairs at the selection's size, the most evidence
+the selection could have. Each schedule then runs with ``--seeds`` seeds against those tables
+(the same counts a real selection would get) and is judged by Spearman's rho of its ranking
+against the reference, how often its winner is the reference's winner (or within 2% of its
+total), where it ranks ``original``, the candidate-pair evaluations it needed, and the
+feature extractions those need (each image once per candidate and size: what costs most).
+The race rows vary the settings the real race uses (coarse rounds, runs of pairs, the
+tolerance); ``race`` is the default.
 """
 
 from __future__ import annotations
 
 import argparse
 import statistics
+from dataclasses import replace
+from functools import partial
+from pathlib import Path
 
-from bench_inputs import each_dataset
+from bench_inputs import each_dataset, first_images, images_of
 from scipy.stats import spearmanr
 
-from cmapsfm.core.options import EnhanceOptions, SelectOptions
+from cmapsfm.core.options import EnhanceOptions, FeatureOptions, SelectOptions
 from cmapsfm.core.workspace import Workspace
 from cmapsfm.image.imageio import scan_images, sequence_order
 from cmapsfm.select.scorer import PairScorer
-from cmapsfm.select.selection import parse_candidates
+from cmapsfm.select.selection import coarse_density, parse_candidates
 from cmapsfm.select.tournament import run_race, run_tournament, total_of
 
 
@@ -37,16 +42,30 @@ def main() -> None:
     parser.add_argument("--max-images", type=int, default=30)
     parser.add_argument("--seeds", type=int, default=20)
     parser.add_argument("--select-size", type=int, default=1024)
+    parser.add_argument("--keep", type=Path, default=None,
+                        help="keep the workspaces here: a second run reuses their scores")
     args = parser.parse_args()
     candidates = parse_candidates("all")
-    print(f"{'dataset':<22}{'schedule':<9}{'rho':>6}{'winner found':>14}{'original place':>16}"
-          f"{'evaluations':>13}", flush=True)
+    print(f"{'dataset':<22}{'schedule':<42}{'rho':>6}{'winner found':>14}"
+          f"{'original place':>16}{'evaluations':>13}{'extractions':>13}", flush=True)
     for name, folder, scratch in each_dataset(args.datasets, args.max_images):
+        if args.keep is not None:  # a fixed folder, so the scores' ledger matches next time
+            scratch = args.keep / name
+            if not (scratch / "images").is_dir():
+                first_images(images_of(name), args.max_images, scratch / "images")
+            folder = scratch / "images"
         ws = Workspace.create(scratch / "ws", folder)
         names = sequence_order(scan_images(folder).names, None)
         opts = SelectOptions(max_size=args.select_size)
+        pairs = list(zip(names, names[1:]))
         with PairScorer(ws, opts, EnhanceOptions()) as scorer:
-            cells = {pair: scorer.evaluate(pair, candidates) for pair in zip(names, names[1:])}
+            cells = dict(zip(pairs, scorer.evaluate_many([(p, candidates) for p in pairs])))
+        coarse_opts = replace(opts, max_size=opts.coarse_size)
+        with PairScorer(ws, coarse_opts, EnhanceOptions(),
+                        density=coarse_density(FeatureOptions(),
+                                               opts.coarse_size / opts.max_size)) as scorer:
+            coarse_cells = dict(zip(pairs, scorer.evaluate_many([(p, candidates)
+                                                                 for p in pairs])))
         reference = {c: total_of([s[c].inliers for s in cells.values()], "inliers")
                      for c in candidates}
         best = max(reference.values())
@@ -54,26 +73,52 @@ def main() -> None:
         ref_order = sorted(candidates, key=lambda c: -reference[c])
         ref_place = ref_order.index("original") + 1
 
-        def evaluate(pair, remaining, log):
+        def evaluate(table, size, pair, remaining, log, seen):
             log.append(len(remaining))
-            return {c: cells[pair][c] for c in remaining}
+            seen.update((n, c, size) for n in pair for c in remaining)
+            return {c: table[pair][c] for c in remaining}
 
-        for label, schedule in (("paper", run_tournament), ("race", run_race)):
-            rhos, found, places, work = [], 0, [], []
+        d = SelectOptions()
+        coarse_rounds = d.min_pairs if len(pairs) >= d.min_pairs else 0
+        race = partial(run_race, min_pairs=d.min_pairs, max_rounds=d.max_rounds,
+                       z=d.confidence)
+        schedules = {
+            "paper": run_tournament,
+            "race, each pair at random, no tolerance": race,
+            "race, all at full size": partial(race, run=d.run_length, tolerance=d.tolerance),
+            "race, coarse rounds may drop original": partial(
+                race, run=d.run_length, tolerance=d.tolerance, coarse_rounds=coarse_rounds),
+            "race, runs of 2": partial(race, run=2, tolerance=d.tolerance,
+                                       coarse_rounds=coarse_rounds,
+                                       full_size_only=["original"]),
+            "race, tolerance 0.05": partial(race, run=d.run_length, tolerance=0.05,
+                                            coarse_rounds=coarse_rounds,
+                                            full_size_only=["original"]),
+            "race (the default)": partial(race, run=d.run_length, tolerance=d.tolerance,
+                                          coarse_rounds=coarse_rounds,
+                                          full_size_only=["original"]),
+        }
+        for label, schedule in schedules.items():
+            rhos, found, places, work, extractions = [], 0, [], [], []
             for seed in range(args.seeds):
                 log: list[int] = []
-                t = schedule(names, candidates, lambda p, r, log=log: evaluate(p, r, log),
-                             seed=seed)
+                seen: set = set()
+                full = partial(evaluate, cells, "full", log=log, seen=seen)
+                kw = {"coarse": partial(evaluate, coarse_cells, "coarse", log=log, seen=seen)} \
+                    if "coarse_rounds" in getattr(schedule, "keywords", {}) else {}
+                t = schedule(names, candidates, full, seed=seed, **kw)
                 ranked = [s.name for s in t.ranking]
                 rhos.append(spearmanr([ranked.index(c) for c in candidates],
                                       [ref_order.index(c) for c in candidates]).statistic)
                 found += t.winner in good
                 places.append(ranked.index("original") + 1)
                 work.append(sum(log))
-            print(f"{name + f' ({len(names)})':<22}{label:<9}{statistics.mean(rhos):>6.2f}"
+                extractions.append(len(seen))
+            print(f"{name + f' ({len(names)})':<22}{label:<42}{statistics.mean(rhos):>6.2f}"
                   f"{f'{found}/{args.seeds}':>14}"
                   f"{f'{statistics.median(places):g} (ref {ref_place})':>16}"
-                  f"{statistics.mean(work):>13.0f}", flush=True)
+                  f"{statistics.mean(work):>13.0f}{statistics.mean(extractions):>13.0f}",
+                  flush=True)
 
 
 if __name__ == "__main__":

@@ -1,12 +1,14 @@
-"""Wall time of ``select-colormap`` (22 maps + original + enhanced, drop 1) and where it goes.
+"""Wall time of ``select-colormap`` (22 maps + original + enhanced) and where it goes.
 
     python benchmarks/select_colormap.py [--max-size 1024 [768 ...]] [--jobs 0]
-        [--datasets samples subvo]
+        [--datasets samples subvo crops70 crops12 crops200] [--schedule race paper]
 
-Each run starts from an empty workspace (no reused pairs). The stage columns are CPU seconds
-summed over the worker processes; "wall" is the elapsed time of the whole selection.
-Target: wall <= 60 s on 2 cores, whatever the dataset size. (Not named select.py:
-that would shadow the standard library's `select` for every script in this folder.)
+``cropsN`` is N frames of 1500x1500 cut from fountain-P11 (``bench_inputs.fountain_crops``),
+the issue's frame size. Each run starts from an empty workspace (no reused pairs). The stage
+columns are CPU seconds summed over the worker processes; "wall" is the elapsed time of the
+whole selection. Target: wall <= 60 s for 70 frames of 1500x1500 on 2 cores, and at most
+1.2x from 12 to 200 frames. (Not named select.py: that would shadow the standard library's
+`select` for every script in this folder.)
 """
 
 from __future__ import annotations
@@ -15,6 +17,8 @@ import argparse
 import os
 import tempfile
 from pathlib import Path
+
+from bench_inputs import fountain_crops
 
 from cmapsfm.core.executor import LocalExecutor
 from cmapsfm.core.options import SelectOptions
@@ -30,26 +34,36 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--max-size", type=int, nargs="+", default=[1024])
     parser.add_argument("--jobs", type=int, default=0)
-    parser.add_argument("--datasets", nargs="+", default=list(DATASETS), choices=list(DATASETS))
+    parser.add_argument("--datasets", nargs="+", default=list(DATASETS),
+                        help="samples, subvo, or cropsN (N frames of 1500x1500)")
+    parser.add_argument("--schedule", nargs="+", default=["race"], choices=["race", "paper"])
     args = parser.parse_args()
     print(f"{os.cpu_count()} CPUs; stage columns are CPU seconds summed over workers")
     print(f"{'dataset':<9}{'images':>7}{'size':>6}{'prepare':>9}{'extract':>9}{'match':>8}"
-          f"{'verify':>8}{'extractions':>12}{'pairs':>7}{'wall s':>8}  winner")
-    for name in args.datasets:
-        images = DATASETS[name]
-        if not images.is_dir():
-            print(f"{name:<9} missing: {images}")
-            continue
-        for size in args.max_size:
-            with tempfile.TemporaryDirectory() as tmp:
-                ws = Workspace.create(Path(tmp) / "ws", images)
-                with LocalExecutor(args.jobs) as executor:
-                    r = select_colormap(ws, SelectOptions(max_size=size), executor=executor)
-            t = r.timing
-            n = len(list(images.iterdir()))
-            print(f"{name:<9}{n:>7}{size:>6}{t.prepare:>9.1f}{t.extract:>9.1f}{t.match:>8.1f}"
-                  f"{t.verify:>8.1f}{t.extractions:>12}{t.pairs_scored:>7}{r.seconds:>8.1f}"
-                  f"  {r.winner}")
+          f"{'verify':>8}{'extractions':>12}{'pairs':>7}{'schedule':>9}{'wall s':>8}  winner")
+    with tempfile.TemporaryDirectory() as scratch:
+        for name in args.datasets:
+            if name.startswith("crops"):
+                images = fountain_crops(int(name[5:]), Path(scratch) / name)
+            elif name in DATASETS and DATASETS[name].is_dir():
+                images = DATASETS[name]
+            else:
+                print(f"{name:<9} missing")
+                continue
+            for size in args.max_size:
+                for schedule in args.schedule:
+                    with tempfile.TemporaryDirectory() as tmp:
+                        ws = Workspace.create(Path(tmp) / "ws", images)
+                        with LocalExecutor(args.jobs) as executor:
+                            r = select_colormap(ws, SelectOptions(max_size=size,
+                                                                  schedule=schedule),
+                                                executor=executor)
+                    t = r.timing
+                    n = len(list(images.iterdir()))
+                    print(f"{name:<9}{n:>7}{size:>6}{t.prepare:>9.1f}{t.extract:>9.1f}"
+                          f"{t.match:>8.1f}{t.verify:>8.1f}{t.extractions:>12}"
+                          f"{t.pairs_scored:>7}{schedule:>9}{r.seconds:>8.1f}  {r.winner}",
+                          flush=True)
 
 
 if __name__ == "__main__":

@@ -243,3 +243,86 @@ def test_a_short_sequence_is_raced_on_each_pair_once_and_nobody_drops_on_too_few
     assert len(pairs) == 5 == len(set(pairs))  # 6 images: 5 pairs, none twice
     assert not any(r.dropped for r in t.rounds)
     assert [s.name for s in t.ranking] == ["a", "b", "c"]
+
+
+def test_the_race_stops_when_every_survivor_is_within_tolerance_of_the_leader():
+    means = {"a": 1000.0, "b": 995.0, "c": 900.0}  # b 0.5% behind a, c 10%
+    stopped = run_race(LONG, list(means), table(means, 0.005), min_pairs=8, max_rounds=24,
+                       tolerance=0.02)
+    assert len(stopped.rounds) == 8  # c out and b within 2% once 8 pairs are in
+    assert [s.name for s in stopped.ranking] == ["a", "b", "c"]
+    assert stopped.ranking[2].eliminated_in == 8 and stopped.ranking[1].eliminated_in is None
+    endless = run_race(LONG, list(means), table(means, 0.005), min_pairs=8, max_rounds=24)
+    assert len(endless.rounds) == 24  # tolerance 0: a and b race to the last round
+    assert endless.ranking[1].eliminated_in is None
+    with pytest.raises(OptionsError, match="tolerance"):
+        run_race(LONG, list(means), table(means, 0.0), tolerance=-0.1)
+
+
+def test_a_noisy_close_second_is_not_declared_within_tolerance_on_few_pairs():
+    means = {"a": 1000.0, "b": 990.0}
+    t = run_race(LONG, list(means), table(means, 0.3, seed=3), min_pairs=8, max_rounds=24,
+                 tolerance=0.02)
+    assert len(t.rounds) == 24  # 30% noise per pair: 24 pairs cannot bound the gap to 2%
+
+
+def test_pairs_drawn_in_runs_share_images_and_still_cover_every_pair_once_a_cycle():
+    names = [f"f{i:02d}.jpg" for i in range(31)]  # 30 pairs
+
+    def first_draws(run: int, seed: int) -> list[int]:
+        s = PairSchedule(names, np.random.default_rng(seed), run=run)
+        return [names.index(s.next()[0]) for _ in range(30)]
+
+    for seed in range(5):
+        assert sorted(first_draws(2, seed)) == list(range(30))  # each pair once a cycle
+
+    def images(run: int, seed: int) -> int:
+        return len({i + j for i in first_draws(run, seed)[:8] for j in (0, 1)})
+
+    shared = np.mean([images(2, seed) for seed in range(20)])
+    alone = np.mean([images(1, seed) for seed in range(20)])
+    assert shared < 0.85 * alone  # 8 pairs in runs of 2 need about 12 images, not about 15
+    with pytest.raises(ValueError):
+        PairSchedule(names, np.random.default_rng(0), run=0)
+
+
+def test_a_short_sequence_is_scored_coarse_then_replayed_at_full_size():
+    means = {"a": 300.0, "b": 290.0, "c": 30.0}
+    names = LONG[:12]  # 11 pairs
+    full, coarse = table(means, 0.3), table(means, 0.3, seed=1)
+    t = run_race(names, list(means), full, coarse=coarse, coarse_rounds=8, min_pairs=8,
+                 max_rounds=24)
+    coarse_pairs = [pair for pair, _ in coarse.calls]
+    full_pairs = [pair for pair, _ in full.calls]
+    assert len(coarse_pairs) == 8 == len(set(coarse_pairs))
+    assert len(full_pairs) == 11 == len(set(full_pairs))  # every pair once at full size
+    assert len(t.rounds) == 19 and t.winner == "a"
+    assert all(remaining == ["a", "b"] for _, remaining in full.calls)  # c out after coarse
+
+
+def test_the_coarse_rounds_never_drop_a_full_size_only_candidate():
+    """At the coarse size 'original' looks 30% worse than it is; at full size it leads."""
+    names = LONG[:30]
+    full = table({"original": 1000.0, "bone": 950.0, "jet": 300.0}, 0.05)
+    coarse = table({"original": 600.0, "bone": 900.0, "jet": 250.0}, 0.05, seed=1)
+    fair = run_race(names, ["original", "bone", "jet"], full, coarse=coarse, coarse_rounds=8,
+                    min_pairs=8, max_rounds=24, full_size_only=["original"])
+    assert fair.winner == "original"
+    assert {c for r in fair.rounds[:8] for c in r.dropped} == {"jet"}
+    coarse = table({"original": 600.0, "bone": 900.0, "jet": 250.0}, 0.05, seed=1)
+    blind = run_race(names, ["original", "bone", "jet"], full, coarse=coarse, coarse_rounds=8,
+                     min_pairs=8, max_rounds=24)
+    assert "original" in blind.rounds[7].dropped and blind.winner == "bone"
+
+
+def test_the_eliminated_rank_by_their_ratio_to_the_winner_not_by_when_they_fell():
+    """'original' outlives 'mid' only because the coarse rounds may not drop it: it still
+    ranks below 'mid', which was closer to the winner on the pairs it played."""
+    names = LONG[:30]
+    full = table({"original": 500.0, "bone": 1000.0, "mid": 650.0}, 0.05)
+    coarse = table({"original": 300.0, "bone": 900.0, "mid": 600.0}, 0.05, seed=1)
+    t = run_race(names, ["original", "bone", "mid"], full, coarse=coarse, coarse_rounds=8,
+                 min_pairs=8, max_rounds=24, full_size_only=["original"])
+    fell = {s.name: s.eliminated_in for s in t.ranking}
+    assert fell["mid"] == 8 and fell["original"] == 16  # 8 coarse pairs, then 8 full-size
+    assert [s.name for s in t.ranking] == ["bone", "mid", "original"]

@@ -117,9 +117,15 @@ class SelectOptions:
                                  "their totals over the same pairs.")
     confidence: float = option(2.5, "race: standard errors by which a candidate's mean "
                                     "log-ratio to the leader must stay below zero to drop it.")
-    coarse_size: int = option(512, "race: long side the first --min-pairs rounds are scored at "
-                                   "when at least as many rounds follow at --max-size (0: "
-                                   "every round at --max-size).")
+    tolerance: float = option(0.02, "race: stop when every survivor is, with that confidence, "
+                                    "within this mean log-ratio (about this fraction of "
+                                    "inliers) of the leader; 0: never stop early.")
+    coarse_size: int = option(512, "race: long side the first --min-pairs rounds are scored at, "
+                                   "when there are that many pairs; the rounds after them "
+                                   "may replay those pairs at --max-size (0: every round at "
+                                   "--max-size).")
+    run_length: int = option(3, "race: pairs are drawn in runs of this many consecutive pairs, "
+                                "which share images and so features (1: each pair at random).")
     repeats: int = option(1, "Tournaments to run, with seeds seed, seed+1, ...; reports agreement.")
     max_size: int = option(1024, "Long side the images are downscaled to before enhancing.")
     score: Literal["inliers", "matches", "log-inliers", "weakest"] = option(
@@ -143,6 +149,8 @@ class SelectOptions:
         _check(2 <= self.min_pairs <= self.max_rounds,
                "select.min_pairs must be >= 2 and <= select.max_rounds")
         _check(self.confidence >= 0, "select.confidence must be >= 0")
+        _check(self.tolerance >= 0, "select.tolerance must be >= 0")
+        _check(self.run_length >= 1, "select.run_length must be >= 1")
         _check(self.coarse_size == 0 or self.coarse_size >= 64,
                "select.coarse_size must be 0 or >= 64")
         _check(self.keep >= 1, "select.keep must be >= 1")

@@ -294,7 +294,8 @@ def _stages(src: Sources) -> dict[str, dict]:
 
 def _against_winner(ws: Workspace, winner: str | None) -> dict[str, tuple[int, str]]:
     """``{candidate: (rounds played, its count as a % of the winner's over shared rounds)}``
-    from the first tournament in ``rounds.json``."""
+    from the first tournament in ``rounds.json``; shared rounds at full size when there are
+    any (as :meth:`cmapsfm.select.tournament.Tournament.head_to_head`)."""
     path = ws.selection_file("rounds.json")
     tournaments = json.loads(path.read_text(encoding="utf-8")) if path.exists() else []
     if not tournaments or winner is None:
@@ -303,8 +304,10 @@ def _against_winner(ws: Workspace, winner: str | None) -> dict[str, tuple[int, s
     key = "matches" if first.get("score") == "matches" else "inliers"
     out = {}
     for c in first.get("candidates", []):
-        played = [r["scores"] for r in first["rounds"] if c in r["scores"]]
-        shared = [s for s in played if winner in s]
+        played = [r for r in first["rounds"] if c in r["scores"]]
+        shared = [r for r in played if winner in r["scores"]]
+        shared = [r["scores"] for r in shared if not r.get("coarse")] or \
+            [r["scores"] for r in shared]
         theirs = sum(s[winner][key] for s in shared)
         share = f"{100 * sum(s[c][key] for s in shared) / theirs:.1f}" if theirs else ""
         out[c] = (len(played), share)

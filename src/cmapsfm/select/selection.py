@@ -134,12 +134,13 @@ def _select(ws: Workspace, opts: SelectOptions, enhance_opts: EnhanceOptions,
                                    _round_count(len(candidates), opts.drop, opts.keep))
     tournaments: list[Tournament] = []
     ws.save_options("features", density)
-    # Coarse rounds only where as many full-size rounds follow them: on a short sequence the
-    # ranking would otherwise be decided at the coarse size.
+    # Coarse rounds only where they can drop someone (--min-pairs pairs); the full-size rounds
+    # may replay their pairs, so a short sequence is still ranked at full size.
     coarse_size = min(opts.coarse_size or opts.max_size, opts.max_size)
-    coarse = PairScorer(ws, replace(opts, max_size=coarse_size), enhance_opts, executor, density) \
+    coarse = PairScorer(ws, replace(opts, max_size=coarse_size), enhance_opts, executor,
+                        coarse_density(density, coarse_size / opts.max_size)) \
         if opts.schedule == "race" and coarse_size < opts.max_size \
-        and min(opts.max_rounds, len(names) - 1) >= 2 * opts.min_pairs else None
+        and len(names) - 1 >= opts.min_pairs else None
     with PairScorer(ws, opts, enhance_opts, executor, density) as scorer:
         hardest = _hardest_pairs(ws, scorer, names) if opts.pairs == "hard" else None
         with progress.bar("select-colormap", rounds_total) as advance:
@@ -155,8 +156,10 @@ def _select(ws: Workspace, opts: SelectOptions, enhance_opts: EnhanceOptions,
                     tournaments.append(run_race(
                         names, candidates, scorer.evaluate, seed=seed, keep=opts.keep,
                         score=opts.score, min_pairs=opts.min_pairs, max_rounds=opts.max_rounds,
-                        z=opts.confidence, coarse=coarse.evaluate if coarse else None,
-                        coarse_rounds=opts.min_pairs,
+                        z=opts.confidence, tolerance=opts.tolerance,
+                        coarse=coarse.evaluate if coarse else None,
+                        coarse_rounds=opts.min_pairs, run=opts.run_length,
+                        full_size_only=["original"],
                         hardest_first=hardest, on_round=record))
                 else:
                     tournaments.append(run_tournament(
@@ -206,6 +209,15 @@ def _hardest_pairs(ws: Workspace, scorer: PairScorer, names: list[str]) -> list[
         [{"pair": list(pairs[i]), "original_inliers": inliers[i]} for i in order],
         indent=1) + "\n")
     return order
+
+
+def coarse_density(density: FeatureOptions, scale: float) -> FeatureOptions:
+    """``density`` for images scaled by ``scale`` (< 1): the same keypoints per pixel area.
+
+    A 512 px image holds a quarter of a 1024 px one's keypoints; asking it for as many would
+    lower its threshold to the floor (five detections instead of one, measured) for keypoints
+    the full-size rounds never see."""
+    return replace(density, min_features=round(density.min_features * scale * scale))
 
 
 def read_selection(ws: Workspace) -> dict:
@@ -266,6 +278,11 @@ def verdict_against_no_colormap(tournaments: list[Tournament], winner: str, scor
         for t in tournaments:
             a, b, n = t.head_to_head(winner, base)
             won, lost, rounds = won + a, lost + b, rounds + n
+        full = any(not r.coarse and winner in r.scores and base in r.scores
+                   for r in tournaments[0].rounds)
+        played = ("round(s) both played at full size"
+                  if full and any(r.coarse for r in tournaments[0].rounds) else
+                  "round(s) both played")
         robust = ""
         if score in ("log-inliers", "weakest"):
             both = [r for r in tournaments[0].rounds if winner in r.totals and base in r.totals]
@@ -276,7 +293,7 @@ def verdict_against_no_colormap(tournaments: list[Tournament], winner: str, scor
                           f" (log-inliers {a:.2f} against {b:.2f} on the same pairs)")
         if rounds and lost:
             parts.append(f"{(won / lost - 1) * 100:+.1f}% {what} against {base} over the "
-                         f"{rounds} round(s) both played{robust}")
+                         f"{rounds} {played}{robust}")
         elif rounds:
             parts.append(f"{won} {what} against none for {base}{robust}")
     if not parts:
@@ -286,7 +303,8 @@ def verdict_against_no_colormap(tournaments: list[Tournament], winner: str, scor
 
 def _header(opts: SelectOptions, candidates: list[str], names: list[str]) -> str:
     schedule = (f"race (min pairs {opts.min_pairs}, max rounds {opts.max_rounds}, confidence "
-                f"{opts.confidence}, coarse size {opts.coarse_size})"
+                f"{opts.confidence}, tolerance {opts.tolerance}, coarse size "
+                f"{opts.coarse_size}, runs of {opts.run_length})"
                 if opts.schedule == "race" else f"paper (drop {opts.drop})")
     return (f"cmapsfm select-colormap: {len(names)} images, {len(candidates)} candidates, "
             f"schedule {schedule}, score {opts.score}, pairs {opts.pairs}, keep {opts.keep}, "

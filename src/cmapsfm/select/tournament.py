@@ -19,8 +19,12 @@ All remaining candidates are scored on every pair, so their totals always cover 
 :func:`run_race` is the racing schedule: no candidate is dropped on a handful of pairs. All
 survivors are scored on the same growing set of pairs; one is dropped only when, over at least
 ``min_pairs`` pairs, its per-pair log-ratio to the leader is below zero with confidence (its
-mean plus ``z`` standard errors is still negative); early rounds may be scored at a lower
-resolution (``coarse``), where a per-pair ratio between candidates is still a fair comparison.
+mean plus ``z`` standard errors is still negative). The race stops early when every survivor
+is, with the same confidence, within ``tolerance`` of the leader: more pairs would only order
+candidates that are equally good. Early rounds may be scored at a lower resolution
+(``coarse``), where a per-pair ratio between candidates is still a fair comparison; the
+full-size rounds may then replay those pairs. Pairs come in runs of consecutive pairs
+(``run``), which share images and so features.
 """
 
 from __future__ import annotations
@@ -75,11 +79,13 @@ class Round:
     scores: dict[str, PairScore]
     totals: dict[str, int | float]
     dropped: list[str]
+    coarse: bool = False  # scored at the race's coarse size
 
     def to_dict(self) -> dict:
         return {"round": self.index, "pair": list(self.pair),
                 "scores": {c: asdict(s) for c, s in self.scores.items()},
-                "totals": dict(self.totals), "dropped": list(self.dropped)}
+                "totals": dict(self.totals), "dropped": list(self.dropped),
+                "coarse": self.coarse}
 
 
 @dataclass
@@ -108,14 +114,12 @@ class Tournament:
 
     def head_to_head(self, a: str, b: str) -> tuple[int, int, int]:
         """Counts of ``a`` and ``b`` (inliers, or matches for ``matches``) summed over the rounds
-        both played, and how many those were."""
-        sa = sb = n = 0
-        for r in self.rounds:
-            if a in r.scores and b in r.scores:
-                sa += r.scores[a].get(self.score)
-                sb += r.scores[b].get(self.score)
-                n += 1
-        return sa, sb, n
+        both played at full size (all they both played when none was), and how many those
+        were."""
+        both = [r for r in self.rounds if a in r.scores and b in r.scores]
+        both = [r for r in both if not r.coarse] or both
+        return (sum(r.scores[a].get(self.score) for r in both),
+                sum(r.scores[b].get(self.score) for r in both), len(both))
 
     def to_dict(self) -> dict:
         return {"seed": self.seed, "score": self.score, "candidates": self.candidates,
@@ -133,11 +137,14 @@ class PairSchedule:
     """
 
     def __init__(self, names: Sequence[str], rng: np.random.Generator,
-                 hardest_first: Sequence[int] | None = None) -> None:
+                 hardest_first: Sequence[int] | None = None, run: int = 1) -> None:
         if len(names) < 2:
             raise ValueError("a tournament needs at least 2 images")
+        if run < 1:
+            raise ValueError("run must be >= 1")
         self._names = list(names)
         self._rng = rng
+        self._run = run
         self._hard = list(hardest_first) if hardest_first is not None else None
         if self._hard is not None and sorted(self._hard) != list(range(len(names) - 1)):
             raise ValueError("hardest_first must list every pair index once")
@@ -145,15 +152,28 @@ class PairSchedule:
 
     def _cycle(self) -> list[int]:
         shuffled = [int(i) for i in self._rng.permutation(len(self._names) - 1)]
-        if self._hard is None:
-            return shuffled
+        if self._hard is not None:
+            out: list[int] = []
+            sources = (iter(self._hard), iter(shuffled))
+            while len(out) < len(shuffled):
+                for source in sources:
+                    i = next((i for i in source if i not in out), None)
+                    if i is not None:
+                        out.append(i)
+            shuffled = out
+        return self._in_runs(shuffled)
+
+    def _in_runs(self, order: list[int]) -> list[int]:
+        """``order`` with each drawn pair followed by up to ``run - 1`` of its successors
+        (those not drawn yet in this cycle)."""
         out: list[int] = []
-        sources = (iter(self._hard), iter(shuffled))
-        while len(out) < len(shuffled):
-            for source in sources:
-                i = next((i for i in source if i not in out), None)
-                if i is not None:
-                    out.append(i)
+        taken: set[int] = set()
+        for i in order:
+            j = i
+            while j not in taken and j < len(self._names) - 1 and j - i < self._run:
+                out.append(j)
+                taken.add(j)
+                j += 1
         return out
 
     def next(self) -> tuple[str, str]:
@@ -226,57 +246,98 @@ def run_tournament(names: Sequence[str], candidates: Sequence[str],
 def run_race(names: Sequence[str], candidates: Sequence[str],
              evaluate: Callable[[tuple[str, str], list[str]], dict[str, PairScore]], *,
              seed: int = 0, keep: int = 1, score: str = "inliers", min_pairs: int = 8,
-             max_rounds: int = 24, z: float = 2.5,
+             max_rounds: int = 24, z: float = 2.5, tolerance: float = 0.0,
              coarse: Callable[[tuple[str, str], list[str]], dict[str, PairScore]] | None = None,
-             coarse_rounds: int = 0, hardest_first: Sequence[int] | None = None,
+             coarse_rounds: int = 0, full_size_only: Sequence[str] = (), run: int = 1,
+             hardest_first: Sequence[int] | None = None,
              on_round: Callable[[Round], None] | None = None) -> Tournament:
     """Race ``candidates`` over pairs of ``names`` (see the module docstring).
 
-    Round ``k`` (from 1) is scored by ``coarse`` when ``k <= coarse_rounds``, else by
-    ``evaluate``. A pair is never played twice (repeats are no new evidence), so the race
-    ends when ``keep`` remain, after ``max_rounds`` rounds, or when every consecutive pair has
-    been played (with fewer pairs than ``min_pairs``, nobody is dropped); survivors
-    are ranked by their totals (``score``) over the pairs they all played, the eliminated after
-    them, the last dropped first. Ties favour the candidate listed first.
+    The first ``coarse_rounds`` rounds (at most one per pair) are scored by ``coarse``, the
+    rest by ``evaluate``. A pair is never played twice by the same scorer (a repeat is no new
+    evidence), so the race ends when ``keep`` remain, after ``max_rounds`` rounds, when every
+    survivor is within ``tolerance`` of the leader (0: never), or when every pair has been
+    played at full size (with fewer pairs than ``min_pairs``, nobody is dropped); survivors
+    are ranked by their totals (``score``) over the full-size pairs they all played (the
+    coarse ones when there are none), the eliminated after them by their mean per-pair
+    log-ratio to the winner.
+    Ties favour the candidate listed first. ``run``: see :class:`PairSchedule`. Candidates in
+    ``full_size_only`` are judged on the full-size rounds alone: the coarse rounds never drop
+    them (a lower resolution can favour some variants, e.g. contrast-stretched ones over the
+    originals).
     """
     candidates = _checked(candidates, keep, score)
     if min_pairs < 2 or max_rounds < min_pairs:
         raise OptionsError(f"need 2 <= min_pairs ({min_pairs}) <= max_rounds ({max_rounds})")
+    if tolerance < 0:
+        raise OptionsError(f"tolerance must be >= 0, not {tolerance}")
     order = {c: i for i, c in enumerate(candidates)}
-    schedule = PairSchedule(names, np.random.default_rng(seed), hardest_first)
+    schedule = PairSchedule(names, np.random.default_rng(seed), hardest_first, run)
     result = Tournament(seed=seed, score=score, candidates=candidates)
     values: dict[str, list[int]] = {c: [] for c in candidates}
     logs: dict[str, list[float]] = {c: [] for c in candidates}
+    full_values: dict[str, list[int]] = {c: [] for c in candidates}
+    full_logs: dict[str, list[float]] = {c: [] for c in candidates}
     eliminated: list[Standing] = []
+
+    def totals_of(members: list[str]) -> dict[str, int | float]:
+        """Totals over the full-size rounds once there are any (the coarse ones only filter)."""
+        return {c: total_of(full_values[c] or values[c], score) for c in members}
+
     remaining = list(candidates)
-    rounds = min(max_rounds, len(names) - 1)
-    while len(remaining) > keep and len(result.rounds) < rounds:
+    pairs = len(names) - 1
+    coarse_rounds = min(coarse_rounds, pairs) if coarse is not None else 0
+    rounds = min(max_rounds, coarse_rounds + pairs)
+    played: dict[bool, set[tuple[str, str]]] = {True: set(), False: set()}
+    close = False
+    while len(remaining) > keep and len(result.rounds) < rounds and not close:
         index = len(result.rounds) + 1
+        is_coarse = index <= coarse_rounds
         pair = schedule.next()
-        scorer = coarse if coarse is not None and index <= coarse_rounds else evaluate
-        scores = scorer(pair, list(remaining))
+        while pair in played[is_coarse]:
+            pair = schedule.next()
+        played[is_coarse].add(pair)
+        scores = (coarse if is_coarse else evaluate)(pair, list(remaining))
         for c in remaining:
             values[c].append(scores[c].get(score))
             logs[c].append(math.log1p(scores[c].inliers if score != "matches"
                                       else scores[c].matches))
-        totals = {c: total_of(values[c], score) for c in remaining}
+            if not is_coarse:
+                full_values[c].append(values[c][-1])
+                full_logs[c].append(logs[c][-1])
+        totals = totals_of(remaining)
         leader = min(remaining, key=lambda c: (-totals[c], order[c]))
-        behind = {c: _confidently_behind(logs[c], logs[leader], min_pairs, z)
+        evidence = {c: (full_logs[c], full_logs[leader]) if c in full_size_only else
+                    (logs[c], logs[leader]) for c in remaining}
+        behind = {c: _confidently_behind(*evidence[c], min_pairs, z)
                   for c in remaining if c != leader}
         dropped = sorted((c for c, out in behind.items() if out is not None),
                          key=lambda c: (behind[c], -order[c]))
         dropped = dropped[:len(remaining) - keep]
+        close = tolerance > 0 and all(
+            _confidently_within(*evidence[c], min_pairs, z, tolerance)
+            for c in remaining if c != leader and c not in dropped)
         rnd = Round(index=index, pair=pair, scores={c: scores[c] for c in remaining},
-                    totals=totals, dropped=dropped)
+                    totals=totals, dropped=dropped, coarse=is_coarse)
         result.rounds.append(rnd)
         eliminated += [Standing(c, totals[c], len(values[c]), index) for c in dropped]
         remaining = [c for c in remaining if c not in dropped]
         if on_round is not None:
             on_round(rnd)
-    totals = {c: total_of(values[c], score) for c in remaining}
+    totals = totals_of(remaining)
     survivors = sorted(remaining, key=lambda c: (-totals[c], order[c]))
     result.ranking = [Standing(c, totals[c], len(values[c]), None) for c in survivors]
-    result.ranking += list(reversed(eliminated))
+    winner = survivors[0]
+
+    def against_winner(c: str) -> float:
+        """Mean per-pair log-ratio to the winner over the pairs both played (full-size ones
+        for ``full_size_only``): not the order of elimination, which would rank a candidate
+        the coarse rounds could not drop above better ones they dropped."""
+        mine = full_logs[c] if c in full_size_only and full_logs[c] else logs[c]
+        start = 0 if mine is logs[c] else coarse_rounds
+        return float(np.mean(np.subtract(mine, logs[winner][start:start + len(mine)])))
+
+    result.ranking += sorted(reversed(eliminated), key=lambda s: -against_winner(s.name))
     return result
 
 
@@ -288,10 +349,26 @@ def _confidently_behind(mine: Sequence[float], leader: Sequence[float], min_pair
     n = len(mine)
     if n < min_pairs:
         return None
+    mean, error = _log_ratio(mine, leader, z)
+    return mean if mean + error < 0 else None
+
+
+def _confidently_within(mine: Sequence[float], leader: Sequence[float], min_pairs: int,
+                        z: float, tolerance: float) -> bool:
+    """Whether the mean per-pair log-ratio to the leader is above ``-tolerance`` with
+    confidence ``z``, over at least ``min_pairs`` pairs."""
+    if len(mine) < min_pairs:
+        return False
+    mean, error = _log_ratio(mine, leader, z)
+    return mean - error > -tolerance
+
+
+def _log_ratio(mine: Sequence[float], leader: Sequence[float], z: float) -> tuple[float, float]:
+    """Mean per-pair log-ratio over the pairs both played, and ``z`` standard errors of it."""
+    n = len(mine)
     d = np.asarray(mine, float) - np.asarray(leader[-n:], float)
     spread = max(float(d.std(ddof=1)), 0.01)  # a constant gap still has some doubt
-    mean = float(d.mean())
-    return mean if mean + z * spread / math.sqrt(n) < 0 else None
+    return float(d.mean()), z * spread / math.sqrt(n)
 
 
 def agreement(tournaments: Sequence[Tournament], top: int = 4) -> dict:
