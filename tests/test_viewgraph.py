@@ -202,6 +202,25 @@ def _centre_error(model, views) -> float:
 
 
 @pytest.mark.slow
+def test_a_repair_mapping_continues_the_largest_model(weak_link, tmp_path):
+    """Given the larger half of a split, the mapper continues it: the relaxed thresholds
+    register the other half onto it, and the joined cameras are where the true ones are."""
+    from cmapsfm.sfm.mapping import read_models, run_mapper
+
+    images, views = weak_link
+    ws = Workspace.create(tmp_path / "ws", images)
+    opts = ReconstructOptions(**SEQUENTIAL, repair="off")
+    build_model(ws, "original", opts, enhance_opts=EnhanceOptions(), feature_opts=FIXED)
+    start = read_models(ws.models())
+    assert [m.num_reg_images() for m in start] == [5, 5]
+    joined = run_mapper(ws.models(), images, opts, 2, 10, relaxed=True, start_from=start[0])
+    assert [m.num_reg_images() for m in joined] == [10]
+    kept = {im.name for im in start[0].images.values() if im.has_pose}
+    assert kept <= {im.name for im in joined[0].images.values() if im.has_pose}
+    assert _centre_error(joined[0], views) < 0.04
+
+
+@pytest.mark.slow
 def test_relaxed_alone_joins_it_soundly_with_one_shared_camera(weak_link, tmp_path):
     from cmapsfm.sfm.mapping import read_models
 

@@ -37,16 +37,24 @@ def map_sparse(paths: ModelPaths, source: Path, opts: ReconstructOptions, thread
 
 
 def run_mapper(paths: ModelPaths, source: Path, opts: ReconstructOptions, threads: int,
-               num_images: int, relaxed: bool = False) -> list:
+               num_images: int, relaxed: bool = False, start_from=None) -> list:
     """The mapper's models, largest first, coloured from the originals; nothing is written.
 
     ``relaxed`` lowers the registration thresholds (see :data:`RELAXED`) for the repair stage.
+    ``start_from``: a model of this database the incremental mapper continues (registering
+    the images it lacks, then making models of what is left) instead of starting over.
     """
     min_size = min_model_size(opts.min_model_size, num_images)
     for stale in paths.stale_staging_dirs():  # left by a killed run; never a finished model
         shutil.rmtree(stale, ignore_errors=True)
     tmp = paths.new_staging_dir("mapping")
+    start = ""
     try:
+        (tmp / "models").mkdir()
+        if start_from is not None:
+            start = str(tmp / "start")
+            Path(start).mkdir()
+            start_from.write(start)
         if opts.mapper == "incremental":
             options = pycolmap.IncrementalPipelineOptions()
             options.num_threads = threads
@@ -58,14 +66,15 @@ def run_mapper(paths: ModelPaths, source: Path, opts: ReconstructOptions, thread
                     setattr(target, key, value)
             with progress.bar("mapping (registered images)", num_images) as advance:
                 models = pycolmap.incremental_mapping(
-                    paths.database_path, source, tmp, options,
+                    paths.database_path, source, tmp / "models", options, input_path=start,
                     next_image_callback=lambda: advance(1))
         else:
             options = pycolmap.GlobalPipelineOptions()
             options.num_threads = threads
             options.min_model_size = min_size
             options.random_seed = opts.seed
-            models = pycolmap.global_mapping(paths.database_path, source, tmp, options)
+            models = pycolmap.global_mapping(paths.database_path, source, tmp / "models",
+                                             options)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     ordered = sorted(models.values(), key=lambda r: (-r.num_reg_images(), -r.num_points3D()))

@@ -7,6 +7,11 @@ image (``global`` only by name):
   unregistered image) that the matcher did not try (sequential, spatial and vocabulary-tree
   matching skip most pairs), and the break images' transitive pairs (linked through a common
   neighbour but never tried), then map again.
+
+``window`` and ``relaxed`` map again by continuing the largest model (COLMAP's mapper
+registers the images it lacks, then makes models of what is left), not from scratch: the
+images it holds are not registered again, and its cameras keep their frame. ``pooled`` maps
+from scratch: its break images hold more keypoints than the model knows.
 - ``pooled``: give each image at a break the keypoints of a second variant too (the originals,
   or the enhanced images when the model is from the originals), minus those within
   ``POOL_RADIUS`` px of one it has, so neither variant loses what the other found; then match
@@ -165,7 +170,8 @@ def repair(paths: ModelPaths, source: Path, names: list[str], models: list,
                                         "every pair within the window was already matched",
                                         round(time.perf_counter() - start, 3)))
                 continue
-            candidate = run_mapper(paths, source, opts, threads, len(names))
+            candidate = run_mapper(paths, source, opts, threads, len(names),
+                                   start_from=_continued(models, opts))
         elif method == "pooled":
             if second_features is None:
                 attempts.append(Attempt(method, where, before, before, False,
@@ -174,6 +180,7 @@ def repair(paths: ModelPaths, source: Path, names: list[str], models: list,
                 continue
             undo = _pool_features(paths.database_path, names, where, opts, executor,
                                   second_features)
+            # From scratch: the model's images hold fewer keypoints than the database now.
             candidate = run_mapper(paths, source, opts, threads, len(names))
         elif method in ("global", "restart") and _part_is_whole(paths, names, models):
             attempts.append(Attempt(method, where, before, before, False,
@@ -197,7 +204,8 @@ def repair(paths: ModelPaths, source: Path, names: list[str], models: list,
                                     round(time.perf_counter() - start, 3)))
             continue
         else:
-            candidate = run_mapper(paths, source, opts, threads, len(names), relaxed=True)
+            candidate = run_mapper(paths, source, opts, threads, len(names), relaxed=True,
+                                   start_from=_continued(models, opts))
         after = state_of(candidate, names)
         kept, judged = judge(models, candidate, before, after,
                              min_model_size(opts.min_model_size, len(names)))
@@ -214,6 +222,12 @@ def repair(paths: ModelPaths, source: Path, names: list[str], models: list,
         if kept:
             models = candidate
     return models, attempts
+
+
+def _continued(models: list, opts: ReconstructOptions):
+    """The model a repair's mapping continues (the largest), or ``None`` to start over: the
+    global mapper always starts over."""
+    return models[0] if models and opts.mapper == "incremental" else None
 
 
 def _part_is_whole(paths: ModelPaths, names: list[str], models: list) -> bool:
