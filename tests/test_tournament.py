@@ -326,3 +326,20 @@ def test_the_eliminated_rank_by_their_ratio_to_the_winner_not_by_when_they_fell(
     fell = {s.name: s.eliminated_in for s in t.ranking}
     assert fell["mid"] == 8 and fell["original"] == 16  # 8 coarse pairs, then 8 full-size
     assert [s.name for s in t.ranking] == ["bone", "mid", "original"]
+
+
+def test_the_verdict_compares_the_winner_with_the_originals_at_full_size():
+    from cmapsfm.select.selection import verdict_against_no_colormap
+
+    names = LONG[:30]
+    full = table({"original": 900.0, "bone": 1000.0, "enhanced": 500.0}, 0.0)
+    coarse = table({"original": 500.0, "bone": 1000.0, "enhanced": 400.0}, 0.0)
+    t = run_race(names, ["original", "enhanced", "bone"], full, coarse=coarse,
+                 coarse_rounds=8, min_pairs=8, max_rounds=24, full_size_only=["original"])
+    assert t.winner == "bone" and t.ranking[2].name == "enhanced"
+    verdict = verdict_against_no_colormap([t], "bone", "inliers")
+    # 1000 against 900 on the full-size pairs, not 1000 against 500 on the coarse ones
+    assert "+11.1% verified inlier matches against original over the 8 round(s) both " \
+           "played at full size" in verdict
+    assert "+150.0% verified inlier matches against enhanced over the 8 round(s) both " \
+           "played at the coarse size" in verdict

@@ -280,9 +280,9 @@ def verdict_against_no_colormap(tournaments: list[Tournament], winner: str, scor
             won, lost, rounds = won + a, lost + b, rounds + n
         full = any(not r.coarse and winner in r.scores and base in r.scores
                    for r in tournaments[0].rounds)
-        played = ("round(s) both played at full size"
-                  if full and any(r.coarse for r in tournaments[0].rounds) else
-                  "round(s) both played")
+        played = "round(s) both played"
+        if any(r.coarse for r in tournaments[0].rounds):
+            played += " at full size" if full else " at the coarse size"
         robust = ""
         if score in ("log-inliers", "weakest"):
             both = [r for r in tournaments[0].rounds if winner in r.totals and base in r.totals]
