@@ -51,12 +51,12 @@ def main() -> None:
                 continue
             attempts = report.repair
             after = [m.registered_images for m in report.models]
-            before = attempts[0]["before"]["models"] if attempts else after
+            before = attempts[0].before["models"] if attempts else after
             kept = ", ".join(a.method for a in attempts if a.kept) or "-"
             seconds = report.stages.get("repair", {}).get("seconds", 0.0)
             rows.append((name, size, report.images, before, after, kept, seconds))
             for a in attempts:
-                print(f"{name} {size} px, {a['method']}: {a['why']} ({a['seconds']} s)")
+                print(f"{name} {size} px, {a.method}: {a.why} ({a.seconds} s)", flush=True)
     gap = f", {args.gap} images left out mid-sequence" if args.gap else ""
     print(f"sequential matching, overlap {args.overlap}, --repair {args.repair}{gap}; models "
           "as registered images each")

@@ -55,7 +55,7 @@ def test_auto_keeps_the_originals_where_the_variant_splits(half_dark, tmp_path):
     assert "kept the originals" in result.report.checked
     checked = json.loads(ws.checked_models("ocean").report_json.read_text())
     assert checked["registered_images"] < 10 or len(checked["models"]) > 1
-    assert "**Checked against the originals:**" in ws.models().report_md.read_text()
+    assert "**Checked:** Features from 'ocean'" in ws.models().report_md.read_text()
     again = reconstruct(ws, opts, enhance_opts=AS_THEY_ARE)  # the measurement now decides
     assert again.variant == "original" and "mapping" not in again.report.stages
     assert again.report.registered_images == 10
@@ -87,3 +87,30 @@ def test_auto_builds_the_originals_where_the_variant_gives_no_model(tmp_path):
     assert result.report.checked.startswith("Features from 'ocean' gave no usable model")
     assert "kept the originals" in result.report.checked
     assert ws.checked_models("ocean").database_path.exists()  # kept for a look, not lost
+
+
+@pytest.mark.slow
+def test_auto_builds_the_runner_up_where_the_chosen_originals_give_no_model(tmp_path):
+    """The tournament chose the originals, whose 8 dark views (gray 8..20) give COLMAP's fixed
+    threshold nothing to work with; the enhanced images, stretched, make a model of all 10."""
+    from cmapsfm.core.options import FeatureOptions
+
+    views, _, _ = make_scene(tmp_path / "scene", views=10)
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    for i, path in enumerate(sorted(views.iterdir())):
+        img = read_image(path).astype(np.float32)
+        if i >= 2:
+            img = 8 + (img - img.min()) / (img.max() - img.min()) * 12
+        write_image(frames / path.name, np.clip(np.rint(img), 0, 255).astype(np.uint8))
+    ws = Workspace.create(tmp_path / "ws", frames)
+    ws.selection_dir.mkdir(parents=True)
+    atomic.write_text(ws.selection_file("ranking.json"), json.dumps(
+        {"winner": "original", "ranking": [{"name": "original", "score": 1},
+                                           {"name": "enhanced", "score": 0}]}))
+    result = reconstruct(ws, ReconstructOptions(max_image_size=640, repair="off"),
+                         feature_opts=FeatureOptions(min_features=0))
+    assert result.variant == "enhanced" and result.report.registered_images == 10
+    assert result.report.checked.startswith("Features from 'original' gave no usable model")
+    assert "kept 'enhanced'" in result.report.checked
+    assert ws.checked_models("original").database_path.exists()

@@ -103,7 +103,7 @@ def test_two_unrelated_scenes_are_reported_as_a_split(tmp_path):
         ("restart", False)]
     assert "already matched" in report.repair[0].why
     assert "no smaller model aligns" in report.repair[3].why
-    assert all("every image of its part" in a.why for a in report.repair[4:])
+    assert all("every image of its part" in report.repair[k].why for k in (2, 4))
     md = ws.models().report_md.read_text().splitlines()
     assert md[0].startswith("**Features from 'original': ") and "(2 models" in md[0]
     assert any(ln.startswith("**Split:** The reconstruction split into 2 models") for ln in md)
@@ -199,25 +199,6 @@ def _centre_error(model, views) -> float:
     scale, R, t = similarity(src, dst)
     error = np.linalg.norm(scale * src @ R.T + t - dst, axis=1)
     return float(error.max() / np.ptp(dst, axis=0).max())
-
-
-@pytest.mark.slow
-def test_a_repair_mapping_continues_the_largest_model(weak_link, tmp_path):
-    """Given the larger half of a split, the mapper continues it: the relaxed thresholds
-    register the other half onto it, and the joined cameras are where the true ones are."""
-    from cmapsfm.sfm.mapping import read_models, run_mapper
-
-    images, views = weak_link
-    ws = Workspace.create(tmp_path / "ws", images)
-    opts = ReconstructOptions(**SEQUENTIAL, repair="off")
-    build_model(ws, "original", opts, enhance_opts=EnhanceOptions(), feature_opts=FIXED)
-    start = read_models(ws.models())
-    assert [m.num_reg_images() for m in start] == [5, 5]
-    joined = run_mapper(ws.models(), images, opts, 2, 10, relaxed=True, start_from=start[0])
-    assert [m.num_reg_images() for m in joined] == [10]
-    kept = {im.name for im in start[0].images.values() if im.has_pose}
-    assert kept <= {im.name for im in joined[0].images.values() if im.has_pose}
-    assert _centre_error(joined[0], views) < 0.04
 
 
 @pytest.mark.slow

@@ -105,20 +105,25 @@ def reconstruct(ws: Workspace, opts: ReconstructOptions | None = None, *,
             candidates = expand_variants(ws, opts.per_image_candidates, select_opts=select_opts,
                                          enhance_opts=enhance_opts, feature_opts=feature_opts,
                                          executor=pool, per_image=False)
+        # The variant to check against when auto's choice is not whole: the originals, or
+        # when the tournament chose them, its best other candidate.
+        other = None
+        if opts.variant == "auto":
+            other = "original" if variant != "original" else \
+                None if notes else _runner_up(ws)
         try:
             result = build_model(ws, check_variant(variant, per_image=True), opts,
                                  enhance_opts=enhance_opts, feature_opts=feature_opts,
                                  candidates=candidates, notes=notes, on_error=on_error,
                                  executor=pool, verbose=verbose)
         except TooFewMatchesError as failed:
-            if opts.variant != "auto" or variant == "original":
+            if other is None:
                 raise
-            result = _originals_after_failure(ws, variant, failed, opts, enhance_opts,
-                                              feature_opts, on_error, pool, verbose)
-        if opts.variant == "auto" and variant != "original" and not result.report.whole \
-                and result.variant != "original":
-            result = _check_against_originals(ws, result, opts, enhance_opts, feature_opts,
-                                              on_error, pool, verbose)
+            result = _other_after_failure(ws, variant, other, failed, opts, enhance_opts,
+                                          feature_opts, on_error, pool, verbose)
+        if other is not None and not result.report.whole and result.variant == variant:
+            result = _check_against(ws, result, other, opts, enhance_opts, feature_opts,
+                                    on_error, pool, verbose)
         elif opts.variant == "auto" and variant != "original":
             better = measurements.originals_do_better(
                 ws, variant, recipes(ws, variant, opts, enhance_opts, feature_opts))
@@ -144,62 +149,87 @@ def _note_selection(ws: Workspace, result: ReconstructResult) -> None:
     result.report.write(paths.report_json, paths.report_md)
 
 
-def _originals_after_failure(ws: Workspace, variant: str, failed: TooFewMatchesError,
-                             opts: ReconstructOptions, enhance_opts: EnhanceOptions,
-                             feature_opts: FeatureOptions | None, on_error: str,
-                             executor: Executor, verbose: bool) -> ReconstructResult:
-    """``auto``'s variant gave no usable model: build the originals with the same options;
-    the variant's database and fragments stay in ``checked/<variant>/``."""
+def _runner_up(ws: Workspace) -> str | None:
+    """The selection's best candidate other than the originals, if it ranked one."""
+    ranking = read_ranking(ws) or []
+    return next((r["name"] for r in ranking if r["name"] != "original"), None)
+
+
+def _called(variant: str) -> str:
+    return "the originals" if variant == "original" else f"'{variant}'"
+
+
+def _build_to_check(ws: Workspace, variant: str, other: str, opts: ReconstructOptions,
+                    enhance_opts: EnhanceOptions, feature_opts: FeatureOptions | None,
+                    on_error: str, executor: Executor, verbose: bool) -> ReconstructResult:
+    """Move ``variant``'s build to ``checked/<variant>/`` and build ``other`` in its place
+    (resuming an earlier check of it)."""
     main = ws.models()
     main.move_to(ws.checked_models(variant))
-    if ws.checked_models("original").exists():  # checked before: resume that build
-        ws.checked_models("original").move_to(main)
-    log.warning("'%s' gave no usable model: building the originals to check", variant)
+    if ws.checked_models(other).exists():
+        ws.checked_models(other).move_to(main)
+    return build_model(ws, other, opts, enhance_opts=enhance_opts, feature_opts=feature_opts,
+                       on_error=on_error, executor=executor, verbose=verbose)
+
+
+def _other_after_failure(ws: Workspace, variant: str, other: str, failed: TooFewMatchesError,
+                         opts: ReconstructOptions, enhance_opts: EnhanceOptions,
+                         feature_opts: FeatureOptions | None, on_error: str,
+                         executor: Executor, verbose: bool) -> ReconstructResult:
+    """``auto``'s variant gave no usable model: build ``other`` with the same options; the
+    variant's database and fragments stay in ``checked/<variant>/``."""
+    log.warning("'%s' gave no usable model: building %s to check", variant, _called(other))
     try:
-        originals = build_model(ws, "original", opts, enhance_opts=enhance_opts,
-                                feature_opts=feature_opts, on_error=on_error,
-                                executor=executor, verbose=verbose)
+        kept = _build_to_check(ws, variant, other, opts, enhance_opts, feature_opts, on_error,
+                               executor, verbose)
     except TooFewMatchesError as also:
-        raise TooFewMatchesError(f"{failed}; the originals, built to check, gave no usable "
-                                 f"model either: {also}") from None
-    theirs = originals.report
-    sentence = (f"Features from '{variant}' gave no usable model ({failed}); the originals, "
-                f"built to check, gave {theirs.registered_images}/{theirs.images} images in "
-                f"{len(theirs.models)} model(s) with {theirs.points3D} points: kept the "
-                f"originals ('{variant}' is in checked/).")
+        raise TooFewMatchesError(f"{failed}; {_called(other)}, built to check, gave no "
+                                 f"usable model either: {also}") from None
+    theirs = kept.report
+    sentence = (f"Features from '{variant}' gave no usable model ({failed}); "
+                f"{_called(other)}, built to check, gave {theirs.registered_images}/"
+                f"{theirs.images} images in {len(theirs.models)} model(s) with "
+                f"{theirs.points3D} points: kept {_called(other)} ('{variant}' is in "
+                "checked/).")
     log.warning("%s", sentence)
-    originals.report.checked = sentence
-    originals.report.write(main.report_json, main.report_md)
-    return originals
+    kept.report.checked = sentence
+    kept.report.write(ws.models().report_json, ws.models().report_md)
+    return kept
 
 
-def _check_against_originals(ws: Workspace, result: ReconstructResult,
-                             opts: ReconstructOptions, enhance_opts: EnhanceOptions,
-                             feature_opts: FeatureOptions | None, on_error: str,
-                             executor: Executor, verbose: bool) -> ReconstructResult:
-    """Build the originals beside a variant whose model is not whole; keep the better by
+def _check_against(ws: Workspace, result: ReconstructResult, other: str,
+                   opts: ReconstructOptions, enhance_opts: EnhanceOptions,
+                   feature_opts: FeatureOptions | None, on_error: str, executor: Executor,
+                   verbose: bool) -> ReconstructResult:
+    """Build ``other`` beside a variant whose model is not whole; keep the better by
     registered images, then points. The other stays in ``checked/<variant>/``."""
     variant, main = result.variant, ws.models()
     mine = result.report
-    main.move_to(ws.checked_models(variant))
-    if ws.checked_models("original").exists():  # checked before: resume that build
-        ws.checked_models("original").move_to(main)
-    log.info("'%s' gave %d of %d images in %d model(s): building the originals to check",
-             variant, mine.registered_images, mine.images, len(mine.models))
-    originals = build_model(ws, "original", opts, enhance_opts=enhance_opts,
-                            feature_opts=feature_opts, on_error=on_error, executor=executor,
-                            verbose=verbose)
-    theirs = originals.report
+    log.info("'%s' gave %d of %d images in %d model(s): building %s to check",
+             variant, mine.registered_images, mine.images, len(mine.models), _called(other))
+    try:
+        built = _build_to_check(ws, variant, other, opts, enhance_opts, feature_opts,
+                                on_error, executor, verbose)
+    except TooFewMatchesError as failed:  # only the variant's model is left
+        main.move_to(ws.checked_models(other))
+        ws.checked_models(variant).move_to(main)
+        result.report.checked = (f"Features from '{variant}' gave {mine.registered_images}/"
+                                 f"{mine.images} images; {_called(other)}, built to check, "
+                                 f"gave no usable model ({failed}): kept '{variant}'.")
+        result.report.write(main.report_json, main.report_md)
+        return result
+    theirs = built.report
     told = (f"features from '{variant}' gave {mine.registered_images}/{mine.images} images in "
-            f"{len(mine.models)} model(s) with {mine.points3D} points; the originals, built "
-            f"to check, gave {theirs.registered_images}/{theirs.images} in "
+            f"{len(mine.models)} model(s) with {mine.points3D} points; {_called(other)}, "
+            f"built to check, gave {theirs.registered_images}/{theirs.images} in "
             f"{len(theirs.models)} with {theirs.points3D}")
     if (theirs.registered_images, theirs.points3D) > (mine.registered_images, mine.points3D):
-        kept, sentence = originals, f"{told}: kept the originals ('{variant}' is in checked/)"
+        kept, sentence = built, f"{told}: kept {_called(other)} ('{variant}' is in checked/)"
     else:
-        main.move_to(ws.checked_models("original"))
+        main.move_to(ws.checked_models(other))
         ws.checked_models(variant).move_to(main)
-        kept, sentence = result, f"{told}: kept '{variant}' (the originals are in checked/)"
+        where = "the originals are" if other == "original" else f"'{other}' is"
+        kept, sentence = result, f"{told}: kept '{variant}' ({where} in checked/)"
     log.warning("%s", sentence)
     kept.report.checked = sentence[0].upper() + sentence[1:] + "."
     kept.report.write(main.report_json, main.report_md)

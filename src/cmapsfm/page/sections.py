@@ -57,7 +57,7 @@ def verdict(src: Sources) -> Section | None:
         return None
     whole = r.whole
     body = [f'<p class="verdict {"good" if whole else "bad"}">{esc(r.verdict())}</p>']
-    body += [paragraph(f"Checked against the originals: {r.checked}")] if r.checked else []
+    body += [paragraph(f"Checked: {r.checked}")] if r.checked else []
     body += [paragraph(f"Warning: {w}", "bad") for w in r.warnings]
     body += [paragraph(f"Split: {d}", "bad") for d in r.diagnosis]
     body += [paragraph(f"Left out: {name}: {why}", "bad") for name, why in r.unreadable.items()]

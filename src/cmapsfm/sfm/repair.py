@@ -8,10 +8,6 @@ image (``global`` only by name):
   matching skip most pairs), and the break images' transitive pairs (linked through a common
   neighbour but never tried), then map again.
 
-``window`` and ``relaxed`` map again by continuing the largest model (COLMAP's mapper
-registers the images it lacks, then makes models of what is left), not from scratch: the
-images it holds are not registered again, and its cameras keep their frame. ``pooled`` maps
-from scratch: its break images hold more keypoints than the model knows.
 - ``pooled``: give each image at a break the keypoints of a second variant too (the originals,
   or the enhanced images when the model is from the originals), minus those within
   ``POOL_RADIUS`` px of one it has, so neither variant loses what the other found; then match
@@ -33,6 +29,15 @@ from scratch: its break images hold more keypoints than the model knows.
   samples); each is judged by the guard rails and the best that passes is kept. With more
   than one thread COLMAP's incremental mapper is not repeatable even from one seed, so a
   break that sits on a knife's edge is a coin toss; several tosses make it a choice.
+
+``window`` maps again by continuing the largest model (COLMAP's mapper registers the images
+it lacks, then makes models of what is left), not from scratch: the images it holds are not
+registered again. ``pooled`` maps from scratch (its break images hold more keypoints than the
+model knows), and so does ``relaxed``: continued, it bent a model that from scratch it joined
+soundly.
+
+``relaxed``, ``global`` and ``restart`` are skipped when the largest model already holds every
+image of its part of the match graph: no mapping joins images with no verified match to it.
 
 Guard rails: a repair is kept only if the largest model gains images, or there are fewer
 models without the largest losing any; the mean reprojection error rises by at most
@@ -182,7 +187,8 @@ def repair(paths: ModelPaths, source: Path, names: list[str], models: list,
                                   second_features)
             # From scratch: the model's images hold fewer keypoints than the database now.
             candidate = run_mapper(paths, source, opts, threads, len(names))
-        elif method in ("global", "restart") and _part_is_whole(paths, names, models):
+        elif method in ("relaxed", "global", "restart") and \
+                _part_is_whole(paths, names, models):
             attempts.append(Attempt(method, where, before, before, False,
                                     "the largest model holds every image of its part of the "
                                     "match graph: no mapping joins images with no verified "
@@ -204,8 +210,9 @@ def repair(paths: ModelPaths, source: Path, names: list[str], models: list,
                                     round(time.perf_counter() - start, 3)))
             continue
         else:
-            candidate = run_mapper(paths, source, opts, threads, len(names), relaxed=True,
-                                   start_from=_continued(models, opts))
+            # From scratch: continued from one side of a real split, it registered the other
+            # side onto it and bent the model (see the module docstring).
+            candidate = run_mapper(paths, source, opts, threads, len(names), relaxed=True)
         after = state_of(candidate, names)
         kept, judged = judge(models, candidate, before, after,
                              min_model_size(opts.min_model_size, len(names)))

@@ -197,7 +197,7 @@ def render_markdown(report: Report) -> str:
     if r.selection:
         lines.append(f"Selection: {r.selection['verdict']} "
                      f"([tournament chart]({r.selection['chart']}))\n")
-    lines += [f"**Checked against the originals:** {r.checked}\n"] if r.checked else []
+    lines += [f"**Checked:** {r.checked}\n"] if r.checked else []
     lines += [f"**Warning:** {w}\n" for w in r.warnings]  # do the originals do better?
     lines += [f"**Split:** {d}\n" for d in r.diagnosis]  # then where the model split, if it did
     lines += [f"**Left out:** {name}: {why}\n" for name, why in r.unreadable.items()]
