@@ -21,32 +21,44 @@ from cmapsfm.testing import make_scene
 AS_THEY_ARE = EnhanceOptions(clahe_clip_limit=0.01)
 
 
-@pytest.fixture(scope="module")
-def half_dark(tmp_path_factory):
-    """10 views of the ray-cast scene; the last 5 dark (gray 10..40), where the 'ocean'
-    colormap's tone curve keeps 3 gray levels and the originals keep 30."""
-    assert len(set(tone_curve("ocean")[10:41])) <= 3
-    root = tmp_path_factory.mktemp("guard")
+def darkened(root, first: int, low: int, span: int, pinned: bool):
+    """10 views of the ray-cast scene in ``root/frames``; from view ``first`` on, each squeezed
+    into gray ``low..low+span``. ``pinned``: a black and a white pixel in every view, so the
+    enhancement's stretch leaves it as it is."""
     views, _, _ = make_scene(root / "scene", views=10)
     frames = root / "frames"
     frames.mkdir()
     for i, path in enumerate(sorted(views.iterdir())):
         img = read_image(path).astype(np.float32)
-        if i >= 5:
-            img = 10 + (img - img.min()) / (img.max() - img.min()) * 30
+        if i >= first:
+            img = low + (img - img.min()) / (img.max() - img.min()) * span
         img = np.clip(np.rint(img), 0, 255).astype(np.uint8)
-        img[:2, :2], img[:2, 2:4] = 0, 255
+        if pinned:
+            img[:2, :2], img[:2, 2:4] = 0, 255
         write_image(frames / path.name, img)
     return frames
+
+
+def chosen(ws: Workspace, *ranking: str) -> None:
+    """Record ``ranking`` (best first) as select-colormap's verdict."""
+    ws.selection_dir.mkdir(parents=True)
+    atomic.write_text(ws.selection_file("ranking.json"), json.dumps(
+        {"winner": ranking[0], "ranking": [{"name": n, "score": len(ranking) - 1 - k}
+                                           for k, n in enumerate(ranking)]}))
+
+
+@pytest.fixture(scope="module")
+def half_dark(tmp_path_factory):
+    """10 views of the ray-cast scene; the last 5 dark (gray 10..40), where the 'ocean'
+    colormap's tone curve keeps 3 gray levels and the originals keep 30."""
+    assert len(set(tone_curve("ocean")[10:41])) <= 3
+    return darkened(tmp_path_factory.mktemp("guard"), 5, 10, 30, pinned=True)
 
 
 @pytest.mark.slow
 def test_auto_keeps_the_originals_where_the_variant_splits(half_dark, tmp_path):
     ws = Workspace.create(tmp_path / "ws", half_dark)
-    ws.selection_dir.mkdir(parents=True)  # the tournament's verdict, as select-colormap writes
-    atomic.write_text(ws.selection_file("ranking.json"), json.dumps(
-        {"winner": "ocean", "ranking": [{"name": "ocean", "score": 1},
-                                        {"name": "original", "score": 0}]}))
+    chosen(ws, "ocean", "original")
     opts = ReconstructOptions(max_image_size=640, repair="off")
     result = reconstruct(ws, opts, enhance_opts=AS_THEY_ARE)
     assert result.variant == "original" and result.report.registered_images == 10
@@ -65,22 +77,10 @@ def test_auto_keeps_the_originals_where_the_variant_splits(half_dark, tmp_path):
 def test_auto_builds_the_originals_where_the_variant_gives_no_model(tmp_path):
     """8 of 10 views dark (gray 8..20), where 'ocean' maps every level to 1: its features make
     no model of the minimum size at all; the originals' 13 levels make one of every image."""
-    views, _, _ = make_scene(tmp_path / "scene", views=10)
-    frames = tmp_path / "frames"
-    frames.mkdir()
-    for i, path in enumerate(sorted(views.iterdir())):
-        img = read_image(path).astype(np.float32)
-        if i >= 2:
-            img = 8 + (img - img.min()) / (img.max() - img.min()) * 12
-        img = np.clip(np.rint(img), 0, 255).astype(np.uint8)
-        img[:2, :2], img[:2, 2:4] = 0, 255
-        write_image(frames / path.name, img)
+    frames = darkened(tmp_path, 2, 8, 12, pinned=True)
     assert len(set(tone_curve("ocean")[8:21])) == 1
     ws = Workspace.create(tmp_path / "ws", frames)
-    ws.selection_dir.mkdir(parents=True)
-    atomic.write_text(ws.selection_file("ranking.json"), json.dumps(
-        {"winner": "ocean", "ranking": [{"name": "ocean", "score": 1},
-                                        {"name": "original", "score": 0}]}))
+    chosen(ws, "ocean", "original")
     result = reconstruct(ws, ReconstructOptions(max_image_size=640, repair="off"),
                          enhance_opts=AS_THEY_ARE)
     assert result.variant == "original" and result.report.registered_images == 10
@@ -95,19 +95,9 @@ def test_auto_builds_the_runner_up_where_the_chosen_originals_give_no_model(tmp_
     threshold nothing to work with; the enhanced images, stretched, make a model of all 10."""
     from cmapsfm.core.options import FeatureOptions
 
-    views, _, _ = make_scene(tmp_path / "scene", views=10)
-    frames = tmp_path / "frames"
-    frames.mkdir()
-    for i, path in enumerate(sorted(views.iterdir())):
-        img = read_image(path).astype(np.float32)
-        if i >= 2:
-            img = 8 + (img - img.min()) / (img.max() - img.min()) * 12
-        write_image(frames / path.name, np.clip(np.rint(img), 0, 255).astype(np.uint8))
+    frames = darkened(tmp_path, 2, 8, 12, pinned=False)
     ws = Workspace.create(tmp_path / "ws", frames)
-    ws.selection_dir.mkdir(parents=True)
-    atomic.write_text(ws.selection_file("ranking.json"), json.dumps(
-        {"winner": "original", "ranking": [{"name": "original", "score": 1},
-                                           {"name": "enhanced", "score": 0}]}))
+    chosen(ws, "original", "enhanced")
     result = reconstruct(ws, ReconstructOptions(max_image_size=640, repair="off"),
                          feature_opts=FeatureOptions(min_features=0))
     assert result.variant == "enhanced" and result.report.registered_images == 10

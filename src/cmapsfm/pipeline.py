@@ -172,6 +172,13 @@ def _build_to_check(ws: Workspace, variant: str, other: str, opts: ReconstructOp
                        on_error=on_error, executor=executor, verbose=verbose)
 
 
+def _put_back(ws: Workspace, variant: str, other: str) -> None:
+    """Undo :func:`_build_to_check`: ``other``'s build to ``checked/<other>/``, ``variant``'s
+    back in place."""
+    ws.models().move_to(ws.checked_models(other))
+    ws.checked_models(variant).move_to(ws.models())
+
+
 def _other_after_failure(ws: Workspace, variant: str, other: str, failed: TooFewMatchesError,
                          opts: ReconstructOptions, enhance_opts: EnhanceOptions,
                          feature_opts: FeatureOptions | None, on_error: str,
@@ -211,8 +218,7 @@ def _check_against(ws: Workspace, result: ReconstructResult, other: str,
         built = _build_to_check(ws, variant, other, opts, enhance_opts, feature_opts,
                                 on_error, executor, verbose)
     except TooFewMatchesError as failed:  # only the variant's model is left
-        main.move_to(ws.checked_models(other))
-        ws.checked_models(variant).move_to(main)
+        _put_back(ws, variant, other)
         result.report.checked = (f"Features from '{variant}' gave {mine.registered_images}/"
                                  f"{mine.images} images; {_called(other)}, built to check, "
                                  f"gave no usable model ({failed}): kept '{variant}'.")
@@ -226,8 +232,7 @@ def _check_against(ws: Workspace, result: ReconstructResult, other: str,
     if (theirs.registered_images, theirs.points3D) > (mine.registered_images, mine.points3D):
         kept, sentence = built, f"{told}: kept {_called(other)} ('{variant}' is in checked/)"
     else:
-        main.move_to(ws.checked_models(other))
-        ws.checked_models(variant).move_to(main)
+        _put_back(ws, variant, other)
         where = "the originals are" if other == "original" else f"'{other}' is"
         kept, sentence = result, f"{told}: kept '{variant}' ({where} in checked/)"
     log.warning("%s", sentence)
