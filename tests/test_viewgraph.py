@@ -314,12 +314,12 @@ def test_pooled_repair_without_a_gain_is_rolled_back(weak_link, tmp_path):
 
 
 def test_transitive_pairs_reach_past_the_window_through_common_neighbours():
-    from cmapsfm.sfm.repair import transitive_pairs
+    from cmapsfm.sfm.pairing import transitive_pairs
 
     links = {("a", "b"): 300, ("b", "c"): 50, ("b", "d"): 400, ("d", "e"): 900,
              ("a", "x"): 100, ("x", "c"): 200}
     # a reaches c through b (min 50) and through x (min 100); d through b (300).
-    assert transitive_pairs(links, ["a"]) == [("a", "c"), ("a", "d")]
+    assert transitive_pairs(links, ["a"], most=20) == [("a", "c"), ("a", "d")]
     assert transitive_pairs(links, ["a"], most=1) == [("a", "d")]  # the strongest path
-    assert transitive_pairs(links, ["e"]) == [("b", "e")]
-    assert transitive_pairs(links, ["zzz"]) == []
+    assert transitive_pairs(links, ["e"], most=20) == [("b", "e")]
+    assert transitive_pairs(links, ["zzz"], most=20) == []

@@ -171,9 +171,13 @@ class ReconstructOptions:
     per_image_candidates: str = option(
         "original,enhanced,top1", "best-per-image: the variants each image chooses from "
         "(original, enhanced, colormap names, topN: the selection's best N colormaps).")
-    matcher: Literal["exhaustive", "sequential", "spatial", "vocabtree"] = option(
-        "exhaustive", "Pairs to match: all, neighbours in sequence (video), EXIF GPS neighbours, "
-        "or a vocabulary tree (--vocab-tree).")
+    matcher: Literal["auto", "exhaustive", "sequential", "spatial", "vocabtree"] = option(
+        "auto", "Pairs to match: auto picks by the data (all pairs for small sets, else "
+        "neighbours in name order when consecutive names match, plus transitive pairs; GPS "
+        "neighbours; a vocabulary tree if given); or all pairs, neighbours in name order "
+        "(video), EXIF GPS neighbours, or a vocabulary tree (--vocab-tree).")
+    exhaustive_max_images: int = option(
+        40, "--matcher auto: sets of up to this many images are matched exhaustively.")
     sequential_overlap: int = option(10, "Sequential matcher: neighbours matched each side.")
     loop_detection: bool = option(
         False, "Sequential matcher: also find loop closures (needs --vocab-tree).")
@@ -219,6 +223,7 @@ class ReconstructOptions:
         _check(bool(self.vocab_tree) or not (self.loop_detection or self.matcher == "vocabtree"),
                "reconstruct.vocab_tree is needed for matcher = vocabtree and loop_detection "
                "(cmapsfm never downloads one)")
+        _check(self.exhaustive_max_images >= 2, "reconstruct.exhaustive_max_images must be >= 2")
         _check(self.sequential_overlap >= 1, "reconstruct.sequential_overlap must be >= 1")
         _check(self.spatial_max_distance > 0, "reconstruct.spatial_max_distance must be > 0")
         _check(self.max_num_matches >= 16, "reconstruct.max_num_matches must be >= 16")

@@ -1,7 +1,8 @@
 """Pair selection, matching and two-view geometric verification, into the database.
 
-Pairs come from pycolmap's own pair generators (exhaustive, sequential, spatial, vocabulary
-tree), here. Batches of pairs then go to the executor's workers with the features they need;
+Which pairs: :mod:`.pairing` (``--matcher auto``), from pycolmap's own pair generators
+(exhaustive, spatial, vocabulary tree, sequential with loop detection) here. Batches of pairs
+then go to the executor's workers with the features they need;
 each worker runs COLMAP's matcher and verifier on a private temporary database (one thread) and
 returns the matches and two-view geometries, which this process writes into the database, so
 only one process ever writes it. Batches are cut from the pair list alone, so a run gives the

@@ -28,7 +28,8 @@ from ..image.variants import PER_IMAGE, check_variant
 from . import measurements, usable
 from .features import extract_variant_features, features_of, features_recipe, import_cameras
 from .mapping import map_sparse, read_models, write_models
-from .matching import match_database
+from .matching import pair_counts
+from .pairing import match_pairs
 from .per_image import choose_per_image, copy_features
 from .repair import hopeless, is_whole, repair
 from .report import Attempt, Report, build_report
@@ -120,14 +121,19 @@ def build_model(ws: Workspace, variant: str, opts: ReconstructOptions | None = N
                                                **extracted.peak_thresholds})
         state.record("features", recipe["features"])
         if not state.current("matching", recipe["matching"]):
-            with pycolmap.Database.open(str(paths.database_path)) as db:
-                db.clear_matches()
-                db.clear_two_view_geometries()
-            state.invalidate("matching")
-        with costs.stage("matching") as workers:
-            matched = match_database(paths.database_path, opts, pool, workers)
-        state.record("matching", recipe["matching"])
-        if matched.pairs_verified == 0:
+            if state.get("matching_started") != recipe["matching"]:  # else: resume it
+                with pycolmap.Database.open(str(paths.database_path)) as db:
+                    db.clear_matches()
+                    db.clear_two_view_geometries()
+                state.invalidate("matching")
+                state.note("matching_started", recipe["matching"])
+            with costs.stage("matching") as workers:
+                pairing = match_pairs(paths.database_path, opts, pool, workers)
+            state.note("pairs", f"{pairing.matcher} ({pairing.why})")
+            state.record("matching", recipe["matching"])
+        # Matched once: a rerun must not pair again from the links a repair added.
+        pairs_verified = pair_counts(paths.database_path)[1]
+        if pairs_verified == 0:
             raise TooFewMatchesError(
                 f"too few matches: no image pair has enough verified matches with features "
                 f"from '{variant}' (try --variant original, another colormap, or more overlap)",
@@ -136,7 +142,7 @@ def build_model(ws: Workspace, variant: str, opts: ReconstructOptions | None = N
         if not models:
             models = _map_and_repair(ws, paths, names, variant, opts, enhance_opts,
                                      feature_opts, threads, pool, costs, state,
-                                     matched.pairs_verified)
+                                     pairs_verified)
             state.record("mapping", recipe["mapping"])
     warnings = list(notes)
     warnings += [f"a model the mapper made does not count and is kept in "
@@ -152,6 +158,7 @@ def build_model(ws: Workspace, variant: str, opts: ReconstructOptions | None = N
         report.per_image = {c: sorted(n for n, v in choice.items() if v == c)
                             for c in candidates}
     report.options = {**to_dict(opts), "features": to_dict(feature_opts)}
+    report.pairs = state.get("pairs", "")
     report.unreadable = unreadable
     report.peak_thresholds = {n: t for n, t in state.get("peak_thresholds", {}).items()
                               if n in set(names)}
@@ -213,8 +220,10 @@ def recipes(ws: Workspace, variant: str, opts: ReconstructOptions,
     features = features_recipe(ws.source, variant, opts, enhance_opts, feature_opts)
     matching = {"matcher": opts.matcher, "max_num_matches": opts.max_num_matches,
                 "seed": opts.seed}
-    if opts.matcher == "sequential":
+    if opts.matcher in ("sequential", "auto"):
         matching.update(overlap=opts.sequential_overlap, loop_detection=opts.loop_detection)
+    if opts.matcher == "auto":
+        matching["exhaustive_max_images"] = opts.exhaustive_max_images
     if opts.matcher == "spatial":
         matching["max_distance"] = opts.spatial_max_distance
     if opts.matcher == "vocabtree" or opts.loop_detection:

@@ -69,6 +69,7 @@ from .groundtruth import similarity
 from .mapping import run_mapper
 from .matching import match_database, tried_pairs
 from .merge import merge_models
+from .pairing import transitive_pairs
 from .report import Attempt
 from .usable import min_model_size
 from .viewgraph import (
@@ -341,36 +342,13 @@ def _match_window(database: Path, names: list[str], where: list[str],
                 a, b = sorted((order[i], order[j]))
                 if a != b and not db.exists_matches(ids[a], ids[b]):
                     pairs.add((a, b))
-        pairs |= {p for p in transitive_pairs(links, where)
+        pairs |= {p for p in transitive_pairs(links, where, TRANSITIVE_PAIRS)
                   if not db.exists_matches(ids[p[0]], ids[p[1]])}
     if not pairs:
         return []
     pairs_sorted = sorted(pairs)
     _match_pairs(database, pairs_sorted, opts, executor)
     return pairs_sorted
-
-
-def transitive_pairs(links: dict[tuple[str, str], int], where: list[str],
-                     most: int = TRANSITIVE_PAIRS) -> list[tuple[str, str]]:
-    """Pairs ``(n, c)`` for each break image ``n`` with a verified path ``n - b - c`` but no
-    link of its own, strongest path first (its weaker link), at most ``most`` per image.
-
-    COLMAP's transitive matcher does this for every image; here it is aimed at the break.
-    """
-    neighbours: dict[str, dict[str, int]] = {}
-    for (a, b), count in links.items():
-        neighbours.setdefault(a, {})[b] = count
-        neighbours.setdefault(b, {})[a] = count
-    out: set[tuple[str, str]] = set()
-    for n in where:
-        paths: dict[str, int] = {}
-        for b, first in neighbours.get(n, {}).items():
-            for c, second in neighbours.get(b, {}).items():
-                if c != n and c not in neighbours.get(n, {}):
-                    paths[c] = max(paths.get(c, 0), min(first, second))
-        for c in sorted(paths, key=lambda c: (-paths[c], c))[:most]:
-            out.add(tuple(sorted((n, c))))
-    return sorted(out)
 
 
 def _match_pairs(database: Path, pairs: list[tuple[str, str]], opts: ReconstructOptions,

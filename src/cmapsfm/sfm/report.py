@@ -81,6 +81,8 @@ class Report:
     unreadable: dict[str, str] = field(default_factory=dict)
     #: The SIFT peak threshold each image's features were found with (``--min-features``).
     peak_thresholds: dict[str, float] = field(default_factory=dict)
+    #: How the matched pairs were chosen (``--matcher``, and why ``auto`` chose so).
+    pairs: str = ""
     #: ``--variant auto``'s check of a broken model against the originals, and what it kept.
     checked: str | None = None
     #: The cameras of the largest model: ``[{"model", "width", "height", "focal_length"}]``.
@@ -180,7 +182,7 @@ def _weakest(links: dict) -> int:
 def detail_rows(r: Report) -> list[tuple[str, str]]:
     """The lowered SIFT thresholds and the cameras, as the report's table rows (report.md and
     the HTML page show the same)."""
-    rows: list[tuple[str, str]] = []
+    rows: list[tuple[str, str]] = [("image pairs chosen", r.pairs)] if r.pairs else []
     start = r.options.get("features", {}).get("peak_threshold")
     if r.peak_thresholds and start is not None:
         lowered = [t for t in r.peak_thresholds.values() if t < start]

@@ -1,0 +1,113 @@
+"""``--matcher auto``: the pairs it picks, on hand-made name lists and on real frames."""
+
+import shutil
+
+import cv2
+import pytest
+from conftest import SAMPLES, dataset
+
+from cmapsfm.core.colmap import pycolmap
+from cmapsfm.core.options import EnhanceOptions, FeatureOptions, ReconstructOptions
+from cmapsfm.core.workspace import Workspace
+from cmapsfm.image.imageio import read_image, write_image
+from cmapsfm.sfm.pairing import done_pairs, ordered_fraction, sequence_pairs
+from cmapsfm.sfm.reconstruct import build_model
+from cmapsfm.sfm.viewgraph import read_links
+
+FIXED = FeatureOptions(min_features=0)
+
+
+def test_sequence_pairs_are_the_neighbours_their_powers_of_two_and_across_the_ends():
+    order = [f"f{k}" for k in range(8)]
+
+    def at(pairs):
+        return sorted((int(a[1:]), int(b[1:])) if int(a[1:]) < int(b[1:]) else
+                      (int(b[1:]), int(a[1:])) for a, b in pairs)
+
+    assert at(sequence_pairs(order, 1, quadratic=False)) == [(k, k + 1) for k in range(7)]
+    # overlap 3: +1, +2, +3, and the quadratic +4 (2**2)
+    assert at(sequence_pairs(order, 3)) == sorted(
+        (i, i + s) for i in range(8) for s in (1, 2, 3, 4) if i + s < 8)
+    # across the ends: the last 2 images with the first 2, as in a loop
+    assert set(at(sequence_pairs(order, 2, quadratic=False, ends=True))) - set(
+        at(sequence_pairs(order, 2, quadratic=False))) == {(0, 6), (0, 7), (1, 7)}
+    assert all(a < b for a, b in sequence_pairs(order, 3, ends=True))
+    with pytest.raises(ValueError):
+        sequence_pairs(order, 0)
+
+
+def test_ordered_fraction_counts_the_consecutive_pairs_that_verified():
+    links = {("a", "b"): 50, ("c", "d"): 20, ("a", "c"): 90}
+    assert ordered_fraction(["a", "b", "c", "d"], links) == pytest.approx(2 / 3)
+    assert ordered_fraction(["a", "c", "b", "d"], links) == pytest.approx(1 / 3)
+
+
+def _renamed(frames: list, into, size: int = 640):
+    """The frames at ``size`` px, saved as ``f1.png``, ``f2.png``, ... (natural order is not
+    the names' lexicographic order past f9)."""
+    into.mkdir()
+    for k, path in enumerate(frames, 1):
+        img = read_image(path)
+        scale = size / max(img.shape[:2])
+        write_image(into / f"f{k}.png", cv2.resize(img, None, fx=scale, fy=scale,
+                                                   interpolation=cv2.INTER_AREA))
+    return into
+
+
+def test_auto_matches_ordered_frames_in_natural_name_order(tmp_path):
+    """12 video frames named f1..f12, sets of at most 4 matched exhaustively: ``auto`` takes
+    the sequential path, finds that the views all overlap, and registers every frame;
+    ``sequential`` pairs in natural order (f9 with f10), where COLMAP's name sort would pair
+    f1 with f10."""
+    images = _renamed(sorted(SAMPLES.glob("*.jpg")), tmp_path / "images")
+    ws = Workspace.create(tmp_path / "ws", images)
+    opts = ReconstructOptions(max_image_size=640, exhaustive_max_images=4, sequential_overlap=1)
+    report = build_model(ws, "original", opts, enhance_opts=EnhanceOptions(),
+                         feature_opts=FIXED).report
+    # Pool frames: every pair overlaps, so the transitive pairs soon reach most of the rest.
+    assert "12 images; 100% of consecutive names verify" in report.pairs
+    assert "the views overlap nearly all" in report.pairs
+    assert len(done_pairs(ws.database_path)) == 66
+    links = read_links(ws.database_path)[1]
+    assert all(tuple(sorted((f"f{k}.png", f"f{k + 1}.png"))) in links for k in range(1, 12))
+    assert report.registered_images == 12
+    sequential = Workspace.create(tmp_path / "sequential", images)
+    build_model(sequential, "original", ReconstructOptions(
+        max_image_size=640, matcher="sequential", sequential_overlap=1, repair="off"),
+        enhance_opts=EnhanceOptions(), feature_opts=FIXED)
+    with pycolmap.Database.open(str(sequential.database_path)) as db:
+        name = {im.image_id: im.name for im in db.read_all_images()}
+    assert {tuple(sorted((name[a], name[b]))) for a, b in done_pairs(
+        sequential.database_path)} == {tuple(sorted((f"f{k}.png", f"f{k + 1}.png")))
+                                       for k in range(1, 12)}  # f9-f10, never f1-f10
+
+
+def test_auto_matches_every_pair_when_the_names_do_not_follow_the_views(tmp_path):
+    """Pool frames and fountain views named alternately: no consecutive pair shares a view, so
+    ``auto`` matches every pair, and says why."""
+    pool = sorted(SAMPLES.glob("*.jpg"))[:5]
+    fountain = sorted(dataset("strecha_fountain-P11").glob("*.jpg"))[:5]
+    frames = [f for pair in zip(pool, fountain) for f in pair]
+    images = _renamed(frames, tmp_path / "images", size=480)
+    ws = Workspace.create(tmp_path / "ws", images)
+    opts = ReconstructOptions(max_image_size=480, exhaustive_max_images=4, sequential_overlap=1,
+                              min_model_size=3, repair="off")
+    report = build_model(ws, "original", opts, enhance_opts=EnhanceOptions(),
+                         feature_opts=FIXED).report
+    assert "the names are not the capture order" in report.pairs
+    assert len(done_pairs(ws.database_path)) == 10 * 9 // 2
+
+
+def test_a_finished_matching_is_not_paired_again_on_a_rerun(tmp_path):
+    """A rerun with the same options reads the matches; it does not pair again from the
+    links the first run (or a repair) left."""
+    images = tmp_path / "images"
+    images.mkdir()
+    for path in sorted(SAMPLES.glob("*.jpg"))[:6]:
+        shutil.copy2(path, images / path.name)
+    ws = Workspace.create(tmp_path / "ws", images)
+    opts = ReconstructOptions(max_image_size=480, exhaustive_max_images=2, sequential_overlap=1)
+    first = build_model(ws, "original", opts, enhance_opts=EnhanceOptions(), feature_opts=FIXED)
+    again = build_model(ws, "original", opts, enhance_opts=EnhanceOptions(), feature_opts=FIXED)
+    assert "matching" in first.report.stages and "matching" not in again.report.stages
+    assert again.report.pairs == first.report.pairs
