@@ -58,21 +58,26 @@ def stretch_channels(img: np.ndarray, low_percentile: float = 0.0,
         raise ValueError("need 0 <= low_percentile < high_percentile <= 100, got "
                          f"{low_percentile}, {high_percentile}")
     colour, alpha = _colour_and_alpha(img)
+    colour = np.ascontiguousarray(colour)
     vmax = float(np.iinfo(img.dtype).max)
-    planes = [colour] if colour.ndim == 2 else cv2.split(colour)
-    out = []
+    levels = np.arange(int(vmax) + 1, dtype=np.float64)
+    planes = [colour] if colour.ndim == 2 else [cv2.extractChannel(colour, c)
+                                                 for c in range(colour.shape[2])]
+    luts = []
     for plane in planes:
         if low_percentile == 0 and high_percentile == 100:
             lmin, lmax = (float(v) for v in cv2.minMaxLoc(plane)[:2])
         else:
             lmin, lmax = _percentiles(plane, low_percentile, high_percentile)
         if lmax <= lmin:
-            out.append(plane)
+            luts.append(levels.astype(img.dtype))  # a flat channel stays as it is
             continue
-        levels = np.arange(int(vmax) + 1, dtype=np.float64)
         scaled = np.floor((levels - lmin) * vmax / (lmax - lmin) + 0.5)  # rounded half up
-        lut = np.clip(scaled, 0, vmax).astype(img.dtype)
-        out.append(cv2.LUT(plane, lut) if img.dtype == np.uint8 else lut[plane])
+        luts.append(np.clip(scaled, 0, vmax).astype(img.dtype))
+    if img.dtype == np.uint8:  # one lookup over all channels, no split and merge
+        table = luts[0] if len(luts) == 1 else np.stack(luts, axis=-1).reshape(256, 1, -1)
+        return _with_alpha(cv2.LUT(colour, table), alpha)
+    out = [lut[plane] for lut, plane in zip(luts, planes)]
     return _with_alpha(out[0] if len(out) == 1 else cv2.merge(out), alpha)
 
 
