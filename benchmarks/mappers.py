@@ -1,0 +1,90 @@
+"""The incremental mapper (COLMAP) against the global one (GLOMAP) on the same matches.
+
+    python benchmarks/mappers.py [--datasets samples strecha_fountain-P11 ...]
+                                 [--variant original] [--max-image-size 1024] [--repair off]
+
+Each set's features and matches are made once (``reconstruct``'s defaults otherwise); the
+workspace is copied and only the mapping is redone with ``--mapper global``. Repairs are off
+unless ``--repair`` says otherwise, so the rows compare the mappers alone. Where the set has
+true cameras, the centre error (median, as a fraction of the scene's extent) and the median
+rotation error are against them, after a similarity alignment.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import tempfile
+from pathlib import Path
+
+from bench_inputs import DATASETS, images_of
+from turbid import _gt
+
+from cmapsfm.core.errors import TooFewMatchesError
+from cmapsfm.core.options import EnhanceOptions, ReconstructOptions
+from cmapsfm.core.workspace import Workspace
+from cmapsfm.sfm.groundtruth import accuracy, load_ground_truth
+from cmapsfm.sfm.mapping import read_models
+from cmapsfm.sfm.reconstruct import build_model
+
+
+def row(ws: Workspace, variant: str, opts: ReconstructOptions, truth) -> dict:
+    try:
+        report = build_model(ws, variant, opts, enhance_opts=EnhanceOptions()).report
+    except TooFewMatchesError as err:
+        return {"error": str(err).split(": ", 1)[-1].split(";")[0]}
+    out = {"seconds": report.stages["mapping"]["seconds"],
+           "registered": f"{report.registered_images}/{report.images}",
+           "models": len(report.models), "points": report.points3D,
+           "track": report.mean_track_length}
+    if truth:
+        acc = accuracy(read_models(ws.models())[0], truth)
+        out["centre"] = acc.get("centre_error_median_fraction")
+        out["rotation"] = acc.get("rotation_error_median_deg")
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--datasets", nargs="+", default=[
+        "samples", "strecha_fountain-P11", "middlebury_templeRing", "middlebury_dinoSparseRing",
+        "opensfm_lund", "subvo_pool"])
+    parser.add_argument("--variant", default="original")
+    parser.add_argument("--max-image-size", type=int, default=1024)
+    parser.add_argument("--repair", default="off")
+    args = parser.parse_args()
+    table = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in args.datasets:
+            images = images_of(name)
+            if not images.is_dir():
+                print(f"{name}: not found, skipped")
+                continue
+            gt = _gt(DATASETS / name) if name != "samples" else None
+            truth = load_ground_truth(gt) if gt and name != "opensfm_lund" else None
+            scratch = Path(tmp) / name
+            for mapper in ("incremental", "global"):
+                ws_dir = scratch / mapper
+                if mapper == "global":  # the same features and matches
+                    shutil.copytree(scratch / "incremental", ws_dir, symlinks=True)
+                ws = Workspace.create(ws_dir, images)
+                opts = ReconstructOptions(mapper=mapper, repair=args.repair,
+                                          max_image_size=args.max_image_size)
+                table.append((name, mapper, row(ws, args.variant, opts, truth)))
+                print(name, mapper, table[-1][2], flush=True)
+    print(f"\nvariant {args.variant}, {args.max_image_size} px, repair {args.repair}\n")
+    print("| set | mapper | mapping s | registered | models | points | track | centre error "
+          "(of extent) | rotation error (deg) |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|")
+    for name, mapper, r in table:
+        if "error" in r:
+            print(f"| {name} | {mapper} | | {r['error']} | | | | | |")
+            continue
+        centre = f"{100 * r['centre']:.2f}%" if r.get("centre") is not None else "-"
+        rotation = f"{r['rotation']:.2f}" if r.get("rotation") is not None else "-"
+        print(f"| {name} | {mapper} | {r['seconds']:.1f} | {r['registered']} | {r['models']} "
+              f"| {r['points']:,} | {r['track']:.2f} | {centre} | {rotation} |")
+
+
+if __name__ == "__main__":
+    main()
