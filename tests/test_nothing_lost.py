@@ -203,14 +203,15 @@ def test_a_bug_is_exit_1_in_one_line_with_the_traceback_only_with_v(tmp_path, mo
 @pytest.mark.slow
 def test_sigint_exits_130_and_the_rerun_resumes(tmp_path):
     ws = tmp_path / "ws"
+    # All 24 candidates: about 200 scores, so most are still to come at the first one.
     cmd = [sys.executable, "-m", "cmapsfm.cli", "select-colormap", str(SAMPLES), "-w", str(ws),
-           "--max-size", "320", "-j", "2", "--candidates", "original,enhanced,bone,jet,pink"]
+           "--max-size", "320", "-j", "2"]
     proc = subprocess.Popen(cmd, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             start_new_session=True)
-    rounds = ws / "selection" / "rounds.txt"
+    ledger = ws / "state" / "select.jsonl"
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and proc.poll() is None:
-        if rounds.exists() and "round 1:" in rounds.read_text():
+        if ledger.exists() and ledger.read_text().count("\n") >= 1:  # one score recorded
             break
         time.sleep(0.05)
     assert proc.poll() is None, "the selection finished before it could be interrupted"
