@@ -29,7 +29,7 @@ from cmapsfm.sfm.reconstruct import build_model
 def run(ws: Workspace, variant: str, opts: ReconstructOptions) -> tuple:
     report = build_model(ws, variant, opts, enhance_opts=EnhanceOptions()).report
     matching = report.stages["matching"]
-    return (tried_pairs(ws.database_path), matching["seconds"], matching["cpu_seconds"],
+    return (len(tried_pairs(ws.database_path)), matching["seconds"], matching["cpu_seconds"],
             report.registered_images, report.images, len(report.models), report.points3D,
             report.pairs)
 

@@ -10,7 +10,8 @@ from cmapsfm.core.colmap import pycolmap
 from cmapsfm.core.options import EnhanceOptions, FeatureOptions, ReconstructOptions
 from cmapsfm.core.workspace import Workspace
 from cmapsfm.image.imageio import read_image, write_image
-from cmapsfm.sfm.pairing import done_pairs, ordered_fraction, sequence_pairs
+from cmapsfm.sfm.matching import tried_pairs
+from cmapsfm.sfm.pairing import ordered_fraction, sequence_pairs
 from cmapsfm.sfm.reconstruct import build_model
 from cmapsfm.sfm.viewgraph import read_links
 
@@ -67,7 +68,7 @@ def test_auto_matches_ordered_frames_in_natural_name_order(tmp_path):
     # Pool frames: every pair overlaps, so the transitive pairs soon reach most of the rest.
     assert "12 images; 100% of consecutive names verify" in report.pairs
     assert "the views overlap nearly all" in report.pairs
-    assert len(done_pairs(ws.database_path)) == 66
+    assert len(tried_pairs(ws.database_path)) == 66
     links = read_links(ws.database_path)[1]
     assert all(tuple(sorted((f"f{k}.png", f"f{k + 1}.png"))) in links for k in range(1, 12))
     assert report.registered_images == 12
@@ -77,7 +78,7 @@ def test_auto_matches_ordered_frames_in_natural_name_order(tmp_path):
         enhance_opts=EnhanceOptions(), feature_opts=FIXED)
     with pycolmap.Database.open(str(sequential.database_path)) as db:
         name = {im.image_id: im.name for im in db.read_all_images()}
-    assert {tuple(sorted((name[a], name[b]))) for a, b in done_pairs(
+    assert {tuple(sorted((name[a], name[b]))) for a, b in tried_pairs(
         sequential.database_path)} == {tuple(sorted((f"f{k}.png", f"f{k + 1}.png")))
                                        for k in range(1, 12)}  # f9-f10, never f1-f10
 
@@ -95,7 +96,7 @@ def test_auto_matches_every_pair_when_the_names_do_not_follow_the_views(tmp_path
     report = build_model(ws, "original", opts, enhance_opts=EnhanceOptions(),
                          feature_opts=FIXED).report
     assert "the names are not the capture order" in report.pairs
-    assert len(done_pairs(ws.database_path)) == 10 * 9 // 2
+    assert len(tried_pairs(ws.database_path)) == 10 * 9 // 2
 
 
 def test_a_finished_matching_is_not_paired_again_on_a_rerun(tmp_path):

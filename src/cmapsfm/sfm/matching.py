@@ -251,13 +251,15 @@ def pair_counts(database: Path) -> tuple[int, int, int]:
     return int(matched), int(verified), int(inliers)
 
 
-def tried_pairs(database: Path) -> int:
-    """Image pairs matching has tried (a pair without verified inliers counts too)."""
+def tried_pairs(database: Path) -> set[tuple[int, int]]:
+    """The image-id pairs ``(a, b)``, ``a < b``, that matching has tried (a pair without
+    verified inliers counts too)."""
     con = sqlite3.connect(f"file:{database}?mode=ro", uri=True)
     try:
-        return int(con.execute("SELECT COUNT(*) FROM two_view_geometries").fetchone()[0])
+        rows = con.execute("SELECT pair_id FROM two_view_geometries").fetchall()
     finally:
         con.close()
+    return {tuple(sorted(pycolmap.pair_id_to_image_pair(r[0]))) for r in rows}
 
 
 def _vocab_tree(opts: ReconstructOptions) -> Path:

@@ -14,7 +14,6 @@ done.
 
 from __future__ import annotations
 
-import sqlite3
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -22,7 +21,7 @@ from ..core.colmap import pycolmap
 from ..core.cost import WorkerCost
 from ..core.executor import Executor
 from ..core.options import ReconstructOptions
-from .matching import MatchingResult, match_database
+from .matching import match_database, tried_pairs
 from .viewgraph import capture_order, read_links
 
 #: Consecutive pairs (in name order) that must verify for ``auto`` to take the names as the
@@ -41,11 +40,10 @@ TRANSITIVE_PER_IMAGE = 20
 
 @dataclass
 class Pairing:
-    """How the pairs were chosen, in words for the report, with the matching's totals."""
+    """How the pairs were chosen, in words for the report."""
 
     matcher: str
     why: str
-    matched: MatchingResult
 
 
 def sequence_pairs(order: list[str], overlap: int, quadratic: bool = True,
@@ -104,62 +102,58 @@ def match_pairs(database: Path, opts: ReconstructOptions, executor: Executor | N
         has_gps = db.num_pose_priors() > 0
     n = len(ids)
 
-    def match(matcher: str, pairs: list[tuple[str, str]] | None = None) -> MatchingResult:
-        id_pairs = None if pairs is None else [(ids[a], ids[b]) for a, b in pairs]
-        return match_database(database, replace(opts, matcher=matcher), executor,
-                              workers_cost, pairs=id_pairs)
+    def match(matcher: str) -> None:  # the pairs pycolmap's generator for matcher selects
+        match_database(database, replace(opts, matcher=matcher), executor, workers_cost)
+
+    def match_listed(pairs: list[tuple[str, str]]) -> None:
+        match_database(database, opts, executor, workers_cost,
+                       pairs=[(ids[a], ids[b]) for a, b in pairs])
 
     if opts.matcher == "sequential" and not opts.loop_detection:  # natural order, not COLMAP's
-        return Pairing("sequential", "as asked", match("sequential", sequence_pairs(
-            capture_order(list(ids)), opts.sequential_overlap)))
+        match_listed(sequence_pairs(capture_order(list(ids)), opts.sequential_overlap))
+        return Pairing("sequential", "as asked")
     if opts.matcher != "auto":
-        return Pairing(opts.matcher, "as asked", match(opts.matcher))
+        match(opts.matcher)
+        return Pairing(opts.matcher, "as asked")
 
     if opts.vocab_tree:
-        return Pairing("vocabtree", "a vocabulary tree was given", match("vocabtree"))
+        match("vocabtree")
+        return Pairing("vocabtree", "a vocabulary tree was given")
     if n <= opts.exhaustive_max_images:
-        return Pairing("exhaustive", f"{n} images, at most {opts.exhaustive_max_images}",
-                       match("exhaustive"))
+        match("exhaustive")
+        return Pairing("exhaustive", f"{n} images, at most {opts.exhaustive_max_images}")
     if has_gps:
-        return Pairing("spatial", f"{n} images with GPS", match("spatial"))
+        match("spatial")
+        return Pairing("spatial", f"{n} images with GPS")
     order = capture_order(list(ids))
-    matched = match("exhaustive", sequence_pairs(order, opts.sequential_overlap, ends=True))
+    match_listed(sequence_pairs(order, opts.sequential_overlap, ends=True))
     links = read_links(database)[1]
     fraction = ordered_fraction(order, links)
     if fraction < ORDERED_FRACTION:
+        match("exhaustive")
         return Pairing("exhaustive", f"{n} images; only {fraction:.0%} of consecutive names "
-                       "verify, so the names are not the capture order", match("exhaustive"))
+                       "verify, so the names are not the capture order")
     added = 0
     for _ in range(TRANSITIVE_ROUNDS):
-        tried = done_pairs(database)
+        tried = tried_pairs(database)
         new = [p for p in transitive_pairs(links, order, TRANSITIVE_PER_IMAGE)
                if tuple(sorted((ids[p[0]], ids[p[1]]))) not in tried]
         if not new:
             break
         untried = n * (n - 1) // 2 - len(tried)
         if len(new) >= DENSE_FRACTION * untried:  # the views nearly all overlap: all at once
+            match("exhaustive")
             return Pairing("exhaustive", f"{n} images; {fraction:.0%} of consecutive names "
                            f"verify, and {len(new)} of the {untried} pairs not yet tried are "
-                           "transitive: the views overlap nearly all", match("exhaustive"))
-        matched = match("exhaustive", new)
+                           "transitive: the views overlap nearly all")
+        match_listed(new)
         added += len(new)
         links = read_links(database)[1]
     alone = [name for name in order if not any(name in pair for pair in links)]
     if alone:
-        matched = match("exhaustive", [tuple(sorted((a, b))) for a in alone for b in order
-                                       if a != b])
+        match_listed([tuple(sorted((a, b))) for a in alone for b in order if a != b])
     return Pairing("sequential", f"{n} images; {fraction:.0%} of consecutive names verify: "
                    f"overlap {opts.sequential_overlap}, quadratic and across the ends, "
                    f"{added} transitive pair(s)"
                    + (f", {len(alone)} image(s) without a verified pair matched against all"
-                      if alone else ""), matched)
-
-
-def done_pairs(database: Path) -> set[tuple[int, int]]:
-    """The image-id pairs ``(a, b)``, ``a < b``, whose matching is done (verified or not)."""
-    con = sqlite3.connect(f"file:{database}?mode=ro", uri=True)
-    try:
-        rows = con.execute("SELECT pair_id FROM two_view_geometries").fetchall()
-    finally:
-        con.close()
-    return {tuple(sorted(pycolmap.pair_id_to_image_pair(r[0]))) for r in rows}
+                      if alone else ""))

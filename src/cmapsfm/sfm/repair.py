@@ -133,7 +133,7 @@ def hopeless(database: Path, names: list[str], opts: ReconstructOptions) -> str 
     links = read_links(database)[1]
     largest = max(component_sizes(names, links), default=0)
     every_pair = len(names) * (len(names) - 1) // 2
-    if largest < size and tried_pairs(database) >= every_pair:
+    if largest < size and len(tried_pairs(database)) >= every_pair:
         return (f"the match graph's largest connected part has {largest} of {len(names)} "
                 f"images, fewer than a usable model needs ({size}), and every pair was "
                 "matched: no repair can join images that share no verified match")
