@@ -99,11 +99,11 @@ def test_two_unrelated_scenes_are_reported_as_a_split(tmp_path):
                for line in first)
     # The repairs were tried, found nothing to join, and were rolled back.
     assert [(a.method, a.kept) for a in report.repair] == [
-        ("window", False), ("pooled", False), ("relaxed", False), ("merge", False),
+        ("merge", False), ("window", False), ("pooled", False), ("relaxed", False),
         ("restart", False)]
-    assert "already matched" in report.repair[0].why
-    assert "no smaller model aligns" in report.repair[3].why
-    assert all("every image of its part" in report.repair[k].why for k in (2, 4))
+    assert "no smaller model aligns" in report.repair[0].why
+    assert "already matched" in report.repair[1].why
+    assert all("every image of its part" in report.repair[k].why for k in (3, 4))
     md = ws.models().report_md.read_text().splitlines()
     assert md[0].startswith("**Features from 'original': ") and "(2 models" in md[0]
     assert any(ln.startswith("**Split:** The reconstruction split into 2 models") for ln in md)
@@ -135,8 +135,12 @@ SEQUENTIAL = dict(max_image_size=640, matcher="sequential", sequential_overlap=1
 
 
 @pytest.mark.slow
-def test_a_weak_link_splits_and_the_repair_joins_it(weak_link, tmp_path):
-    method = "auto"
+@pytest.mark.parametrize(("method", "joined_by", "largest_error"), [
+    ("auto", "merge", 0.03),   # the first repair tried; measured 1.9% of the extent
+    ("window", "window", 0.01),
+])
+def test_a_weak_link_splits_and_the_repair_joins_it(weak_link, tmp_path, method, joined_by,
+                                                    largest_error):
     from cmapsfm.sfm.mapping import read_models
 
     images, views = weak_link
@@ -153,7 +157,7 @@ def test_a_weak_link_splits_and_the_repair_joins_it(weak_link, tmp_path):
     assert [m.registered_images for m in report.models] == [10]
     assert report.diagnosis == []
     kept = [a for a in report.repair if a.kept]
-    assert len(kept) == 1 and kept[0].method == "window"
+    assert len(kept) == 1 and kept[0].method == joined_by
     assert kept[0].before["models"] == [5, 5] and kept[0].after["models"] == [10]
     assert "view04.png" in kept[0].where and "view05.png" in kept[0].where
     assert "## Repairs tried" in ws.models().report_md.read_text()
@@ -164,7 +168,7 @@ def test_a_weak_link_splits_and_the_repair_joins_it(weak_link, tmp_path):
     html = ws.report_html.read_text()
     assert html.count("rolled back") == len(report.repair) - 1 and ">kept<" in html
     # The joined model's cameras are where the scene's true cameras are.
-    assert _centre_error(read_models(ws.models())[0], views) < 0.01
+    assert _centre_error(read_models(ws.models())[0], views) < largest_error
 
 
 @pytest.mark.slow

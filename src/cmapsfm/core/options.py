@@ -200,14 +200,14 @@ class ReconstructOptions:
                                      "(lowered to half the images for small sets).")
     repair: Literal["auto", "off", "window", "pooled", "relaxed", "merge", "global",
                     "restart"] = option(
-        "auto", "When the model splits or leaves images out: auto tries window, pooled, "
-        "relaxed, merge, then restart; window matches the untried pairs near each "
-        "break; pooled adds a second variant's keypoints to the break images and matches them "
-        "again; relaxed maps again with lower registration thresholds; merge aligns the smaller "
-        "models to the largest through shared images or cross matches and adjusts them "
-        "together; global maps with the global mapper (GLOMAP; not in auto: on a sparse ring it "
-        "made confident, wrong cameras); restart maps again from "
-        "--restarts other seeds and keeps the best; a repair is kept only if it passes the "
+        "auto", "When the model splits or leaves images out: auto tries merge, window, "
+        "pooled, relaxed, then restart; merge aligns the smaller models to the largest through "
+        "shared images or cross matches and adjusts them together, without mapping again; "
+        "window matches the untried pairs near each break; pooled adds a second variant's "
+        "keypoints to the break images and matches them again; relaxed maps again with lower "
+        "registration thresholds; global maps with the global mapper (GLOMAP; not in auto: on "
+        "a sparse ring it made confident, wrong cameras); restart maps again from --restarts "
+        "other seeds and keeps the best; a repair is kept only if it passes the "
         "guard rails.")
     restarts: int = option(3, "Seeds (seed+1, seed+2, ...) the restart repair maps from.")
     repair_window: int = option(5, "Images on each side of a break whose pairs window matches.")

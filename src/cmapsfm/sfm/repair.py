@@ -1,13 +1,17 @@
 """Mend a reconstruction that split or left images out, and keep a repair only if it is sound.
 
 Repairs, in the order ``auto`` tries them (each alone by name), until one model holds every
-image (``global`` only by name):
+image (``global`` only by name); the cheap, exact one first:
 
+- ``merge``: align each smaller model to the largest through the images they share or the
+  points they have in common (through a shared image or the cross matches at the break), then
+  triangulate again and adjust (:mod:`cmapsfm.sfm.merge`); the mapper is not run again, so it
+  takes seconds where the others map every image again, and it declines at once when the
+  models have too little in common.
 - ``window``: match every pair within ``repair_window`` images of each break (and of each
   unregistered image) that the matcher did not try (sequential, spatial and vocabulary-tree
   matching skip most pairs), and the break images' transitive pairs (linked through a common
   neighbour but never tried), then map again.
-
 - ``pooled``: give each image at a break the keypoints of a second variant too (the originals,
   or the enhanced images when the model is from the originals), minus those within
   ``POOL_RADIUS`` px of one it has, so neither variant loses what the other found; then match
@@ -17,9 +21,6 @@ image (``global`` only by name):
 - ``relaxed``: map again with lower registration thresholds (:data:`cmapsfm.sfm.mapping.RELAXED`):
   a weak link of 20-30 inliers, below COLMAP's 30, can then hold. pycolmap applies them to
   every image, so the guard rails below decide.
-- ``merge``: align each smaller model to the largest through the images they share or the
-  points they have in common (through a shared image or the cross matches at the break), then
-  triangulate again and adjust (:mod:`cmapsfm.sfm.merge`); the mapper is not run again.
 - ``global``: map with the global mapper (GLOMAP), which solves every camera at once from
   the whole match graph instead of growing one model pair by pair. Not in ``auto``: on
   dinoSparseRing (16 views 22.5 degrees apart, links of 17-20 inliers) it turned a 3-image
@@ -148,7 +149,7 @@ def repair(paths: ModelPaths, source: Path, names: list[str], models: list,
     ``window`` and ``pooled`` match on ``executor`` (default: a local pool), as the matcher
     does; ``second_features`` gives ``pooled`` its second variant.
     """
-    methods = (["window", "pooled", "relaxed", "merge", "restart"]
+    methods = (["merge", "window", "pooled", "relaxed", "restart"]
                if opts.repair == "auto" else [opts.repair])
     attempts: list[Attempt] = []
     for method in methods:
