@@ -50,9 +50,16 @@ def plain_pycolmap(images: Path, out: Path, opts: ReconstructOptions) -> tuple[f
                               device=pycolmap.Device.cpu)
     matching = pycolmap.FeatureMatchingOptions()
     matching.num_threads = threads
-    pycolmap.match_exhaustive(db, matching_options=matching,
-                              verification_options=verification_options(opts),
-                              device=pycolmap.Device.cpu)
+    if opts.matcher == "sequential":  # only when asked: the baseline is exhaustive
+        pairing = pycolmap.SequentialPairingOptions()
+        pairing.overlap = opts.sequential_overlap
+        pycolmap.match_sequential(db, matching_options=matching, pairing_options=pairing,
+                                  verification_options=verification_options(opts),
+                                  device=pycolmap.Device.cpu)
+    else:
+        pycolmap.match_exhaustive(db, matching_options=matching,
+                                  verification_options=verification_options(opts),
+                                  device=pycolmap.Device.cpu)
     mapping = pycolmap.IncrementalPipelineOptions()
     mapping.num_threads = threads
     mapping.random_seed = opts.seed

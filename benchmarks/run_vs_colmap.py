@@ -2,13 +2,16 @@
 back to back on the same images.
 
     python benchmarks/run_vs_colmap.py [--datasets samples strecha_fountain-P11 ...]
-                                       [--max-images 50] [--gap 0]
+                                       [--max-images 50] [--gap 0] [--overlap 0]
 
 Plain pycolmap: cameras grouped as cmapsfm groups them, SIFT on the original files, exhaustive
 matching, incremental mapping, at the same size (``reconstruct.py``'s ``plain_pycolmap``).
 cmapsfm: ``run`` with its defaults (enhance, select-colormap, reconstruct with adaptive density
 and repairs, the report page). Wall and CPU seconds per stage as the report records them;
-``--gap N`` leaves N images out after the first half (``benchmarks/repair.py``'s split).
+``--gap N`` leaves N images out after the first half (``benchmarks/repair.py``'s split);
+``--overlap K`` has both pipelines match sequentially with K neighbours (COLMAP's sequential
+matcher; ``--matcher sequential --sequential-overlap K``) instead of exhaustively, so that the
+gap splits the model as it does in ``benchmarks/repair.py``.
 Targets: <= 1.5x plain's wall time when nothing needs repair, <= 2x when a repair joins.
 """
 
@@ -22,7 +25,7 @@ from reconstruct import plain_pycolmap
 
 from cmapsfm.core.options import ReconstructOptions
 from cmapsfm.core.workspace import Workspace
-from cmapsfm.pipeline import run
+from cmapsfm.pipeline import PipelineOptions, run
 
 
 def main() -> None:
@@ -30,21 +33,26 @@ def main() -> None:
     parser.add_argument("--datasets", nargs="+", default=["samples", "strecha_fountain-P11"])
     parser.add_argument("--max-images", type=int, default=50)
     parser.add_argument("--gap", type=int, default=0)
+    parser.add_argument("--overlap", type=int, default=0,
+                        help="match sequentially with this many neighbours (0: exhaustive)")
     args = parser.parse_args()
     print(f"{'dataset':<26}{'pipeline':<10}{'wall s':>8}{'ratio':>7}{'registered':>12}"
           f"{'models':>8}{'points':>8}  stages (wall s / CPU s)", flush=True)
+    reconstruct_opts = (ReconstructOptions(matcher="sequential", sequential_overlap=args.overlap)
+                        if args.overlap else ReconstructOptions())
     for name, images, scratch in each_dataset(args.datasets, args.max_images, args.gap):
         count = len(list(images.iterdir()))
-        label = f"{name} ({count}{f', gap {args.gap}' if args.gap else ''})"
+        label = (f"{name} ({count}{f', gap {args.gap}' if args.gap else ''}"
+                 f"{f', overlap {args.overlap}' if args.overlap else ''})")
         out = scratch / "plain"
         out.mkdir()
-        plain_s, plain = plain_pycolmap(images.resolve(), out, ReconstructOptions())
+        plain_s, plain = plain_pycolmap(images.resolve(), out, reconstruct_opts)
         print(f"{label:<26}{'plain':<10}{plain_s:>8.0f}{1:>7.2f}"
               f"{plain['registered']:>7}/{count:<4}{len(plain['models']):>8}"
               f"{plain['points3D']:>8}", flush=True)
         ws = Workspace.create(scratch / "ws", images)
         start = time.perf_counter()
-        result = run(ws)
+        result = run(ws, PipelineOptions(reconstruct=reconstruct_opts))
         seconds = time.perf_counter() - start
         r = result.reconstruction.report
         stages = {"enhance": {"seconds": result.enhanced.seconds, "cpu_seconds": None},

@@ -102,8 +102,8 @@ def match_database(database: Path, opts: ReconstructOptions,
     if pairs is None:
         pairs = candidate_pairs(database, opts)
     pairs = list(dict.fromkeys((min(a, b), max(a, b)) for a, b in pairs if a != b))  # once each
-    with pycolmap.Database.open(str(database)) as db:
-        todo = [p for p in pairs if not db.exists_two_view_geometry(*p)]
+    done = tried_pairs(database)
+    todo = [p for p in pairs if p not in done]
     task = MatchBatch(opts)
     with progress.bar("matching", len(todo)) as advance, using(executor) as pool, \
             pycolmap.Database.open(str(database)) as db:
