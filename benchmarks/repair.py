@@ -74,13 +74,13 @@ def main() -> None:
               f"{seconds:>9.1f}")
     if args.runs > 1:
         print(f"spread over {args.runs} runs (min / median / max)")
-        print(f"{'dataset':<24}{'px':>6}  {'registered':<16}{'points':<24}{'repair s':<20}")
+        print(f"{'dataset':<24}{'px':>6}  {'registered':<16}{'points':<28}{'repair s':<20}")
         for key in dict.fromkeys((r[0], r[1]) for r in rows):
             runs = [r for r in rows if (r[0], r[1]) == key]
             spread = [" / ".join(f"{f(v):,.{digits}f}" for f in (min, statistics.median, max))
                       for v, digits in (([r[7] for r in runs], 0), ([r[8] for r in runs], 0),
                                         ([r[6] for r in runs], 1))]
-            print(f"{key[0]:<24}{key[1]:>6}  {spread[0]:<16}{spread[1]:<24}{spread[2]:<20}")
+            print(f"{key[0]:<24}{key[1]:>6}  {spread[0]:<16}{spread[1]:<28}{spread[2]:<20}")
 
 
 if __name__ == "__main__":
