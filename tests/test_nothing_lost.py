@@ -217,7 +217,8 @@ def test_sigint_exits_130_and_the_rerun_resumes(tmp_path):
     assert proc.poll() is None, "the selection finished before it could be interrupted"
     os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C sends: the whole foreground group
     _, err = proc.communicate(timeout=120)
-    assert proc.returncode == errors.INTERRUPTED
+    # The run's own log says what it was doing when the signal came (seen once: exit 0 in CI).
+    assert proc.returncode == errors.INTERRUPTED, err.decode()[-3000:]
     assert err.decode().strip().splitlines()[-1] == \
         "cmapsfm: interrupted; rerun the same command to resume"
     scored = len(Ledger(ws / "state" / "select.jsonl").load())
