@@ -326,30 +326,28 @@ def pose_shift(old, new) -> float | None:
     return float(moved.max() / extent) if extent > 0 else 0.0
 
 
+def _window_pairs(order: list[str], where: list[str], window: int) -> set[tuple[str, str]]:
+    """Pairs ``(a, b)``, ``a < b``, of each ``where`` image with those within ``window`` of it
+    in ``order`` (capture order)."""
+    index = {n: i for i, n in enumerate(order)}
+    return {tuple(sorted((n, order[j]))) for n in where
+            for j in range(max(0, index[n] - window), min(len(order), index[n] + window + 1))
+            if order[j] != n}
+
+
 def _match_window(database: Path, names: list[str], where: list[str],
                   opts: ReconstructOptions, executor: Executor | None) -> list[tuple[str, str]]:
     """Match the untried pairs within ``window`` images (capture order) of the break images,
     and their transitive pairs (:func:`transitive_pairs`)."""
-    order = capture_order(names)
-    index = {n: i for i, n in enumerate(order)}
-    links = read_links(database)[1]
+    candidates = _window_pairs(capture_order(names), where, opts.repair_window)
+    candidates |= set(transitive_pairs(read_links(database)[1], where, TRANSITIVE_PAIRS))
     with pycolmap.Database.open(str(database)) as db:
         ids = {im.name: im.image_id for im in db.read_all_images()}
-        pairs = set()
-        window = opts.repair_window
-        for n in where:
-            i = index[n]
-            for j in range(max(0, i - window), min(len(order), i + window + 1)):
-                a, b = sorted((order[i], order[j]))
-                if a != b and not db.exists_matches(ids[a], ids[b]):
-                    pairs.add((a, b))
-        pairs |= {p for p in transitive_pairs(links, where, TRANSITIVE_PAIRS)
-                  if not db.exists_matches(ids[p[0]], ids[p[1]])}
-    if not pairs:
-        return []
-    pairs_sorted = sorted(pairs)
-    _match_pairs(database, pairs_sorted, opts, executor)
-    return pairs_sorted
+    tried = tried_pairs(database)
+    pairs = sorted(p for p in candidates if tuple(sorted((ids[p[0]], ids[p[1]]))) not in tried)
+    if pairs:
+        _match_pairs(database, pairs, opts, executor)
+    return pairs
 
 
 def _match_pairs(database: Path, pairs: list[tuple[str, str]], opts: ReconstructOptions,
@@ -365,12 +363,7 @@ def _pool_features(database: Path, names: list[str], where: list[str],
                    second_features: SecondFeatures) -> Callable[[], None]:
     """Append the second variant's new keypoints to the ``where`` images, match their pairs
     within ``opts.repair_window`` again; returns the function that undoes both exactly."""
-    order = capture_order(names)
-    index = {n: i for i, n in enumerate(order)}
-    window = opts.repair_window
-    pairs = sorted({tuple(sorted((n, order[j]))) for n in where
-                    for j in range(max(0, index[n] - window),
-                                   min(len(order), index[n] + window + 1)) if order[j] != n})
+    pairs = sorted(_window_pairs(capture_order(names), where, opts.repair_window))
     with pycolmap.Database.open(str(database)) as db:
         ids = {im.name: im.image_id for im in db.read_all_images()}
         old_features = {n: (db.read_keypoints(ids[n]),
