@@ -63,7 +63,7 @@ def test_auto_keeps_the_originals_where_the_variant_splits(half_dark, tmp_path):
     result = reconstruct(ws, opts, enhance_opts=AS_THEY_ARE)
     assert result.variant == "original" and result.report.registered_images == 10
     assert result.report.checked.startswith("Features from 'ocean' gave ")
-    assert "the originals, built to check, gave 10/10 in 1" in result.report.checked
+    assert "the originals, built to check, gave 10/10 images in 1 model(s)" in result.report.checked
     assert "kept the originals" in result.report.checked
     checked = json.loads(ws.checked_models("ocean").report_json.read_text())
     assert checked["registered_images"] < 10 or len(checked["models"]) > 1
@@ -104,3 +104,20 @@ def test_auto_builds_the_runner_up_where_the_chosen_originals_give_no_model(tmp_
     assert result.report.checked.startswith("Features from 'original' gave no usable model")
     assert "kept 'enhanced'" in result.report.checked
     assert ws.checked_models("original").database_path.exists()
+
+
+@pytest.mark.slow
+def test_auto_tries_the_originals_before_mapping_repairs_on_the_variant(half_dark, tmp_path):
+    """With ``--repair auto`` the cheap repair (merge) is tried on both variants first: the
+    originals' whole model makes the variant's mapping repairs needless, so they never run."""
+    ws = Workspace.create(tmp_path / "ws", half_dark)
+    chosen(ws, "ocean", "original")
+    result = reconstruct(ws, ReconstructOptions(max_image_size=640, repair="auto"),
+                         enhance_opts=AS_THEY_ARE)
+    assert result.variant == "original" and result.report.whole
+    checked = json.loads(ws.checked_models("ocean").report_json.read_text())
+    assert [a["method"] for a in checked["repair"]] == ["merge"]
+    assert checked["repairs_waiting"] == ["window", "pooled", "relaxed", "restart"]
+    assert "(repairs not tried: window, pooled, relaxed, restart)" in result.report.checked
+    assert "Not tried yet: window, pooled, relaxed, restart." in \
+        ws.checked_models("ocean").report_md.read_text()

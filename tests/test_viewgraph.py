@@ -172,6 +172,34 @@ def test_a_weak_link_splits_and_the_repair_joins_it(weak_link, tmp_path, method,
 
 
 @pytest.mark.slow
+def test_repairs_continue_from_the_models_built(weak_link, tmp_path):
+    """A deferred repair, or a changed ``--repair``, repairs the models already built instead
+    of mapping again; ``off`` after a repair maps again (the mapper's own models)."""
+    images, _ = weak_link
+    ws = Workspace.create(tmp_path / "ws", images)
+
+    def build(repair, **kw):
+        return build_model(ws, "original", ReconstructOptions(**SEQUENTIAL, repair=repair),
+                           enhance_opts=EnhanceOptions(), feature_opts=FIXED, **kw).report
+
+    deferred = build("window", defer_mapping_repairs=True)
+    assert [m.registered_images for m in deferred.models] == [5, 5]
+    assert deferred.repair == [] and deferred.repairs_waiting == ["window"]
+    assert "Not tried yet: window." in ws.models().report_md.read_text()
+    joined = build("window")
+    assert [m.registered_images for m in joined.models] == [10]
+    assert "mapping" not in joined.stages and "repair" in joined.stages
+    assert [(a.method, a.kept) for a in joined.repair] == [("window", True)]
+    assert joined.repairs_waiting == []
+    same = build("auto")  # window was tried, the model is whole: nothing to do
+    assert "mapping" not in same.stages and "repair" not in same.stages
+    assert [m.registered_images for m in same.models] == [10]
+    plain = build("off")  # maps again, on the database as window left it (matches kept)
+    assert "mapping" in plain.stages and plain.repair == []
+    assert [m.registered_images for m in plain.models] == [10]
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("method", ["global", "restart"])
 def test_global_and_restart_repairs_keep_only_a_sound_join(weak_link, tmp_path, method):
     from cmapsfm.sfm.mapping import read_models

@@ -5,7 +5,8 @@ there is none, and the originals instead when this workspace measured them doing
 the ``topN`` candidates of ``best-per-image``, then builds the model (:mod:`cmapsfm.sfm`).
 ``auto`` never ends below the originals: when the variant's model is not whole (it split, or
 left images out) or there is no usable model at all, the originals are built with the same
-options too and the better is kept.
+options too and the better is kept; with ``--repair auto`` the cheap repair is tried on both
+before a mapping repair on either.
 ``run`` is ``enhance``, ``select-colormap``, ``reconstruct`` and, when asked, ``dense``, then
 the HTML report.
 """
@@ -111,20 +112,16 @@ def reconstruct(ws: Workspace, opts: ReconstructOptions | None = None, *,
         if opts.variant == "auto":
             other = "original" if variant != "original" else \
                 None if notes else _runner_up(ws)
-        try:
-            result = build_model(ws, check_variant(variant, per_image=True), opts,
-                                 enhance_opts=enhance_opts, feature_opts=feature_opts,
-                                 candidates=candidates, notes=notes, on_error=on_error,
-                                 executor=pool, verbose=verbose)
-        except TooFewMatchesError as failed:
-            if other is None:
-                raise
-            result = _other_after_failure(ws, variant, other, failed, opts, enhance_opts,
-                                          feature_opts, on_error, pool, verbose)
-        if other is not None and not result.report.whole and result.variant == variant:
-            result = _check_against(ws, result, other, opts, enhance_opts, feature_opts,
-                                    on_error, pool, verbose)
-        elif opts.variant == "auto" and variant != "original":
+        variant = check_variant(variant, per_image=True)
+        if other is None:
+            result = build_model(ws, variant, opts, enhance_opts=enhance_opts,
+                                 feature_opts=feature_opts, candidates=candidates, notes=notes,
+                                 on_error=on_error, executor=pool, verbose=verbose)
+        else:
+            result = _Guard(ws, variant, other, opts, enhance_opts, feature_opts, candidates,
+                            notes, on_error, pool, verbose).run()
+        if opts.variant == "auto" and result.variant == variant != "original" \
+                and result.report.checked is None:
             better = measurements.originals_do_better(
                 ws, variant, recipes(ws, variant, opts, enhance_opts, feature_opts))
             if better is not None:  # this run measured worse than the originals did
@@ -159,86 +156,109 @@ def _called(variant: str) -> str:
     return "the originals" if variant == "original" else f"'{variant}'"
 
 
-def _build_to_check(ws: Workspace, variant: str, other: str, opts: ReconstructOptions,
-                    enhance_opts: EnhanceOptions, feature_opts: FeatureOptions | None,
-                    on_error: str, executor: Executor, verbose: bool) -> ReconstructResult:
-    """Move ``variant``'s build to ``checked/<variant>/`` and build ``other`` in its place
-    (resuming an earlier check of it)."""
-    main = ws.models()
-    main.move_to(ws.checked_models(variant))
-    if ws.checked_models(other).exists():
-        ws.checked_models(other).move_to(main)
-    return build_model(ws, other, opts, enhance_opts=enhance_opts, feature_opts=feature_opts,
-                       on_error=on_error, executor=executor, verbose=verbose)
+Built = ReconstructResult | TooFewMatchesError
 
 
-def _put_back(ws: Workspace, variant: str, other: str) -> None:
-    """Undo :func:`_build_to_check`: ``other``'s build to ``checked/<other>/``, ``variant``'s
-    back in place."""
-    ws.models().move_to(ws.checked_models(other))
-    ws.checked_models(variant).move_to(ws.models())
+class _Guard:
+    """``auto``'s build of ``variant``, checked against ``other`` when its model is not whole:
+    the better by registered images, then points, is kept in place, the other in
+    ``checked/<name>/``.
+
+    With ``--repair auto`` the cheap repairs (merge) are tried on both before a mapping repair
+    on either: the mapping repairs go to the better of the two, continuing its models, and to
+    the other only when that one stays broken.
+    """
+
+    def __init__(self, ws: Workspace, variant: str, other: str, opts: ReconstructOptions,
+                 enhance_opts: EnhanceOptions, feature_opts: FeatureOptions | None,
+                 candidates: list[str], notes: list[str], on_error: str, executor: Executor,
+                 verbose: bool) -> None:
+        self.ws, self.variant, self.other, self.opts = ws, variant, other, opts
+        self.kwargs = dict(enhance_opts=enhance_opts, feature_opts=feature_opts,
+                           on_error=on_error, executor=executor, verbose=verbose)
+        self.mine = dict(candidates=candidates, notes=notes)
+        self.built: dict[str, Built] = {}
+        self.in_place = variant
+
+    def run(self) -> ReconstructResult:
+        staged = self.opts.repair == "auto"
+        variant, other = self.variant, self.other
+        if _whole(self.build(variant, defer=staged)):
+            return self.built[variant]
+        log.info("'%s' gave %s: building %s to check", variant, _gave(self.built[variant]),
+                 _called(other))
+        self.build(other, defer=staged)
+        if staged:  # the better first; the other only if that one stays broken
+            for name in sorted((variant, other), key=self.rank, reverse=True):
+                if _whole(self.built[name]):
+                    break
+                if self.waiting(name) and _whole(self.build(name, defer=False)):
+                    break
+        return self.keep()
+
+    def build(self, name: str, defer: bool) -> Built:
+        """Build ``name`` in place (resuming its earlier build, if any)."""
+        self.put_in_place(name)
+        try:
+            self.built[name] = build_model(
+                self.ws, name, self.opts, defer_mapping_repairs=defer, **self.kwargs,
+                **(self.mine if name == self.variant else {}))
+        except TooFewMatchesError as failed:
+            self.built[name] = failed
+        return self.built[name]
+
+    def rank(self, name: str) -> tuple[int, int]:
+        """Registered images, then points; a build that failed ranks last."""
+        built = self.built.get(name)
+        if not isinstance(built, ReconstructResult):
+            return (-1, -1)
+        return (built.report.registered_images, built.report.points3D)
+
+    def waiting(self, name: str) -> bool:
+        """Whether a mapping repair (or, for a failed build, any) is still to try."""
+        built = self.built[name]
+        return not isinstance(built, ReconstructResult) or bool(built.report.repairs_waiting)
+
+    def keep(self) -> ReconstructResult:
+        variant, other = self.variant, self.other
+        mine, theirs = self.built[variant], self.built[other]
+        best = max((variant, other), key=self.rank)  # a tie keeps the variant
+        if self.rank(best) == (-1, -1):
+            raise TooFewMatchesError(f"{mine}; {_called(other)}, built to check, gave no "
+                                     f"usable model either: {theirs}") from None
+        self.put_in_place(best)
+        loser = other if best == variant else variant
+        where = "the originals are" if loser == "original" else f"'{loser}' is"
+        sentence = (f"Features from '{variant}' gave {_gave(mine)}; {_called(other)}, built to "
+                    f"check, gave {_gave(theirs)}: kept {_called(best)} ({where} in checked/).")
+        log.warning("%s", sentence)
+        kept = self.built[best]
+        kept.report.checked = sentence
+        kept.report.write(self.ws.models().report_json, self.ws.models().report_md)
+        return kept
+
+    def put_in_place(self, name: str) -> None:
+        """Move the build in place to ``checked/<its name>/`` and ``name``'s, if any, in."""
+        if self.in_place != name:
+            self.ws.models().move_to(self.ws.checked_models(self.in_place))
+            if self.ws.checked_models(name).exists():
+                self.ws.checked_models(name).move_to(self.ws.models())
+            self.in_place = name
 
 
-def _other_after_failure(ws: Workspace, variant: str, other: str, failed: TooFewMatchesError,
-                         opts: ReconstructOptions, enhance_opts: EnhanceOptions,
-                         feature_opts: FeatureOptions | None, on_error: str,
-                         executor: Executor, verbose: bool) -> ReconstructResult:
-    """``auto``'s variant gave no usable model: build ``other`` with the same options; the
-    variant's database and fragments stay in ``checked/<variant>/``."""
-    log.warning("'%s' gave no usable model: building %s to check", variant, _called(other))
-    try:
-        kept = _build_to_check(ws, variant, other, opts, enhance_opts, feature_opts, on_error,
-                               executor, verbose)
-    except TooFewMatchesError as also:
-        raise TooFewMatchesError(f"{failed}; {_called(other)}, built to check, gave no "
-                                 f"usable model either: {also}") from None
-    theirs = kept.report
-    sentence = (f"Features from '{variant}' gave no usable model ({failed}); "
-                f"{_called(other)}, built to check, gave {theirs.registered_images}/"
-                f"{theirs.images} images in {len(theirs.models)} model(s) with "
-                f"{theirs.points3D} points: kept {_called(other)} ('{variant}' is in "
-                "checked/).")
-    log.warning("%s", sentence)
-    kept.report.checked = sentence
-    kept.report.write(ws.models().report_json, ws.models().report_md)
-    return kept
+def _whole(built: Built) -> bool:
+    return isinstance(built, ReconstructResult) and built.report.whole
 
 
-def _check_against(ws: Workspace, result: ReconstructResult, other: str,
-                   opts: ReconstructOptions, enhance_opts: EnhanceOptions,
-                   feature_opts: FeatureOptions | None, on_error: str, executor: Executor,
-                   verbose: bool) -> ReconstructResult:
-    """Build ``other`` beside a variant whose model is not whole; keep the better by
-    registered images, then points. The other stays in ``checked/<variant>/``."""
-    variant, main = result.variant, ws.models()
-    mine = result.report
-    log.info("'%s' gave %d of %d images in %d model(s): building %s to check",
-             variant, mine.registered_images, mine.images, len(mine.models), _called(other))
-    try:
-        built = _build_to_check(ws, variant, other, opts, enhance_opts, feature_opts,
-                                on_error, executor, verbose)
-    except TooFewMatchesError as failed:  # only the variant's model is left
-        _put_back(ws, variant, other)
-        result.report.checked = (f"Features from '{variant}' gave {mine.registered_images}/"
-                                 f"{mine.images} images; {_called(other)}, built to check, "
-                                 f"gave no usable model ({failed}): kept '{variant}'.")
-        result.report.write(main.report_json, main.report_md)
-        return result
-    theirs = built.report
-    told = (f"features from '{variant}' gave {mine.registered_images}/{mine.images} images in "
-            f"{len(mine.models)} model(s) with {mine.points3D} points; {_called(other)}, "
-            f"built to check, gave {theirs.registered_images}/{theirs.images} in "
-            f"{len(theirs.models)} with {theirs.points3D}")
-    if (theirs.registered_images, theirs.points3D) > (mine.registered_images, mine.points3D):
-        kept, sentence = built, f"{told}: kept {_called(other)} ('{variant}' is in checked/)"
-    else:
-        _put_back(ws, variant, other)
-        where = "the originals are" if other == "original" else f"'{other}' is"
-        kept, sentence = result, f"{told}: kept '{variant}' ({where} in checked/)"
-    log.warning("%s", sentence)
-    kept.report.checked = sentence[0].upper() + sentence[1:] + "."
-    kept.report.write(main.report_json, main.report_md)
-    return kept
+def _gave(built: Built) -> str:
+    """What a build gave, in words."""
+    if not isinstance(built, ReconstructResult):
+        return f"no usable model ({built})"
+    r = built.report
+    waiting = f" (repairs not tried: {', '.join(r.repairs_waiting)})" \
+        if r.repairs_waiting else ""
+    return (f"{r.registered_images}/{r.images} images in {len(r.models)} model(s) with "
+            f"{r.points3D} points{waiting}")
 
 
 @dataclass(frozen=True)

@@ -31,7 +31,7 @@ from .mapping import map_sparse, read_models, write_models
 from .matching import pair_counts
 from .pairing import match_pairs
 from .per_image import choose_per_image, copy_features
-from .repair import hopeless, is_whole, repair
+from .repair import CHEAP, hopeless, is_whole, methods_of, repair
 from .report import Attempt, Report, build_report
 
 log = logging.getLogger(__name__)
@@ -67,8 +67,8 @@ def build_model(ws: Workspace, variant: str, opts: ReconstructOptions | None = N
                 enhance_opts: EnhanceOptions | None = None,
                 feature_opts: FeatureOptions | None = None, paths: ModelPaths | None = None,
                 candidates: Sequence[str] = (), notes: Sequence[str] = (),
-                on_error: str = "fail", executor: Executor | None = None,
-                verbose: bool = False) -> ReconstructResult:
+                defer_mapping_repairs: bool = False, on_error: str = "fail",
+                executor: Executor | None = None, verbose: bool = False) -> ReconstructResult:
     """Database, features, matches and models of ``variant`` in ``paths`` (default: the
     workspace's main reconstruction); the report written beside them.
 
@@ -77,6 +77,11 @@ def build_model(ws: Workspace, variant: str, opts: ReconstructOptions | None = N
     (default: a local pool, one worker per core); mapping runs here, on its threads. An image
     that does not decode stops it (``on_error="fail"``) or is left out (``"skip"``, listed in
     the report).
+
+    Repairs continue from the models already built: a later call whose mapping recipe differs
+    only in ``opts.repair`` (or an earlier call that deferred them) tries the repairs not yet
+    tried on those models instead of mapping again. ``defer_mapping_repairs`` tries only the
+    cheap ones now (:data:`CHEAP`); the report lists the rest as waiting.
     """
     opts = opts or ReconstructOptions()
     enhance_opts = enhance_opts or EnhanceOptions()
@@ -138,12 +143,27 @@ def build_model(ws: Workspace, variant: str, opts: ReconstructOptions | None = N
                 f"too few matches: no image pair has enough verified matches with features "
                 f"from '{variant}' (try --variant original, another colormap, or more overlap)",
                 ws.source)
-        models = read_models(paths) if state.current("mapping", recipe["mapping"]) else []
+        methods = [m for m in methods_of(opts.repair)
+                   if not defer_mapping_repairs or m in CHEAP]
+        tried = [a["method"] for a in state.get("repair", [])]
+        continues = (_but_repair(state.get("mapping")) == _but_repair(recipe["mapping"])
+                     and set(tried) <= set(methods_of(opts.repair)))
+        models = read_models(paths) if continues else []
         if not models:
             models = _map_and_repair(ws, paths, names, variant, opts, enhance_opts,
                                      feature_opts, threads, pool, costs, state,
-                                     pairs_verified)
-            state.record("mapping", recipe["mapping"])
+                                     pairs_verified, methods)
+        elif not is_whole(models, names) and set(methods) - set(tried):
+            log.info("'%s': continuing the repairs of the models built (%s)", variant,
+                     ", ".join(m for m in methods if m not in tried))
+            models = _map_and_repair(ws, paths, names, variant, opts, enhance_opts,
+                                     feature_opts, threads, pool, costs, state,
+                                     pairs_verified, [m for m in methods if m not in tried],
+                                     models + read_models(paths.fragments))
+        state.record("mapping", recipe["mapping"])
+        tried = [a["method"] for a in state.get("repair", [])]
+        waiting = [] if is_whole(models, names) or state.get("hopeless") else \
+            [m for m in methods_of(opts.repair) if m not in tried]
     warnings = list(notes)
     warnings += [f"a model the mapper made does not count and is kept in "
                  f"{paths.fragments.sparse_dir}: {why}" for why in state.get("fragments", [])]
@@ -153,6 +173,7 @@ def build_model(ws: Workspace, variant: str, opts: ReconstructOptions | None = N
         warnings.insert(0, comparison[0].upper() + comparison[1:] + ".")
     report = build_report(variant, paths.database_path, models, costs, warnings)
     report.repair = [Attempt(**a) for a in state.get("repair", [])]
+    report.repairs_waiting = waiting
     if variant == PER_IMAGE:
         choice = choice or atomic.read_json(ws.per_image_choice).get("choice", {})
         report.per_image = {c: sorted(n for n, v in choice.items() if v == c)
@@ -169,34 +190,47 @@ def build_model(ws: Workspace, variant: str, opts: ReconstructOptions | None = N
                              model_dir=paths.model_dir(0))
 
 
+def _but_repair(mapping: dict | None) -> dict | None:
+    """A mapping recipe without its repair: models it made can be repaired further."""
+    return None if mapping is None else {k: v for k, v in mapping.items() if k != "repair"}
+
+
 def _map_and_repair(ws: Workspace, paths: ModelPaths, names: list[str], variant: str,
                     opts: ReconstructOptions, enhance_opts: EnhanceOptions,
                     feature_opts: FeatureOptions, threads: int,
                     executor: Executor, costs: CostMeter, state: StageState,
-                    pairs_verified: int) -> list:
-    """Map; when the result is not whole, try the repairs (recorded in ``state``)."""
-    with costs.stage("mapping"):
-        models = map_sparse(paths, ws.source, opts, threads, len(names)).models
+                    pairs_verified: int, methods: list[str], built: list | None = None) -> list:
+    """Map (or take the models ``built`` before, usable ones and fragments alike); when the
+    result is not whole, try the repairs ``methods`` (recorded in ``state`` after any tried
+    before on ``built``)."""
+    earlier = state.get("repair", []) if built is not None else []
+    if built is None:
+        with costs.stage("mapping"):
+            models = map_sparse(paths, ws.source, opts, threads, len(names)).models
+    else:
+        models = sorted(built, key=lambda r: (-r.num_reg_images(), -r.num_points3D()))
     attempts = []
     skipped = None
-    if opts.repair != "off" and not is_whole(models, names):
+    if methods and not is_whole(models, names):
         skipped = hopeless(paths.database_path, names, opts)
         if skipped:
             log.info("no repair tried: %s", skipped)
-    if opts.repair != "off" and not is_whole(models, names) and not skipped:
+    if methods and not is_whole(models, names) and not skipped:
         with costs.stage("repair"):  # also when there is no model at all
             state.note("repairing", True)
             second = "enhanced" if variant == "original" else "original"
             repaired, attempts = repair(
                 paths, ws.source, names, models, opts, threads, executor,
                 lambda name: features_of(ws.source, name, second, opts, enhance_opts,
-                                         feature_opts))
+                                         feature_opts), methods)
             if repaired is not models:
                 write_models(paths, repaired)
                 models = repaired
     state.data.pop("repairing", None)  # finished: kept, or rolled back
-    state.note("repair", [dataclasses.asdict(a) for a in attempts])
-    tried = (f"; repairs tried: {', '.join(a.method for a in attempts)}" if attempts else
+    state.note("hopeless", skipped)
+    attempts = earlier + [dataclasses.asdict(a) for a in attempts]
+    state.note("repair", attempts)
+    tried = (f"; repairs tried: {', '.join(a['method'] for a in attempts)}" if attempts else
              f"; no repair tried: {skipped}" if skipped else "")
     if not models:
         raise TooFewMatchesError(

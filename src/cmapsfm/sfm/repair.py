@@ -141,16 +141,28 @@ def hopeless(database: Path, names: list[str], opts: ReconstructOptions) -> str 
     return None
 
 
+#: ``--repair auto``'s repairs, in the order it tries them.
+AUTO = ("merge", "window", "pooled", "relaxed", "restart")
+#: The repairs that do not map again: seconds, where the others take a mapping each.
+CHEAP = ("merge",)
+
+
+def methods_of(spec: str) -> list[str]:
+    """The repairs ``--repair spec`` tries, in order (none for ``off``)."""
+    return [] if spec == "off" else list(AUTO) if spec == "auto" else [spec]
+
+
 def repair(paths: ModelPaths, source: Path, names: list[str], models: list,
            opts: ReconstructOptions, threads: int, executor: Executor | None = None,
-           second_features: SecondFeatures | None = None) -> tuple[list, list[Attempt]]:
-    """Try the repairs ``opts.repair`` names; returns the models to keep and the attempts.
+           second_features: SecondFeatures | None = None,
+           methods: list[str] | None = None) -> tuple[list, list[Attempt]]:
+    """Try ``methods`` (default: those ``opts.repair`` names) in order; returns the models to
+    keep and the attempts.
 
     ``window`` and ``pooled`` match on ``executor`` (default: a local pool), as the matcher
     does; ``second_features`` gives ``pooled`` its second variant.
     """
-    methods = (["merge", "window", "pooled", "relaxed", "restart"]
-               if opts.repair == "auto" else [opts.repair])
+    methods = methods_of(opts.repair) if methods is None else methods
     attempts: list[Attempt] = []
     for method in methods:
         if is_whole(models, names):

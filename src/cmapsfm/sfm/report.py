@@ -73,6 +73,9 @@ class Report:
     stages: dict[str, dict]
     seconds: float
     repair: list[Attempt] = field(default_factory=list)
+    #: Repairs of ``--repair`` not tried yet on a model that is not whole (``auto`` tries
+    #: the cheap ones on both variants before mapping again for either).
+    repairs_waiting: list[str] = field(default_factory=list)
     per_image: dict[str, list[str]] = field(default_factory=dict)
     options: dict[str, Any] = field(default_factory=dict)
     dense_points: int | None = None
@@ -234,6 +237,8 @@ def render_markdown(report: Report) -> str:
                          f"{a.before['mean_reprojection_error']} -> "
                          f"{a.after['mean_reprojection_error']} | "
                          f"{'yes' if a.kept else 'no'} | {a.why} |")
+    if r.repairs_waiting:
+        lines += ["", f"Not tried yet: {', '.join(r.repairs_waiting)}."]
     if r.per_image:
         lines += ["", "## Features per image (best-per-image)", "",
                   "| variant | images | names |", "|---|---:|---|"]
