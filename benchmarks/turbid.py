@@ -3,6 +3,7 @@ underwater image-formation model, reconstructed every way the tool offers.
 
     python benchmarks/turbid.py [--datasets strecha_fountain-P11,middlebury_templeRing]
                                 [--levels mild,moderate,severe] [--size 1024] [--count 30]
+                                [--runs 1] [--auto-only]
 
 Each colour channel keeps ``t_c`` of the scene and gains ``(1 - t_c)`` of a blue-green veiling
 light ``B``: ``I_c = J_c t_c + B_c (1 - t_c)``, red lost first, then green; then sensor noise
@@ -10,11 +11,17 @@ and JPEG compression. For each level the table has the originals and the enhance
 COLMAP's fixed SIFT threshold (``min_features 0``) and with adaptive density (2000), the
 tournament's best colormap at both, and ``--variant auto``: registered images, models, points,
 mean track length and the median camera-centre error against the ground truth.
+
+``--runs N`` runs ``--variant auto`` N times, each in a fresh workspace (its own tournament
+and models: COLMAP's multi-threaded matching and mapping are not repeatable), and ends each
+level with the spread: min / median / max of registered images, points and centre error.
+``--auto-only`` leaves out the other rows.
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -98,6 +105,8 @@ def main() -> None:
                         help="clean: the originals as they are, the baseline for the error")
     parser.add_argument("--size", type=int, default=1024)
     parser.add_argument("--count", type=int, default=30)
+    parser.add_argument("--runs", type=int, default=1, help="runs of --variant auto")
+    parser.add_argument("--auto-only", action="store_true")
     args = parser.parse_args()
     print(f"{'dataset':<24}{'level':<10}{'features from':<20}{'registered':>11}{'models':>7}"
           f"{'points':>8}{'track':>7}{'centre err':>11}")
@@ -117,23 +126,41 @@ def main() -> None:
                 ws = Workspace.create(Path(tmp) / name / f"ws-{level_name}", folder)
                 variants, densities = ("original", "0") if baseline else (
                     "original,enhanced,top1", "0,2000")
-                try:
-                    result = compare(ws, CompareOptions(variants=variants, densities=densities,
-                                                        gt=str(_gt(dataset))),
-                                     reconstruct_opts=opts)
-                    rows = result.rows
-                except TooFewMatchesError as err:  # every row failed
-                    rows = [{"variant": ln.split(":")[0].strip(), "registered_images": 0}
-                            for ln in str(err).splitlines()[1:]]
-                if not baseline:
-                    rows.append(_auto_row(ws, opts, truth))
-                for row in rows:
+                rows = [] if args.auto_only and not baseline else \
+                    _compare_rows(ws, variants, densities, dataset, opts)
+                autos = [] if baseline else [
+                    _auto_row(ws if k == 0 else Workspace.create(
+                        Path(tmp) / name / f"ws-{level_name}-{k}", folder), opts, truth)
+                    for k in range(args.runs)]
+                for row in rows + autos:
                     err = row.get("centre_error_median")
                     print(f"{name:<24}{level_name:<10}{row['variant']:<20}"
                           f"{row.get('registered_images', 0):>6}/{len(list(folder.iterdir())):<4}"
                           f"{row.get('models', 0):>7}{row.get('points3D', 0):>8}"
                           f"{row.get('mean_track_length', 0):>7.2f}"
                           f"{'' if err is None else f'{err:.4f}':>11}", flush=True)
+                if len(autos) > 1:
+                    print(f"{name:<24}{level_name:<10}auto over {len(autos)} runs, min / median "
+                          f"/ max: registered {_spread(autos, 'registered_images', 0)}; points "
+                          f"{_spread(autos, 'points3D', 0)}; centre error "
+                          f"{_spread(autos, 'centre_error_median', 4)}", flush=True)
+
+
+def _compare_rows(ws: Workspace, variants: str, densities: str, dataset: Path,
+                  opts: ReconstructOptions) -> list[dict]:
+    try:
+        return compare(ws, CompareOptions(variants=variants, densities=densities,
+                                          gt=str(_gt(dataset))), reconstruct_opts=opts).rows
+    except TooFewMatchesError as err:  # every row failed
+        return [{"variant": ln.split(":")[0].strip(), "registered_images": 0}
+                for ln in str(err).splitlines()[1:]]
+
+
+def _spread(rows: list[dict], key: str, digits: int) -> str:
+    values = [r[key] for r in rows if r.get(key) is not None]
+    if not values:
+        return "n/a"
+    return " / ".join(f"{f(values):,.{digits}f}" for f in (min, statistics.median, max))
 
 
 if __name__ == "__main__":
