@@ -50,16 +50,14 @@ def plain_pycolmap(images: Path, out: Path, opts: ReconstructOptions) -> tuple[f
                               device=pycolmap.Device.cpu)
     matching = pycolmap.FeatureMatchingOptions()
     matching.num_threads = threads
+    common = dict(matching_options=matching, verification_options=verification_options(opts),
+                  device=pycolmap.Device.cpu)
     if opts.matcher == "sequential":  # only when asked: the baseline is exhaustive
         pairing = pycolmap.SequentialPairingOptions()
         pairing.overlap = opts.sequential_overlap
-        pycolmap.match_sequential(db, matching_options=matching, pairing_options=pairing,
-                                  verification_options=verification_options(opts),
-                                  device=pycolmap.Device.cpu)
+        pycolmap.match_sequential(db, pairing_options=pairing, **common)
     else:
-        pycolmap.match_exhaustive(db, matching_options=matching,
-                                  verification_options=verification_options(opts),
-                                  device=pycolmap.Device.cpu)
+        pycolmap.match_exhaustive(db, **common)
     mapping = pycolmap.IncrementalPipelineOptions()
     mapping.num_threads = threads
     mapping.random_seed = opts.seed
