@@ -121,3 +121,33 @@ def test_auto_tries_the_originals_before_mapping_repairs_on_the_variant(half_dar
     assert "(repairs not tried: window, pooled, relaxed, restart)" in result.report.checked
     assert "Not tried yet: window, pooled, relaxed, restart." in \
         ws.checked_models("ocean").report_md.read_text()
+
+
+@pytest.mark.slow
+def test_auto_spends_the_mapping_repairs_on_both_when_neither_joins(tmp_path):
+    """Two unrelated scenes in one folder split whatever the features: after merge fails on
+    both, every repair is tried on both (continuing their models, never mapping again first),
+    and the better is kept."""
+    from cmapsfm.core.options import FeatureOptions
+
+    images = tmp_path / "images"
+    images.mkdir()
+    for prefix, seed in (("a", 1), ("b", 2)):
+        scene, _, _ = make_scene(tmp_path / prefix, width=640, height=480, views=5, seed=seed)
+        for k, src in enumerate(sorted(scene.iterdir())):
+            src.rename(images / f"{prefix}{k}{src.suffix}")
+    ws = Workspace.create(tmp_path / "ws", images)
+    chosen(ws, "enhanced", "original")
+    result = reconstruct(ws, ReconstructOptions(max_image_size=640, repair="auto"),
+                         feature_opts=FeatureOptions(min_features=0))
+    other = "original" if result.variant == "enhanced" else "enhanced"
+    theirs = json.loads(ws.checked_models(other).report_json.read_text())
+    for report in (result.report.to_dict(), theirs):
+        assert len(report["models"]) == 2
+        assert [a["method"] for a in report["repair"]] == [
+            "merge", "window", "pooled", "relaxed", "restart"]
+        assert report["repairs_waiting"] == []
+        assert "mapping" not in report["stages"] and "repair" in report["stages"]
+    assert "repairs not tried" not in result.report.checked
+    assert f"kept {'the originals' if result.variant == 'original' else repr('enhanced')}" \
+        in result.report.checked
