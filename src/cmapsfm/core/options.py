@@ -208,7 +208,8 @@ class ReconstructOptions:
         "registration thresholds; global maps with the global mapper (GLOMAP; not in auto: on "
         "a sparse ring it made confident, wrong cameras); restart maps again from --restarts "
         "other seeds and keeps the best; a repair is kept only if it passes the "
-        "guard rails.")
+        "guard rails. A rerun that adds repairs tries them on the models built, without "
+        "mapping again.")
     restarts: int = option(3, "Seeds (seed+1, seed+2, ...) the restart repair maps from.")
     repair_window: int = option(5, "Images on each side of a break whose pairs window matches.")
     seed: int = option(0, "Random seed of RANSAC and the mapper, for repeatable models.")

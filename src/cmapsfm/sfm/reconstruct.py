@@ -2,7 +2,10 @@
 
 Resume: the database keeps extracted images and matched pairs (COLMAP's matchers skip pairs that
 exist); ``state/reconstruct.json`` records the recipe of each step (:class:`StageState`), and a
-changed recipe redoes that step and those after it, never silently mixes two.
+changed recipe redoes that step and those after it, never silently mixes two. The one
+exception is ``--repair``: a change that only adds repairs (or a call that deferred some)
+repairs the models built with the repairs not yet tried on them, without mapping again; one
+that drops a repair already tried (``off`` after ``auto``) maps again.
 """
 
 from __future__ import annotations
