@@ -121,6 +121,16 @@ def test_auto_tries_the_originals_before_mapping_repairs_on_the_variant(half_dar
     assert "(repairs not tried: window, pooled, relaxed, restart)" in result.report.checked
     assert "Not tried yet: window, pooled, relaxed, restart." in \
         ws.checked_models("ocean").report_md.read_text()
+    # Without the measurement that now decides, a rerun goes through the guard again: each
+    # build resumes where it is (the originals in place, 'ocean' in checked/), none maps again.
+    ws.measurements_path.unlink()
+    again = reconstruct(ws, ReconstructOptions(max_image_size=640, repair="auto"),
+                        enhance_opts=AS_THEY_ARE)
+    assert again.variant == "original" and again.report.whole
+    assert "mapping" not in again.report.stages
+    assert "mapping" not in json.loads(
+        ws.checked_models("ocean").report_json.read_text())["stages"]
+    assert again.report.checked == result.report.checked
 
 
 @pytest.mark.slow

@@ -17,6 +17,7 @@ import logging
 from dataclasses import dataclass, field
 from typing import Literal
 
+from .core import atomic
 from .core.errors import OptionsError, TooFewMatchesError
 from .core.executor import Executor, using
 from .core.options import (
@@ -178,7 +179,9 @@ class _Guard:
                            on_error=on_error, executor=executor, verbose=verbose)
         self.mine = dict(candidates=candidates, notes=notes)
         self.built: dict[str, Built] = {}
-        self.in_place = variant
+        # A rerun may find the other's build in place (it was kept, or a kill left it there).
+        here = atomic.read_json(ws.models().state_file).get("features", {}).get("variant")
+        self.in_place = other if here == other else variant
 
     def run(self) -> ReconstructResult:
         staged = self.opts.repair == "auto"
