@@ -206,8 +206,11 @@ def test_sigint_exits_130_and_the_rerun_resumes(tmp_path):
     # All 24 candidates: about 200 scores, so most are still to come at the first one.
     cmd = [sys.executable, "-m", "cmapsfm.cli", "select-colormap", str(SAMPLES), "-w", str(ws),
            "--max-size", "320", "-j", "2"]
+    # As a terminal starts it: a shell without job control (a CI job run with `&`) starts its
+    # children with SIGINT ignored, and Python then keeps it ignored, as it should.
     proc = subprocess.Popen(cmd, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            start_new_session=True)
+                            start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     ledger = ws / "state" / "select.jsonl"
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and proc.poll() is None:
@@ -217,7 +220,7 @@ def test_sigint_exits_130_and_the_rerun_resumes(tmp_path):
     assert proc.poll() is None, "the selection finished before it could be interrupted"
     os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C sends: the whole foreground group
     _, err = proc.communicate(timeout=120)
-    # The run's own log says what it was doing when the signal came (seen once: exit 0 in CI).
+    # The run's own log says what it was doing when the signal came.
     assert proc.returncode == errors.INTERRUPTED, err.decode()[-3000:]
     assert err.decode().strip().splitlines()[-1] == \
         "cmapsfm: interrupted; rerun the same command to resume"
