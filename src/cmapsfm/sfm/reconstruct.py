@@ -146,27 +146,28 @@ def build_model(ws: Workspace, variant: str, opts: ReconstructOptions | None = N
                 f"too few matches: no image pair has enough verified matches with features "
                 f"from '{variant}' (try --variant original, another colormap, or more overlap)",
                 ws.source)
-        methods = [m for m in methods_of(opts.repair)
-                   if not defer_mapping_repairs or m in CHEAP]
+        wanted = methods_of(opts.repair)
         tried = [a["method"] for a in state.get("repair", [])]
+        now = [m for m in wanted if not defer_mapping_repairs or m in CHEAP]
+        pending = [m for m in now if m not in tried]
         continues = (_but_repair(state.get("mapping")) == _but_repair(recipe["mapping"])
-                     and set(tried) <= set(methods_of(opts.repair)))
+                     and set(tried) <= set(wanted))
         models = read_models(paths) if continues else []
         if not models:
             models = _map_and_repair(ws, paths, names, variant, opts, enhance_opts,
                                      feature_opts, threads, pool, costs, state,
-                                     pairs_verified, methods)
-        elif not is_whole(models, names) and set(methods) - set(tried):
+                                     pairs_verified, now)
+        elif not is_whole(models, names) and pending:
             log.info("'%s': continuing the repairs of the models built (%s)", variant,
-                     ", ".join(m for m in methods if m not in tried))
+                     ", ".join(pending))
             models = _map_and_repair(ws, paths, names, variant, opts, enhance_opts,
                                      feature_opts, threads, pool, costs, state,
-                                     pairs_verified, [m for m in methods if m not in tried],
+                                     pairs_verified, pending,
                                      models + read_models(paths.fragments))
         state.record("mapping", recipe["mapping"])
         tried = [a["method"] for a in state.get("repair", [])]
         waiting = [] if is_whole(models, names) or state.get("hopeless") else \
-            [m for m in methods_of(opts.repair) if m not in tried]
+            [m for m in wanted if m not in tried]
     warnings = list(notes)
     warnings += [f"a model the mapper made does not count and is kept in "
                  f"{paths.fragments.sparse_dir}: {why}" for why in state.get("fragments", [])]
