@@ -139,14 +139,9 @@ def test_auto_spends_the_mapping_repairs_on_both_when_neither_joins(tmp_path):
     both, every repair is tried on both (continuing their models, never mapping again first),
     and the better is kept."""
     from cmapsfm.core.options import FeatureOptions
+    from cmapsfm.testing import two_unrelated_scenes
 
-    images = tmp_path / "images"
-    images.mkdir()
-    for prefix, seed in (("a", 1), ("b", 2)):
-        scene, _, _ = make_scene(tmp_path / prefix, width=640, height=480, views=5, seed=seed)
-        for k, src in enumerate(sorted(scene.iterdir())):
-            src.rename(images / f"{prefix}{k}{src.suffix}")
-    ws = Workspace.create(tmp_path / "ws", images)
+    ws = Workspace.create(tmp_path / "ws", two_unrelated_scenes(tmp_path))
     chosen(ws, "enhanced", "original")
     result = reconstruct(ws, ReconstructOptions(max_image_size=640, repair="auto"),
                          feature_opts=FeatureOptions(min_features=0))

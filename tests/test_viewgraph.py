@@ -76,16 +76,9 @@ def test_spanning_tree_is_maximum():
 def test_two_unrelated_scenes_are_reported_as_a_split(tmp_path):
     """Five views of one synthetic scene and five of another, in one folder: two models, and
     the report's first lines name the break and its 0 inliers."""
-    from cmapsfm.testing import make_scene
+    from cmapsfm.testing import two_unrelated_scenes
 
-    images = tmp_path / "images"
-    images.mkdir()
-    for prefix, seed in (("a", 1), ("b", 2)):  # other textures: nothing in common
-        scene_images, _, _ = make_scene(tmp_path / prefix, width=640, height=480, views=5,
-                                        seed=seed)
-        for k, src in enumerate(sorted(scene_images.iterdir())):
-            src.rename(images / f"{prefix}{k}{src.suffix}")
-    ws = Workspace.create(tmp_path / "ws", images)
+    ws = Workspace.create(tmp_path / "ws", two_unrelated_scenes(tmp_path))
     result = build_model(ws, "original", ReconstructOptions(max_image_size=640),
                          enhance_opts=EnhanceOptions(), feature_opts=FIXED)
     report = result.report

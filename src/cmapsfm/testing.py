@@ -212,6 +212,20 @@ def make_scene(folder: str | Path, *, width: int = 640, height: int = 480, views
     return images_dir, model_dir, out
 
 
+def two_unrelated_scenes(folder: str | Path, views: int = 5) -> Path:
+    """``views`` views of one scene and ``views`` of another with other textures (nothing in
+    common), in one folder ``folder/images`` as ``a0...`` and ``b0...``; returns that folder."""
+    folder = Path(folder)
+    images = folder / "images"
+    images.mkdir(parents=True)
+    for prefix, seed in (("a", 1), ("b", 2)):
+        scene, _, _ = make_scene(folder / prefix, width=640, height=480, views=views,
+                                 seed=seed)
+        for k, src in enumerate(sorted(scene.iterdir())):
+            src.rename(images / f"{prefix}{k}{src.suffix}")
+    return images
+
+
 def _box(origin: np.ndarray, size: np.ndarray) -> list[tuple[np.ndarray, np.ndarray,
                                                                np.ndarray, np.ndarray]]:
     """The five faces of a box standing on its base: ``(origin, u, v, outward normal)``."""
