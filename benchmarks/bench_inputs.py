@@ -1,8 +1,9 @@
 """Input folders shared by the dataset benchmarks (``selection_validity.py``, ``repair.py``,
-``per_image.py``)."""
+``per_image.py``), and the spread they print over repeated runs."""
 
 from __future__ import annotations
 
+import statistics
 import tempfile
 from pathlib import Path
 from typing import Iterator
@@ -74,3 +75,10 @@ def fountain_crops(count: int, into: Path, size: int = 1500) -> Path:
                            [cv2.IMWRITE_JPEG_QUALITY, 92]):
             raise OSError(f"cannot write {into}")
     return into
+
+
+def spread(values: list[float], digits: int) -> str:
+    """``min / median / max`` of ``values`` with ``digits`` decimals; ``n/a`` when empty."""
+    if not values:
+        return "n/a"
+    return " / ".join(f"{f(values):,.{digits}f}" for f in (min, statistics.median, max))

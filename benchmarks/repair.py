@@ -20,16 +20,16 @@ everything for each number of restart seeds; ``--overlap 0`` matches exhaustivel
 from __future__ import annotations
 
 import argparse
-import statistics
 from dataclasses import dataclass
 
-from bench_inputs import each_dataset
+from bench_inputs import each_dataset, spread
 
 from cmapsfm.core import atomic
 from cmapsfm.core.errors import TooFewMatchesError
 from cmapsfm.core.options import EnhanceOptions, ReconstructOptions
 from cmapsfm.core.workspace import Workspace
 from cmapsfm.sfm.reconstruct import build_model
+from cmapsfm.sfm.repair import AUTO
 
 
 @dataclass
@@ -48,10 +48,6 @@ class Row:
     points: int = 0
 
 
-def _spread(values: list[float], digits: int) -> str:
-    return " / ".join(f"{f(values):,.{digits}f}" for f in (min, statistics.median, max))
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--datasets", nargs="+", default=[
@@ -63,8 +59,7 @@ def main() -> None:
     parser.add_argument("--max-images", type=int, default=50)
     parser.add_argument("--gap", type=int, default=0)
     parser.add_argument("--repair", default="auto",
-                        choices=["auto", "window", "pooled", "relaxed", "merge", "restart",
-                                 "global"])
+                        choices=["auto", *AUTO, "global"])
     parser.add_argument("--restarts", nargs="+", type=int,
                         default=[ReconstructOptions().restarts])
     parser.add_argument("--runs", type=int, default=1)
@@ -113,9 +108,9 @@ def main() -> None:
         for key in dict.fromkeys((r.dataset, r.size, r.restarts) for r in rows):
             runs = [r for r in rows if (r.dataset, r.size, r.restarts) == key]
             print(f"{key[0]:<24}{key[1]:>6}{key[2]:>9}  "
-                  f"{_spread([r.registered for r in runs], 0):<16}"
-                  f"{_spread([r.points for r in runs], 0):<28}"
-                  f"{_spread([r.seconds for r in runs], 1):<20}")
+                  f"{spread([r.registered for r in runs], 0):<16}"
+                  f"{spread([r.points for r in runs], 0):<28}"
+                  f"{spread([r.seconds for r in runs], 1):<20}")
 
 
 if __name__ == "__main__":

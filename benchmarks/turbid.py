@@ -21,14 +21,13 @@ level with the spread: min / median / max of registered images, points and centr
 from __future__ import annotations
 
 import argparse
-import statistics
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
-from bench_inputs import DATASETS, first_images
+from bench_inputs import DATASETS, first_images, spread
 
 from cmapsfm.compare import compare
 from cmapsfm.core.errors import TooFewMatchesError
@@ -157,10 +156,7 @@ def _compare_rows(ws: Workspace, variants: str, densities: str, dataset: Path,
 
 
 def _spread(rows: list[dict], key: str, digits: int) -> str:
-    values = [r[key] for r in rows if r.get(key) is not None]
-    if not values:
-        return "n/a"
-    return " / ".join(f"{f(values):,.{digits}f}" for f in (min, statistics.median, max))
+    return spread([r[key] for r in rows if r.get(key) is not None], digits)
 
 
 if __name__ == "__main__":
