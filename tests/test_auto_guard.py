@@ -14,6 +14,7 @@ from cmapsfm.core.workspace import Workspace
 from cmapsfm.image.colormaps import tone_curve
 from cmapsfm.image.imageio import read_image, write_image
 from cmapsfm.pipeline import reconstruct
+from cmapsfm.sfm.measurements import beats_originals
 from cmapsfm.testing import make_scene
 
 #: Enhancement that leaves these frames as they are: the stretch is pinned by a black and a
@@ -156,3 +157,7 @@ def test_auto_spends_the_mapping_repairs_on_both_when_neither_joins(tmp_path):
     assert "repairs not tried" not in result.report.checked
     assert f"kept {'the originals' if result.variant == 'original' else repr('enhanced')}" \
         in result.report.checked
+    counts = {result.variant: result.report.to_dict(), other: theirs}
+    mine, orig = ((counts[v]["registered_images"], counts[v]["points3D"])
+                  for v in ("enhanced", "original"))
+    assert (result.variant == "enhanced") == beats_originals(mine, orig, 0.05)

@@ -187,14 +187,22 @@ def test_auto_falls_back_only_on_a_measurement_made_alike(tmp_path, sample_image
                      "recipe": recipe("original")},
         "jet": {"registered_images": 48, "points3D": 9500, "images": 70,
                 "recipe": recipe("jet")}}))
-    better = originals_do_better(ws, "jet", recipe("jet"))
-    assert "70 registered images and 9000 points against 48 and 9500" in better
-    assert originals_do_better(ws, "jet", recipe("jet"), (70, 9000)) is None  # a tie: keep
-    assert originals_do_better(ws, "jet", recipe("jet"), (70, 8999)) is not None  # points next
+    better = originals_do_better(ws, "jet", recipe("jet"), margin=0.05)
+    assert "do better than 'jet': 70 registered images and 9000 points against 48 and 9500" \
+        in better
+    # As many images: the variant needs more than 5% more points; a near tie goes to the
+    # originals, more images to the variant whatever the points.
+    assert "do as well as 'jet'" in originals_do_better(ws, "jet", recipe("jet"), (70, 9000),
+                                                        margin=0.05)
+    near = originals_do_better(ws, "jet", recipe("jet"), (70, 9450), margin=0.05)
+    assert "9000 points against 70 and 9450, within the 5% margin" in near
+    assert originals_do_better(ws, "jet", recipe("jet"), (70, 9451), margin=0.05) is None
+    assert originals_do_better(ws, "jet", recipe("jet"), (70, 9001), margin=0) is None
+    assert originals_do_better(ws, "jet", recipe("jet"), (71, 10), margin=0.05) is None
     for changed in ({"max_image_size": 1024}, {"max_features": 4096}, {"camera_mode": "single"},
                     {"matcher": "sequential"}, {"mapper": "global"}):
-        assert originals_do_better(ws, "jet", recipe("jet", **changed), (48, 9500)) is None, \
-            changed
+        assert originals_do_better(ws, "jet", recipe("jet", **changed), (48, 9500),
+                                   margin=0.05) is None, changed
 
 
 def test_auto_cameras_group_frames_without_exif_and_split_by_size_and_model(tmp_path):

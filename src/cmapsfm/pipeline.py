@@ -98,7 +98,8 @@ def reconstruct(ws: Workspace, opts: ReconstructOptions | None = None, *,
                                           feature_opts=feature_opts, on_error=on_error,
                                           executor=pool).winner
             better = measurements.originals_do_better(
-                ws, variant, recipes(ws, variant, opts, enhance_opts, feature_opts))
+                ws, variant, recipes(ws, variant, opts, enhance_opts, feature_opts),
+                margin=opts.originals_margin)
             if better is not None:
                 notes.append(f"{better}; using the originals")
                 variant = "original"
@@ -124,7 +125,8 @@ def reconstruct(ws: Workspace, opts: ReconstructOptions | None = None, *,
         if opts.variant == "auto" and result.variant == variant != "original" \
                 and result.report.checked is None:
             better = measurements.originals_do_better(
-                ws, variant, recipes(ws, variant, opts, enhance_opts, feature_opts))
+                ws, variant, recipes(ws, variant, opts, enhance_opts, feature_opts),
+                margin=opts.originals_margin)
             if better is not None:  # this run measured worse than the originals did
                 log.warning("%s; using the originals", better)
                 result = build_model(ws, "original", opts, enhance_opts=enhance_opts,
@@ -162,8 +164,8 @@ Built = ReconstructResult | TooFewMatchesError
 
 class _Guard:
     """``auto``'s build of ``variant``, checked against ``other`` when its model is not whole:
-    the better by registered images, then points, is kept in place, the other in
-    ``checked/<name>/``.
+    the better (:func:`measurements.beats_originals`; one of the two is the originals) is kept
+    in place, the other in ``checked/<name>/``.
 
     With ``--repair auto`` the cheap repairs (merge) are tried on both before a mapping repair
     on either: the mapping repairs go to the better of the two, continuing its models, and to
@@ -192,7 +194,7 @@ class _Guard:
                  _called(other))
         self.build(other, defer=staged)
         if staged:  # the better first; the other only if that one stays broken
-            for name in sorted((variant, other), key=self.rank, reverse=True):
+            for name in self.ranked():
                 if _whole(self.built[name]):
                     break
                 if self.waiting(name) and _whole(self.build(name, defer=False)):
@@ -217,6 +219,15 @@ class _Guard:
             return (-1, -1)
         return (built.report.registered_images, built.report.points3D)
 
+    def ranked(self) -> tuple[str, str]:
+        """The two builds, the one that would be kept now first."""
+        orig, var = ("original", self.other) if self.variant == "original" else \
+            (self.other, self.variant)
+        if measurements.beats_originals(self.rank(var), self.rank(orig),
+                                        self.opts.originals_margin):
+            return var, orig
+        return orig, var
+
     def waiting(self, name: str) -> bool:
         """Whether a mapping repair (or, for a failed build, any) is still to try."""
         built = self.built[name]
@@ -225,15 +236,17 @@ class _Guard:
     def keep(self) -> ReconstructResult:
         variant, other = self.variant, self.other
         mine, theirs = self.built[variant], self.built[other]
-        best = max((variant, other), key=self.rank)  # a tie keeps the variant
+        best, loser = self.ranked()
         if self.rank(best) == (-1, -1):
             raise TooFewMatchesError(f"{mine}; {_called(other)}, built to check, gave no "
                                      f"usable model either: {theirs}") from None
         self.put_in_place(best)
-        loser = other if best == variant else variant
         where = "the originals are" if loser == "original" else f"'{loser}' is"
+        near = f", a near tie ('{loser}' has at most {self.opts.originals_margin * 100:g}% " \
+            "more points)" if self.rank(best) < self.rank(loser) else ""
         sentence = (f"Features from '{variant}' gave {_gave(mine)}; {_called(other)}, built to "
-                    f"check, gave {_gave(theirs)}: kept {_called(best)} ({where} in checked/).")
+                    f"check, gave {_gave(theirs)}: kept {_called(best)}{near} ({where} in "
+                    "checked/).")
         log.warning("%s", sentence)
         kept = self.built[best]
         kept.report.checked = sentence

@@ -210,6 +210,10 @@ class ReconstructOptions:
         "other seeds and keeps the best; a repair is kept only if it passes the "
         "guard rails. A rerun that adds repairs tries them on the models built, without "
         "mapping again.")
+    originals_margin: float = option(
+        0.05, "auto: a variant registering as many images as the originals is kept over them "
+        "only with more than this fraction more points; a near tie goes to the originals, "
+        "whose keypoints sit on unaltered pixels.")
     restarts: int = option(3, "Seeds (seed+1, seed+2, ...) the restart repair maps from.")
     repair_window: int = option(5, "Images on each side of a break whose pairs window matches.")
     seed: int = option(0, "Random seed of RANSAC and the mapper, for repeatable models.")
@@ -219,6 +223,7 @@ class ReconstructOptions:
     def __post_init__(self) -> None:
         _check(self.repair_window >= 1, "reconstruct.repair_window must be >= 1")
         _check(self.restarts >= 1, "reconstruct.restarts must be >= 1")
+        _check(self.originals_margin >= 0, "reconstruct.originals_margin must be >= 0")
         _check(not self.loop_detection or self.matcher == "sequential",
                "reconstruct.loop_detection works with matcher = sequential only")
         _check(bool(self.vocab_tree) or not (self.loop_detection or self.matcher == "vocabtree"),

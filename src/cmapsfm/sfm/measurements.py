@@ -3,8 +3,10 @@ plainly when the original images do better than the variant features came from.
 
 Two measurements are compared only when they were made alike: the same features recipe apart
 from the variant (image size, SIFT settings, cameras), the same matching and the same mapper.
-"Better" is one rule for the warning and for ``--variant auto``'s fallback: more registered
-images, then more points.
+"Better" is one rule (:func:`beats_originals`) for the warning, for ``--variant auto``'s
+fallback and for its guard: a variant beats the originals by registering more images, or as many
+with clearly more points (``--originals-margin``); a near tie goes to the originals, whose
+keypoints sit on pixels nothing has altered.
 """
 
 from __future__ import annotations
@@ -36,11 +38,19 @@ def record(ws: Workspace, report: Report, recipe: dict) -> None:
     atomic.write_json(ws.measurements_path, data)
 
 
+def beats_originals(mine: tuple[int, int], theirs: tuple[int, int], margin: float) -> bool:
+    """Whether a variant's (registered images, points) ``mine`` beats the originals'
+    ``theirs``: more images, or as many with more than ``1 + margin`` times their points."""
+    if margin < 0:
+        raise ValueError(f"margin must be >= 0, got {margin}")
+    return mine[0] > theirs[0] or (mine[0] == theirs[0] and mine[1] > theirs[1] * (1 + margin))
+
+
 def originals_do_better(ws: Workspace, variant: str, recipe: dict,
-                        mine: tuple[int, int] | None = None) -> str | None:
-    """A plain sentence when the originals, measured here with a comparable recipe, registered
-    more images (or as many with more points) than ``variant`` did (``mine``: its registered
-    images and points; default: as measured here); else ``None``."""
+                        mine: tuple[int, int] | None = None, *, margin: float) -> str | None:
+    """A plain sentence when the originals, measured here with a comparable recipe, do at
+    least as well as ``variant`` (``mine``: its registered images and points; default: as
+    measured here) by :func:`beats_originals`; else ``None``."""
     if variant == "original":
         return None
     data = atomic.read_json(ws.measurements_path)
@@ -53,7 +63,10 @@ def originals_do_better(ws: Workspace, variant: str, recipe: dict,
             return None
         mine = (measured["registered_images"], measured["points3D"])
     theirs = (orig["registered_images"], orig["points3D"])
-    if theirs <= tuple(mine):
+    if beats_originals(tuple(mine), theirs, margin):
         return None
-    return (f"the original images do better than '{variant}': {theirs[0]} registered images "
-            f"and {theirs[1]} points against {mine[0]} and {mine[1]}")
+    how = "better than" if theirs > tuple(mine) else "as well as"
+    near = "" if theirs >= tuple(mine) else \
+        f", within the {margin * 100:g}% margin a variant must clear"
+    return (f"the original images do {how} '{variant}': {theirs[0]} registered images "
+            f"and {theirs[1]} points against {mine[0]} and {mine[1]}{near}")

@@ -172,7 +172,8 @@ def build_model(ws: Workspace, variant: str, opts: ReconstructOptions | None = N
     warnings += [f"a model the mapper made does not count and is kept in "
                  f"{paths.fragments.sparse_dir}: {why}" for why in state.get("fragments", [])]
     comparison = measurements.originals_do_better(
-        ws, variant, recipe, (models[0].num_reg_images(), models[0].num_points3D()))
+        ws, variant, recipe, (models[0].num_reg_images(), models[0].num_points3D()),
+        margin=opts.originals_margin)
     if comparison and comparison not in warnings:
         warnings.insert(0, comparison[0].upper() + comparison[1:] + ".")
     report = build_report(variant, paths.database_path, models, costs, warnings)
