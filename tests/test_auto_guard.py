@@ -161,3 +161,31 @@ def test_auto_spends_the_mapping_repairs_on_both_when_neither_joins(tmp_path):
     mine, orig = ((counts[v]["registered_images"], counts[v]["points3D"])
                   for v in ("enhanced", "original"))
     assert (result.variant == "enhanced") == beats_originals(mine, orig, 0.05)
+
+
+@pytest.mark.slow
+def test_a_build_without_a_usable_model_is_not_mapped_again(tmp_path, caplog):
+    """'ocean' on 7 dark views (gray 8..20, one level) makes only a scrap of the 3 others,
+    kept in fragments/. A call that adds the mapping repairs continues from that scrap, and a
+    call with nothing new to try fails with the same verdict; neither maps the images again."""
+    from cmapsfm.core.errors import TooFewMatchesError
+    from cmapsfm.sfm.reconstruct import build_model
+
+    frames = darkened(tmp_path, 3, 8, 12, pinned=True)
+    ws = Workspace.create(tmp_path / "ws", frames)
+    opts = ReconstructOptions(max_image_size=640, repair="auto")
+
+    def build(defer: bool) -> tuple[str, str]:
+        caplog.clear()
+        with caplog.at_level("INFO"), pytest.raises(TooFewMatchesError) as failed:
+            build_model(ws, "ocean", opts, enhance_opts=AS_THEY_ARE,
+                        defer_mapping_repairs=defer)
+        return str(failed.value), caplog.text
+
+    first, log = build(defer=True)
+    assert "(ocean): mapping: started" in log and "no usable model" in first
+    assert ws.models().fragments.sparse_dir.exists()
+    second, log = build(defer=False)
+    assert "mapping: started" not in log and "no usable model" in second
+    third, log = build(defer=False)
+    assert "mapping: started" not in log and third == second

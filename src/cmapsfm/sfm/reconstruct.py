@@ -153,17 +153,24 @@ def build_model(ws: Workspace, variant: str, opts: ReconstructOptions | None = N
         continues = (_but_repair(state.get("mapping")) == _but_repair(recipe["mapping"])
                      and set(tried) <= set(wanted))
         models = read_models(paths) if continues else []
-        if not models:
-            models = _map_and_repair(ws, paths, names, variant, opts, enhance_opts,
-                                     feature_opts, threads, pool, costs, state,
-                                     pairs_verified, now)
-        elif not is_whole(models, names) and pending:
-            log.info("'%s': continuing the repairs of the models built (%s)", variant,
-                     ", ".join(pending))
-            models = _map_and_repair(ws, paths, names, variant, opts, enhance_opts,
-                                     feature_opts, threads, pool, costs, state,
-                                     pairs_verified, pending,
-                                     models + read_models(paths.fragments))
+        # A build that gave no usable model left its models in fragments/: repairs continue
+        # from them, and a call with nothing new to try fails again without mapping.
+        fragments = read_models(paths.fragments) if continues else []
+        try:
+            if not models and not fragments:
+                models = _map_and_repair(ws, paths, names, variant, opts, enhance_opts,
+                                         feature_opts, threads, pool, costs, state,
+                                         pairs_verified, now)
+            elif not models or (not is_whole(models, names) and pending):
+                if pending:
+                    log.info("'%s': continuing the repairs of the models built (%s)", variant,
+                             ", ".join(pending))
+                models = _map_and_repair(ws, paths, names, variant, opts, enhance_opts,
+                                         feature_opts, threads, pool, costs, state,
+                                         pairs_verified, pending, models + fragments)
+        except TooFewMatchesError:
+            state.record("mapping", recipe["mapping"])
+            raise
         state.record("mapping", recipe["mapping"])
         tried = [a["method"] for a in state.get("repair", [])]
         waiting = [] if is_whole(models, names) or state.get("hopeless") else \
