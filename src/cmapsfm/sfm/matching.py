@@ -12,7 +12,9 @@ two-view geometry is stored: a rerun after an interruption only matches what is 
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import os
 import sqlite3
 import tempfile
 import time
@@ -104,19 +106,24 @@ def match_database(database: Path, opts: ReconstructOptions,
     pairs = list(dict.fromkeys((min(a, b), max(a, b)) for a, b in pairs if a != b))  # once each
     done = tried_pairs(database)
     todo = [p for p in pairs if p not in done]
-    task = MatchBatch(opts)
+    # Local workers put their batch databases in one folder this process removes, so a
+    # worker stopped mid-batch (SIGTERM ends them at once) leaves nothing in the temp dir.
     with progress.bar("matching", len(todo)) as advance, using(executor) as pool, \
-            pycolmap.Database.open(str(database)) as db:
+            pycolmap.Database.open(str(database)) as db, \
+            tempfile.TemporaryDirectory(prefix="cmapsfm-match-") as scratch:
         payloads = _Payloads(db)
-        for outcome in pool.map(task, (payloads.of(b) for b in batches(todo))):
-            results, (cpu, peak) = outcome.get()
-            workers_cost.add(0.0 if pool.in_process else cpu, peak)
-            for a, b, matches, geometry in results:
-                if db.exists_matches(a, b):  # left by a run killed before the geometry
-                    db.delete_matches(a, b)
-                db.write_matches(a, b, matches)
-                db.write_two_view_geometry(a, b, geometry)  # written last: marks the pair done
-            advance(len(results))
+        outcomes = pool.map(MatchBatch(opts, scratch),
+                            (payloads.of(b) for b in batches(todo)))
+        with contextlib.closing(outcomes):  # the workers end before scratch is removed
+            for outcome in outcomes:
+                results, (cpu, peak) = outcome.get()
+                workers_cost.add(0.0 if pool.in_process else cpu, peak)
+                for a, b, matches, geometry in results:
+                    if db.exists_matches(a, b):  # left by a run killed before the geometry
+                        db.delete_matches(a, b)
+                    db.write_matches(a, b, matches)
+                    db.write_two_view_geometry(a, b, geometry)  # written last: marks the pair done
+                advance(len(results))
     matched, verified, inliers = pair_counts(database)
     return MatchingResult(pairs_matched=matched, pairs_verified=verified,
                           inlier_matches=inliers, seconds=time.perf_counter() - start)
@@ -177,13 +184,15 @@ class MatchBatch:
     descriptors)``; ``([(id1, id2, matches, two_view_geometry), ...], (cpu s, peak MB))`` out.
     """
 
-    def __init__(self, opts: ReconstructOptions) -> None:
-        self.opts = opts
+    def __init__(self, opts: ReconstructOptions, scratch: str | None = None) -> None:
+        self.opts, self.scratch = opts, scratch
 
     def __call__(self, item: tuple[dict, list]) -> tuple[list, tuple[float, float]]:
         cpu_start = time.process_time()
         images, pairs = item
-        with tempfile.TemporaryDirectory(prefix="cmapsfm-match-") as tmp:
+        # ``scratch`` is on the caller's machine; a Dask worker elsewhere uses its own temp dir
+        here = self.scratch if self.scratch and os.path.isdir(self.scratch) else None
+        with tempfile.TemporaryDirectory(prefix="batch-", dir=here) as tmp:
             database, pair_list = Path(tmp) / "batch.db", Path(tmp) / "pairs.txt"
             with pycolmap.Database.open(str(database)) as db:
                 for image_id, (name, camera, keypoints, descriptors) in images.items():
