@@ -343,3 +343,20 @@ def test_the_verdict_compares_the_winner_with_the_originals_at_full_size():
            "played at full size" in verdict
     assert "+150.0% verified inlier matches against enhanced over the 8 round(s) both " \
            "played at the coarse size" in verdict
+
+
+def test_a_tournament_read_back_from_json_gives_the_same_verdict():
+    """rounds.json is what the page reads: the race read back has the same rounds, ranking
+    and head-to-head counts (coarse rounds left out where full-size ones were shared)."""
+    import json
+
+    from cmapsfm.select.tournament import Tournament
+
+    means = {"a": 300.0, "b": 290.0, "c": 20.0}
+    t = run_race(LONG, list(means), table(means, 0.2, seed=4), coarse=table(means, 0.2, seed=5),
+                 coarse_rounds=4, min_pairs=4, max_rounds=10)
+    back = Tournament.from_dict(json.loads(json.dumps(t.to_dict())))
+    assert back == t and back.winner == t.winner
+    assert any(r.coarse for r in back.rounds) and any(not r.coarse for r in back.rounds)
+    for c in means:
+        assert back.head_to_head(c, back.winner) == t.head_to_head(c, t.winner)

@@ -4,7 +4,6 @@ database, the models and the dense outputs."""
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -17,6 +16,7 @@ from ..dense.stereo import read_colmap_array
 from ..image.colormaps import colmap_gray
 from ..image.imageio import read_image
 from ..image.sift import SiftExtractor, match, resize_long_side, verified_matches
+from ..select.selection import read_tournaments
 from ..sfm.matching import verified_points
 from ..sfm.report import Report, detail_rows
 from ..sfm.viewgraph import capture_order, inliers_between, model_of
@@ -293,24 +293,17 @@ def _stages(src: Sources) -> dict[str, dict]:
 
 
 def _against_winner(ws: Workspace, winner: str | None) -> dict[str, tuple[int, str]]:
-    """``{candidate: (rounds played, its count as a % of the winner's over shared rounds)}``
-    from the first tournament in ``rounds.json``; shared rounds at full size when there are
-    any (as :meth:`cmapsfm.select.tournament.Tournament.head_to_head`)."""
-    path = ws.selection_file("rounds.json")
-    tournaments = json.loads(path.read_text(encoding="utf-8")) if path.exists() else []
+    """``{candidate: (rounds played, its count as a % of the winner's over the rounds both
+    played)}`` from the first tournament, as its verdict counts them
+    (:meth:`~cmapsfm.select.tournament.Tournament.head_to_head`)."""
+    tournaments = read_tournaments(ws)
     if not tournaments or winner is None:
         return {}
-    first = tournaments[0]
-    key = "matches" if first.get("score") == "matches" else "inliers"
-    out = {}
-    for c in first.get("candidates", []):
-        played = [r for r in first["rounds"] if c in r["scores"]]
-        shared = [r for r in played if winner in r["scores"]]
-        shared = [r["scores"] for r in shared if not r.get("coarse")] or \
-            [r["scores"] for r in shared]
-        theirs = sum(s[winner][key] for s in shared)
-        share = f"{100 * sum(s[c][key] for s in shared) / theirs:.1f}" if theirs else ""
-        out[c] = (len(played), share)
+    first, out = tournaments[0], {}
+    for c in first.candidates:
+        mine, theirs, _ = first.head_to_head(c, winner)
+        out[c] = (sum(c in r.scores for r in first.rounds),
+                  f"{100 * mine / theirs:.1f}" if theirs else "")
     return out
 
 

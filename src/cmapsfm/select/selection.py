@@ -225,6 +225,18 @@ def read_selection(ws: Workspace) -> dict:
     return atomic.read_json(ws.selection_file("ranking.json"))
 
 
+def read_tournaments(ws: Workspace) -> list[Tournament]:
+    """The tournaments the last ``select-colormap`` in ``ws`` played (``rounds.json``), or
+    ``[]``."""
+    path = ws.selection_file("rounds.json")
+    if not path.exists():
+        return []
+    try:
+        return [Tournament.from_dict(t) for t in json.loads(path.read_text(encoding="utf-8"))]
+    except (ValueError, KeyError, TypeError) as err:
+        raise atomic.damaged(path, f"not a list of tournaments ({err})") from None
+
+
 def read_ranking(ws: Workspace) -> list[dict] | None:
     """The ranking recorded by the last ``select-colormap`` in ``ws`` (best first), or ``None``."""
     record = read_selection(ws)

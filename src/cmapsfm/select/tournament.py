@@ -87,6 +87,13 @@ class Round:
                 "totals": dict(self.totals), "dropped": list(self.dropped),
                 "coarse": self.coarse}
 
+    @classmethod
+    def from_dict(cls, d: dict) -> "Round":
+        return cls(index=d["round"], pair=tuple(d["pair"]),
+                   scores={c: PairScore(**s) for c, s in d["scores"].items()},
+                   totals=dict(d["totals"]), dropped=list(d["dropped"]),
+                   coarse=bool(d.get("coarse", False)))
+
 
 @dataclass
 class Standing:
@@ -126,6 +133,13 @@ class Tournament:
                 "winner": self.winner,
                 "ranking": [asdict(s) for s in self.ranking],
                 "rounds": [r.to_dict() for r in self.rounds]}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Tournament":
+        """The inverse of :meth:`to_dict` (``rounds.json`` holds a list of these)."""
+        return cls(seed=d["seed"], score=d["score"], candidates=list(d["candidates"]),
+                   rounds=[Round.from_dict(r) for r in d["rounds"]],
+                   ranking=[Standing(**s) for s in d["ranking"]])
 
 
 class PairSchedule:
