@@ -242,11 +242,11 @@ class _Guard:
                                      f"usable model either: {theirs}") from None
         self.put_in_place(best)
         where = "the originals are" if loser == "original" else f"'{loser}' is"
-        near = f", a near tie ('{loser}' has at most {self.opts.originals_margin * 100:g}% " \
-            "more points)" if self.rank(best) < self.rank(loser) else ""
+        near = f"; '{loser}' has at most {self.opts.originals_margin * 100:g}% more points, " \
+            "a near tie" if self.rank(best) < self.rank(loser) else ""
         sentence = (f"Features from '{variant}' gave {_gave(mine)}; {_called(other)}, built to "
-                    f"check, gave {_gave(theirs)}: kept {_called(best)}{near} ({where} in "
-                    "checked/).")
+                    f"check, gave {_gave(theirs)}: kept {_called(best)} ({where} in "
+                    f"checked/){near}.")
         log.warning("%s", sentence)
         kept = self.built[best]
         kept.report.checked = sentence
