@@ -340,3 +340,40 @@ def test_dense_on_dask_writes_the_same_depth_maps(cluster, tmp_path):
     (local, local_maps), (on_dask, dask_maps) = runs["local"], runs["dask"]
     assert len(local_maps) == 10 and dask_maps == local_maps  # photometric and geometric
     assert on_dask.dense_points == local.dense_points > 1000
+
+
+STOPPED_BY_SIGTERM = """
+import os, signal, sys, threading, time
+from cmapsfm.core import errors
+from cmapsfm.core.executor import LocalExecutor
+
+def nap(x):
+    time.sleep(30)
+    return x
+
+def terminated(*_):
+    raise errors.Terminated()
+
+if __name__ == "__main__":
+    signal.signal(signal.SIGTERM, terminated)
+    threading.Timer(3, os.kill, (os.getpid(), signal.SIGTERM)).start()
+    try:
+        with LocalExecutor(jobs=2) as pool:
+            for outcome in pool.map(nap, range(8)):
+                outcome.get()
+    except errors.Terminated:
+        print("stopped", flush=True)
+        sys.exit(errors.TERMINATED)
+"""
+
+
+def test_workers_stopped_by_sigterm_leave_no_lock_behind(tmp_path):
+    """Workers ended mid-task by the main process's SIGTERM leave nothing registered with
+    Python's resource tracker (numba's thread pool, once started in every worker, left a
+    semaphore each, and Python warned of them at exit)."""
+    script = tmp_path / "stopped.py"
+    script.write_text(STOPPED_BY_SIGTERM)
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                          timeout=120, env={**os.environ, "PYTHONPATH": str(ROOT / "src")})
+    assert done.returncode == errors.TERMINATED and "stopped" in done.stdout, done.stderr
+    assert "leaked" not in done.stderr, done.stderr

@@ -61,9 +61,12 @@ _limited = threading.local()
 
 
 def limit_threads(threads: int = 1) -> None:
-    """Cap OpenCV, numba and BLAS/OpenMP threads of the calling thread's process to ``threads``.
+    """Cap OpenCV and BLAS/OpenMP threads of the calling thread's process to ``threads``.
 
-    Cheap after the first call in a thread, so tasks call it every time.
+    Cheap after the first call in a thread, so tasks call it every time. numba is left alone:
+    the kernels are serial (no ``parallel=True``), and ``numba.set_num_threads`` would start
+    its thread pool, whose cross-process lock a worker ended by SIGTERM leaves registered
+    (Python then warns of "leaked semaphore objects" at exit).
     """
     if getattr(_limited, "threads", None) == threads:
         return
@@ -72,12 +75,6 @@ def limit_threads(threads: int = 1) -> None:
 
     cv2.setNumThreads(threads)
     threadpool_limits(threads)
-    try:
-        import numba
-
-        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
-    except ImportError:  # pragma: no cover - numba is a dependency
-        pass
     _limited.threads = threads
 
 
