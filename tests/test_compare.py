@@ -4,12 +4,13 @@ import numpy as np
 import pytest
 from conftest import DATASETS
 
-from cmapsfm.compare import compare
+from cmapsfm.compare import best_variant_sentence, compare
 from cmapsfm.core.colmap import pycolmap
 from cmapsfm.core.errors import InputError
 from cmapsfm.core.options import CompareOptions, FeatureOptions, ReconstructOptions
 from cmapsfm.core.workspace import Workspace
 from cmapsfm.sfm.groundtruth import load_ground_truth, similarity
+from cmapsfm.sfm.measurements import beats_originals
 
 
 def test_similarity_recovers_a_known_transform():
@@ -40,6 +41,26 @@ def test_bad_ground_truth_is_a_clear_error(tmp_path):
         load_ground_truth(tmp_path)
 
 
+def test_the_verdict_line_uses_auto_s_rule_against_the_best_originals():
+    def row(variant: str, registered: int, points: int) -> dict:
+        return {"variant": variant, "registered_images": registered, "points3D": points}
+
+    near = [row("original", 12, 762), row("hot", 12, 783)]  # +2.8%: a near tie
+    assert best_variant_sentence(near, 0.05) == (
+        "The original images do best here: 12 registered images and 762 points; no variant "
+        "beat them ('hot' has at most 5% more points, a near tie).")
+    assert best_variant_sentence(near, 0.02).startswith("'hot' beats the original images: 12 ")
+    more = [row("original", 12, 5000), row("jet", 13, 100)]  # more images beat any points
+    assert best_variant_sentence(more, 0.05).startswith("'jet' beats the original images: 13")
+    # Two densities: the better originals' row is the one to beat, and it is named.
+    dense = [row("original@0", 12, 655), row("original@2000", 12, 762), row("hot@0", 12, 700)]
+    assert best_variant_sentence(dense, 0.05).startswith(
+        "The original images ('original@2000') do best here: 12 registered images and 762 "
+        "points; no variant beat them.")
+    assert best_variant_sentence([row("jet", 3, 9)], 0.05).endswith("'original' was not "
+                                                                    "compared.")
+
+
 def test_compare_on_a_synthetic_scene_with_its_true_cameras(tmp_path):
     options = pycolmap.SyntheticDatasetOptions()
     options.num_rigs, options.num_cameras_per_rig, options.num_frames_per_rig = 1, 1, 8
@@ -59,6 +80,8 @@ def test_compare_on_a_synthetic_scene_with_its_true_cameras(tmp_path):
     for row in result.rows:
         assert row["registered_images"] == 8 and row["evaluated_images"] == 8
         assert row["centre_error_max_fraction"] < 0.01 and row["rotation_error_max_deg"] < 0.5
+    orig, enh = ((r["registered_images"], r["points3D"]) for r in result.rows)
+    assert result.verdict.startswith("'enhanced' beats") == beats_originals(enh, orig, 0.05)
     text = result.markdown_path.read_text()
     assert text.splitlines()[0] == result.verdict and "| original |" in text
     assert result.csv_path.read_text().splitlines()[0].startswith("variant,min_features,images,")

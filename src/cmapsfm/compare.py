@@ -32,6 +32,7 @@ from .page import compare_page
 from .pipeline import expand_variants
 from .sfm.groundtruth import accuracy, load_ground_truth
 from .sfm.mapping import read_models
+from .sfm.measurements import beats_originals
 from .sfm.reconstruct import build_model
 
 log = logging.getLogger(__name__)
@@ -93,7 +94,7 @@ def compare(ws: Workspace, opts: CompareOptions | None = None, *,
         rows = [_compare_one(ws, variant, label, reconstruct_opts, enhance_opts, density, truth,
                              verbose, pool, select_opts, on_error)
                 for variant, density, label in settings]
-    verdict = best_variant_sentence(rows)
+    verdict = best_variant_sentence(rows, reconstruct_opts.originals_margin)
     columns = list(COLUMNS) + (list(GT_COLUMNS) if truth is not None else [])
     atomic.write_text(ws.compare_md, verdict + "\n\n" + _markdown(rows, columns))
     atomic.write_text(ws.compare_csv, _csv(rows, columns))
@@ -145,19 +146,28 @@ def _key(row: dict) -> tuple:
     return (row.get("registered_images", 0), row.get("points3D", 0))
 
 
-def best_variant_sentence(rows: list[dict]) -> str:
-    """The table's first line: which variant did best, and whether it beat the originals."""
-    best = max(rows, key=_key)
-    original = next((r for r in rows if r["variant"].split("@")[0] == "original"), None)
-    if original is None:
+def best_variant_sentence(rows: list[dict], margin: float) -> str:
+    """The table's first line: which variant did best, and whether it beat the originals by
+    the rule ``--variant auto`` keeps (:func:`~cmapsfm.sfm.measurements.beats_originals`)."""
+    originals = [r for r in rows if r["variant"].split("@")[0] == "original"]
+    others = [r for r in rows if r not in originals]
+    if not originals:
+        best = max(rows, key=_key)
         return (f"Best: '{best['variant']}' ({best.get('registered_images', 0)} registered "
                 f"images, {best.get('points3D', 0)} points); 'original' was not compared.")
-    if _key(original) >= _key(best):
-        return (f"The original images do best here: {original['registered_images']} registered "
-                f"images and {original['points3D']} points; no variant beat them.")
-    return (f"'{best['variant']}' beats the original images: {best['registered_images']} "
-            f"registered images and {best['points3D']} points against "
-            f"{original['registered_images']} and {original['points3D']}.")
+    original = max(originals, key=_key)
+    named = f" ('{original['variant']}')" if "@" in original["variant"] else ""
+    rival = max(others, key=_key) if others else None
+    if rival is None or not beats_originals(_key(rival), _key(original), margin):
+        near = f" ('{rival['variant']}' has at most {margin * 100:g}% more points, a near tie)" \
+            if rival is not None and _key(rival) > _key(original) else ""
+        return (f"The original images{named} do best here: "
+                f"{original.get('registered_images', 0)} registered images and "
+                f"{original.get('points3D', 0)} points; no variant beat them{near}.")
+    return (f"'{rival['variant']}' beats the original images{named}: "
+            f"{rival['registered_images']} registered images and {rival['points3D']} points "
+            f"against {original.get('registered_images', 0)} and "
+            f"{original.get('points3D', 0)}.")
 
 
 def _markdown(rows: list[dict], columns: list[str]) -> str:
