@@ -70,8 +70,11 @@ def test_text_on_the_page_is_escaped():
 
 def test_a_murky_frame_gains_keypoints_on_the_enhanced_tile():
     murky = (read_image(sorted(SAMPLES.glob("*.jpg"))[0]).astype(np.float32) * 0.12 + 100)
-    strip, counts = pictures.variant_strip(murky.astype(np.uint8), "bone", width=300)
-    assert list(counts) == ["original", "enhanced", "bone"]
+    tiles = pictures.variant_tiles(murky.astype(np.uint8), "bone")
+    assert [name for name, _ in tiles] == ["original", "enhanced", "bone"]
+    counts = dict(zip(["original", "enhanced", "bone"],
+                      [pictures.keypoint_count(rgb) for _, rgb in tiles]))
+    strip = pictures.labelled_strip(tiles, list(counts.values()), "bone", width=300)
     assert strip.shape[1] == 900 and strip.dtype == np.uint8
     assert counts["enhanced"] > 2 * counts["original"]
 
@@ -101,6 +104,16 @@ def test_after_a_selection_alone_the_page_shows_what_it_chose(sample_images, tmp
     html = ws.report_html.read_text()
     assert html.count('alt="frame_') == 2
     assert "% of " in html and "rounds played" in html
+    # Counted on a pool's workers (as in a run), the tiles and their counts are the same.
+    with LocalExecutor(2) as pool:
+        report_page(ws, ReportOptions(samples=2), executor=pool)
+    assert _section(ws.report_html.read_text(), "enhancement") == _section(html, "enhancement")
+
+
+def _section(html: str, anchor: str) -> str:
+    found = re.search(rf'<section id="{anchor}">.*?</section>', html, re.S)
+    assert found, anchor
+    return found.group(0)
 
 
 # -- the sample run, in a real browser ----------------------------------------------------------

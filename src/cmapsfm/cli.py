@@ -415,7 +415,7 @@ def dense_cmd(ctx: Context, workspace: Path) -> None:
     with ctx.executor(ws) as executor:
         result = dense(ws, opts, verbose=ctx.verbose, on_error=ctx.opts("input").on_error,
                        executor=executor)
-    page = report_page(ws, ctx.opts("report"))
+        page = report_page(ws, ctx.opts("report"), executor=executor)
     text = (f"{result.dense_points} dense points from {result.depth_maps} depth maps "
             f"({result.depth_maps_skipped} already done) in {result.seconds:.1f} s -> "
             f"{result.fused_path}")

@@ -345,5 +345,5 @@ def run(ws: Workspace, opts: PipelineOptions | None = None, *,
         if opts.reconstruct.dense:
             dense_result = dense(ws, opts.dense, on_error=on_error, executor=pool,
                                  verbose=verbose)
-    page = report_page(ws, opts.report)
+        page = report_page(ws, opts.report, executor=pool)
     return RunResult(enhanced, selection, reconstruction, dense_result, page)

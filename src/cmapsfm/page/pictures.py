@@ -10,7 +10,7 @@ from ..core.options import EnhanceOptions
 from ..image.colormaps import COLORMAPS, colmap_gray, colormap_image
 from ..image.enhance import enhance_image
 from ..image.imageio import encode_image
-from ..image.sift import SiftExtractor, resize_long_side
+from ..image.sift import extractor, resize_long_side
 from ..image.tiles import as_rgb8, label
 
 #: Keypoints on the page's tiles are counted at this long side (the tournament's size).
@@ -27,36 +27,36 @@ def fit_width(img: np.ndarray, width: int) -> np.ndarray:
     return cv2.resize(img, (width, max(1, round(h * width / w))), interpolation=cv2.INTER_AREA)
 
 
-def variant_strip(img: np.ndarray, variant: str, enhance_opts: EnhanceOptions | None = None,
-                  *, width: int = 380, note: str = "used") -> tuple[np.ndarray, dict[str, int]]:
-    """Original | enhanced | ``variant`` of one image, side by side, each tile labelled with
-    its SIFT keypoint count (pycolmap's SIFT at :data:`COUNT_SIZE` px, first octave 0).
+def variant_tiles(img: np.ndarray, variant: str,
+                  enhance_opts: EnhanceOptions | None = None) -> list[tuple[str, np.ndarray]]:
+    """``[(name, tile)]``: the original, enhanced and (for a colormap) ``variant`` of ``img``
+    at :data:`COUNT_SIZE` px, the tiles the page labels with their keypoint counts.
 
-    Parameters
-    ----------
-    img : ndarray, shape (H, W), (H, W, 3) or (H, W, 4), dtype uint8 or uint16
-    variant : the variant the model's features came from (a colormap adds a third tile)
-    note : what its tile's label says of it
-
-    Returns
-    -------
-    strip : ndarray, shape (h, k * width, 3), dtype uint8, RGB
-    counts : ``{tile name: keypoints}``
+    ``img``: (H, W), (H, W, 3) or (H, W, 4), uint8 or uint16. Tiles: (h, w, 3) uint8 RGB.
     """
     small = resize_long_side(img, COUNT_SIZE)
     enhanced = as_rgb8(enhance_image(small, enhance_opts))
     tiles = [("original", as_rgb8(small)), ("enhanced", enhanced)]
     if variant in COLORMAPS:
         tiles.append((variant, colormap_image(enhanced, variant)))
-    sift = SiftExtractor(first_octave=0)
-    counts = {name: len(sift.extract(colmap_gray(rgb))) for name, rgb in tiles}
+    return tiles
+
+
+def keypoint_count(rgb: np.ndarray) -> int:
+    """pycolmap SIFT keypoints (first octave 0) of one (H, W, 3) uint8 RGB tile."""
+    return len(extractor(first_octave=0).extract(colmap_gray(rgb)))
+
+
+def labelled_strip(tiles: list[tuple[str, np.ndarray]], counts: list[int], variant: str, *,
+                   width: int = 380, note: str = "used") -> np.ndarray:
+    """``tiles`` side by side, each ``width`` wide and labelled with its keypoint count
+    (``note`` on ``variant``'s): (h, k * width, 3) uint8 RGB."""
     drawn = []
-    for name, rgb in tiles:
+    for (name, rgb), count in zip(tiles, counts, strict=True):
         tile = fit_width(rgb, width)
-        label(tile, f"{name}{f' ({note})' if name == variant else ''}: {counts[name]:,} "
-                    "keypoints")
+        label(tile, f"{name}{f' ({note})' if name == variant else ''}: {count:,} keypoints")
         drawn.append(tile)
-    return np.hstack(drawn), counts
+    return np.hstack(drawn)
 
 
 def matches_picture(a: np.ndarray, b: np.ndarray, xy_a: np.ndarray, xy_b: np.ndarray, *,

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from ..core import atomic, progress
 from ..core.errors import WorkspaceError
+from ..core.executor import Executor
 from ..core.options import ReportOptions
 from ..core.workspace import Workspace
 from ..image.imageio import scan_images
@@ -51,11 +52,13 @@ def load_sources(ws: Workspace, opts: ReportOptions) -> Sources:
 
 
 @progress.logged("report")
-def report_page(ws: Workspace, opts: ReportOptions | None = None) -> PageResult:
+def report_page(ws: Workspace, opts: ReportOptions | None = None, *,
+                executor: Executor | None = None) -> PageResult:
     """Write ``ws.report_html`` from what is in ``ws`` now, each section only when its stage
-    ran; returns the path, the sections and the time taken."""
+    ran; returns the path, the sections and the time taken. The tiles' keypoints are counted
+    on ``executor`` when given (a run's pool, already started), else in this process."""
     start = time.perf_counter()
-    src = load_sources(ws, opts or ReportOptions())
+    src = replace(load_sources(ws, opts or ReportOptions()), executor=executor)
     sections = [s for s in (build(src) for build in SECTIONS) if s is not None]
     atomic.write_text(ws.report_html, document(
         "cmapsfm report", f"{ws.source} -> {ws.root}", sections))

@@ -6,9 +6,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, Callable
 
 import numpy as np
 
+from ..core.executor import Executor
 from ..core.options import EnhanceOptions, ReportOptions
 from ..core.workspace import Workspace
 from ..dense.ply import read_vertices, vertex_count
@@ -37,6 +39,16 @@ class Sources:
     names: list[str]
     links: dict[tuple[str, str], int]
     models: list
+    executor: Executor | None = None  # the run's pool, for the SIFT counts; None: this process
+
+    def map(self, fn: Callable[[Any], Any], items: list) -> list:
+        """``[fn(item) for item in items]``, on the executor when there is one."""
+        if self.executor is None:
+            return [fn(item) for item in items]
+        out: list = [None] * len(items)
+        for outcome in self.executor.map(fn, items):
+            out[outcome.index] = outcome.get()
+        return out
 
     @property
     def order(self) -> list[str]:
@@ -85,9 +97,13 @@ def enhancement(src: Sources) -> Section | None:
     variant = src.report.variant if src.report else (src.selection.get("winner") or "enhanced")
     note = "used" if src.report else "the selection's winner"
     body = []
-    for name in src.samples():
-        strip, _ = pictures.variant_strip(read_image(src.ws.input_path(name)), variant,
-                                          src.enhance_opts, note=note)
+    samples = src.samples()
+    tiles = [pictures.variant_tiles(read_image(src.ws.input_path(name)), variant,
+                                    src.enhance_opts) for name in samples]
+    counts = iter(src.map(pictures.keypoint_count, [rgb for strip in tiles for _, rgb in strip]))
+    for name, strip_tiles in zip(samples, tiles, strict=True):
+        strip = pictures.labelled_strip(strip_tiles, [next(counts) for _ in strip_tiles],
+                                        variant, note=note)
         body.append(picture(pictures.jpeg(strip), f"{name}: original, enhanced, {variant}",
                             mime="image/jpeg", caption=name))
     body.append(paragraph(
