@@ -17,7 +17,7 @@ from ..dense.ply import read_vertices, vertex_count
 from ..dense.stereo import read_colmap_array
 from ..image.colormaps import colmap_gray
 from ..image.imageio import read_image
-from ..image.sift import SiftExtractor, match, resize_long_side, verified_matches
+from ..image.sift import extractor, match, resize_long_side, verified_matches
 from ..select.selection import read_tournaments
 from ..sfm.matching import verified_points
 from ..sfm.report import Report, detail_rows
@@ -357,7 +357,7 @@ def _fresh_link_panel(src: Sources, a: str, b: str) -> str:
     """The originals' matches across the link, found now (no originals' database here)."""
     imgs = [read_image(src.ws.input_path(n)) for n in (a, b)]
     small = [resize_long_side(i, pictures.COUNT_SIZE) for i in imgs]
-    sift = SiftExtractor(first_octave=0)
+    sift = extractor(first_octave=0)
     feats = [sift.extract(colmap_gray(s)) for s in small]
     pairs = verified_matches(feats[0], feats[1], match(feats[0], feats[1]),
                              small[0].shape[1::-1], small[1].shape[1::-1])
