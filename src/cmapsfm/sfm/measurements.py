@@ -62,11 +62,11 @@ def originals_do_better(ws: Workspace, variant: str, recipe: dict,
         if measured is None or not comparable(measured.get("recipe", {}), recipe):
             return None
         mine = (measured["registered_images"], measured["points3D"])
-    theirs = (orig["registered_images"], orig["points3D"])
-    if beats_originals(tuple(mine), theirs, margin):
+    mine, theirs = tuple(mine), (orig["registered_images"], orig["points3D"])
+    if beats_originals(mine, theirs, margin):
         return None
-    how = "better than" if theirs > tuple(mine) else "as well as"
-    near = "" if theirs >= tuple(mine) else \
+    how = "better than" if theirs > mine else "as well as"
+    near = "" if theirs >= mine else \
         f", within the {margin * 100:g}% margin a variant must clear"
     return (f"the original images do {how} '{variant}': {theirs[0]} registered images "
             f"and {theirs[1]} points against {mine[0]} and {mine[1]}{near}")
