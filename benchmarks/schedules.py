@@ -3,6 +3,7 @@ tournament against the race, replayed on real score tables.
 
     python benchmarks/schedules.py [--datasets samples subvo_pool opensfm_lund]
                                    [--max-images 30] [--seeds 20] [--select-size 1024]
+                                   [--gap N]
 
 For each dataset every candidate (the 22 maps, enhanced, original) is scored once on every
 consecutive pair at the selection's size, and once at the race's coarse size. The reference
@@ -13,7 +14,9 @@ against the reference, how often its winner is the reference's winner (or within
 total), where it ranks ``original``, the candidate-pair evaluations it needed, and the
 feature extractions those need (each image once per candidate and size: what costs most).
 The race rows vary the settings the real race uses (coarse rounds, runs of pairs, the
-tolerance); ``race`` is the default.
+tolerance, the evidence floor); ``race`` is the default. ``--gap N`` leaves N images out after
+the first half (``bench_inputs.first_images``): one consecutive pair then shows views that do
+not overlap, as where a diver's camera skipped a stretch.
 """
 
 from __future__ import annotations
@@ -42,17 +45,18 @@ def main() -> None:
     parser.add_argument("--max-images", type=int, default=30)
     parser.add_argument("--seeds", type=int, default=20)
     parser.add_argument("--select-size", type=int, default=1024)
+    parser.add_argument("--gap", type=int, default=0)
     parser.add_argument("--keep", type=Path, default=None,
                         help="keep the workspaces here: a second run reuses their scores")
     args = parser.parse_args()
     candidates = parse_candidates("all")
     print(f"{'dataset':<22}{'schedule':<42}{'rho':>6}{'winner found':>14}"
           f"{'original place':>16}{'evaluations':>13}{'extractions':>13}", flush=True)
-    for name, folder, scratch in each_dataset(args.datasets, args.max_images):
+    for name, folder, scratch in each_dataset(args.datasets, args.max_images, args.gap):
         if args.keep is not None:  # a fixed folder, so the scores' ledger matches next time
             scratch = args.keep / name
             if not (scratch / "images").is_dir():
-                first_images(images_of(name), args.max_images, scratch / "images")
+                first_images(images_of(name), args.max_images, scratch / "images", args.gap)
             folder = scratch / "images"
         ws = Workspace.create(scratch / "ws", folder)
         names = sequence_order(scan_images(folder).names, None)
@@ -94,9 +98,13 @@ def main() -> None:
             "race, tolerance 0.05": partial(race, run=d.run_length, tolerance=0.05,
                                             coarse_rounds=coarse_rounds,
                                             full_size_only=["original"]),
+            "race, no evidence floor": partial(race, run=d.run_length, tolerance=d.tolerance,
+                                               coarse_rounds=coarse_rounds,
+                                               full_size_only=["original"], floor=0),
             "race (the default)": partial(race, run=d.run_length, tolerance=d.tolerance,
                                           coarse_rounds=coarse_rounds,
-                                          full_size_only=["original"]),
+                                          full_size_only=["original"],
+                                          floor=d.evidence_floor),
         }
         for label, schedule in schedules.items():
             rhos, found, places, work, extractions = [], 0, [], [], []

@@ -360,3 +360,34 @@ def test_a_tournament_read_back_from_json_gives_the_same_verdict():
     assert any(r.coarse for r in back.rounds) and any(not r.coarse for r in back.rounds)
     for c in means:
         assert back.head_to_head(c, back.winner) == t.head_to_head(c, t.winner)
+
+
+def with_blank_first_pair(evaluate, blank: dict[str, int]):
+    """``evaluate``, except that the first pair asked scores ``blank`` (inliers; matches 2x):
+    a pair of views that do not overlap, where only chance matches verify."""
+    def wrapped(pair, remaining):
+        if len(evaluate.calls) == 0:
+            evaluate.calls.append((pair, list(remaining)))
+            return {c: PairScore(2 * blank[c], blank[c]) for c in remaining}
+        return evaluate(pair, remaining)
+
+    return wrapped
+
+
+def test_a_pair_no_candidate_verifies_is_no_evidence_and_a_bridged_one_is():
+    """The leader gets 0 inliers on a pair of views that do not overlap, 'chance' 19 and
+    'bridge' 80. 'chance' is 15% behind on every real pair and goes as soon as it has 8 of
+    them; 'bridge', as far behind on the real pairs, joins a link the leader cannot: kept."""
+    means = {"best": 200.0, "bridge": 170.0, "chance": 170.0}
+    blank = {"best": 0, "bridge": 80, "chance": 19}
+    t = run_race(LONG, list(means), with_blank_first_pair(table(means, 0.03), blank),
+                 min_pairs=8, max_rounds=24)
+    fell = {s.name: s.eliminated_in for s in t.ranking}
+    assert fell["chance"] == 9  # 8 real pairs after the blank one
+    assert fell["bridge"] is None or fell["bridge"] > 9
+    # Counting the blank pair (floor 0), its 3-nat log-ratio hides 24 pairs of evidence.
+    counted = run_race(LONG, list(means), with_blank_first_pair(table(means, 0.03), blank),
+                       min_pairs=8, max_rounds=24, floor=0)
+    assert "chance" not in {c for r in counted.rounds for c in r.dropped}
+    with pytest.raises(OptionsError, match="floor"):
+        run_race(LONG, list(means), table(means, 0.0), floor=-1)

@@ -120,6 +120,10 @@ class SelectOptions:
     tolerance: float = option(0.02, "race: stop when every survivor is, with that confidence, "
                                     "within this mean log-ratio (about this fraction of "
                                     "inliers) of the leader; 0: never stop early.")
+    evidence_floor: int = option(
+        30, "race: a pair counts between two candidates only if one of them verifies at least "
+        "this many inliers on it (COLMAP's mapper needs 30 to register an image); fewer are "
+        "the chance matches of views that do not overlap. 0: every pair counts.")
     coarse_size: int = option(512, "race: long side the first --min-pairs rounds are scored at, "
                                    "when there are that many pairs; the rounds after them "
                                    "may replay those pairs at --max-size (0: every round at "
@@ -150,6 +154,7 @@ class SelectOptions:
                "select.min_pairs must be >= 2 and <= select.max_rounds")
         _check(self.confidence >= 0, "select.confidence must be >= 0")
         _check(self.tolerance >= 0, "select.tolerance must be >= 0")
+        _check(self.evidence_floor >= 0, "select.evidence_floor must be >= 0")
         _check(self.run_length >= 1, "select.run_length must be >= 1")
         _check(self.coarse_size == 0 or self.coarse_size >= 64,
                "select.coarse_size must be 0 or >= 64")

@@ -148,7 +148,7 @@ def _select(ws: Workspace, opts: SelectOptions, enhance_opts: EnhanceOptions,
                 seed = opts.seed + r
 
                 def record(rnd: Round, seed: int = seed) -> None:
-                    written.append(_round_text(rnd, seed, opts.score))
+                    written.append(_round_text(rnd, seed, opts))
                     atomic.write_text(rounds_txt, "".join(written))
                     advance(1)
 
@@ -159,7 +159,7 @@ def _select(ws: Workspace, opts: SelectOptions, enhance_opts: EnhanceOptions,
                         z=opts.confidence, tolerance=opts.tolerance,
                         coarse=coarse.evaluate if coarse else None,
                         coarse_rounds=opts.min_pairs, run=opts.run_length,
-                        full_size_only=["original"],
+                        floor=opts.evidence_floor, full_size_only=["original"],
                         hardest_first=hardest, on_round=record))
                 else:
                     tournaments.append(run_tournament(
@@ -316,19 +316,24 @@ def verdict_against_no_colormap(tournaments: list[Tournament], winner: str, scor
 def _header(opts: SelectOptions, candidates: list[str], names: list[str]) -> str:
     schedule = (f"race (min pairs {opts.min_pairs}, max rounds {opts.max_rounds}, confidence "
                 f"{opts.confidence}, tolerance {opts.tolerance}, coarse size "
-                f"{opts.coarse_size}, runs of {opts.run_length})"
+                f"{opts.coarse_size}, runs of {opts.run_length}, evidence floor "
+                f"{opts.evidence_floor})"
                 if opts.schedule == "race" else f"paper (drop {opts.drop})")
     return (f"cmapsfm select-colormap: {len(names)} images, {len(candidates)} candidates, "
             f"schedule {schedule}, score {opts.score}, pairs {opts.pairs}, keep {opts.keep}, "
             f"seed {opts.seed}, repeats {opts.repeats}, max size {opts.max_size}\n")
 
 
-def _round_text(rnd: Round, seed: int, score: str) -> str:
+def _round_text(rnd: Round, seed: int, opts: SelectOptions) -> str:
     lines = [f"\nseed {seed} round {rnd.index}: {rnd.pair[0]} + {rnd.pair[1]}",
              f"  {'candidate':<18}{'matches':>9}{'inliers':>9}{'total':>10}"]
     for c in sorted(rnd.totals, key=lambda c: -rnd.totals[c]):
         s = rnd.scores[c]
         lines.append(f"  {c:<18}{s.matches:>9}{s.inliers:>9}{_fmt(rnd.totals[c]):>10}")
+    best = max(s.get(opts.score) for s in rnd.scores.values())
+    if opts.schedule == "race" and best < opts.evidence_floor:
+        lines.append(f"  no candidate reaches the evidence floor ({opts.evidence_floor}): "
+                     "no evidence between any two")
     lines.append(f"  dropped: {', '.join(rnd.dropped) or '-'}")
     return "\n".join(lines) + "\n"
 

@@ -21,7 +21,11 @@ survivors are scored on the same growing set of pairs; one is dropped only when,
 ``min_pairs`` pairs, its per-pair log-ratio to the leader is below zero with confidence (its
 mean plus ``z`` standard errors is still negative). The race stops early when every survivor
 is, with the same confidence, within ``tolerance`` of the leader: more pairs would only order
-candidates that are equally good. Early rounds may be scored at a lower resolution
+candidates that are equally good. A pair on which neither of two candidates verifies
+``floor`` inliers (COLMAP's mapper needs 30 to register an image) is no evidence between them:
+their counts there are the few chance matches of views that do not overlap, whose log-ratios
+(0 against 19 inliers is 3 nats) would swamp the real differences of a few percent. Early
+rounds may be scored at a lower resolution
 (``coarse``), where a per-pair ratio between candidates is still a fair comparison; the
 full-size rounds may then replay those pairs. Pairs come in runs of consecutive pairs
 (``run``), which share images and so features.
@@ -263,7 +267,7 @@ def run_race(names: Sequence[str], candidates: Sequence[str],
              max_rounds: int = 24, z: float = 2.5, tolerance: float = 0.0,
              coarse: Callable[[tuple[str, str], list[str]], dict[str, PairScore]] | None = None,
              coarse_rounds: int = 0, full_size_only: Sequence[str] = (), run: int = 1,
-             hardest_first: Sequence[int] | None = None,
+             floor: int = 30, hardest_first: Sequence[int] | None = None,
              on_round: Callable[[Round], None] | None = None) -> Tournament:
     """Race ``candidates`` over pairs of ``names`` (see the module docstring).
 
@@ -278,9 +282,12 @@ def run_race(names: Sequence[str], candidates: Sequence[str],
     Ties favour the candidate listed first. ``run``: see :class:`PairSchedule`. Candidates in
     ``full_size_only`` are judged on the full-size rounds alone: the coarse rounds never drop
     them (a lower resolution can favour some variants, e.g. contrast-stretched ones over the
-    originals).
+    originals). ``floor``: the pairs that count between two candidates are those on which one
+    of them has at least this count (``min_pairs`` counts those pairs alone; 0: every pair).
     """
     candidates = _checked(candidates, keep, score)
+    if floor < 0:
+        raise OptionsError(f"floor must be >= 0, not {floor}")
     if min_pairs < 2 or max_rounds < min_pairs:
         raise OptionsError(f"need 2 <= min_pairs ({min_pairs}) <= max_rounds ({max_rounds})")
     if tolerance < 0:
@@ -289,9 +296,7 @@ def run_race(names: Sequence[str], candidates: Sequence[str],
     schedule = PairSchedule(names, np.random.default_rng(seed), hardest_first, run)
     result = Tournament(seed=seed, score=score, candidates=candidates)
     values: dict[str, list[int]] = {c: [] for c in candidates}
-    logs: dict[str, list[float]] = {c: [] for c in candidates}
     full_values: dict[str, list[int]] = {c: [] for c in candidates}
-    full_logs: dict[str, list[float]] = {c: [] for c in candidates}
     eliminated: list[Standing] = []
 
     def totals_of(members: list[str]) -> dict[str, int | float]:
@@ -314,22 +319,20 @@ def run_race(names: Sequence[str], candidates: Sequence[str],
         scores = (coarse if is_coarse else evaluate)(pair, list(remaining))
         for c in remaining:
             values[c].append(scores[c].get(score))
-            logs[c].append(math.log1p(scores[c].inliers if score != "matches"
-                                      else scores[c].matches))
             if not is_coarse:
                 full_values[c].append(values[c][-1])
-                full_logs[c].append(logs[c][-1])
         totals = totals_of(remaining)
         leader = min(remaining, key=lambda c: (-totals[c], order[c]))
-        evidence = {c: (full_logs[c], full_logs[leader]) if c in full_size_only else
-                    (logs[c], logs[leader]) for c in remaining}
-        behind = {c: _confidently_behind(*evidence[c], min_pairs, z)
+        evidence = {c: _log_ratios(*((full_values[c], full_values[leader])
+                                     if c in full_size_only else (values[c], values[leader])),
+                                   floor) for c in remaining}
+        behind = {c: _confidently_behind(evidence[c], min_pairs, z)
                   for c in remaining if c != leader}
         dropped = sorted((c for c, out in behind.items() if out is not None),
                          key=lambda c: (behind[c], -order[c]))
         dropped = dropped[:len(remaining) - keep]
         close = tolerance > 0 and all(
-            _confidently_within(*evidence[c], min_pairs, z, tolerance)
+            _confidently_within(evidence[c], min_pairs, z, tolerance)
             for c in remaining if c != leader and c not in dropped)
         rnd = Round(index=index, pair=pair, scores={c: scores[c] for c in remaining},
                     totals=totals, dropped=dropped, coarse=is_coarse)
@@ -347,42 +350,48 @@ def run_race(names: Sequence[str], candidates: Sequence[str],
         """Mean per-pair log-ratio to the winner over the pairs both played (full-size ones
         for ``full_size_only``): not the order of elimination, which would rank a candidate
         the coarse rounds could not drop above better ones they dropped."""
-        mine = full_logs[c] if c in full_size_only and full_logs[c] else logs[c]
-        start = 0 if mine is logs[c] else coarse_rounds
-        return float(np.mean(np.subtract(mine, logs[winner][start:start + len(mine)])))
+        mine = full_values[c] if c in full_size_only and full_values[c] else values[c]
+        start = 0 if mine is values[c] else coarse_rounds
+        theirs = values[winner][start:start + len(mine)]
+        ratios = _log_ratios(mine, theirs, floor)
+        return float(np.mean(ratios if len(ratios) else _log_ratios(mine, theirs, 0)))
 
     result.ranking += sorted(reversed(eliminated), key=lambda s: -against_winner(s.name))
     return result
 
 
-def _confidently_behind(mine: Sequence[float], leader: Sequence[float], min_pairs: int,
-                        z: float) -> float | None:
-    """The mean per-pair log-ratio to the leader (over the pairs both played, the last
-    ``len(mine)`` of the leader's) when it is below zero with confidence ``z``, else ``None``.
-    Never on fewer than ``min_pairs`` pairs."""
-    n = len(mine)
-    if n < min_pairs:
+def _log_ratios(mine: Sequence[int], leader: Sequence[int], floor: int) -> np.ndarray:
+    """``log(1 + mine) - log(1 + leader)`` per pair both played (the last ``len(mine)`` of the
+    leader's), on the pairs where one of the two counts reaches ``floor``."""
+    a = np.asarray(mine, float)
+    b = np.asarray(leader[len(leader) - len(mine):], float)
+    kept = np.maximum(a, b) >= floor
+    return np.log1p(a[kept]) - np.log1p(b[kept])
+
+
+def _confidently_behind(ratios: np.ndarray, min_pairs: int, z: float) -> float | None:
+    """The mean of the per-pair log-ratios to the leader when it is below zero with
+    confidence ``z``, else ``None``. Never on fewer than ``min_pairs`` pairs."""
+    if len(ratios) < min_pairs:
         return None
-    mean, error = _log_ratio(mine, leader, z)
+    mean, error = _mean_and_error(ratios, z)
     return mean if mean + error < 0 else None
 
 
-def _confidently_within(mine: Sequence[float], leader: Sequence[float], min_pairs: int,
-                        z: float, tolerance: float) -> bool:
+def _confidently_within(ratios: np.ndarray, min_pairs: int, z: float,
+                        tolerance: float) -> bool:
     """Whether the mean per-pair log-ratio to the leader is above ``-tolerance`` with
     confidence ``z``, over at least ``min_pairs`` pairs."""
-    if len(mine) < min_pairs:
+    if len(ratios) < min_pairs:
         return False
-    mean, error = _log_ratio(mine, leader, z)
+    mean, error = _mean_and_error(ratios, z)
     return mean - error > -tolerance
 
 
-def _log_ratio(mine: Sequence[float], leader: Sequence[float], z: float) -> tuple[float, float]:
-    """Mean per-pair log-ratio over the pairs both played, and ``z`` standard errors of it."""
-    n = len(mine)
-    d = np.asarray(mine, float) - np.asarray(leader[-n:], float)
-    spread = max(float(d.std(ddof=1)), 0.01)  # a constant gap still has some doubt
-    return float(d.mean()), z * spread / math.sqrt(n)
+def _mean_and_error(ratios: np.ndarray, z: float) -> tuple[float, float]:
+    """The mean of ``ratios`` and ``z`` standard errors of it."""
+    spread = max(float(ratios.std(ddof=1)), 0.01)  # a constant gap still has some doubt
+    return float(ratios.mean()), z * spread / math.sqrt(len(ratios))
 
 
 def agreement(tournaments: Sequence[Tournament], top: int = 4) -> dict:
