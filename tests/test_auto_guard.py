@@ -118,9 +118,9 @@ def test_auto_tries_the_originals_before_mapping_repairs_on_the_variant(half_dar
     assert result.variant == "original" and result.report.whole
     checked = json.loads(ws.checked_models("ocean").report_json.read_text())
     assert [a["method"] for a in checked["repair"]] == ["merge"]
-    assert checked["repairs_waiting"] == ["window", "pooled", "relaxed", "restart"]
-    assert "(repairs not tried: window, pooled, relaxed, restart)" in result.report.checked
-    assert "Not tried yet: window, pooled, relaxed, restart." in \
+    assert checked["repairs_waiting"] == ["window", "global", "pooled", "relaxed", "restart"]
+    assert "(repairs not tried: window, global, pooled, relaxed, restart)" in result.report.checked
+    assert "Not tried yet: window, global, pooled, relaxed, restart." in \
         ws.checked_models("ocean").report_md.read_text()
     # Without the measurement that now decides, a rerun goes through the guard again: each
     # build resumes where it is (the originals in place, 'ocean' in checked/), none maps again.
@@ -151,7 +151,7 @@ def test_auto_spends_the_mapping_repairs_on_both_when_neither_joins(tmp_path):
     for report in (result.report.to_dict(), theirs):
         assert len(report["models"]) == 2
         assert [a["method"] for a in report["repair"]] == [
-            "merge", "window", "pooled", "relaxed", "restart"]
+            "merge", "window", "global", "pooled", "relaxed", "restart"]
         assert report["repairs_waiting"] == []
         assert "mapping" not in report["stages"] and "repair" in report["stages"]
     assert "repairs not tried" not in result.report.checked

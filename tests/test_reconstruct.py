@@ -254,3 +254,32 @@ def test_the_global_mapper_end_to_end(tmp_path):
     errors = centre_errors(built, truth)
     assert np.max(errors) < 0.02 * np.ptp([im.projection_center() for im in
                                            truth.images.values()], axis=0).max()
+
+
+def test_the_rotation_rail_trusts_a_sound_model_and_catches_turned_cameras(original_run):
+    """The rail kept beside the global mapper: a correct model agrees with its own pairs'
+    rotations; turn 3 of its 10 cameras by 30 degrees about their centres and those 3 are
+    named, the model is not trusted."""
+    from cmapsfm.sfm.rotations import rotation_disagreement, untrusted
+
+    ws, _ = original_run
+    model = read_models(ws.models())[0]
+    medians = rotation_disagreement(ws.database_path, model)
+    assert len(medians) == 10 and max(medians.values()) < 2.0
+    assert untrusted(ws.database_path, model) is None
+    turned = pycolmap.Reconstruction(model)
+    turn = pycolmap.Rotation3d(np.array([np.sin(np.radians(15)), 0.0, 0.0,
+                                         np.cos(np.radians(15))]))  # 30 deg about x (xyzw)
+    names = sorted(im.name for im in turned.images.values())[3:6]
+    for image in turned.images.values():
+        if image.name in names:
+            frame = turned.frame(image.frame_id)
+            old = frame.rig_from_world
+            rotation = turn * old.rotation
+            centre = -(old.rotation.matrix().T @ old.translation)
+            frame.rig_from_world = pycolmap.Rigid3d(rotation, -rotation.matrix() @ centre)
+    medians = rotation_disagreement(ws.database_path, turned)
+    assert sorted(n for n, v in medians.items() if v > 10) == names
+    why = untrusted(ws.database_path, turned)
+    assert why is not None and why.startswith("3 of 10 images")
+    assert any(n in why for n in names)

@@ -206,12 +206,12 @@ class ReconstructOptions:
     repair: Literal["auto", "off", "window", "pooled", "relaxed", "merge", "global",
                     "restart"] = option(
         "auto", "When the model splits or leaves images out: auto tries merge, window, "
-        "pooled, relaxed, then restart; merge aligns the smaller models to the largest through "
-        "shared images or cross matches and adjusts them together, without mapping again; "
-        "window matches the untried pairs near each break; pooled adds a second variant's "
-        "keypoints to the break images and matches them again; relaxed maps again with lower "
-        "registration thresholds; global maps with the global mapper (GLOMAP; not in auto: on "
-        "a sparse ring it made confident, wrong cameras); restart maps again from --restarts "
+        "global, pooled, relaxed, then restart; merge aligns the smaller models to the largest "
+        "through shared images or cross matches and adjusts them together, without mapping "
+        "again; window matches the untried pairs near each break; global maps with the global "
+        "mapper (GLOMAP), kept only if each image's rotations agree with its own pairs'; "
+        "pooled adds a second variant's keypoints to the break images and matches them again; "
+        "relaxed maps again with lower registration thresholds; restart maps again from --restarts "
         "other seeds and keeps the best; a repair is kept only if it passes the "
         "guard rails. A rerun that adds repairs tries them on the models built, without "
         "mapping again.")

@@ -1,7 +1,7 @@
 """Mend a reconstruction that split or left images out, and keep a repair only if it is sound.
 
 Repairs, in the order ``auto`` tries them (each alone by name), until one model holds every
-image (``global`` only by name); the cheap, exact one first:
+image; the cheap, exact one first:
 
 - ``merge``: align each smaller model to the largest through the images they share or the
   points they have in common (through a shared image or the cross matches at the break), then
@@ -22,10 +22,13 @@ image (``global`` only by name); the cheap, exact one first:
   a weak link of 20-30 inliers, below COLMAP's 30, can then hold. pycolmap applies them to
   every image, so the guard rails below decide.
 - ``global``: map with the global mapper (GLOMAP), which solves every camera at once from
-  the whole match graph instead of growing one model pair by pair. Not in ``auto``: on
-  dinoSparseRing (16 views 22.5 degrees apart, links of 17-20 inliers) it turned a 3-image
-  model into 16 images that pass every guard rail with cameras wrong by 134 degrees; the rails
-  compare a repair with the model it replaces and cannot see that.
+  the whole match graph instead of growing one model pair by pair: where exhaustive matching
+  leaves ``window`` nothing to add, it is the repair that can still register every image
+  (Lund: 29 of 29 from the originals' 2-image scrap). On dinoSparseRing (16 views 22.5
+  degrees apart, links of 17-20 inliers) it has made 16 images with cameras 26-134 degrees
+  wrong, which the rails that compare a repair with the model it replaces cannot see, so a
+  global model is also checked against its own pairs' rotations
+  (:func:`cmapsfm.sfm.rotations.untrusted`).
 - ``restart``: map again from ``restarts`` other seeds (another initial pair, other RANSAC
   samples); each is judged by the guard rails and the best that passes is kept. With more
   than one thread COLMAP's incremental mapper is not repeatable even from one seed, so a
@@ -45,7 +48,8 @@ models without the largest losing any; the mean reprojection error rises by at m
 ``MAX_REPROJ_RISE`` px; and the cameras of every old model keep their layout: after a
 similarity alignment on the images it shares with the new largest model, none moves by more
 than ``MAX_POSE_SHIFT`` of that old model's extent. (A join through one bad pose can keep one
-side perfect and shrink the other to a dot; this rail catches it.)
+side perfect and shrink the other to a dot; this rail catches it.) A ``global`` model must
+also agree with the relative rotations of its own verified pairs.
 Otherwise it is rolled back (the matches a ``window`` repair added are deleted) and the report
 says why. Every attempt is recorded with its numbers before and after.
 """
@@ -72,6 +76,7 @@ from .matching import match_database, tried_pairs
 from .merge import merge_models
 from .pairing import transitive_pairs
 from .report import Attempt
+from .rotations import untrusted
 from .usable import min_model_size
 from .viewgraph import (
     capture_breaks,
@@ -142,7 +147,7 @@ def hopeless(database: Path, names: list[str], opts: ReconstructOptions) -> str 
 
 
 #: ``--repair auto``'s repairs, in the order it tries them.
-AUTO = ("merge", "window", "pooled", "relaxed", "restart")
+AUTO = ("merge", "window", "global", "pooled", "relaxed", "restart")
 #: The repairs that do not map again: seconds, where the others take a mapping each.
 CHEAP = ("merge",)
 
@@ -230,6 +235,10 @@ def repair(paths: ModelPaths, source: Path, names: list[str], models: list,
         after = state_of(candidate, names)
         kept, judged = judge(models, candidate, before, after,
                              min_model_size(opts.min_model_size, len(names)))
+        if kept and method == "global":
+            doubt = untrusted(paths.database_path, candidate[0])
+            if doubt is not None:
+                kept, judged = False, f"the global mapper's cameras are not trusted: {doubt}"
         why = f"{judged} ({why})" if method == "restart" else judged
         if merged:
             why = f"{why} ({'; '.join(merged)})"
