@@ -25,10 +25,9 @@ candidates that are equally good. A pair on which neither of two candidates veri
 ``floor`` inliers (COLMAP's mapper needs 30 to register an image) is no evidence between them:
 their counts there are the few chance matches of views that do not overlap, whose log-ratios
 (0 against 19 inliers is 3 nats) would swamp the real differences of a few percent. Early
-rounds may be scored at a lower resolution
-(``coarse``), where a per-pair ratio between candidates is still a fair comparison; the
-full-size rounds may then replay those pairs. Pairs come in runs of consecutive pairs
-(``run``), which share images and so features.
+rounds may be scored at a lower resolution (``coarse``), where a per-pair ratio between
+candidates is still a fair comparison; the full-size rounds may then replay those pairs. Pairs
+come in runs of consecutive pairs (``run``), which share images and so features.
 """
 
 from __future__ import annotations

@@ -12,6 +12,14 @@ image; the cheap, exact one first:
   unregistered image) that the matcher did not try (sequential, spatial and vocabulary-tree
   matching skip most pairs), and the break images' transitive pairs (linked through a common
   neighbour but never tried), then map again.
+- ``global``: map with the global mapper (GLOMAP), which solves every camera at once from
+  the whole match graph instead of growing one model pair by pair: where exhaustive matching
+  leaves ``window`` nothing to add, it is the repair that can still register every image
+  (Lund: 29 of 29 from the originals' 2-image scrap). On dinoSparseRing (16 views 22.5
+  degrees apart, links of 17-20 inliers) it has made 16 images with cameras 26-134 degrees
+  wrong, which the rails that compare a repair with the model it replaces cannot see, so a
+  global model is also checked against its own pairs' rotations
+  (:func:`cmapsfm.sfm.rotations.untrusted`).
 - ``pooled``: give each image at a break the keypoints of a second variant too (the originals,
   or the enhanced images when the model is from the originals), minus those within
   ``POOL_RADIUS`` px of one it has, so neither variant loses what the other found; then match
@@ -21,14 +29,6 @@ image; the cheap, exact one first:
 - ``relaxed``: map again with lower registration thresholds (:data:`cmapsfm.sfm.mapping.RELAXED`):
   a weak link of 20-30 inliers, below COLMAP's 30, can then hold. pycolmap applies them to
   every image, so the guard rails below decide.
-- ``global``: map with the global mapper (GLOMAP), which solves every camera at once from
-  the whole match graph instead of growing one model pair by pair: where exhaustive matching
-  leaves ``window`` nothing to add, it is the repair that can still register every image
-  (Lund: 29 of 29 from the originals' 2-image scrap). On dinoSparseRing (16 views 22.5
-  degrees apart, links of 17-20 inliers) it has made 16 images with cameras 26-134 degrees
-  wrong, which the rails that compare a repair with the model it replaces cannot see, so a
-  global model is also checked against its own pairs' rotations
-  (:func:`cmapsfm.sfm.rotations.untrusted`).
 - ``restart``: map again from ``restarts`` other seeds (another initial pair, other RANSAC
   samples); each is judged by the guard rails and the best that passes is kept. With more
   than one thread COLMAP's incremental mapper is not repeatable even from one seed, so a
