@@ -256,13 +256,16 @@ def test_the_global_mapper_end_to_end(tmp_path):
                                            truth.images.values()], axis=0).max()
 
 
-def test_the_rotation_rail_trusts_a_sound_model_and_catches_turned_cameras(original_run):
+def test_the_rotation_rail_trusts_a_sound_model_and_catches_turned_cameras(scene, tmp_path):
     """The rail kept beside the global mapper: a correct model agrees with its own pairs'
     rotations; turn 3 of its 10 cameras by 30 degrees about their centres and those 3 are
-    named, the model is not trusted."""
+    named, the model is not trusted. (Every pair matched: with sequential pairs a turned
+    camera's neighbours see it in a larger share of their pairs.)"""
     from cmapsfm.sfm.rotations import rotation_disagreement, untrusted
 
-    ws, _ = original_run
+    images, _ = scene
+    ws = Workspace.create(tmp_path / "ws", images)
+    build_model(ws, "original", OPTS, enhance_opts=EnhanceOptions(), feature_opts=FIXED)
     model = read_models(ws.models())[0]
     medians = rotation_disagreement(ws.database_path, model)
     assert len(medians) == 10 and max(medians.values()) < 2.0

@@ -7,10 +7,10 @@ guard rails that compare it with the model it replaces, with cameras tens of deg
 own evidence: for each registered image, the relative rotations the model implies to its
 verified neighbours differ from the ones each pair's inlier matches give on their own.
 
-Measured on correct global models (the median over an image's pairs; one run each):
-fountain-P11 0.3 degrees, Lund at most 4.3 (29 images), templeRing at most 5.7 (47 images);
-on dinoSparseRing, where the pairs hold 17-20 inliers, 6-8 of 8 images of a correct partial
-model and all 16 of a wrong one are above 10 degrees.
+Measured on correct global models (the median over an image's pairs; one run each): at most
+0.7 degrees on fountain-P11, 4.3 on Lund (29 images), 5.7 on templeRing (47 images). On
+dinoSparseRing, whose pairs hold 17-20 inliers, 3-5 of the 8 images of a correct partial model
+and 11 of the 16 of a wrong one (26 degrees off) are above 10 degrees.
 """
 
 from __future__ import annotations
