@@ -176,10 +176,15 @@ def _browser():
 @pytest.mark.slow
 def test_the_page_renders_in_headless_chromium(sample_run, tmp_path):
     ws, result = sample_run
+    from selenium.webdriver.support.ui import WebDriverWait
+
     driver = _browser()
     try:
         driver.get(ws.report_html.resolve().as_uri())
-        assert driver.execute_script("return document.readyState") == "complete"
+        # get() can return before a large offline page has finished loading (seen once in CI
+        # on a busy machine): wait for it, within a bound.
+        WebDriverWait(driver, 60).until(
+            lambda d: d.execute_script("return document.readyState") == "complete")
         images = driver.execute_script(
             "return [...document.images].map(i => [i.alt, i.complete, i.naturalWidth])")
         sections = driver.execute_script(
