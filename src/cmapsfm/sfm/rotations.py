@@ -35,10 +35,10 @@ def rotation_disagreement(database: Path, model) -> dict[str, float]:
     (degrees) between the model's relative rotation to each verified neighbour and the one an
     essential matrix fitted to that pair's inlier matches alone gives, in the model's cameras.
 
-    OpenCV's five-point RANSAC (2 px, a fixed seed inside each call) and its cheirality test
-    pick the rotation. COLMAP's LO-RANSAC estimator was tried first: on Lund's weak pairs
-    (15-37 inliers) it returned rotations 140-160 degrees off (the twisted-pair ambiguity)
-    where OpenCV's agreed with the model within 1-2 degrees.
+    OpenCV's five-point RANSAC (2 px, a fixed seed inside each call) fits the essential
+    matrix; the angle is to the nearer of its two rotations. COLMAP's LO-RANSAC estimator was
+    tried first: on Lund's weak pairs (15-37 inliers) it returned rotations 140-160 degrees
+    off (the twisted-pair ambiguity) where OpenCV's agreed with the model within 1-2 degrees.
     """
     posed = {im.image_id: im for im in model.images.values() if im.has_pose}
     angles: dict[str, list[float]] = {}
@@ -54,14 +54,14 @@ def rotation_disagreement(database: Path, model) -> dict[str, float]:
                 if i not in keypoints:
                     keypoints[i] = np.asarray(db.read_keypoints(i))[:, :2].astype(np.float64)
             camera_a, camera_b = (model.cameras[posed[i].camera_id] for i in (a, b))
-            own = _pair_rotation(camera_a.cam_from_img(keypoints[a][matches[:, 0]]),
-                                 camera_b.cam_from_img(keypoints[b][matches[:, 1]]),
-                                 2.0 / max(camera_a.mean_focal_length(), 1e-9))
-            if own is None:
+            rotations = _pair_rotations(camera_a.cam_from_img(keypoints[a][matches[:, 0]]),
+                                        camera_b.cam_from_img(keypoints[b][matches[:, 1]]),
+                                        2.0 / max(camera_a.mean_focal_length(), 1e-9))
+            if not rotations:
                 continue
             implied = (posed[b].cam_from_world().rotation.matrix()
                        @ posed[a].cam_from_world().rotation.matrix().T)
-            angle = _angle_deg(implied.T @ own)
+            angle = min(_angle_deg(implied.T @ r) for r in rotations)
             for i in (a, b):
                 angles.setdefault(posed[i].name, []).append(angle)
     return {name: float(np.median(v)) for name, v in angles.items()}
@@ -82,14 +82,19 @@ def untrusted(database: Path, model) -> str | None:
             f"more than {MAX_DISAGREEMENT_DEG:g} deg (median; {worst})")
 
 
-def _pair_rotation(a: np.ndarray, b: np.ndarray, threshold: float) -> np.ndarray | None:
-    """The rotation taking camera a's frame to b's from normalised points ``a``, ``b``
-    (N, 2), or ``None`` when no essential matrix is found."""
-    essential, mask = cv2.findEssentialMat(a, b, np.eye(3), cv2.RANSAC, 0.999, threshold)
+def _pair_rotations(a: np.ndarray, b: np.ndarray, threshold: float) -> list[np.ndarray]:
+    """The two rotations (camera a's frame to b's) of the essential matrix fitted to
+    normalised points ``a``, ``b`` (N, 2); none when no essential matrix is found.
+
+    Both are kept: they differ by a half turn about the baseline (the twisted pair), and on a
+    weak pair the cheirality test that picks one is unreliable: on a 28-inlier link it once
+    picked the other, and both images of the link, with two pairs each, came out 90 degrees
+    off (the mean of about 0 and 180)."""
+    essential, _ = cv2.findEssentialMat(a, b, np.eye(3), cv2.RANSAC, 0.999, threshold)
     if essential is None or essential.shape[0] < 3:
-        return None
-    _, rotation, _, _ = cv2.recoverPose(essential[:3], a, b, np.eye(3), mask=mask)
-    return rotation
+        return []
+    first, second, _ = cv2.decomposeEssentialMat(essential[:3])
+    return [first, second]
 
 
 def _angle_deg(rotation: np.ndarray) -> float:
