@@ -13,11 +13,11 @@ it match their output within 1 gray level? The package uses it only if both are 
 from __future__ import annotations
 
 import argparse
-import time
 from pathlib import Path
 
 import cv2
 import numpy as np
+from enhance import per_image
 from numba import njit
 
 from cmapsfm.image.enhance import enhance_image, stretch_channels
@@ -141,13 +141,8 @@ class Compiled:
 
 
 def best_ms(work, items, repeat: int) -> float:
-    best = float("inf")
-    for _ in range(repeat):
-        start = time.perf_counter()
-        for item in items:
-            work(item)
-        best = min(best, (time.perf_counter() - start) / len(items))
-    return best * 1e3
+    """Best-of-``repeat`` mean milliseconds per item (``enhance.per_image``)."""
+    return per_image(items, work, repeat) * 1e3
 
 
 def main() -> None:
