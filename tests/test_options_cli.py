@@ -29,7 +29,8 @@ def _commands(group: click.Group = main, prefix: tuple[str, ...] = ()):
 COMMANDS = list(_commands())
 #: The stages whose options each command takes as flags (compare leaves out ``dense``: it
 #: builds no dense model).
-EXPECTED = {("enhance",): ("enhance", "input", "executor"), ("colormap", "list"): (),
+EXPECTED = {("frames",): ("frames",),
+            ("enhance",): ("enhance", "input", "executor"), ("colormap", "list"): (),
             ("colormap", "apply"): ("colormap", "input", "executor"),
             ("colormap", "preview"): ("preview",),
             ("select-colormap",): ("select", "features", "input", "executor"),

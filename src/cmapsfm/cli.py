@@ -107,10 +107,16 @@ class Context:
         return options.resolve(stage, self.config, self.flags.get(stage))
 
     def workspace(self, images: Path | None, workspace: Path):
+        """Open ``workspace`` for ``images`` (a folder, or a video file), or as it is."""
         from .core.workspace import Workspace
 
-        return Workspace.create(workspace, images) if images is not None \
-            else Workspace.open(workspace)
+        if images is None:
+            return Workspace.open(workspace)
+        if images.is_file():  # a video OpenCV cannot open leaves no workspace tied to it
+            from .video.decode import probe
+
+            probe(images)
+        return Workspace.create(workspace, images)
 
     def executor(self, ws):
         """The executor the options name, checked against ``ws``'s paths; a context manager
@@ -361,7 +367,8 @@ def _run_message(result) -> str:
 def _pipeline(ctx: Context, images: Path | None, workspace: Path, start: str) -> None:
     from .pipeline import PipelineOptions, run
 
-    opts = PipelineOptions(input=ctx.opts("input"), features=ctx.opts("features"),
+    opts = PipelineOptions(input=ctx.opts("input"), frames=ctx.opts("frames"),
+                           features=ctx.opts("features"),
                            enhance=ctx.opts("enhance"),
                            select=ctx.opts("select"), reconstruct=ctx.opts("reconstruct"),
                            dense=ctx.opts("dense"), report=ctx.opts("report"))
@@ -373,6 +380,27 @@ def _pipeline(ctx: Context, images: Path | None, workspace: Path, start: str) ->
         summary.pop("variant")
     ctx.emit(summary, _run_message(result))
     _exit_if_failed(len(result.failures))
+
+
+@command(main, "frames", "frames")
+@click.argument("video", type=click.Path(path_type=Path, dir_okay=False))
+@workspace_option
+def frames_cmd(ctx: Context, video: Path, workspace: Path) -> None:
+    """Extract a video's keyframes into WS/frames/, in one streaming pass.
+
+    Drops black or blank frames, frames blurred against their neighbours and near-duplicates
+    (too little motion since the last keyframe), and keeps consecutive keyframes overlapping
+    (--min-overlap). Writes WS/reports/frames.json: frames read, kept and dropped, and why.
+    'cmapsfm run VIDEO -w WS' does this first.
+    """
+    from .video.decode import probe
+    from .video.stage import extract_frames
+
+    if not video.is_file():
+        probe(video)  # "no such video file", before a workspace is tied to it
+    ws = ctx.workspace(video, workspace)
+    result = extract_frames(ws, ctx.opts("frames"))
+    ctx.emit(result.summary(), result.message())
 
 
 @command(main, "reconstruct", "reconstruct", "features", "input", "executor")
@@ -393,8 +421,10 @@ def reconstruct_cmd(ctx: Context, images: Path | None, workspace: Path) -> None:
 def run_cmd(ctx: Context, images: Path, workspace: Path) -> None:
     """The whole pipeline: enhance, select-colormap, reconstruct (and dense). A rerun resumes.
 
-    Options of each stage come from the config file's tables ([enhance], [select],
-    [reconstruct], [dense]) and the environment; the flags here are reconstruct's.
+    IMAGES is a folder of images, or a video file: its keyframes are extracted first (see
+    'cmapsfm frames'). Options of each stage come from the config file's tables ([frames],
+    [enhance], [select], [reconstruct], [dense]) and the environment; the flags here are
+    reconstruct's.
     """
     _pipeline(ctx, images, workspace, "enhance")
 

@@ -7,8 +7,8 @@ the ``topN`` candidates of ``best-per-image``, then builds the model (:mod:`cmap
 left images out) or there is no usable model at all, the originals are built with the same
 options too and the better is kept; with ``--repair auto`` the cheap repair is tried on both
 before a mapping repair on either.
-``run`` is ``enhance``, ``select-colormap``, ``reconstruct`` and, when asked, ``dense``, then
-the HTML report.
+``run`` is ``frames`` (for a video), ``enhance``, ``select-colormap``, ``reconstruct`` and,
+when asked, ``dense``, then the HTML report.
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ from .core.options import (
     DenseOptions,
     EnhanceOptions,
     FeatureOptions,
+    FramesOptions,
     InputOptions,
     ReconstructOptions,
     ReportOptions,
@@ -44,6 +45,7 @@ from .select.selection import (
 )
 from .sfm import measurements
 from .sfm.reconstruct import ReconstructResult, build_model, image_names, recipes
+from .video.stage import FramesResult, extract_frames
 
 log = logging.getLogger(__name__)
 
@@ -282,6 +284,7 @@ class PipelineOptions:
     """The options of every stage ``run`` calls."""
 
     input: InputOptions = field(default_factory=InputOptions)
+    frames: FramesOptions = field(default_factory=FramesOptions)
     features: FeatureOptions = field(default_factory=FeatureOptions)
     enhance: EnhanceOptions = field(default_factory=EnhanceOptions)
     select: SelectOptions = field(default_factory=SelectOptions)
@@ -299,6 +302,7 @@ class RunResult:
     reconstruction: ReconstructResult
     dense: DenseResult | None
     page: PageResult
+    frames: FramesResult | None = None
 
     @property
     def failures(self) -> dict[str, str]:
@@ -312,22 +316,28 @@ class RunResult:
         out = {**self.reconstruction.summary(), "variant": self.reconstruction.variant}
         if self.dense is not None:
             out["dense_points"] = self.dense.dense_points
+        if self.frames is not None:
+            out["frames"] = self.frames.summary()
         return out
 
 
 def run(ws: Workspace, opts: PipelineOptions | None = None, *,
         start: Literal["enhance", "reconstruct"] = "enhance", executor: Executor | None = None,
         verbose: bool = False) -> RunResult:
-    """``enhance``, ``select-colormap`` (for ``--variant auto``), ``reconstruct`` and, with
-    ``opts.reconstruct.dense``, ``dense``; a rerun resumes where the last one stopped.
+    """``frames`` (a workspace made for a video), ``enhance``, ``select-colormap`` (for
+    ``--variant auto``), ``reconstruct`` and, with ``opts.reconstruct.dense``, ``dense``; a
+    rerun resumes where the last one stopped.
 
     ``start="reconstruct"`` is the ``reconstruct`` command: no enhanced images are written,
     and an earlier selection is taken as it is (one is run only if there is none).
     """
     opts = opts or PipelineOptions()
     on_error = opts.input.on_error
-    enhanced = selection = dense_result = None
+    enhanced = selection = dense_result = frames = None
     with using(executor) as pool:
+        if ws.video is not None and start == "enhance":
+            frames = extract_frames(ws, opts.frames, executor=pool)
+            log.info("%s", frames.message())
         if start == "enhance":
             enhanced = enhance(ws, opts.enhance, on_error=on_error, executor=pool)
             log.info("enhanced %d images: %d written, %d already done, %d failed, in %.1f s",
@@ -346,4 +356,4 @@ def run(ws: Workspace, opts: PipelineOptions | None = None, *,
             dense_result = dense(ws, opts.dense, on_error=on_error, executor=pool,
                                  verbose=verbose)
         page = report_page(ws, opts.report, executor=pool)
-    return RunResult(enhanced, selection, reconstruction, dense_result, page)
+    return RunResult(enhanced, selection, reconstruction, dense_result, page, frames)

@@ -62,6 +62,40 @@ class InputOptions:
 
 
 @dataclass(frozen=True)
+class FramesOptions:
+    """Options of ``frames``: keyframes of a video, chosen in one streaming pass."""
+
+    step: int = option(1, "Look at every Nth frame only (the others are skipped undecoded "
+                          "where the codec allows).")
+    min_motion: float = option(
+        0.05, "A frame becomes a keyframe once its tracked features moved this fraction of "
+        "the image's long side since the last keyframe (median); less is a near-duplicate.")
+    min_overlap: float = option(
+        0.5, "Keep consecutive keyframes sharing at least this fraction of tracked features: "
+        "before the share falls below it, the last frame above it is kept.")
+    blur_ratio: float = option(
+        0.6, "A frame whose sharpness (variance of the Laplacian) is below this fraction of "
+        "the median of its neighbours' is blurred and dropped.")
+    blur_window: int = option(8, "Frames on each side a frame's sharpness is compared with.")
+    blank_std: float = option(3.0, "A frame whose gray levels spread less than this standard "
+                                   "deviation (0-255) is black or blank and dropped.")
+    analysis_size: int = option(640, "Long side frames are analysed at (tracking, blur).")
+    format: Literal["jpg", "png"] = option("jpg", "Keyframes as JPEG (--jpeg-quality) or "
+                                                  "lossless PNG.", flag="--frame-format")
+    jpeg_quality: int = option(95, "Quality of JPEG keyframes (1-100).")
+
+    def __post_init__(self) -> None:
+        _check(self.step >= 1, "frames.step must be >= 1")
+        _check(0 <= self.min_motion < 1, "frames.min_motion must be in [0, 1)")
+        _check(0 <= self.min_overlap < 1, "frames.min_overlap must be in [0, 1)")
+        _check(0 <= self.blur_ratio < 1, "frames.blur_ratio must be in [0, 1)")
+        _check(1 <= self.blur_window <= 100, "frames.blur_window must be in 1..100")
+        _check(self.blank_std >= 0, "frames.blank_std must be >= 0")
+        _check(self.analysis_size >= 64, "frames.analysis_size must be >= 64")
+        _check(1 <= self.jpeg_quality <= 100, "frames.jpeg_quality must be in 1..100")
+
+
+@dataclass(frozen=True)
 class ColormapOptions:
     """Options of ``colormap apply``."""
 
@@ -373,7 +407,8 @@ class ReportOptions:
 
 
 #: The config-file table of each stage.
-STAGES: dict[str, type] = {"input": InputOptions, "features": FeatureOptions,
+STAGES: dict[str, type] = {"input": InputOptions, "frames": FramesOptions,
+                           "features": FeatureOptions,
                            "enhance": EnhanceOptions,
                            "colormap": ColormapOptions,
                            "preview": PreviewOptions, "select": SelectOptions,

@@ -2,7 +2,8 @@
 
 Layout (all below the workspace root)::
 
-    workspace.json            the source folder and the cmapsfm version that made it
+    workspace.json            the source folder (or video) and the cmapsfm version that made it
+    frames/                   a video's keyframes (the images of a workspace made for a video)
     options.toml              resolved options of every stage run so far
     enhanced/<name>           enhanced images, same names and formats as the originals
     colormapped/<map>/<name>  colormapped copies
@@ -18,7 +19,9 @@ Layout (all below the workspace root)::
 The input folder is never written to, by construction: every path the workspace hands out
 for writing or deleting goes through :func:`guard`, which refuses one that is, lies inside, or
 contains the input folder (symlinks resolved). A workspace inside the input folder, and an input
-folder inside what a workspace writes, are refused when the workspace is opened.
+folder inside what a workspace writes, are refused when the workspace is opened. A workspace
+made for a video protects the video file, and its ``frames/`` (the images every stage reads)
+against every writer but the one that extracts them (:attr:`Workspace.frames_dir`).
 """
 
 from __future__ import annotations
@@ -40,28 +43,33 @@ from .errors import OptionsError, WorkspaceError
 from .options import STAGES, to_dict
 
 
-def guard(path: Path, source: Path) -> Path:
-    """``path``, if writing or deleting it cannot touch the input folder ``source``.
+def guard(path: Path, *inputs: Path) -> Path:
+    """``path``, if writing or deleting it cannot touch any of ``inputs`` (folders or files).
 
-    Raises :class:`WorkspaceError` when ``path`` (symlinks resolved) is ``source``, lies inside
-    it, or is a folder ``source`` lies inside.
+    Raises :class:`WorkspaceError` when ``path`` (symlinks resolved) is an input, lies inside
+    one, or is a folder an input lies inside.
     """
-    resolved, protected = Path(path).resolve(), Path(source).resolve()
-    if resolved == protected or protected in resolved.parents or resolved in protected.parents:
-        raise WorkspaceError(f"refusing to write or delete this path: it overlaps the input "
-                             f"folder {protected} (inputs are never written to)", path)
+    resolved = Path(path).resolve()
+    for source in inputs:
+        protected = Path(source).resolve()
+        if resolved == protected or protected in resolved.parents \
+                or resolved in protected.parents:
+            kind = "file" if protected.is_file() else "folder"
+            raise WorkspaceError(f"refusing to write or delete this path: it overlaps the "
+                                 f"input {kind} {protected} (inputs are never written to)",
+                                 path)
     return Path(path)
 
 
 class _Layout:
-    """Paths below ``root``, each checked by :func:`guard` against the input folder."""
+    """Paths below ``root``, each checked by :func:`guard` against the ``inputs``."""
 
-    def __init__(self, root: Path, source: Path) -> None:
+    def __init__(self, root: Path, inputs: tuple[Path, ...]) -> None:
         self.root = root
-        self.source = source
+        self.inputs = inputs
 
     def _out(self, *parts: str) -> Path:
-        return guard(self.root.joinpath(*parts), self.source)
+        return guard(self.root.joinpath(*parts), *self.inputs)
 
     def clear_partial(self, folder: Path) -> None:
         """Remove the ``.tmp-*`` files and folders a killed write left below ``folder`` (a
@@ -69,7 +77,7 @@ class _Layout:
         if not folder.is_dir():
             return
         for stale in sorted(folder.rglob(".tmp-*"), reverse=True):
-            stale = guard(stale, self.source)
+            stale = guard(stale, *self.inputs)
             if stale.is_dir() and not stale.is_symlink():
                 shutil.rmtree(stale, ignore_errors=True)
             else:
@@ -77,44 +85,56 @@ class _Layout:
 
 
 class Workspace(_Layout):
-    """An output folder for one set of input images."""
+    """An output folder for one set of input images, or for one video's keyframes.
+
+    ``source`` is the folder of images every stage reads (``frames/`` for a video); ``video``
+    the video they were extracted from, or ``None``.
+    """
 
     MANIFEST = "workspace.json"
+    FRAMES = "frames"
     #: What a workspace writes below its root: an input folder may lie in none of them.
-    OUTPUTS = ("workspace.json", "options.toml", "enhanced", "colormapped", "selection",
+    OUTPUTS = ("workspace.json", "options.toml", "frames", "enhanced", "colormapped", "selection",
                "database.db", "sparse", "fragments", "dense", "export", "reports", "compare",
                "checked", "per-image", "logs", "state", ".write-test")
 
-    def __init__(self, root: str | Path, source: Path) -> None:
-        super().__init__(Path(root).resolve(), source)
+    def __init__(self, root: str | Path, source: Path, video: Path | None = None) -> None:
+        super().__init__(Path(root).resolve(), (source,) if video is None else (source, video))
+        self.source = source
+        self.video = video
 
     # -- opening -------------------------------------------------------------------------------
     @classmethod
     def create(cls, root: str | Path, source: str | Path) -> "Workspace":
-        """Open ``root`` for the images in ``source``, making it if needed.
+        """Open ``root`` for the images in the folder ``source``, or for the keyframes of the
+        video file ``source`` (``root/frames/``), making it if needed.
 
         Raises :class:`WorkspaceError` when ``root`` is (inside) ``source``, is not writable, or
-        was made for another source folder.
+        was made for another source.
         """
         root_path = Path(root).resolve()
         source_path = Path(source).resolve()
+        video = source_path if source_path.is_file() else None
         cls._check_apart(root_path, source_path, root)
         manifest = root_path / cls.MANIFEST
         if manifest.exists():
             recorded = cls._read_manifest(manifest)
-            if Path(recorded).resolve() != source_path:
+            made_for = recorded.get("video") or recorded["source"]
+            if Path(made_for).resolve() != source_path:
                 raise WorkspaceError(
-                    f"workspace was made for {recorded}, not {source_path}; "
+                    f"workspace was made for {made_for}, not {source_path}; "
                     "use a new workspace for other images", root)
         try:
             root_path.mkdir(parents=True, exist_ok=True)
         except OSError as err:
             raise WorkspaceError(f"cannot create workspace: {err.strerror}", root) from None
-        ws = cls(root_path, source_path)
+        ws = cls(root_path, root_path / cls.FRAMES if video else source_path, video)
         ws._check_writable()
         if not manifest.exists():
-            atomic.write_text(ws._out(cls.MANIFEST), json.dumps(
-                {"source": str(source_path), "cmapsfm": __version__}, indent=2) + "\n")
+            record = {"source": str(ws.source), "cmapsfm": __version__}
+            if video:
+                record["video"] = str(video)
+            atomic.write_text(ws._out(cls.MANIFEST), json.dumps(record, indent=2) + "\n")
         return ws
 
     @classmethod
@@ -126,7 +146,15 @@ class Workspace(_Layout):
             raise WorkspaceError(
                 "not a cmapsfm workspace (no workspace.json); run 'cmapsfm enhance IMAGES -w WS' "
                 "first or pass IMAGES", root)
-        ws = cls(root_path, Path(cls._read_manifest(manifest)))
+        recorded = cls._read_manifest(manifest)
+        video = Path(recorded["video"]) if recorded.get("video") else None
+        ws = cls(root_path, Path(recorded["source"]), video)
+        if video is not None:
+            cls._check_apart(root_path, video.resolve(), root)
+            if not ws.source.is_dir():
+                raise WorkspaceError(f"no keyframes yet; run 'cmapsfm frames {video} -w "
+                                     f"{root}' first", root)
+            return ws
         if not ws.source.is_dir():
             raise WorkspaceError(f"its input folder {ws.source} is missing", root)
         cls._check_apart(root_path, ws.source.resolve(), root)
@@ -134,22 +162,24 @@ class Workspace(_Layout):
 
     @classmethod
     def _check_apart(cls, root: Path, source: Path, given: str | Path) -> None:
-        """Refuse a workspace that is (inside) the input folder, or an input folder inside
-        anything the workspace writes."""
+        """Refuse a workspace that is (inside) the input folder, or an input (folder or video)
+        inside anything the workspace writes."""
         if root == source or source in root.parents:
             raise WorkspaceError("workspace is inside the input folder; choose a folder outside "
                                  "it (inputs are never written to)", given)
         if root in source.parents:
             top = source.relative_to(root).parts[0]
             if top in cls.OUTPUTS or top.startswith("database.db"):
-                raise WorkspaceError(f"the input folder {source} lies in the workspace's {top}, "
+                raise WorkspaceError(f"the input {source} lies in the workspace's {top}, "
                                      "which the workspace writes; use other images or another "
                                      "workspace", given)
 
     @staticmethod
-    def _read_manifest(manifest: Path) -> str:
+    def _read_manifest(manifest: Path) -> dict[str, str]:
         try:
-            return json.loads(manifest.read_text(encoding="utf-8"))["source"]
+            record = json.loads(manifest.read_text(encoding="utf-8"))
+            str(record["source"])
+            return record
         except (OSError, ValueError, KeyError, TypeError):
             raise WorkspaceError("damaged workspace.json; use a new workspace", manifest) from None
 
@@ -165,6 +195,28 @@ class Workspace(_Layout):
     def input_path(self, name: str) -> Path:
         """An input image (read only, ever)."""
         return self.source / name
+
+    @property
+    def frames_dir(self) -> Path:
+        """A video's keyframes: written by the ``frames`` stage alone (guarded against the
+        video only); every other path treats them as input."""
+        if self.video is None:
+            raise WorkspaceError("this workspace was made for a folder of images, not a video",
+                                 self.root)
+        return guard(self.root / self.FRAMES, self.video)
+
+    def frame_path(self, name: str) -> Path:
+        return guard(self.frames_dir / name, self.video)
+
+    @property
+    def frames_state(self) -> Path:
+        """What the keyframes were made from (the video's size and time, the options)."""
+        return self._out("state", "frames.json")
+
+    @property
+    def frames_report(self) -> Path:
+        """What ``frames`` read, kept and dropped, and why (JSON)."""
+        return self._out("reports", "frames.json")
 
     @property
     def enhanced_dir(self) -> Path:
@@ -195,7 +247,7 @@ class Workspace(_Layout):
         """Where a reconstruction lives: the main one at the root, a compared variant's under
         ``compare/<variant>/``."""
         return ModelPaths(self.root if variant is None else self.compare_dir / variant,
-                          self.source)
+                          self.inputs)
 
     @property
     def database_path(self) -> Path:
@@ -215,12 +267,12 @@ class Workspace(_Layout):
     def checked_models(self, variant: str) -> "ModelPaths":
         """Where ``--variant auto`` keeps the reconstruction it did not choose when it checked
         a variant's broken model against the originals."""
-        return ModelPaths(self._out("checked", variant), self.source)
+        return ModelPaths(self._out("checked", variant), self.inputs)
 
     def per_image_models(self, candidate: str) -> "ModelPaths":
         """The database of one candidate of ``--variant best-per-image`` (features of every
         image, matches between sequence neighbours)."""
-        return ModelPaths(self._out("per-image", candidate), self.source)
+        return ModelPaths(self._out("per-image", candidate), self.inputs)
 
     @property
     def per_image_choice(self) -> Path:
@@ -241,7 +293,7 @@ class Workspace(_Layout):
 
     @property
     def dense_paths(self) -> "DensePaths":
-        return DensePaths(self.dense_dir, self.source)
+        return DensePaths(self.dense_dir, self.inputs)
 
     @property
     def reports_dir(self) -> Path:
@@ -324,13 +376,13 @@ class ModelPaths(_Layout):
     mapper made that do not count as a result (kept in ``fragments/`` for inspection).
     """
 
-    def __init__(self, root: Path, source: Path, models: str = "sparse") -> None:
-        super().__init__(root, source)
+    def __init__(self, root: Path, inputs: tuple[Path, ...], models: str = "sparse") -> None:
+        super().__init__(root, inputs)
         self._models = models
 
     @property
     def fragments(self) -> "ModelPaths":
-        return ModelPaths(self.root, self.source, "fragments")
+        return ModelPaths(self.root, self.inputs, "fragments")
 
     @property
     def database_path(self) -> Path:
@@ -362,10 +414,10 @@ class ModelPaths(_Layout):
         place; a killed run's leftovers are :meth:`stale_staging_dirs`."""
         self.sparse_dir.mkdir(parents=True, exist_ok=True)
         return guard(Path(tempfile.mkdtemp(prefix=f".tmp-{label}-", dir=self.sparse_dir)),
-                     self.source)
+                     *self.inputs)
 
     def stale_staging_dirs(self) -> list[Path]:
-        return [guard(p, self.source) for p in sorted(self.sparse_dir.glob(".tmp-*"))]
+        return [guard(p, *self.inputs) for p in sorted(self.sparse_dir.glob(".tmp-*"))]
 
     @staticmethod
     def text_dir(model_dir: Path) -> Path:
@@ -495,7 +547,7 @@ class DensePaths(_Layout):
 
     def staging(self, final: Path) -> Path:
         """Where COLMAP writes ``final`` before it is renamed into place."""
-        return guard(final.with_name(".tmp-" + final.name), self.source)
+        return guard(final.with_name(".tmp-" + final.name), *self.inputs)
 
     @property
     def state_file(self) -> Path:
