@@ -31,6 +31,15 @@ def first_images(folder: Path, count: int, into: Path, gap: int = 0) -> Path:
     return into
 
 
+def every_nth(folder: Path, step: int, into: Path) -> Path:
+    """Every ``step``-th image (natural order) of ``folder``, linked into ``into``: a sequence
+    at ``1 / step`` of its frame rate (``subvo_full``: 55, 110, 220 frames)."""
+    into.mkdir(parents=True)
+    for name in sequence_order(scan_images(folder).names, None)[::step]:
+        (into / Path(name).name).symlink_to(folder / name)
+    return into
+
+
 def each_dataset(names: list[str], max_images: int, gap: int = 0
                  ) -> Iterator[tuple[str, Path, Path]]:
     """``(name, images, scratch)`` for each dataset found: its first ``max_images`` images
