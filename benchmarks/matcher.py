@@ -8,9 +8,10 @@
 Each set is reconstructed with the first of ``--matchers``, then again from the same features
 (the workspace copied, so extraction is not repeated) with each of the others. ``cropsN`` is
 ``bench_inputs.fountain_crops(N)``; ``NAME:K`` is every K-th image of a dataset
-(``subvo_full:4`` is 55 frames, ``:2`` 110, ``:1`` all 220). The defaults of ``reconstruct`` otherwise, so a set of at
-most ``--exhaustive-max-images`` images is matched exhaustively by ``auto`` too: pass a
-smaller value to see what its sequential path does on a small set.
+(``subvo_full:4`` is 55 frames, ``:2`` 110, ``:1`` all 220). The defaults of
+``reconstruct`` otherwise, so a set of at most ``--exhaustive-max-images`` images is matched
+exhaustively by ``auto`` too: pass a smaller value to see what its sequential path does on a
+small set.
 """
 
 from __future__ import annotations
