@@ -57,18 +57,19 @@ def _renamed(frames: list, into, size: int = 640):
 
 def test_auto_matches_ordered_frames_in_natural_name_order(tmp_path):
     """12 video frames named f1..f12, sets of at most 4 matched exhaustively: ``auto`` takes
-    the sequential path, finds that the views all overlap, and registers every frame;
+    the sequential path with 2 loop closures per frame, and registers every frame;
     ``sequential`` pairs in natural order (f9 with f10), where COLMAP's name sort would pair
     f1 with f10."""
     images = _renamed(sorted(SAMPLES.glob("*.jpg")), tmp_path / "images")
     ws = Workspace.create(tmp_path / "ws", images)
-    opts = ReconstructOptions(max_image_size=640, exhaustive_max_images=4, sequential_overlap=1)
+    opts = ReconstructOptions(max_image_size=640, exhaustive_max_images=4, sequential_overlap=1,
+                              retrieval_images=2)
     report = build_model(ws, "original", opts, enhance_opts=EnhanceOptions(),
                          feature_opts=FIXED).report
-    # Pool frames: every pair overlaps, so the transitive pairs soon reach most of the rest.
     assert "12 images; 100% of consecutive names verify" in report.pairs
-    assert "the views overlap nearly all" in report.pairs
-    assert len(tried_pairs(ws.database_path)) == 66
+    assert "loop-closure pair(s) from each image's 2 most similar" in report.pairs
+    # 12 consecutive pairs with the one across the ends, and at most 2 more per frame.
+    assert 12 < len(tried_pairs(ws.database_path)) <= 12 + 2 * 12
     links = read_links(ws.database_path)[1]
     assert all(tuple(sorted((f"f{k}.png", f"f{k + 1}.png"))) in links for k in range(1, 12))
     assert report.registered_images == 12

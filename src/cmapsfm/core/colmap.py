@@ -3,9 +3,13 @@ output sent where the CLI wants it (a log file by default, stderr with ``-v``)."
 
 from __future__ import annotations
 
+import contextlib
+import os
 import signal
+import sys
 import threading
 from pathlib import Path
+from typing import Iterator
 
 import cmapsfm  # noqa: F401  (imports zlib and cv2 first)
 
@@ -18,7 +22,7 @@ import pycolmap  # noqa: E402
 if _on_sigterm is not None and threading.current_thread() is threading.main_thread():
     signal.signal(signal.SIGTERM, _on_sigterm)
 
-__all__ = ["pycolmap", "quiet_logs", "logs_to", "link_latest_log"]
+__all__ = ["pycolmap", "quiet_logs", "logs_to", "link_latest_log", "native_stderr_muted"]
 
 
 def quiet_logs() -> None:
@@ -44,6 +48,21 @@ def logs_to(path: Path | None, verbose: bool = False) -> None:
     pycolmap.logging.minloglevel = 0
     pycolmap.logging.set_log_destination(pycolmap.logging.INFO,
                                          str(path.with_name(path.stem + "-")))
+
+
+@contextlib.contextmanager
+def native_stderr_muted() -> Iterator[None]:
+    """Mute what C++ code prints straight to the process's stderr (not through glog), such as
+    faiss's k-means sample-size warnings; Python's own ``sys.stderr`` is flushed first."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    try:
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
 
 
 def link_latest_log(path: Path) -> None:

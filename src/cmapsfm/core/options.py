@@ -211,10 +211,14 @@ class ReconstructOptions:
         "original,enhanced,top1", "best-per-image: the variants each image chooses from "
         "(original, enhanced, colormap names, topN: the selection's best N colormaps).")
     matcher: Literal["auto", "exhaustive", "sequential", "spatial", "vocabtree"] = option(
-        "auto", "Pairs to match: auto picks by the data (all pairs for small sets, else "
-        "neighbours in name order when consecutive names match, plus transitive pairs; GPS "
-        "neighbours; a vocabulary tree if given); or all pairs, neighbours in name order "
-        "(video), EXIF GPS neighbours, or a vocabulary tree (--vocab-tree).")
+        "auto", "Pairs to match: auto picks by the data (all pairs for small sets; GPS "
+        "neighbours; else neighbours in name order when consecutive names match, plus loop "
+        "closures by retrieval); or all pairs, neighbours in name order (video), EXIF GPS "
+        "neighbours, or a vocabulary tree (--vocab-tree).")
+    retrieval_images: int = option(
+        10, "--matcher auto on ordered images: each image is also matched with this many "
+        "most similar images (loop closures), found with --vocab-tree or a tree built from "
+        "the set's own descriptors; 0: none.")
     exhaustive_max_images: int = option(
         40, "--matcher auto: sets of up to this many images are matched exhaustively.")
     sequential_overlap: int = option(10, "Sequential matcher: neighbours matched each side.")
@@ -223,7 +227,8 @@ class ReconstructOptions:
     spatial_max_distance: float = option(
         100.0, "Spatial matcher: largest GPS distance between matched images, metres.")
     vocab_tree: str = option(
-        "", "Vocabulary tree file for --matcher vocabtree or loop detection (never downloaded).")
+        "", "Vocabulary tree file for --matcher vocabtree, loop detection and auto's retrieval "
+        "(never downloaded; auto builds one from the set's descriptors without it).")
     max_num_matches: int = option(32768, "Most matches per image pair.")
     mapper: Literal["incremental", "global"] = option(
         "incremental", "Incremental SfM (COLMAP) or global SfM (GLOMAP).")
@@ -270,6 +275,7 @@ class ReconstructOptions:
                "(cmapsfm never downloads one)")
         _check(self.exhaustive_max_images >= 2, "reconstruct.exhaustive_max_images must be >= 2")
         _check(self.sequential_overlap >= 1, "reconstruct.sequential_overlap must be >= 1")
+        _check(self.retrieval_images >= 0, "reconstruct.retrieval_images must be >= 0")
         _check(self.spatial_max_distance > 0, "reconstruct.spatial_max_distance must be > 0")
         _check(self.max_num_matches >= 16, "reconstruct.max_num_matches must be >= 16")
         _check(self.max_image_size >= 64, "reconstruct.max_image_size must be >= 64")

@@ -94,9 +94,10 @@ class Workspace(_Layout):
     MANIFEST = "workspace.json"
     FRAMES = "frames"
     #: What a workspace writes below its root: an input folder may lie in none of them.
-    OUTPUTS = ("workspace.json", "options.toml", "frames", "enhanced", "colormapped", "selection",
-               "database.db", "sparse", "fragments", "dense", "export", "reports", "compare",
-               "checked", "per-image", "logs", "state", ".write-test")
+    OUTPUTS = ("workspace.json", "options.toml", "frames", "enhanced", "colormapped",
+               "selection", "database.db", "vocab_tree.bin", "sparse", "fragments", "dense",
+               "export", "reports", "compare", "checked", "per-image", "logs", "state",
+               ".write-test")
 
     def __init__(self, root: str | Path, source: Path, video: Path | None = None) -> None:
         super().__init__(Path(root).resolve(), (source,) if video is None else (source, video))
@@ -387,6 +388,11 @@ class ModelPaths(_Layout):
     @property
     def database_path(self) -> Path:
         return self._out("database.db")
+
+    @property
+    def vocab_tree(self) -> Path:
+        """The vocabulary tree built from this reconstruction's descriptors (retrieval)."""
+        return self._out("vocab_tree.bin")
 
     @property
     def sparse_dir(self) -> Path:

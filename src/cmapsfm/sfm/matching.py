@@ -71,7 +71,7 @@ def candidate_pairs(database: Path, opts: ReconstructOptions) -> list[tuple[int,
             pairing.overlap = opts.sequential_overlap
             if opts.loop_detection:
                 pairing.loop_detection = True
-                pairing.vocab_tree_path = _vocab_tree(opts)
+                pairing.vocab_tree_path = user_vocab_tree(opts)
             generator = pycolmap.SequentialPairGenerator(pairing, db)
         elif opts.matcher == "spatial":
             if db.num_pose_priors() == 0:  # import_images reads EXIF GPS
@@ -83,7 +83,7 @@ def candidate_pairs(database: Path, opts: ReconstructOptions) -> list[tuple[int,
             generator = pycolmap.SpatialPairGenerator(pairing, db)
         elif opts.matcher == "vocabtree":
             pairing = pycolmap.VocabTreePairingOptions()
-            pairing.vocab_tree_path = _vocab_tree(opts)
+            pairing.vocab_tree_path = user_vocab_tree(opts)
             generator = pycolmap.VocabTreePairGenerator(pairing, db)
         else:  # pragma: no cover - the options dataclass only allows the four
             raise OptionsError(f"unknown matcher {opts.matcher!r}")
@@ -271,7 +271,7 @@ def tried_pairs(database: Path) -> set[tuple[int, int]]:
     return {tuple(sorted(pycolmap.pair_id_to_image_pair(r[0]))) for r in rows}
 
 
-def _vocab_tree(opts: ReconstructOptions) -> Path:
+def user_vocab_tree(opts: ReconstructOptions) -> Path:
     """The user's vocabulary tree file. COLMAP would download one (and abort offline) without."""
     if not opts.vocab_tree:
         raise OptionsError("this matcher needs a vocabulary tree file: pass --vocab-tree FILE "

@@ -1,15 +1,16 @@
 """Which image pairs to match: ``--matcher auto`` picks by the data, the others as named.
 
-``auto``: a vocabulary tree if the user gives one; all pairs for a set of up to
-``--exhaustive-max-images``; GPS neighbours when the images carry GPS. Otherwise the images are
-matched in capture order (natural name order) with their ``--sequential-overlap`` neighbours,
-their quadratic neighbours (+1, +2, +4, ...) and the pairs across the ends of the sequence (a
-diver circling a wreck ends where the dive began). If most consecutive images verify, the
-order is taken as the capture order: transitive pairs (``a - b - c`` verified, ``a - c`` never
-tried) are matched until none is left (all the rest at once where they are most of it), and an
-image with no verified pair is matched against all. If they do not, the names do not follow
-the views and the rest of the pairs are matched: exhaustive, with the sequential pairs already
-done.
+``auto``: all pairs for a set of up to ``--exhaustive-max-images``; GPS neighbours when the
+images carry GPS. Otherwise the images are matched in capture order (natural name order) with
+their ``--sequential-overlap`` neighbours, their quadratic neighbours (+1, +2, +4, ...) and the
+pairs across the ends of the sequence (a diver circling a wreck ends where the dive began). If
+most consecutive images verify, the order is taken as the capture order, and loop closures are
+added by retrieval: each image with its ``--retrieval-images`` most similar images, by a
+vocabulary tree built from the set's own descriptors (or ``--vocab-tree``). Pairs then grow
+linearly with the images. If they do not verify, the names do not follow the views: a set of
+up to :data:`UNORDERED_EXHAUSTIVE_MAX` images is matched exhaustively, a larger one by
+retrieval alone with :data:`UNORDERED_RETRIEVAL` images each. An image left without a verified
+pair is matched against all the others in a set of up to :data:`ALONE_ALL_MAX` images.
 """
 
 from __future__ import annotations
@@ -21,21 +22,22 @@ from ..core.colmap import pycolmap
 from ..core.cost import WorkerCost
 from ..core.executor import Executor
 from ..core.options import ReconstructOptions
-from .matching import match_database, tried_pairs
+from .matching import match_database, tried_pairs, user_vocab_tree
+from .retrieval import similar_pairs
 from .viewgraph import capture_order, read_links
 
 #: Consecutive pairs (in name order) that must verify for ``auto`` to take the names as the
 #: capture order.
 ORDERED_FRACTION = 0.8
-#: Rounds of transitive pairs ``auto`` matches at most (COLMAP's transitive matcher: 3).
-TRANSITIVE_ROUNDS = 3
-#: Share of the untried pairs that, found transitive in one round, has ``auto`` match all the
-#: rest at once: a set whose views nearly all overlap (a pool, a turntable) ends exhaustive
-#: anyway, and one pass over all pairs cuts fewer, fuller batches than rounds of transitive ones
-#: (50 pool frames: 533 CPU s for all 1,225 pairs at once, 659 s in four rounds).
-DENSE_FRACTION = 0.5
-#: Most transitive pairs per image and round (the strongest paths first).
-TRANSITIVE_PER_IMAGE = 20
+#: Largest set whose names do not follow the views that ``auto`` matches exhaustively.
+UNORDERED_EXHAUSTIVE_MAX = 150
+#: Similar images each image is matched with in a larger such set (COLMAP's vocabulary-tree
+#: matcher retrieves 100 for its largest sets).
+UNORDERED_RETRIEVAL = 30
+#: Largest set in which an image without a verified pair is matched against all the others;
+#: past it, such images keep the pairs retrieval gave them (matching each against all would
+#: make a hopeless set's pairs grow as its images squared).
+ALONE_ALL_MAX = 200
 
 
 @dataclass
@@ -95,8 +97,13 @@ def ordered_fraction(order: list[str], links: dict[tuple[str, str], int]) -> flo
 
 
 def match_pairs(database: Path, opts: ReconstructOptions, executor: Executor | None = None,
-                workers_cost: WorkerCost | None = None) -> Pairing:
-    """Match the pairs ``opts.matcher`` selects (``auto``: see the module docstring)."""
+                workers_cost: WorkerCost | None = None, *, tree: Path | None = None
+                ) -> Pairing:
+    """Match the pairs ``opts.matcher`` selects (``auto``: see the module docstring).
+
+    ``tree``: where a vocabulary tree built from the set's descriptors is written (retrieval
+    needs one; ``--vocab-tree`` is used instead when given).
+    """
     with pycolmap.Database.open(str(database)) as db:
         ids = {im.name: im.image_id for im in db.read_all_images()}
         has_gps = db.num_pose_priors() > 0
@@ -105,9 +112,22 @@ def match_pairs(database: Path, opts: ReconstructOptions, executor: Executor | N
     def match(matcher: str) -> None:  # the pairs pycolmap's generator for matcher selects
         match_database(database, replace(opts, matcher=matcher), executor, workers_cost)
 
-    def match_listed(pairs: list[tuple[str, str]]) -> None:
-        match_database(database, opts, executor, workers_cost,
-                       pairs=[(ids[a], ids[b]) for a, b in pairs])
+    def match_ids(pairs: list[tuple[int, int]]) -> int:
+        tried = tried_pairs(database)
+        todo = [p for p in pairs if p not in tried]
+        match_database(database, opts, executor, workers_cost, pairs=todo)
+        return len(todo)
+
+    def match_listed(pairs: list[tuple[str, str]]) -> int:
+        return match_ids([tuple(sorted((ids[a], ids[b]))) for a, b in pairs])
+
+    def similar(per_image: int) -> list[tuple[int, int]]:
+        if tree is None and not opts.vocab_tree:
+            raise ValueError("retrieval needs a tree path or --vocab-tree")
+        found = similar_pairs(database, min(per_image, n - 1),
+                              tree=user_vocab_tree(opts) if opts.vocab_tree else tree,
+                              user_tree=bool(opts.vocab_tree), seed=opts.seed)
+        return found.pairs
 
     if opts.matcher == "sequential" and not opts.loop_detection:  # natural order, not COLMAP's
         match_listed(sequence_pairs(capture_order(list(ids)), opts.sequential_overlap))
@@ -116,9 +136,6 @@ def match_pairs(database: Path, opts: ReconstructOptions, executor: Executor | N
         match(opts.matcher)
         return Pairing(opts.matcher, "as asked")
 
-    if opts.vocab_tree:
-        match("vocabtree")
-        return Pairing("vocabtree", "a vocabulary tree was given")
     if n <= opts.exhaustive_max_images:
         match("exhaustive")
         return Pairing("exhaustive", f"{n} images, at most {opts.exhaustive_max_images}")
@@ -127,33 +144,28 @@ def match_pairs(database: Path, opts: ReconstructOptions, executor: Executor | N
         return Pairing("spatial", f"{n} images with GPS")
     order = capture_order(list(ids))
     match_listed(sequence_pairs(order, opts.sequential_overlap, ends=True))
-    links = read_links(database)[1]
-    fraction = ordered_fraction(order, links)
+    fraction = ordered_fraction(order, read_links(database)[1])
+    source = "--vocab-tree" if opts.vocab_tree else "a vocabulary tree of the set's own " \
+        "descriptors"
     if fraction < ORDERED_FRACTION:
-        match("exhaustive")
-        return Pairing("exhaustive", f"{n} images; only {fraction:.0%} of consecutive names "
-                       "verify, so the names are not the capture order")
-    added = 0
-    for _ in range(TRANSITIVE_ROUNDS):
-        tried = tried_pairs(database)
-        new = [p for p in transitive_pairs(links, order, TRANSITIVE_PER_IMAGE)
-               if tuple(sorted((ids[p[0]], ids[p[1]]))) not in tried]
-        if not new:
-            break
-        untried = n * (n - 1) // 2 - len(tried)
-        if len(new) >= DENSE_FRACTION * untried:  # the views nearly all overlap: all at once
+        why = f"{n} images; only {fraction:.0%} of consecutive names verify, so the names " \
+            "are not the capture order"
+        if n <= UNORDERED_EXHAUSTIVE_MAX:
             match("exhaustive")
-            return Pairing("exhaustive", f"{n} images; {fraction:.0%} of consecutive names "
-                           f"verify, and {len(new)} of the {untried} pairs not yet tried are "
-                           "transitive: the views overlap nearly all")
-        match_listed(new)
-        added += len(new)
-        links = read_links(database)[1]
+            return Pairing("exhaustive", why)
+        added = match_ids(similar(UNORDERED_RETRIEVAL))
+        return Pairing("retrieval", f"{why}: each image with its {UNORDERED_RETRIEVAL} most "
+                       f"similar by {source} ({added} pairs)")
+    loops = match_ids(similar(opts.retrieval_images)) if opts.retrieval_images else 0
+    links = read_links(database)[1]
     alone = [name for name in order if not any(name in pair for pair in links)]
-    if alone:
+    if alone and n <= ALONE_ALL_MAX:
         match_listed([tuple(sorted((a, b))) for a in alone for b in order if a != b])
     return Pairing("sequential", f"{n} images; {fraction:.0%} of consecutive names verify: "
                    f"overlap {opts.sequential_overlap}, quadratic and across the ends, "
-                   f"{added} transitive pair(s)"
-                   + (f", {len(alone)} image(s) without a verified pair matched against all"
+                   + (f"{loops} loop-closure pair(s) from each image's "
+                      f"{opts.retrieval_images} most similar by {source}"
+                      if opts.retrieval_images else "no loop closures (--retrieval-images 0)")
+                   + (f", {len(alone)} image(s) without a verified pair"
+                      + (" matched against all" if n <= ALONE_ALL_MAX else "")
                       if alone else ""))

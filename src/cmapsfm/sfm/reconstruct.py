@@ -136,7 +136,8 @@ def build_model(ws: Workspace, variant: str, opts: ReconstructOptions | None = N
                 state.invalidate("matching")
                 state.note("matching_started", recipe["matching"])
             with costs.stage("matching") as workers:
-                pairing = match_pairs(paths.database_path, opts, pool, workers)
+                pairing = match_pairs(paths.database_path, opts, pool, workers,
+                                      tree=paths.vocab_tree)
             state.note("pairs", f"{pairing.matcher} ({pairing.why})")
             state.record("matching", recipe["matching"])
         # Matched once: a rerun must not pair again from the links a repair added.
@@ -270,9 +271,10 @@ def recipes(ws: Workspace, variant: str, opts: ReconstructOptions,
         matching.update(overlap=opts.sequential_overlap, loop_detection=opts.loop_detection)
     if opts.matcher == "auto":
         matching["exhaustive_max_images"] = opts.exhaustive_max_images
+        matching["retrieval_images"] = opts.retrieval_images
     if opts.matcher == "spatial":
         matching["max_distance"] = opts.spatial_max_distance
-    if opts.matcher == "vocabtree" or opts.loop_detection:
+    if opts.matcher in ("vocabtree", "auto") or opts.loop_detection:
         matching["vocab_tree"] = opts.vocab_tree
     mapping = {"mapper": opts.mapper, "min_model_size": opts.min_model_size, "seed": opts.seed,
                "repair": opts.repair, "repair_window": opts.repair_window}
