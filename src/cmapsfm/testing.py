@@ -302,3 +302,25 @@ def cloud_scores(points: np.ndarray, truth: np.ndarray, threshold: float) -> dic
     f1 = 2 * accuracy * completeness / max(accuracy + completeness, 1e-12)
     return {"accuracy": round(accuracy, 4), "completeness": round(completeness, 4),
             "f1": round(f1, 4), "points": int(len(points))}
+
+
+def synthetic_sequence(database: str | Path, views: int, *, points: int = 500,
+                       noise_px: float = 0.5, seed: int = 0):
+    """A database of ``views`` images matched in a chain (each with the next), with known
+    cameras and no pixels (pycolmap's ``synthesize_dataset``; keypoints moved by
+    ``noise_px`` pixels of Gaussian noise): enough for the mapping stages at survey scale.
+    Returns the true reconstruction."""
+    options = pycolmap.SyntheticDatasetOptions()
+    options.num_rigs = 1
+    options.num_cameras_per_rig = 1
+    options.num_frames_per_rig = views
+    options.num_points3D = points
+    options.match_config = pycolmap.SyntheticDatasetMatchConfig.CHAINED
+    pycolmap.set_random_seed(seed)
+    with pycolmap.Database.open(str(database)) as db:
+        truth = pycolmap.synthesize_dataset(options, db)
+        if noise_px > 0:
+            noise = pycolmap.SyntheticNoiseOptions()
+            noise.point2D_stddev = noise_px
+            pycolmap.synthesize_noise(noise, truth, db)
+    return truth

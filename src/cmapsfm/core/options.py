@@ -230,8 +230,14 @@ class ReconstructOptions:
         "", "Vocabulary tree file for --matcher vocabtree, loop detection and auto's retrieval "
         "(never downloaded; auto builds one from the set's descriptors without it).")
     max_num_matches: int = option(32768, "Most matches per image pair.")
-    mapper: Literal["incremental", "global"] = option(
-        "incremental", "Incremental SfM (COLMAP) or global SfM (GLOMAP).")
+    mapper: Literal["incremental", "global", "clustered"] = option(
+        "incremental", "Incremental SfM (COLMAP), global SfM (GLOMAP), or clustered: the view "
+        "graph cut into overlapping clusters of --cluster-size images, each mapped "
+        "incrementally as a task on the executor (Dask workers too), then joined.")
+    cluster_size: int = option(200, "clustered: most images a cluster is cut to.")
+    cluster_overlap: int = option(
+        30, "clustered: outside images each cluster takes (those linked into it most), "
+        "for its model to be aligned with its neighbours'.")
     camera_model: str = option("SIMPLE_RADIAL", "COLMAP camera model of new cameras.")
     camera_mode: Literal["auto", "single", "per-folder", "per-image"] = option(
         "auto", "Cameras: one per group of images with the same size and EXIF make, model "
@@ -276,6 +282,8 @@ class ReconstructOptions:
         _check(self.exhaustive_max_images >= 2, "reconstruct.exhaustive_max_images must be >= 2")
         _check(self.sequential_overlap >= 1, "reconstruct.sequential_overlap must be >= 1")
         _check(self.retrieval_images >= 0, "reconstruct.retrieval_images must be >= 0")
+        _check(self.cluster_size >= 10, "reconstruct.cluster_size must be >= 10")
+        _check(self.cluster_overlap >= 1, "reconstruct.cluster_overlap must be >= 1")
         _check(self.spatial_max_distance > 0, "reconstruct.spatial_max_distance must be > 0")
         _check(self.max_num_matches >= 16, "reconstruct.max_num_matches must be >= 16")
         _check(self.max_image_size >= 64, "reconstruct.max_image_size must be >= 64")

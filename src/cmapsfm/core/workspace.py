@@ -95,7 +95,8 @@ class Workspace(_Layout):
     FRAMES = "frames"
     #: What a workspace writes below its root: an input folder may lie in none of them.
     OUTPUTS = ("workspace.json", "options.toml", "frames", "enhanced", "colormapped",
-               "selection", "database.db", "vocab_tree.bin", "sparse", "fragments", "dense",
+               "selection", "database.db", "vocab_tree.bin", "clusters", "sparse", "fragments",
+               "dense",
                "export", "reports", "compare", "checked", "per-image", "logs", "state",
                ".write-test")
 
@@ -393,6 +394,10 @@ class ModelPaths(_Layout):
     def vocab_tree(self) -> Path:
         """The vocabulary tree built from this reconstruction's descriptors (retrieval)."""
         return self._out("vocab_tree.bin")
+
+    def cluster_dir(self, index: int) -> Path:
+        """``clusters/<index>``: the model of one cluster of ``--mapper clustered``."""
+        return self._out("clusters", str(index))
 
     @property
     def sparse_dir(self) -> Path:

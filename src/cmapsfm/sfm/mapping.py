@@ -9,14 +9,18 @@ from __future__ import annotations
 import logging
 import shutil
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from ..core import atomic, progress
 from ..core.colmap import pycolmap
+from ..core.executor import Executor
 from ..core.options import ReconstructOptions
 from ..core.workspace import ModelPaths
+from .clusters import map_clusters, partition
+from .merge import merge_clusters
 from .usable import min_model_size
+from .viewgraph import capture_order, read_links
 
 log = logging.getLogger(__name__)
 
@@ -28,16 +32,19 @@ class MappingResult:
 
 
 def map_sparse(paths: ModelPaths, source: Path, opts: ReconstructOptions, threads: int,
-               num_images: int) -> MappingResult:
-    """Run the mapper on ``paths.database_path``; write every model to ``paths.model_dir(k)``."""
+               num_images: int, executor: Executor | None = None) -> MappingResult:
+    """Run the mapper on ``paths.database_path``; write every model to ``paths.model_dir(k)``.
+
+    ``executor`` runs the clusters of ``--mapper clustered``."""
     start = time.perf_counter()
-    ordered = run_mapper(paths, source, opts, threads, num_images)
+    ordered = run_mapper(paths, source, opts, threads, num_images, executor=executor)
     write_models(paths, ordered)
     return MappingResult(models=ordered, seconds=time.perf_counter() - start)
 
 
 def run_mapper(paths: ModelPaths, source: Path, opts: ReconstructOptions, threads: int,
-               num_images: int, relaxed: bool = False, start_from=None) -> list:
+               num_images: int, relaxed: bool = False, start_from=None,
+               executor: Executor | None = None) -> list:
     """The mapper's models, largest first, coloured from the originals; nothing is written.
 
     ``relaxed`` lowers the registration thresholds (see :data:`RELAXED`) for the repair stage.
@@ -45,6 +52,11 @@ def run_mapper(paths: ModelPaths, source: Path, opts: ReconstructOptions, thread
     the images it lacks, then making models of what is left) instead of starting over.
     """
     min_size = min_model_size(opts.min_model_size, num_images)
+    if opts.mapper == "clustered" and start_from is None and not relaxed:
+        models = _map_clustered(paths, source, opts, threads, min_size, executor)
+        if models is not None:
+            return _ordered_and_coloured(models, source)
+        opts = replace(opts, mapper="incremental")  # one cluster: the mapper itself
     for stale in paths.stale_staging_dirs():  # left by a killed run; never a finished model
         shutil.rmtree(stale, ignore_errors=True)
     tmp = paths.new_staging_dir("mapping")
@@ -77,11 +89,38 @@ def run_mapper(paths: ModelPaths, source: Path, opts: ReconstructOptions, thread
                                              options)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    ordered = sorted(models.values(), key=lambda r: (-r.num_reg_images(), -r.num_points3D()))
+    return _ordered_and_coloured(list(models.values()), source)
+
+
+def _ordered_and_coloured(models: list, source: Path) -> list:
+    ordered = sorted(models, key=lambda r: (-r.num_reg_images(), -r.num_points3D()))
     ordered = _without_redundant(ordered)
     for rec in ordered:
         rec.extract_colors_for_all_images(str(source))  # colours from the originals, always
     return ordered
+
+
+def _map_clustered(paths: ModelPaths, source: Path, opts: ReconstructOptions, threads: int,
+                   min_size: int, executor: Executor | None) -> list | None:
+    """The clusters' models joined (:mod:`.clusters`), or ``None`` when the view graph is one
+    cluster."""
+    names, links = read_links(paths.database_path)
+    clusters = partition(capture_order(names), links, opts.cluster_size, opts.cluster_overlap)
+    if len(clusters) < 2:
+        return None
+    log.info("mapping %d clusters of %d-%d images", len(clusters),
+             min(map(len, clusters)), max(map(len, clusters)))
+    folders = [paths.cluster_dir(k) for k in range(len(clusters))]
+    results = map_clusters(paths.database_path, source, clusters, folders,
+                           min_model_size=min(min_size, opts.cluster_size // 2),
+                           seed=opts.seed, executor=executor)
+    models = [pycolmap.Reconstruction(str(r.folder)) for r in results if r.folder is not None]
+    if not models:
+        return []
+    joined, notes = merge_clusters(models, paths.database_path, source, paths.sparse_dir,
+                                   threads)
+    log.info("joined %d of %d cluster models", len(notes) + 1, len(models))
+    return joined
 
 
 def _without_redundant(models: list) -> list:

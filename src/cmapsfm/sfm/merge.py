@@ -155,6 +155,48 @@ def merge_models(models: list, database: Path, images: Path, scratch: Path, thre
     return [target, *rest], notes
 
 
+def merge_clusters(models: list, database: Path, images: Path, scratch: Path, threads: int
+                   ) -> tuple[list, list[str]]:
+    """Join the models of overlapping clusters (one database) into one.
+
+    From the largest, each model is aligned to an already placed one it shares the most
+    registered images with (:func:`align`: the same checks as :func:`merge_models`), and the
+    similarities are chained into the largest's frame; then every point is triangulated once
+    from the database and one global bundle adjustment refines the whole. Returns the models
+    (the joined one first, coloured from ``images``; those no placed model aligned with, as
+    they were) and one line per join.
+    """
+    if len(models) < 2:
+        return models, []
+    models = sorted(models, key=lambda m: (-m.num_reg_images(), -m.num_points3D()))
+    names = [{m.image(i).name for i in registered(m)} for m in models]
+    placed = {0: pycolmap.Sim3d()}  # model index -> largest_from_model
+    order, notes, failed = [], [], set()
+    while True:
+        candidates = sorted(
+            ((len(names[i] & names[j]), i, j) for i in range(len(models)) if i not in placed
+             for j in placed if names[i] & names[j] and (i, j) not in failed), reverse=True)
+        for shared, i, j in candidates:
+            alignment = align(models[j], models[i], database)
+            if alignment is None:
+                failed.add((i, j))
+                continue
+            placed[i] = placed[j] * alignment.tgt_from_src
+            order.append(i)
+            notes.append(alignment.describe(models[i].num_reg_images()))
+            log.info("clusters: %s", notes[-1])
+            break
+        else:
+            break
+    if not order:
+        return models, []
+    union = pycolmap.Reconstruction(models[0])
+    for i in order:
+        _add_images(union, models[i], placed[i])
+    joined = _triangulate_and_adjust(union, database, images, scratch, threads)
+    return [joined, *(m for k, m in enumerate(models) if k not in placed)], notes
+
+
 def _add_images(union, model, tgt_from_src) -> None:
     """Add ``model``'s registered images that ``union`` lacks, with their poses mapped into
     ``union``'s frame; their keypoints come without 3D points (triangulated afterwards)."""

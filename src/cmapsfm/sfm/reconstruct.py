@@ -219,7 +219,7 @@ def _map_and_repair(ws: Workspace, paths: ModelPaths, names: list[str], variant:
     earlier = state.get("repair", []) if built is not None else []
     if built is None:
         with costs.stage("mapping"):
-            models = map_sparse(paths, ws.source, opts, threads, len(names)).models
+            models = map_sparse(paths, ws.source, opts, threads, len(names), executor).models
     else:
         models = sorted(built, key=lambda r: (-r.num_reg_images(), -r.num_points3D()))
     attempts = []
@@ -278,4 +278,6 @@ def recipes(ws: Workspace, variant: str, opts: ReconstructOptions,
         matching["vocab_tree"] = opts.vocab_tree
     mapping = {"mapper": opts.mapper, "min_model_size": opts.min_model_size, "seed": opts.seed,
                "repair": opts.repair, "repair_window": opts.repair_window}
+    if opts.mapper == "clustered":
+        mapping.update(cluster_size=opts.cluster_size, cluster_overlap=opts.cluster_overlap)
     return {"features": features, "matching": matching, "mapping": mapping}
