@@ -30,6 +30,7 @@ import click
 from . import __version__
 from .core import errors, options, progress
 from .core.errors import CmapsfmError
+from .core.workspace import release_locks
 
 log = logging.getLogger("cmapsfm")
 
@@ -111,12 +112,12 @@ class Context:
         from .core.workspace import Workspace
 
         if images is None:
-            return Workspace.open(workspace)
+            return Workspace.open(workspace).lock()
         if images.is_file():  # a video OpenCV cannot open leaves no workspace tied to it
             from .video.decode import probe
 
             probe(images)
-        return Workspace.create(workspace, images)
+        return Workspace.create(workspace, images).lock()
 
     def executor(self, ws):
         """The executor the options name, checked against ``ws``'s paths; a context manager
@@ -179,7 +180,10 @@ def command(group: click.Group, name: str, *stages: str, exclude: tuple[str, ...
             progress.set_enabled(not quiet and not as_json)
             try:
                 flags, rest = split_flags(params)
-                return fn(Context(config, flags, as_json, verbose, quiet), **rest)
+                try:
+                    return fn(Context(config, flags, as_json, verbose, quiet), **rest)
+                finally:
+                    release_locks()
             except CmapsfmError as err:
                 if verbose:
                     traceback.print_exc()

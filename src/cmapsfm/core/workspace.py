@@ -26,10 +26,12 @@ against every writer but the one that extracts them (:attr:`Workspace.frames_dir
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import shutil
 import sqlite3
+import sys
 import tempfile
 import tomllib
 from pathlib import Path
@@ -59,6 +61,17 @@ def guard(path: Path, *inputs: Path) -> Path:
                                  f"input {kind} {protected} (inputs are never written to)",
                                  path)
     return Path(path)
+
+
+#: The workspaces this process holds (:meth:`Workspace.lock`), by root.
+_held: dict[Path, Any] = {}
+
+
+def release_locks() -> None:
+    """Let go of every workspace this process holds (the end of a command)."""
+    while _held:
+        _, handle = _held.popitem()
+        handle.close()  # closing the file drops its flock
 
 
 class _Layout:
@@ -94,7 +107,8 @@ class Workspace(_Layout):
     MANIFEST = "workspace.json"
     FRAMES = "frames"
     #: What a workspace writes below its root: an input folder may lie in none of them.
-    OUTPUTS = ("workspace.json", "options.toml", "frames", "enhanced", "colormapped",
+    LOCK = ".lock"
+    OUTPUTS = (".lock", "workspace.json", "options.toml", "frames", "enhanced", "colormapped",
                "selection", "database.db", "vocab_tree.bin", "clusters", "sparse", "fragments",
                "dense",
                "export", "reports", "compare", "checked", "per-image", "logs", "state",
@@ -184,6 +198,32 @@ class Workspace(_Layout):
             return record
         except (OSError, ValueError, KeyError, TypeError):
             raise WorkspaceError("damaged workspace.json; use a new workspace", manifest) from None
+
+    def lock(self) -> "Workspace":
+        """Hold this workspace for this process until :func:`release_locks` (or its exit): a
+        second process that asks gets :class:`WorkspaceError` at once, naming the holder.
+
+        An advisory ``flock`` on ``.lock``: the kernel drops it when its holder dies in any
+        way (SIGKILL, power loss), so a lock left behind is never mistaken for a live one.
+        """
+        if self.root in _held:
+            return self
+        handle = open(self._out(self.LOCK), "a+", encoding="utf-8")
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.seek(0)
+            holder = handle.read().strip() or "another process"
+            handle.close()
+            raise WorkspaceError(f"in use by {holder}; wait for it to finish, or use another "
+                                 "workspace", self.root) from None
+        handle.seek(0)
+        handle.truncate()
+        command = " ".join([Path(sys.argv[0]).name, *sys.argv[1:2]])
+        handle.write(f"process {os.getpid()} ({command})\n")
+        handle.flush()
+        _held[self.root] = handle
+        return self
 
     def _check_writable(self) -> None:
         probe = self._out(".write-test")
