@@ -3,6 +3,7 @@ back to back on the same images.
 
     python benchmarks/run_vs_colmap.py [--datasets samples strecha_fountain-P11 ...]
                                        [--max-images 50] [--gap 0] [--overlap 0]
+                                       [--plain-overlap 0]
 
 Plain pycolmap: cameras grouped as cmapsfm groups them, SIFT on the original files, exhaustive
 matching, incremental mapping, at the same size (``reconstruct.py``'s ``plain_pycolmap``).
@@ -11,7 +12,9 @@ and repairs, the report page). Wall and CPU seconds per stage as the report reco
 ``--gap N`` leaves N images out after the first half (``benchmarks/repair.py``'s split);
 ``--overlap K`` has both pipelines match sequentially with K neighbours (COLMAP's sequential
 matcher; ``--matcher sequential --sequential-overlap K``) instead of exhaustively, so that the
-gap splits the model as it does in ``benchmarks/repair.py``.
+gap splits the model as it does in ``benchmarks/repair.py``. ``--plain-overlap K`` has plain
+pycolmap alone match sequentially (K neighbours, quadratic), cmapsfm with its defaults: the
+baseline for a survey, where exhaustive matching is out of reach.
 Targets: <= 1.5x plain's wall time when nothing needs repair, <= 2x when a repair joins.
 """
 
@@ -35,6 +38,8 @@ def main() -> None:
     parser.add_argument("--gap", type=int, default=0)
     parser.add_argument("--overlap", type=int, default=0,
                         help="match sequentially with this many neighbours (0: exhaustive)")
+    parser.add_argument("--plain-overlap", type=int, default=0,
+                        help="plain pycolmap alone matches sequentially with this many")
     args = parser.parse_args()
     print(f"{'dataset':<26}{'pipeline':<10}{'wall s':>8}{'ratio':>7}{'registered':>12}"
           f"{'models':>8}{'points':>8}  stages (wall s / CPU s)", flush=True)
@@ -46,7 +51,10 @@ def main() -> None:
                  f"{f', overlap {args.overlap}' if args.overlap else ''})")
         out = scratch / "plain"
         out.mkdir()
-        plain_s, plain = plain_pycolmap(images.resolve(), out, reconstruct_opts)
+        plain_opts = (ReconstructOptions(matcher="sequential",
+                                         sequential_overlap=args.plain_overlap)
+                      if args.plain_overlap else reconstruct_opts)
+        plain_s, plain = plain_pycolmap(images.resolve(), out, plain_opts)
         print(f"{label:<26}{'plain':<10}{plain_s:>8.0f}{1:>7.2f}"
               f"{plain['registered']:>7}/{count:<4}{len(plain['models']):>8}"
               f"{plain['points3D']:>8}", flush=True)

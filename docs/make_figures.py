@@ -31,9 +31,10 @@ WINGS = {
     "compare": (2.35, 4.5, "one model per variant, one row each"),
     "pipeline": (1.0, 3.8, "run(), auto, topN, the originals' guard"),
     "page": (-0.1, 3.1, "report.html, compare.html"),
-    "dense": (2.35, 3.0, "undistort, sweep / PatchMatch, fusion, mesh"),
+    "dense": (2.35, 3.25, "undistort, sweep / PatchMatch, fusion, mesh"),
     "select": (-0.1, 2.0, "the tournament"),
-    "sfm": (1.65, 1.9, "one variant's sparse model"),
+    "video": (2.8, 1.95, "keyframes of a video"),
+    "sfm": (1.35, 1.9, "one variant's sparse model"),
     "image": (0.75, 0.85, "pixels, variants, SIFT, batch stages"),
     "core": (0.75, -0.2, "the ground floor every wing stands on"),
 }
@@ -43,7 +44,8 @@ DATA = {("pipeline", "select"): "winner, ranking", ("pipeline", "sfm"): "variant
         ("sfm", "image"): "features of the variant",
         ("select", "image"): "features of each candidate", ("dense", "sfm"): "sparse/0, report",
         ("compare", "pipeline"): "topN", ("image", "core"): "paths, options, executor",
-        ("cli", "pipeline"): "options", ("cli", "compare"): "options"}
+        ("cli", "pipeline"): "options", ("cli", "compare"): "options",
+        ("pipeline", "video"): "frames/", ("video", "image"): "writes keyframes"}
 
 
 def _modules(wing: str) -> list[str]:

@@ -442,3 +442,16 @@ def test_huge_image_memory_is_bounded_by_max_size(tmp_path):
         assert last[0] == "peak" and last[2] == "0", proc.stderr
         peaks[label] = int(last[1]) / 1024
     assert peaks["huge"] - peaks["ordinary"] < 100, peaks
+
+
+def test_a_run_on_an_empty_folder_leaves_the_workspace_free_for_the_right_one(tmp_path):
+    empty, right = tmp_path / "empty", tmp_path / "right"
+    empty.mkdir()
+    right.mkdir()
+    shutil.copy2(sorted(SAMPLES.glob("*.jpg"))[0], right / "a.jpg")
+    ws = tmp_path / "ws"
+    failed = CliRunner().invoke(main, ["enhance", str(empty), "-w", str(ws)])
+    assert failed.exit_code == errors.BAD_INPUT, failed.output
+    assert not (ws / "workspace.json").exists()
+    again = CliRunner().invoke(main, ["enhance", str(right), "-w", str(ws)])
+    assert again.exit_code == errors.OK, again.output

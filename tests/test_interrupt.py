@@ -260,3 +260,36 @@ def test_sigterm_to_the_main_process_alone_stops_its_workers(tmp_path):
     summary = json.loads(again.stdout)
     assert summary["written"] + summary["skipped"] == 48 and summary["failed"] == 0
     assert len(list((tmp_path / "ws" / "enhanced").glob("*.jpg"))) == 48
+
+
+def test_ctrl_c_to_the_process_group_is_one_clean_line_and_no_worker_traceback(tmp_path):
+    """A terminal's Ctrl-C reaches every process of the group: the workers leave it to the
+    main process, which stops them and says one line (exit 130)."""
+    import psutil
+
+    images = tmp_path / "images"
+    images.mkdir()
+    frames = sorted(SAMPLES.glob("*.jpg"))
+    for k in range(48):
+        shutil.copy2(frames[k % len(frames)], images / f"f{k:03d}.jpg")
+    proc = subprocess.Popen(cli("enhance", images, "-w", tmp_path / "ws", "-j", "2", "-q"),
+                            stderr=subprocess.PIPE, text=True, env=ENV, start_new_session=True)
+    main = psutil.Process(proc.pid)
+    for _ in range(600):
+        workers = [c for c in main.children(recursive=True) if c.status() != "zombie"]
+        if len(workers) >= 3 and list((tmp_path / "ws").glob("enhanced/*.jpg")):
+            break
+        time.sleep(0.05)
+    else:
+        os.killpg(proc.pid, signal.SIGKILL)
+        pytest.fail("no workers at work")
+    os.killpg(proc.pid, signal.SIGINT)
+    try:
+        _, err = proc.communicate(timeout=60)
+        _, alive = psutil.wait_procs(workers, timeout=15)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == errors.INTERRUPTED, err
+    assert err.strip() == "cmapsfm: interrupted; rerun the same command to resume", err
+    assert not alive, [p.pid for p in alive]

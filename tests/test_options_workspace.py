@@ -86,3 +86,12 @@ def test_ledger_ignores_a_torn_last_line(tmp_path):
     with open(ledger.path, "a") as f:
         f.write('{"key": "c", "v"')  # killed mid-write
     assert ledger.load() == {"a": {"key": "a", "v": 3}, "b": {"key": "b", "v": 2}}
+
+
+def test_a_misplaced_config_key_names_the_file_and_the_table_it_belongs_in(tmp_path):
+    cfg = tmp_path / "survey.toml"
+    cfg.write_text("[reconstruct]\nmin_features = 500\n")
+    with pytest.raises(OptionsError) as err:
+        load_config(cfg)
+    assert str(err.value) == (f"{cfg}: unknown option 'min_features' in config [reconstruct]; "
+                              "it belongs in [features]")

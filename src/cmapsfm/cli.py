@@ -113,10 +113,15 @@ class Context:
 
         if images is None:
             return Workspace.open(workspace).lock()
-        if images.is_file():  # a video OpenCV cannot open leaves no workspace tied to it
+        # Input that cannot be read leaves no workspace tied to it.
+        if images.is_file():
             from .video.decode import probe
 
             probe(images)
+        else:
+            from .image.imageio import scan_images
+
+            scan_images(images)
         return Workspace.create(workspace, images).lock()
 
     def executor(self, ws):
@@ -328,9 +333,11 @@ def colormap_preview(ctx: Context, image: Path) -> None:
 def select_cmd(ctx: Context, images: Path | None, workspace: Path) -> None:
     """Pick the colormap (or none) that gives the most reliable matches: a tournament.
 
-    Each round scores every remaining candidate on a random image and its successor and drops
-    the worst running total. Writes WS/selection/ (rounds.txt, rounds.json, ranking.json,
-    tournament.png); 'reconstruct' takes the winner.
+    The race (default): every survivor is scored on the same growing set of consecutive image
+    pairs (verified inliers), and one is dropped only when it trails the leader with
+    confidence over at least --min-pairs pairs; --schedule paper drops the worst running
+    total every round (the paper's Algorithm 1). Writes WS/selection/ (rounds.txt,
+    rounds.json, ranking.json, tournament.png); 'reconstruct' takes the winner.
     """
     from .select.selection import select_colormap
 
@@ -471,8 +478,11 @@ def export_cmd(ctx: Context, workspace: Path) -> None:
     from .sfm.export import export
 
     result = export(ctx.workspace(None, workspace), ctx.opts("export"))
-    ctx.emit(result.summary(), f"{result.format}: {result.images} images, {result.points} "
-             f"points -> " + ", ".join(str(p) for p in result.paths))
+    what = (f"{result.points} points and {result.images} camera centres "
+            f"({result.points + result.images} vertices, camera = 1 on the centres)"
+            if result.format == "ply" else f"{result.images} images, {result.points} points")
+    ctx.emit(result.summary(), f"{result.format}: {what} -> "
+             + ", ".join(str(p) for p in result.paths))
 
 
 @command(main, "compare", "compare", "reconstruct", "features", "input", "executor",

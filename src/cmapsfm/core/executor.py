@@ -18,6 +18,7 @@ import concurrent.futures as cf
 import logging
 import multiprocessing
 import os
+import signal
 import threading
 from abc import ABC, abstractmethod
 from contextlib import contextmanager
@@ -135,7 +136,7 @@ class LocalExecutor(Executor):
         if self._pool is None:
             self._pool = cf.ProcessPoolExecutor(
                 self.workers, mp_context=multiprocessing.get_context("forkserver"),
-                initializer=limit_threads)
+                initializer=_start_worker)
         pool = self._pool
         finished = False
         try:
@@ -144,12 +145,12 @@ class LocalExecutor(Executor):
                 value, error = future.result()
                 yield Outcome(i, value, error)
             finished = True
-        except Terminated:  # SIGTERM reached this process alone: its workers must end too
+        except (Terminated, KeyboardInterrupt):  # the workers must end now, running tasks too
             self._stop_workers()
             raise
         finally:
-            if not finished:  # an error, Ctrl-C (the workers got it too), or a consumer that
-                self.close()  # stopped early
+            if not finished:  # an error, or a consumer that stopped early
+                self.close()
 
     def close(self) -> None:
         if self._pool is not None:
@@ -168,6 +169,13 @@ class LocalExecutor(Executor):
             worker.terminate()
         # then let the pool's own thread see them gone and release its queues and locks
         pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _start_worker() -> None:
+    """A local worker leaves Ctrl-C to the main process, which stops it (a terminal sends
+    SIGINT to the whole process group: each worker would print its own traceback)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    limit_threads()
 
 
 #: Items larger than this go to the workers by ``scatter``, not inside the task graph.

@@ -441,7 +441,8 @@ def load_config(path: str | Path | None) -> dict[str, dict[str, Any]]:
     """Read a TOML (``.toml``) or YAML (``.yaml``/``.yml``) config file into
     ``{stage: {key: value}}``.
 
-    Unknown stages are an error here; unknown keys are caught by :func:`resolve`.
+    Unknown stages and keys are errors naming the file (and the table a misplaced key belongs
+    in).
     """
     if path is None:
         return {}
@@ -472,6 +473,13 @@ def load_config(path: str | Path | None) -> dict[str, dict[str, Any]]:
             raise OptionsError(f"unknown stage [{stage}] (known: {', '.join(STAGES)})", path)
         if not isinstance(table, dict):
             raise OptionsError(f"[{stage}] must be a table of key = value", path)
+        for key in table:
+            if key not in _fields(STAGES[stage]):
+                home = [other for other, cls in STAGES.items() if key in _fields(cls)]
+                raise OptionsError(
+                    f"unknown option {key!r} in config [{stage}]" + (
+                        f"; it belongs in [{'] or ['.join(home)}]" if home else
+                        f" (known: {', '.join(_fields(STAGES[stage]))})"), path)
     return data
 
 

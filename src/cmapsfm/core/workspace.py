@@ -160,8 +160,9 @@ class Workspace(_Layout):
         manifest = root_path / cls.MANIFEST
         if not manifest.exists():
             raise WorkspaceError(
-                "not a cmapsfm workspace (no workspace.json); run 'cmapsfm enhance IMAGES -w WS' "
-                "first or pass IMAGES", root)
+                "not a cmapsfm workspace (no workspace.json); make one with 'cmapsfm run "
+                "IMAGES -w WS' (or frames, enhance, select-colormap, reconstruct IMAGES -w WS)",
+                root)
         recorded = cls._read_manifest(manifest)
         video = Path(recorded["video"]) if recorded.get("video") else None
         ws = cls(root_path, Path(recorded["source"]), video)
