@@ -18,7 +18,7 @@ from ..core.options import FramesOptions, to_dict
 from ..core.state import StageState
 from ..core.workspace import Workspace
 from ..image.imageio import write_image
-from .decode import probe, read_frames
+from .decode import VideoInfo, probe, read_frames
 from .keyframes import Decision, pick_keyframes
 
 log = logging.getLogger(__name__)
@@ -114,36 +114,10 @@ def extract_frames(ws: Workspace, opts: FramesOptions | None = None, *,
     state.invalidate("frames")
     start = time.perf_counter()
     info = probe(ws.video)
-    suffix, stem = opts.format, ws.video.stem
     frames_dir = ws.frames_dir
     frames_dir.mkdir(parents=True, exist_ok=True)
     ws.clear_partial(frames_dir)
-    kept: list[dict] = []
-    reasons: Counter[str] = Counter()
-    weak: list[str] = []
-    read = 0
-    total = (info.frames + opts.step - 1) // opts.step if info.frames else None
-    with progress.bar("frames", total) as advance:
-        for decision in pick_keyframes(read_frames(ws.video, opts.step), opts):
-            read += 1
-            advance(1)
-            if not decision.kept:
-                reasons[decision.reason] += 1
-                continue
-            name = frame_name(decision, stem, suffix)
-            path = ws.frame_path(name)
-            if not path.exists():  # names are fixed by the video: a rerun's are the same
-                write_image(path, cv2.cvtColor(decision.frame.pixels, cv2.COLOR_BGR2RGB),
-                            jpeg_quality=opts.jpeg_quality)
-            kept.append({"name": name, "index": decision.frame.index,
-                         "seconds": round(decision.frame.seconds, 3),
-                         "shared": _rounded(decision.shared),
-                         "motion": _rounded(decision.motion)})
-            if decision.note:
-                weak.append(f"{name}: {decision.note}")
-    if not kept:
-        raise InputError(f"no keyframe in {read} frames ({_dropped_words(reasons)})", ws.video)
-    kept.sort(key=lambda k: k["index"])
+    read, kept, reasons, weak = _pick_and_write(ws, opts, info)
     names = {k["name"] for k in kept}
     for stale in sorted(frames_dir.iterdir()):  # keyframes of earlier options
         if stale.name not in names and stale.is_file():
@@ -158,6 +132,38 @@ def extract_frames(ws: Workspace, opts: FramesOptions | None = None, *,
         log.warning("weak link: %s", line)
     return FramesResult(ws.video, frames_dir, read, len(kept), dropped, weak,
                         time.perf_counter() - start, False, [k["name"] for k in kept])
+
+
+def _pick_and_write(ws: Workspace, opts: FramesOptions, info: VideoInfo
+                    ) -> tuple[int, list[dict], Counter, list[str]]:
+    """Decode once, writing each keyframe as it is chosen: ``(frames read, keyframe records
+    in capture order, {reason: frames dropped}, weak links)``."""
+    kept: list[dict] = []
+    reasons: Counter[str] = Counter()
+    weak: list[str] = []
+    read = 0
+    total = (info.frames + opts.step - 1) // opts.step if info.frames else None
+    with progress.bar("frames", total) as advance:
+        for decision in pick_keyframes(read_frames(ws.video, opts.step), opts):
+            read += 1
+            advance(1)
+            if not decision.kept:
+                reasons[decision.reason] += 1
+                continue
+            name = frame_name(decision, ws.video.stem, opts.format)
+            path = ws.frame_path(name)
+            if not path.exists():  # names are fixed by the video: a rerun's are the same
+                write_image(path, cv2.cvtColor(decision.frame.pixels, cv2.COLOR_BGR2RGB),
+                            jpeg_quality=opts.jpeg_quality)
+            kept.append({"name": name, "index": decision.frame.index,
+                         "seconds": round(decision.frame.seconds, 3),
+                         "shared": _rounded(decision.shared),
+                         "motion": _rounded(decision.motion)})
+            if decision.note:
+                weak.append(f"{name}: {decision.note}")
+    if not kept:
+        raise InputError(f"no keyframe in {read} frames ({_dropped_words(reasons)})", ws.video)
+    return read, sorted(kept, key=lambda k: k["index"]), reasons, weak
 
 
 def _rounded(value: float | None) -> float | None:
