@@ -264,7 +264,9 @@ def _open_water(root: Path) -> Path:
 
 
 @pytest.mark.slow
-def test_a_scrap_is_exit_5_with_what_was_built_and_no_minutes_of_repairs(tmp_path):
+def test_a_set_that_cannot_make_a_model_is_exit_5_before_mapping(tmp_path):
+    """3 of 12 frames share a view, every pair was matched: no mapping or repair can make a
+    6-image model, so none runs, and the one line says why in numbers."""
     frames = _open_water(tmp_path)
     ws = tmp_path / "ws"
     start = time.monotonic()
@@ -272,11 +274,11 @@ def test_a_scrap_is_exit_5_with_what_was_built_and_no_minutes_of_repairs(tmp_pat
                  "--max-image-size", "640", "-q")
     assert result.exit_code == errors.TOO_FEW_MATCHES, result.stderr
     line = one_line(result)
-    assert "no usable model from 'original' features: the largest has 3 of 12 images " \
-        "registered, fewer than the minimum model size (6)" in line, line
-    assert "no repair tried: the match graph's largest connected part has 3 of 12" in line
+    assert "too few matches: not mapped, since the match graph's largest connected part has " \
+        "3 of 12 images, fewer than a usable model needs (6), and every pair was matched" \
+        in line, line
     assert not (ws / "sparse" / "0").exists()  # nothing passes for a result
-    assert (ws / "fragments" / "0" / "images.bin").exists()  # what was made is kept for a look
+    assert not (ws / "fragments").exists()  # the mapper never ran: it made not even a scrap
     assert time.monotonic() - start < 120
 
 

@@ -218,6 +218,11 @@ def _map_and_repair(ws: Workspace, paths: ModelPaths, names: list[str], variant:
     before on ``built``)."""
     earlier = state.get("repair", []) if built is not None else []
     if built is None:
+        impossible = hopeless(paths.database_path, names, opts)
+        if impossible:  # no mapping can make a model: say so before mapping at all
+            state.note("hopeless", impossible)
+            raise TooFewMatchesError(f"too few matches: not mapped, since {impossible}",
+                                     ws.source)
         with costs.stage("mapping"):
             models = map_sparse(paths, ws.source, opts, threads, len(names), executor).models
     else:
