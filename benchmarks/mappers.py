@@ -1,10 +1,13 @@
-"""The incremental mapper (COLMAP) against the global one (GLOMAP) on the same matches.
+"""The incremental mapper (COLMAP) against the global one (GLOMAP) and the clustered one on the
+same matches.
 
-    python benchmarks/mappers.py [--datasets samples strecha_fountain-P11 ...]
+    python benchmarks/mappers.py [--datasets samples strecha_fountain-P11 subvo_full:2 ...]
+                                 [--mappers incremental global clustered] [--cluster-size 200]
                                  [--variant original] [--max-image-size 1024] [--repair off]
 
 Each set's features and matches are made once (``reconstruct``'s defaults otherwise); the
-workspace is copied and only the mapping is redone with ``--mapper global``. Repairs are off
+workspace is copied and only the mapping is redone with each other mapper. ``NAME:K`` is every
+K-th image of a dataset. Repairs are off
 unless ``--repair`` says otherwise, so the rows compare the mappers alone. Where the set has
 true cameras, the centre error (median, as a fraction of the scene's extent) and the median
 rotation error are against them, after a similarity alignment.
@@ -17,7 +20,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from bench_inputs import DATASETS, images_of
+from bench_inputs import DATASETS, every_nth, images_of
 from turbid import _gt
 
 from cmapsfm.core.errors import TooFewMatchesError
@@ -52,24 +55,30 @@ def main() -> None:
     parser.add_argument("--variant", default="original")
     parser.add_argument("--max-image-size", type=int, default=1024)
     parser.add_argument("--repair", default="off")
+    parser.add_argument("--mappers", nargs="+", default=["incremental", "global"])
+    parser.add_argument("--cluster-size", type=int, default=ReconstructOptions().cluster_size)
     args = parser.parse_args()
     table = []
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.datasets:
-            images = images_of(name)
-            if not images.is_dir():
+            dataset, _, step = name.partition(":")
+            if not images_of(dataset).is_dir():
                 print(f"{name}: not found, skipped")
                 continue
-            gt = _gt(DATASETS / name) if name != "samples" else None
-            truth = load_ground_truth(gt) if gt and name != "opensfm_lund" else None
-            scratch = Path(tmp) / name
-            for mapper in ("incremental", "global"):
+            scratch = Path(tmp) / name.replace(":", "_")
+            images = every_nth(images_of(dataset), int(step), scratch / "images") if step \
+                else images_of(dataset)
+            gt = _gt(DATASETS / dataset) if dataset != "samples" else None
+            truth = load_ground_truth(gt) if gt and dataset not in (
+                "opensfm_lund", "subvo_full", "subvo_pool") else None
+            for k, mapper in enumerate(args.mappers):
                 ws_dir = scratch / mapper
-                if mapper == "global":  # the same features and matches
-                    shutil.copytree(scratch / "incremental", ws_dir, symlinks=True)
+                if k:  # the same features and matches
+                    shutil.copytree(scratch / args.mappers[0], ws_dir, symlinks=True)
                 ws = Workspace.create(ws_dir, images)
                 opts = ReconstructOptions(mapper=mapper, repair=args.repair,
-                                          max_image_size=args.max_image_size)
+                                          max_image_size=args.max_image_size,
+                                          cluster_size=args.cluster_size)
                 table.append((name, mapper, row(ws, args.variant, opts, truth)))
                 print(name, mapper, table[-1][2], flush=True)
     print(f"\nvariant {args.variant}, {args.max_image_size} px, repair {args.repair}\n")
