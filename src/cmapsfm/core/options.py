@@ -216,7 +216,7 @@ class ReconstructOptions:
         "closures by retrieval); or all pairs, neighbours in name order (video), EXIF GPS "
         "neighbours, or a vocabulary tree (--vocab-tree).")
     retrieval_images: int = option(
-        10, "--matcher auto on ordered images: each image is also matched with this many "
+        25, "--matcher auto on ordered images: each image is also matched with this many "
         "most similar images (loop closures), found with --vocab-tree or a tree built from "
         "the set's own descriptors; 0: none.")
     exhaustive_max_images: int = option(
