@@ -77,3 +77,12 @@ def test_one_cluster_is_the_incremental_mapper_itself(tmp_path):
         models, truth, paths = _clustered(tmp_path, 30, executor, size=40)
     assert not (paths.root / "clusters").exists()
     assert [m.num_reg_images() for m in models] == [30]
+
+
+def test_auto_maps_clustered_only_past_five_clusters_of_images():
+    from cmapsfm.sfm.mapping import mapper_for
+
+    opts = ReconstructOptions(cluster_size=200)
+    assert opts.mapper == "auto"
+    assert mapper_for(opts, 1000) == "incremental" and mapper_for(opts, 1001) == "clustered"
+    assert mapper_for(ReconstructOptions(mapper="global"), 5000) == "global"

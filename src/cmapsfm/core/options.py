@@ -230,10 +230,11 @@ class ReconstructOptions:
         "", "Vocabulary tree file for --matcher vocabtree, loop detection and auto's retrieval "
         "(never downloaded; auto builds one from the set's descriptors without it).")
     max_num_matches: int = option(32768, "Most matches per image pair.")
-    mapper: Literal["incremental", "global", "clustered"] = option(
-        "incremental", "Incremental SfM (COLMAP), global SfM (GLOMAP), or clustered: the view "
-        "graph cut into overlapping clusters of --cluster-size images, each mapped "
-        "incrementally as a task on the executor (Dask workers too), then joined.")
+    mapper: Literal["auto", "incremental", "global", "clustered"] = option(
+        "auto", "Incremental SfM (COLMAP), global SfM (GLOMAP), or clustered: the view graph "
+        "cut into overlapping clusters of --cluster-size images, each mapped incrementally as "
+        "a task on the executor (Dask workers too), then joined; auto: incremental, clustered "
+        "past 5 x --cluster-size images.")
     cluster_size: int = option(200, "clustered: most images a cluster is cut to.")
     cluster_overlap: int = option(
         30, "clustered: outside images each cluster takes (those linked into it most), "

@@ -31,6 +31,19 @@ class MappingResult:
     seconds: float = 0.0
 
 
+#: ``--mapper auto`` maps clustered past this many clusters' worth of images
+#: (``benchmarks/scale_mapping.py``: 0.42x the incremental mapper's time at 1,000 synthetic
+#: views, 0.55x at 250; on real surveys it is measured only up to 220 frames).
+AUTO_CLUSTERS = 5
+
+
+def mapper_for(opts: ReconstructOptions, images: int) -> str:
+    """The mapper ``opts.mapper`` means for a set of ``images`` images."""
+    if opts.mapper != "auto":
+        return opts.mapper
+    return "clustered" if images > AUTO_CLUSTERS * opts.cluster_size else "incremental"
+
+
 def map_sparse(paths: ModelPaths, source: Path, opts: ReconstructOptions, threads: int,
                num_images: int, executor: Executor | None = None) -> MappingResult:
     """Run the mapper on ``paths.database_path``; write every model to ``paths.model_dir(k)``.

@@ -13,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Sequence
 
@@ -30,7 +30,7 @@ from ..image.imageio import scan_images
 from ..image.variants import PER_IMAGE, check_variant
 from . import measurements, usable
 from .features import extract_variant_features, features_of, features_recipe, import_cameras
-from .mapping import map_sparse, read_models, write_models
+from .mapping import map_sparse, mapper_for, read_models, write_models
 from .matching import pair_counts
 from .pairing import match_pairs
 from .per_image import choose_per_image, copy_features
@@ -87,6 +87,7 @@ def build_model(ws: Workspace, variant: str, opts: ReconstructOptions | None = N
     cheap ones now (:data:`CHEAP`); the report lists the rest as waiting.
     """
     opts = opts or ReconstructOptions()
+    opts = replace(opts, mapper=mapper_for(opts, len(image_names(ws))))
     enhance_opts = enhance_opts or EnhanceOptions()
     feature_opts = feature_opts or FeatureOptions()
     paths = paths or ws.models()
@@ -281,8 +282,9 @@ def recipes(ws: Workspace, variant: str, opts: ReconstructOptions,
         matching["max_distance"] = opts.spatial_max_distance
     if opts.matcher in ("vocabtree", "auto") or opts.loop_detection:
         matching["vocab_tree"] = opts.vocab_tree
-    mapping = {"mapper": opts.mapper, "min_model_size": opts.min_model_size, "seed": opts.seed,
+    mapper = mapper_for(opts, len(image_names(ws)))
+    mapping = {"mapper": mapper, "min_model_size": opts.min_model_size, "seed": opts.seed,
                "repair": opts.repair, "repair_window": opts.repair_window}
-    if opts.mapper == "clustered":
+    if mapper == "clustered":
         mapping.update(cluster_size=opts.cluster_size, cluster_overlap=opts.cluster_overlap)
     return {"features": features, "matching": matching, "mapping": mapping}
