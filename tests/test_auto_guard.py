@@ -165,9 +165,10 @@ def test_auto_spends_the_mapping_repairs_on_both_when_neither_joins(tmp_path):
 
 @pytest.mark.slow
 def test_a_build_without_a_usable_model_is_not_mapped_again(tmp_path, caplog):
-    """'ocean' on 7 dark views (gray 8..20, one level) makes only a scrap of the 3 others,
-    kept in fragments/. A call that adds the mapping repairs continues from that scrap, and a
-    call with nothing new to try fails with the same verdict; neither maps the images again."""
+    """'ocean' on 7 dark views (gray 8..20, one level) links only the 3 others, and every
+    pair was tried: no mapping can make a 5-image model, so none runs. A call that adds the
+    mapping repairs, and one with nothing new to try, fail with the same verdict, without
+    mapping either."""
     from cmapsfm.core.errors import TooFewMatchesError
     from cmapsfm.sfm.reconstruct import build_model
 
@@ -183,9 +184,9 @@ def test_a_build_without_a_usable_model_is_not_mapped_again(tmp_path, caplog):
         return str(failed.value), caplog.text
 
     first, log = build(defer=True)
-    assert "(ocean): mapping: started" in log and "no usable model" in first
-    assert ws.models().fragments.sparse_dir.exists()
+    assert "(ocean): matching: done" in log and "mapping: started" not in log
+    assert "not mapped, since the match graph's largest connected part has 3 of 10" in first
     second, log = build(defer=False)
-    assert "mapping: started" not in log and "no usable model" in second
+    assert "mapping: started" not in log and second == first
     third, log = build(defer=False)
     assert "mapping: started" not in log and third == second
