@@ -87,7 +87,8 @@ def build_model(ws: Workspace, variant: str, opts: ReconstructOptions | None = N
     cheap ones now (:data:`CHEAP`); the report lists the rest as waiting.
     """
     opts = opts or ReconstructOptions()
-    opts = replace(opts, mapper=mapper_for(opts, len(image_names(ws))))
+    if opts.mapper == "auto":  # resolved once, so the recipes and repairs see the mapper
+        opts = replace(opts, mapper=mapper_for(opts, len(image_names(ws))))
     enhance_opts = enhance_opts or EnhanceOptions()
     feature_opts = feature_opts or FeatureOptions()
     paths = paths or ws.models()
@@ -282,7 +283,7 @@ def recipes(ws: Workspace, variant: str, opts: ReconstructOptions,
         matching["max_distance"] = opts.spatial_max_distance
     if opts.matcher in ("vocabtree", "auto") or opts.loop_detection:
         matching["vocab_tree"] = opts.vocab_tree
-    mapper = mapper_for(opts, len(image_names(ws)))
+    mapper = mapper_for(opts, len(image_names(ws))) if opts.mapper == "auto" else opts.mapper
     mapping = {"mapper": mapper, "min_model_size": opts.min_model_size, "seed": opts.seed,
                "repair": opts.repair, "repair_window": opts.repair_window}
     if mapper == "clustered":
