@@ -21,7 +21,7 @@ from pathlib import Path
 from bench_inputs import each_dataset
 
 from cmapsfm.compare import compare
-from cmapsfm.core.options import CompareOptions, ReconstructOptions
+from cmapsfm.core.options import CompareOptions, PipelineOptions, ReconstructOptions
 from cmapsfm.core.workspace import Workspace
 
 
@@ -31,7 +31,8 @@ def evaluate(name: str, folder: Path, scratch: Path, args) -> dict:
         args.variants), matcher=args.matcher)
     start = time.perf_counter()
     variants = ",".join([*args.variants, "best-per-image"])
-    result = compare(ws, CompareOptions(variants=variants), reconstruct_opts=opts)
+    result = compare(ws, CompareOptions(variants=variants),
+                     stages=PipelineOptions(reconstruct=opts))
     outcome = {r["variant"]: (r.get("registered_images", 0), r.get("points3D", 0),
                               r.get("models", 0)) for r in result.rows}
     choice = json.loads(ws.per_image_choice.read_text())

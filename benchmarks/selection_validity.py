@@ -23,7 +23,13 @@ from bench_inputs import each_dataset
 from scipy.stats import spearmanr
 
 from cmapsfm.compare import compare
-from cmapsfm.core.options import CompareOptions, EnhanceOptions, ReconstructOptions, SelectOptions
+from cmapsfm.core.options import (
+    CompareOptions,
+    EnhanceOptions,
+    PipelineOptions,
+    ReconstructOptions,
+    SelectOptions,
+)
 from cmapsfm.core.workspace import Workspace
 from cmapsfm.image.imageio import scan_images, sequence_order
 from cmapsfm.select.scorer import PairScorer
@@ -45,7 +51,8 @@ def evaluate(name: str, folder: Path, scratch: Path, args) -> dict:
     totals = {score: {v: total_of(counts[v]["matches" if score == "matches" else "inliers"],
                                   score) for v in args.variants} for score in SCORES}
     result = compare(ws, CompareOptions(variants=",".join(args.variants)),
-                     reconstruct_opts=ReconstructOptions(max_image_size=args.reconstruct_size))
+                     stages=PipelineOptions(reconstruct=ReconstructOptions(
+                         max_image_size=args.reconstruct_size)))
     outcome = {r["variant"]: (r.get("registered_images", 0), r.get("points3D", 0))
                for r in result.rows}
     order = sorted(args.variants, key=lambda v: outcome[v])

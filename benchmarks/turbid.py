@@ -31,7 +31,7 @@ from bench_inputs import DATASETS, first_images, spread
 
 from cmapsfm.compare import compare
 from cmapsfm.core.errors import TooFewMatchesError
-from cmapsfm.core.options import CompareOptions, ReconstructOptions
+from cmapsfm.core.options import CompareOptions, PipelineOptions, ReconstructOptions
 from cmapsfm.core.workspace import Workspace
 from cmapsfm.image.imageio import decode_image, encode_image, read_image, write_image
 from cmapsfm.pipeline import reconstruct
@@ -88,7 +88,7 @@ def _gt(dataset: Path) -> Path | None:
 
 def _auto_row(ws: Workspace, opts: ReconstructOptions, truth) -> dict:
     try:
-        auto = reconstruct(ws, opts).report
+        auto = reconstruct(ws, PipelineOptions(reconstruct=opts)).report
     except TooFewMatchesError:
         return {"variant": "auto", "registered_images": 0}
     err = accuracy(read_models(ws.models())[0], truth).get("centre_error_median")
@@ -149,7 +149,8 @@ def _compare_rows(ws: Workspace, variants: str, densities: str, dataset: Path,
                   opts: ReconstructOptions) -> list[dict]:
     try:
         return compare(ws, CompareOptions(variants=variants, densities=densities,
-                                          gt=str(_gt(dataset))), reconstruct_opts=opts).rows
+                                          gt=str(_gt(dataset))),
+                       stages=PipelineOptions(reconstruct=opts)).rows
     except TooFewMatchesError as err:  # every row failed
         return [{"variant": ln.split(":")[0].strip(), "registered_images": 0}
                 for ln in str(err).splitlines()[1:]]

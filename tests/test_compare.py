@@ -7,7 +7,12 @@ from conftest import DATASETS
 from cmapsfm.compare import best_variant_sentence, compare
 from cmapsfm.core.colmap import pycolmap
 from cmapsfm.core.errors import InputError
-from cmapsfm.core.options import CompareOptions, FeatureOptions, ReconstructOptions
+from cmapsfm.core.options import (
+    CompareOptions,
+    FeatureOptions,
+    PipelineOptions,
+    ReconstructOptions,
+)
 from cmapsfm.core.workspace import Workspace
 from cmapsfm.sfm.groundtruth import load_ground_truth, similarity
 from cmapsfm.sfm.measurements import beats_originals
@@ -75,7 +80,7 @@ def test_compare_on_a_synthetic_scene_with_its_true_cameras(tmp_path):
     # COLMAP's fixed threshold: rendered views have few keypoints, and adaptation triples the
     # time here (tests/test_density.py tests it)
     result = compare(ws, CompareOptions(variants="original,enhanced", gt=str(gt)),
-                     feature_opts=FeatureOptions(min_features=0))
+                     stages=PipelineOptions(features=FeatureOptions(min_features=0)))
     assert [r["variant"] for r in result.rows] == ["original", "enhanced"]
     for row in result.rows:
         assert row["registered_images"] == 8 and row["evaluated_images"] == 8
@@ -104,7 +109,7 @@ def test_strecha_fountain_accuracy_bound_met_like_plain_pycolmap(tmp_path):
         pytest.skip(f"dataset not found at {root}")
     ws = Workspace.create(tmp_path / "ws", root / "images")
     result = compare(ws, CompareOptions(variants="original,enhanced", gt=str(root / "gt")),
-                     reconstruct_opts=ReconstructOptions(max_image_size=1024))
+                     stages=PipelineOptions(reconstruct=ReconstructOptions(max_image_size=1024)))
     for row in result.rows:
         assert row["registered_images"] == 11
         assert row["centre_error_max_fraction"] < 0.01, row

@@ -130,3 +130,25 @@ def test_cli_reference_is_current():
     done = subprocess.run([sys.executable, str(ROOT / "docs" / "make_cli_reference.py"),
                            "--check"], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
+
+
+def test_help_lists_the_workspace_first_and_each_flag_under_its_config_table():
+    from click.testing import CliRunner
+
+    text = CliRunner().invoke(main, ["run", "--help"]).output
+    sections: dict[str, list[str]] = {}
+    current = None
+    for line in text.splitlines():
+        if line.endswith(":") and not line.startswith(" "):
+            current = line
+            sections[current] = []
+        elif current and line.startswith("  -"):
+            sections[current].append(line.split()[0].rstrip(","))
+    assert sections["Options:"][0] == "-w"
+    for stage in ("reconstruct", "features", "input", "executor"):
+        title = next(t for t in sections if t.startswith(f"{stage.capitalize()} options"))
+        assert f"config [{stage}]" in title and f"CMAPSFM_{stage.upper()}_*" in title
+        for f in dataclasses.fields(STAGES[stage]):
+            if f.name != "jobs" or stage == "executor":
+                assert flag_of(stage, f)[-1] in sections[title] or \
+                    flag_of(stage, f)[0] in sections[title], (stage, f.name)

@@ -95,3 +95,34 @@ def test_a_misplaced_config_key_names_the_file_and_the_table_it_belongs_in(tmp_p
         load_config(cfg)
     assert str(err.value) == (f"{cfg}: unknown option 'min_features' in config [reconstruct]; "
                               "it belongs in [features]")
+
+
+def test_the_report_has_one_writer_and_each_stage_its_part(tmp_path):
+    source = tmp_path / "images"
+    source.mkdir()
+    paths = Workspace.create(tmp_path / "ws", source).models()
+    rendered = []
+
+    def markdown(report: dict) -> str:
+        rendered.append(report)
+        return f"{sorted(report)}\n"
+
+    paths.save_report("reconstruct", {"variant": "bone", "points3D": 10, "dense": {"x": 1}},
+                      markdown)
+    assert paths.load_report() == {"variant": "bone", "points3D": 10}  # not its key: ignored
+    paths.save_report("dense", {"dense": {"points": 5}, "dense_points": 5, "variant": "x"},
+                      markdown)
+    paths.save_report("selection", {"selection": {"winner": "bone"}}, markdown)
+    report = paths.load_report()
+    assert report["variant"] == "bone" and report["selection"] == {"winner": "bone"}
+    assert "dense" not in report  # made from the model the selection's part came with
+    paths.save_report("dense", {"dense": {"points": 5}, "dense_points": 5}, markdown)
+    paths.save_report("checked", {"checked": "kept bone"}, markdown)
+    assert set(paths.load_report()) == {"variant", "points3D", "checked"}
+    paths.save_report("dense", {"dense": {"points": 7}, "dense_points": 7}, markdown)
+    paths.save_report("reconstruct", {"variant": "original", "points3D": 12}, markdown)
+    assert paths.load_report() == {"variant": "original", "points3D": 12}  # a new model
+    assert paths.report_md.read_text() == f"{sorted(rendered[-1])}\n"
+    assert json.loads(paths.report_json.read_text()) == rendered[-1]
+    with pytest.raises(ValueError, match="unknown report part"):
+        paths.save_report("mesh", {}, markdown)

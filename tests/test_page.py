@@ -25,7 +25,7 @@ from cmapsfm.core.options import (
 from cmapsfm.core.workspace import Workspace
 from cmapsfm.dense.ply import vertex_count
 from cmapsfm.image.imageio import read_image
-from cmapsfm.page import figures, pictures, report_page
+from cmapsfm.page import charts, image_panels, report_page
 from cmapsfm.page.html import table
 from cmapsfm.pipeline import PipelineOptions, run
 from cmapsfm.select.selection import select_colormap
@@ -38,10 +38,22 @@ def test_a_survey_over_a_floor_is_seen_from_above():
     rng = np.random.default_rng(0)
     floor = np.c_[rng.uniform(-10, 10, 500), rng.uniform(-3, 3, 500), rng.normal(0, 0.05, 500)]
     centres = np.c_[np.linspace(-8, 8, 12), np.zeros(12), np.full(12, 4.0)]  # a line above
-    ups = np.tile([0.0, 1.0, 0.3], (12, 1))  # looking down and ahead: image up is forwards
-    frame = figures.frame_of(floor, centres, ups)
+    ups = np.tile([1.0, 0.0, 0.3], (12, 1))  # looking down and ahead: image up is forwards
+    frame = charts.frame_of(floor, centres, ups)
     assert frame.up @ [0, 0, 1] > 0.99  # the floor's normal, towards the cameras
     assert abs(frame.right @ [1, 0, 0]) > 0.99  # the floor's long side across the view
+    assert np.allclose(np.cross(frame.right, frame.forward), frame.up)
+
+
+def test_a_facade_photographed_walking_past_it_stands_upright():
+    rng = np.random.default_rng(2)
+    wall = np.c_[rng.uniform(0, 20, 600), rng.normal(0, 0.05, 600), rng.uniform(0, 8, 600)]
+    roof = np.c_[rng.uniform(0, 20, 100), rng.uniform(0, 2, 100), rng.uniform(8, 9, 100)]
+    centres = np.c_[np.linspace(1, 19, 11), np.full(11, -10.0), np.full(11, 1.6)]
+    ups = np.tile([0.0, 0.05, 1.0], (11, 1))  # held upright, tilted up a little
+    frame = charts.frame_of(np.vstack([wall, roof]), centres, ups)
+    assert frame.up @ [0, 0, 1] > 0.99  # roofs up, ground down: not the wall's normal
+    assert abs(frame.right @ [1, 0, 0]) > 0.99
     assert np.allclose(np.cross(frame.right, frame.forward), frame.up)
 
 
@@ -50,17 +62,17 @@ def test_a_ring_of_cameras_sets_up_even_around_a_tall_object():
     pole = np.c_[rng.normal(0, 0.1, 300), rng.normal(0, 0.1, 300), rng.uniform(0, 5, 300)]
     angles = np.linspace(0, 2 * np.pi, 16, endpoint=False)
     centres = np.c_[3 * np.cos(angles), 3 * np.sin(angles), np.full(16, 2.5)]
-    frame = figures.frame_of(pole, centres, np.tile([0.0, 0.0, 1.0], (16, 1)))
+    frame = charts.frame_of(pole, centres, np.tile([0.0, 0.0, 1.0], (16, 1)))
     assert frame.up @ [0, 0, 1] > 0.99  # the ring's normal, not the pole's thin side
 
 
 def test_bad_geometry_is_refused_early():
     with pytest.raises(ValueError, match=r"\(N, 3\)"):
-        figures.frame_of(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)))
+        charts.frame_of(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)))
     with pytest.raises(ValueError, match="3 images need 2 links"):
-        figures.link_bars(["a", "b", "c"], [5], {}, [])
+        charts.link_bars(["a", "b", "c"], [5], {}, [])
     with pytest.raises(ValueError, match="depth map"):
-        pictures.depth_picture(np.zeros((4, 4, 3)))
+        image_panels.depth_picture(np.zeros((4, 4, 3)))
 
 
 def test_text_on_the_page_is_escaped():
@@ -70,11 +82,11 @@ def test_text_on_the_page_is_escaped():
 
 def test_a_murky_frame_gains_keypoints_on_the_enhanced_tile():
     murky = (read_image(sorted(SAMPLES.glob("*.jpg"))[0]).astype(np.float32) * 0.12 + 100)
-    tiles = pictures.variant_tiles(murky.astype(np.uint8), "bone")
+    tiles = image_panels.variant_tiles(murky.astype(np.uint8), "bone")
     assert [name for name, _ in tiles] == ["original", "enhanced", "bone"]
     counts = dict(zip(["original", "enhanced", "bone"],
-                      [pictures.keypoint_count(rgb) for _, rgb in tiles]))
-    strip = pictures.labelled_strip(tiles, list(counts.values()), "bone", width=300)
+                      [image_panels.keypoint_count(rgb) for _, rgb in tiles]))
+    strip = image_panels.labelled_strip(tiles, list(counts.values()), "bone", width=300)
     assert strip.shape[1] == 900 and strip.dtype == np.uint8
     assert counts["enhanced"] > 2 * counts["original"]
 
@@ -82,7 +94,7 @@ def test_a_murky_frame_gains_keypoints_on_the_enhanced_tile():
 def test_depth_pictures_keep_holes_black_and_near_warm():
     depth = np.tile(np.linspace(1, 10, 100, dtype=np.float32), (50, 1))
     depth[:, :10] = 0
-    rgb = pictures.depth_picture(depth, width=100)
+    rgb = image_panels.depth_picture(depth, width=100)
     assert rgb[:, :9].max() == 0
     near, far = rgb[25, 15].astype(int), rgb[25, 95].astype(int)
     assert near[0] > near[2] and far[2] > far[0]  # red near, blue far

@@ -2,8 +2,10 @@
 
 import numpy as np
 import pytest
+from conftest import SAMPLES
 
 from cmapsfm.core.errors import OptionsError
+from cmapsfm.select.selection import tie_order, verdict_against_no_colormap
 from cmapsfm.select.tournament import (
     PairSchedule,
     PairScore,
@@ -257,6 +259,56 @@ def test_the_race_stops_when_every_survivor_is_within_tolerance_of_the_leader():
     assert endless.ranking[1].eliminated_in is None
     with pytest.raises(OptionsError, match="tolerance"):
         run_race(LONG, list(means), table(means, 0.0), tolerance=-0.1)
+
+
+def test_a_tie_is_said_and_goes_to_the_originals_not_to_a_leader_by_a_hair():
+    means = {"bone": 1003.0, "enhanced": 1001.0, "original": 1000.0, "jet": 500.0}
+    prefer = ["original", "enhanced", "bone", "jet"]
+    t = run_race(LONG, list(means), table(means, 0.005), min_pairs=8, max_rounds=24,
+                 tolerance=0.02, prefer=prefer)
+    assert len(t.rounds) == 8  # jet out, the rest within 2% of bone: no more pairs needed
+    assert t.tie == ["original", "enhanced", "bone"] and t.winner == "original"
+    assert [s.name for s in t.ranking] == ["original", "enhanced", "bone", "jet"]
+    verdict = verdict_against_no_colormap([t], t.winner, "inliers")
+    assert verdict.startswith("A tie: original, enhanced, bone") and "+0." not in verdict
+    # Without a preference the leader on totals keeps it; the tie is still said.
+    plain = run_race(LONG, list(means), table(means, 0.005), min_pairs=8, tolerance=0.02)
+    assert plain.tie[0] == plain.winner and set(plain.tie) == {"original", "enhanced", "bone"}
+    assert plain.ranking[0].score == max(s.score for s in plain.ranking)
+
+
+def test_a_race_without_evidence_stops_after_min_pairs_and_says_why():
+    means = {"original": 12.0, "enhanced": 9.0, "bone": 6.0}  # open water: chance inliers
+    evaluate = table(means, 0.3)
+    t = run_race(LONG, list(means), evaluate, min_pairs=8, max_rounds=24, tolerance=0.02)
+    assert len(t.rounds) == 8 and len(evaluate.calls) == 8 and t.no_evidence
+    assert t.tie == [] and not any(r.dropped for r in t.rounds)
+    verdict = verdict_against_no_colormap([t], t.winner, "inliers", 30)
+    assert verdict.startswith("No evidence: no candidate verified 30 inliers on any of the 8")
+    # One pair over the floor is evidence: the race goes on.
+    def one_link(pair, remaining):
+        linked = pair == (LONG[3], LONG[4])
+        return {c: PairScore(0, 40 if linked and c == "bone" else 10) for c in remaining}
+
+    first = [3] + [i for i in range(len(LONG) - 1) if i != 3]
+    strong = run_race(LONG, list(means), one_link, min_pairs=8, max_rounds=24,
+                      hardest_first=first)
+    assert not strong.no_evidence and len(strong.rounds) > 8
+
+
+def test_a_race_with_a_clear_winner_is_no_tie():
+    means = {"original": 700.0, "bone": 1000.0, "jet": 950.0}
+    t = run_race(LONG, list(means), table(means, 0.005), min_pairs=8, max_rounds=24,
+                 tolerance=0.02, prefer=["original", "jet", "bone"])
+    assert t.winner == "bone" and t.tie == []  # jet 5% behind is not within 2%
+    assert verdict_against_no_colormap([t], t.winner, "inliers").startswith("bone wins: +")
+
+
+def test_a_tie_is_broken_towards_the_fewest_gray_levels_changed():
+    first = sorted(SAMPLES.glob("*.jpg"))[0]
+    order = tie_order(first, ["jet", "bone", "enhanced", "original", "hsv"])
+    assert order[:2] == ["original", "enhanced"] and set(order[2:]) == {"jet", "bone", "hsv"}
+    assert order.index("bone") < order.index("jet")  # bone keeps the gray ramp, jet folds it
 
 
 def test_a_noisy_close_second_is_not_declared_within_tolerance_on_few_pairs():

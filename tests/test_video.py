@@ -14,7 +14,7 @@ from conftest import SAMPLES
 
 from cmapsfm.core.errors import InputError, WorkspaceError
 from cmapsfm.core.options import FramesOptions
-from cmapsfm.core.workspace import Workspace, guard
+from cmapsfm.core.workspace import Workspace, write_guard
 from cmapsfm.image.imageio import read_image
 from cmapsfm.video.decode import Frame, read_frames
 from cmapsfm.video.keyframes import pick_keyframes
@@ -159,11 +159,11 @@ def test_the_video_and_its_frames_are_inputs_to_every_other_writer(tmp_path):
     assert ws.source == root / "frames"
     extract_frames(ws, SAMPLE_MOTION)
     with pytest.raises(WorkspaceError):
-        guard(root / "dive.avi", *ws.inputs)
+        write_guard(root / "dive.avi", *ws.inputs)
     with pytest.raises(WorkspaceError):
-        guard(ws.source / "x.jpg", *ws.models().inputs)
+        write_guard(ws.source / "x.jpg", *ws.models().inputs)
     with pytest.raises(WorkspaceError):  # the workspace's root holds the video
-        guard(root, *ws.inputs)
+        write_guard(root, *ws.inputs)
     ws.enhanced_dir.mkdir()  # the other outputs are free
     other = tmp_path / "other"
     (other / "frames").mkdir(parents=True)

@@ -175,7 +175,7 @@ def test_repairs_continue_from_the_models_built(weak_link, tmp_path):
         return build_model(ws, "original", ReconstructOptions(**SEQUENTIAL, repair=repair),
                            enhance_opts=EnhanceOptions(), feature_opts=FIXED, **kw).report
 
-    deferred = build("window", defer_mapping_repairs=True)
+    deferred = build("window", defer_later_repairs=True)
     assert [m.registered_images for m in deferred.models] == [5, 5]
     assert deferred.repair == [] and deferred.repairs_waiting == ["window"]
     assert "Not tried yet: window." in ws.models().report_md.read_text()
@@ -244,7 +244,7 @@ def test_relaxed_alone_joins_it_soundly_with_one_shared_camera(weak_link, tmp_pa
 @pytest.mark.slow
 def test_a_join_that_bends_the_model_is_rolled_back(weak_link, tmp_path):
     """With a camera per image, relaxed registration alone bridges this weak link with a bad
-    pose: one side's cameras shrink out of shape. The guard rail sees it, the split models stay,
+    pose: one side's cameras shrink out of shape. The repair rail sees it, the split models stay,
     the report says why. (With the one shared camera of --camera-mode auto the same join is
     kept, see the next test.)"""
     from cmapsfm.sfm.mapping import read_models

@@ -107,6 +107,11 @@ class Context:
         """``stage``'s options: defaults < config file < environment < this command's flags."""
         return options.resolve(stage, self.config, self.flags.get(stage))
 
+    def pipeline_options(self) -> options.PipelineOptions:
+        """Every stage's options, for the commands that drive several (run, compare)."""
+        return options.PipelineOptions(**{f.name: self.opts(f.name) for f in
+                                          dataclasses.fields(options.PipelineOptions)})
+
     def workspace(self, images: Path | None, workspace: Path):
         """Open ``workspace`` for ``images`` (a folder, or a video file), or as it is."""
         from .core.workspace import Workspace
@@ -158,6 +163,27 @@ def _setup_logging(verbose: bool, quiet: bool) -> None:
     root.propagate = False
 
 
+class StageCommand(click.Command):
+    """A command whose ``--help`` lists its options by stage: the common ones first (``-w``
+    at the top), then a section per stage saying where its keys go in a config file and in
+    the environment."""
+
+    def format_options(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        groups: dict[str, list[tuple[str, str]]] = {"": []}
+        for param in self.get_params(ctx):
+            record = param.get_help_record(ctx)
+            if record is not None and isinstance(param, click.Option):
+                stage, sep, _ = (param.name or "").partition("__")
+                groups.setdefault(stage if sep else "", []).append(record)
+        common = sorted(groups.pop(""), key=lambda r: not r[0].startswith("-w"))
+        with formatter.section("Options"):
+            formatter.write_dl(common)
+        for stage, rows in groups.items():
+            with formatter.section(f"{stage.capitalize()} options (config [{stage}], "
+                                   f"environment CMAPSFM_{stage.upper()}_*)"):
+                formatter.write_dl(rows)
+
+
 def _terminated(signum: int, frame: Any) -> None:
     raise errors.Terminated()
 
@@ -168,7 +194,7 @@ def command(group: click.Group, name: str, *stages: str, exclude: tuple[str, ...
     error-to-exit-code mapping."""
 
     def decorate(fn: Callable) -> Callable:
-        @group.command(name, **kwargs)
+        @group.command(name, cls=StageCommand, **kwargs)
         @click.option("-c", "--config", type=click.Path(path_type=Path, dir_okay=False),
                       help="Config file (TOML or YAML): one table per stage.")
         @click.option("--json", "as_json", is_flag=True,
@@ -376,13 +402,9 @@ def _run_message(result) -> str:
 
 
 def _pipeline(ctx: Context, images: Path | None, workspace: Path, start: str) -> None:
-    from .pipeline import PipelineOptions, run
+    from .pipeline import run
 
-    opts = PipelineOptions(input=ctx.opts("input"), frames=ctx.opts("frames"),
-                           features=ctx.opts("features"),
-                           enhance=ctx.opts("enhance"),
-                           select=ctx.opts("select"), reconstruct=ctx.opts("reconstruct"),
-                           dense=ctx.opts("dense"), report=ctx.opts("report"))
+    opts = ctx.pipeline_options()
     ws = ctx.workspace(images, workspace)
     with ctx.executor(ws) as executor:
         result = run(ws, opts, start=start, executor=executor, verbose=ctx.verbose)
@@ -499,11 +521,8 @@ def compare_cmd(ctx: Context, images: Path | None, workspace: Path) -> None:
 
     ws = ctx.workspace(images, workspace)
     with ctx.executor(ws) as executor:
-        result = compare(ws, ctx.opts("compare"), reconstruct_opts=ctx.opts("reconstruct"),
-                         enhance_opts=ctx.opts("enhance"), select_opts=ctx.opts("select"),
-                         feature_opts=ctx.opts("features"), report_opts=ctx.opts("report"),
-                         on_error=ctx.opts("input").on_error, executor=executor,
-                         verbose=ctx.verbose)
+        result = compare(ws, ctx.opts("compare"), stages=ctx.pipeline_options(),
+                         executor=executor, verbose=ctx.verbose)
     ctx.emit(result.summary(), f"{result.verdict}\n\n" + result.markdown_path.read_text()
              .split("\n\n", 1)[1] + f"-> {result.markdown_path}, {result.csv_path}, "
              f"{ws.compare_html}")

@@ -22,8 +22,8 @@ from .core.options import (
     CompareOptions,
     EnhanceOptions,
     FeatureOptions,
+    PipelineOptions,
     ReconstructOptions,
-    ReportOptions,
     SelectOptions,
 )
 from .core.workspace import Workspace
@@ -64,22 +64,31 @@ class CompareResult:
 
 @progress.logged("compare")
 def compare(ws: Workspace, opts: CompareOptions | None = None, *,
-            reconstruct_opts: ReconstructOptions | None = None,
-            enhance_opts: EnhanceOptions | None = None,
-            select_opts: SelectOptions | None = None,
-            feature_opts: FeatureOptions | None = None,
-            report_opts: ReportOptions | None = None, on_error: str = "fail",
-            executor: Executor | None = None, verbose: bool = False) -> CompareResult:
+            stages: PipelineOptions | None = None, executor: Executor | None = None,
+            verbose: bool = False) -> CompareResult:
     """Reconstruct every variant of ``opts.variants`` (at every density of
-    ``opts.densities``) with the same ``reconstruct_opts``; write
-    ``reports/compare.{md,csv,json}`` and ``compare.html``.
+    ``opts.densities``) with the same options; write ``reports/compare.{md,csv,json}`` and
+    ``compare.html``.
 
-    Per-image and per-pair work runs on ``executor`` (one local pool for all variants by
-    default)."""
+    Parameters
+    ----------
+    ws : Workspace
+        The images; each variant's build goes to ``compare/<variant>/``.
+    opts : CompareOptions, optional
+        The variants, densities and ground truth.
+    stages : PipelineOptions, optional
+        The ``reconstruct``, ``enhance``, ``features``, ``select`` (for ``topN``), ``report``
+        and ``input`` options every variant is built with.
+    executor : Executor, optional
+        One pool for all variants; a local one of one worker per core by default.
+    verbose : bool
+        COLMAP's log to stderr instead of ``logs/colmap.log``.
+    """
     opts = opts or CompareOptions()
-    reconstruct_opts = reconstruct_opts or ReconstructOptions()
-    enhance_opts = enhance_opts or EnhanceOptions()
-    feature_opts = feature_opts or FeatureOptions()
+    stages = stages or PipelineOptions()
+    reconstruct_opts, enhance_opts, feature_opts = \
+        stages.reconstruct, stages.enhance, stages.features
+    select_opts, on_error = stages.select, stages.input.on_error
     densities = [int(v) for v in opts.densities.split(",") if v.strip()]
     start = time.perf_counter()
     truth = load_ground_truth(opts.gt) if opts.gt else None
@@ -102,7 +111,7 @@ def compare(ws: Workspace, opts: CompareOptions | None = None, *,
     atomic.write_text(ws.compare_json, json.dumps(
         {"verdict": verdict, "rows": rows, "ground_truth": opts.gt or None,
          "seconds": round(seconds, 3)}, indent=1) + "\n")
-    compare_page(ws, rows, verdict, report_opts)
+    compare_page(ws, rows, verdict, stages.report)
     if all("failed" in row for row in rows):
         raise TooFewMatchesError("no variant could be reconstructed:\n" + "\n".join(
             f"  {row['variant']}: {row['failed']}" for row in rows), ws.source)

@@ -259,7 +259,7 @@ class ReconstructOptions:
         "pooled adds a second variant's keypoints to the break images and matches them again; "
         "relaxed maps again with lower registration thresholds; restart maps again from --restarts "
         "other seeds and keeps the best; a repair is kept only if it passes the "
-        "guard rails. A rerun that adds repairs tries them on the models built, without "
+        "repair rails. A rerun that adds repairs tries them on the models built, without "
         "mapping again.")
     originals_margin: float = option(
         0.05, "auto: a variant registering as many images as the originals is kept over them "
@@ -422,6 +422,21 @@ class ReportOptions:
 
 
 #: The config-file table of each stage.
+@dataclass(frozen=True)
+class PipelineOptions:
+    """The options of every stage ``run`` calls: the one bundle a stage that drives others
+    (``run``, ``reconstruct`` with ``--variant auto``, ``compare``) takes."""
+
+    input: InputOptions = field(default_factory=InputOptions)
+    frames: FramesOptions = field(default_factory=FramesOptions)
+    features: FeatureOptions = field(default_factory=FeatureOptions)
+    enhance: EnhanceOptions = field(default_factory=EnhanceOptions)
+    select: SelectOptions = field(default_factory=SelectOptions)
+    reconstruct: ReconstructOptions = field(default_factory=ReconstructOptions)
+    dense: DenseOptions = field(default_factory=DenseOptions)
+    report: ReportOptions = field(default_factory=ReportOptions)
+
+
 STAGES: dict[str, type] = {"input": InputOptions, "frames": FramesOptions,
                            "features": FeatureOptions,
                            "enhance": EnhanceOptions,

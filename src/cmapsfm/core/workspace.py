@@ -17,7 +17,7 @@ Layout (all below the workspace root)::
     state/<stage>.jsonl       records of finished work, for resuming
 
 The input folder is never written to, by construction: every path the workspace hands out
-for writing or deleting goes through :func:`guard`, which refuses one that is, lies inside, or
+for writing or deleting goes through :func:`write_guard`, which refuses one that is, lies inside, or
 contains the input folder (symlinks resolved). A workspace inside the input folder, and an input
 folder inside what a workspace writes, are refused when the workspace is opened. A workspace
 made for a video protects the video file, and its ``frames/`` (the images every stage reads)
@@ -35,7 +35,7 @@ import sys
 import tempfile
 import tomllib
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator
 
 import tomli_w
 
@@ -45,7 +45,7 @@ from .errors import OptionsError, WorkspaceError
 from .options import STAGES, to_dict
 
 
-def guard(path: Path, *inputs: Path) -> Path:
+def write_guard(path: Path, *inputs: Path) -> Path:
     """``path``, if writing or deleting it cannot touch any of ``inputs`` (folders or files).
 
     Raises :class:`WorkspaceError` when ``path`` (symlinks resolved) is an input, lies inside
@@ -75,14 +75,14 @@ def release_locks() -> None:
 
 
 class _Layout:
-    """Paths below ``root``, each checked by :func:`guard` against the ``inputs``."""
+    """Paths below ``root``, each checked by :func:`write_guard` against the ``inputs``."""
 
     def __init__(self, root: Path, inputs: tuple[Path, ...]) -> None:
         self.root = root
         self.inputs = inputs
 
     def _out(self, *parts: str) -> Path:
-        return guard(self.root.joinpath(*parts), *self.inputs)
+        return write_guard(self.root.joinpath(*parts), *self.inputs)
 
     def clear_partial(self, folder: Path) -> None:
         """Remove the ``.tmp-*`` files and folders a killed write left below ``folder`` (a
@@ -90,7 +90,7 @@ class _Layout:
         if not folder.is_dir():
             return
         for stale in sorted(folder.rglob(".tmp-*"), reverse=True):
-            stale = guard(stale, *self.inputs)
+            stale = write_guard(stale, *self.inputs)
             if stale.is_dir() and not stale.is_symlink():
                 shutil.rmtree(stale, ignore_errors=True)
             else:
@@ -246,10 +246,10 @@ class Workspace(_Layout):
         if self.video is None:
             raise WorkspaceError("this workspace was made for a folder of images, not a video",
                                  self.root)
-        return guard(self.root / self.FRAMES, self.video)
+        return write_guard(self.root / self.FRAMES, self.video)
 
     def frame_path(self, name: str) -> Path:
-        return guard(self.frames_dir / name, self.video)
+        return write_guard(self.frames_dir / name, self.video)
 
     @property
     def frames_state(self) -> Path:
@@ -311,6 +311,13 @@ class Workspace(_Layout):
         """Where ``--variant auto`` keeps the reconstruction it did not choose when it checked
         a variant's broken model against the originals."""
         return ModelPaths(self._out("checked", variant), self.inputs)
+
+    def checked_variants(self) -> list[str]:
+        """The variants kept in ``checked/`` with a report."""
+        root = self._out("checked")
+        return sorted(p.name for p in root.iterdir() if p.is_dir()
+                      and self.checked_models(p.name).report_json.exists()) \
+            if root.is_dir() else []
 
     def per_image_models(self, candidate: str) -> "ModelPaths":
         """The database of one candidate of ``--variant best-per-image`` (features of every
@@ -465,11 +472,11 @@ class ModelPaths(_Layout):
         """A fresh ``sparse/.tmp-<label>-*`` folder: a model is built there, then renamed into
         place; a killed run's leftovers are :meth:`stale_staging_dirs`."""
         self.sparse_dir.mkdir(parents=True, exist_ok=True)
-        return guard(Path(tempfile.mkdtemp(prefix=f".tmp-{label}-", dir=self.sparse_dir)),
+        return write_guard(Path(tempfile.mkdtemp(prefix=f".tmp-{label}-", dir=self.sparse_dir)),
                      *self.inputs)
 
     def stale_staging_dirs(self) -> list[Path]:
-        return [guard(p, *self.inputs) for p in sorted(self.sparse_dir.glob(".tmp-*"))]
+        return [write_guard(p, *self.inputs) for p in sorted(self.sparse_dir.glob(".tmp-*"))]
 
     @staticmethod
     def text_dir(model_dir: Path) -> Path:
@@ -492,6 +499,36 @@ class ModelPaths(_Layout):
     @property
     def report_md(self) -> Path:
         return self._out("reports", "report.md")
+
+    #: The stages that write ``report.json``, in the order they run, and the keys each owns
+    #: (``reconstruct``: every key the others do not own). A stage's save replaces its own
+    #: keys and drops those of the stages after it: they were made from the model it replaces.
+    REPORT_PARTS: dict[str, tuple[str, ...]] = {
+        "reconstruct": (), "checked": ("checked",), "selection": ("selection",),
+        "dense": ("dense", "dense_points")}
+
+    def load_report(self) -> dict:
+        """``report.json`` as a dict; ``{}`` when there is none yet."""
+        return atomic.read_json(self.report_json)
+
+    def save_report(self, stage: str, values: dict,
+                    markdown: Callable[[dict], str]) -> dict:
+        """Merge ``stage``'s ``values`` into ``report.json`` by :attr:`REPORT_PARTS` and write
+        it, with ``report.md`` rendered from the result by ``markdown``; the merged report is
+        returned. The one writer of both files."""
+        parts = list(self.REPORT_PARTS)
+        if stage not in parts:
+            raise ValueError(f"unknown report part {stage!r}; one of {parts}")
+        others = {k for part in parts[1:] for k in self.REPORT_PARTS[part]}
+        later = {k for part in parts[parts.index(stage) + 1:] for k in self.REPORT_PARTS[part]}
+        owned = set(self.REPORT_PARTS[stage])
+        old = self.load_report() if stage != "reconstruct" else {}
+        merged = {k: v for k, v in old.items() if k not in later and k not in owned}
+        merged.update({k: v for k, v in values.items()
+                       if (k in owned if owned else k not in others)})
+        atomic.write_text(self.report_json, json.dumps(merged, indent=1) + "\n")
+        atomic.write_text(self.report_md, markdown(merged))
+        return merged
 
     @property
     def state_file(self) -> Path:
@@ -523,14 +560,14 @@ class ModelPaths(_Layout):
     def move_to(self, other: "ModelPaths") -> None:
         """Move this reconstruction (database, models, fragments, state, report) to ``other``,
         replacing what is there; renames only, nothing is copied."""
-        for mine, theirs in zip(self._own_files(), other._own_files()):
-            if theirs.is_dir():
-                shutil.rmtree(theirs)
+        for here, there in zip(self._own_files(), other._own_files()):
+            if there.is_dir():
+                shutil.rmtree(there)
             else:
-                theirs.unlink(missing_ok=True)
-            if mine.exists():
-                theirs.parent.mkdir(parents=True, exist_ok=True)
-                os.replace(mine, theirs)
+                there.unlink(missing_ok=True)
+            if here.exists():
+                there.parent.mkdir(parents=True, exist_ok=True)
+                os.replace(here, there)
 
     def exists(self) -> bool:
         return self.database_path.exists()
@@ -599,7 +636,7 @@ class DensePaths(_Layout):
 
     def staging(self, final: Path) -> Path:
         """Where COLMAP writes ``final`` before it is renamed into place."""
-        return guard(final.with_name(".tmp-" + final.name), *self.inputs)
+        return write_guard(final.with_name(".tmp-" + final.name), *self.inputs)
 
     @property
     def state_file(self) -> Path:

@@ -34,7 +34,7 @@ from ..core.workspace import DensePaths, ModelPaths, Workspace
 from ..image.batch import readable_images
 from ..image.colormaps import colmap_gray
 from ..image.imageio import read_image
-from ..sfm.report import Report
+from ..sfm.report import save_report
 from .patchmatch import sweep_then_patchmatch
 from .ply import vertex_count
 from .stereo import (
@@ -81,11 +81,36 @@ def planes_of(opts: DenseOptions) -> int:
 
 def dense(ws: Workspace, opts: DenseOptions | None = None, *, verbose: bool = False,
           on_error: str = "fail", executor: Executor | None = None) -> DenseResult:
-    """Dense cloud (and mesh) of ``ws``'s main sparse model; see the module docstring.
+    """The ``dense`` stage: a dense cloud (and mesh) of ``ws``'s main sparse model from the
+    original images, undistorted (see the module docstring); resumable step by step.
 
-    Depth maps run on ``executor`` (default: a local pool, one worker per core); fusion and
-    meshing run here. An image that cannot be read stops the stage (``on_error="fail"``) or is
-    fused without (``"skip"``, listed in ``result.failures``)."""
+    Parameters
+    ----------
+    ws : Workspace
+        Holds the sparse model (``sparse/0``); the outputs go to ``dense/``.
+    opts : DenseOptions, optional
+        Quality, sources, fusion thresholds and the mesh.
+    verbose : bool
+        COLMAP's log to stderr instead of ``logs/colmap.log``.
+    on_error : {"fail", "skip"}
+        An image that cannot be read stops the stage, or is fused without (listed in
+        ``result.failures``).
+    executor : Executor, optional
+        Depth maps run on it (a local pool of one worker per core by default); fusion and
+        meshing run here.
+
+    Returns
+    -------
+    DenseResult
+        The fused cloud and mesh, their counts, and the cost of each step.
+
+    Raises
+    ------
+    WorkspaceError
+        No sparse model yet.
+    TooFewMatchesError
+        Fusion gave no point.
+    """
     opts = opts or DenseOptions()
     start = time.perf_counter()
     model_dir = ws.sparse_model_dir(0)
@@ -119,31 +144,11 @@ def dense(ws: Workspace, opts: DenseOptions | None = None, *, verbose: bool = Fa
             failures.update(readable_images(ws, on_error=on_error, executor=pool)[1])
             names, skipped = compute_depth_maps(ws, opts, workers, pool, on_error, failures)
     with costs.stage("fusion"):
-        recipe_fusion = {"maps": _maps_stamp(d, names, fusion_input(opts)),
-                         "min_num_pixels": opts.min_num_pixels,
-                         "max_reproj_error": opts.max_reproj_error,
-                         "max_depth_error": opts.max_depth_error,
-                         "max_normal_error": opts.max_normal_error,
-                         "threads": opts.fusion_threads}
-        if not state.current("fusion", recipe_fusion) or not d.fused.exists():
-            _fuse(d, names, opts)
-            state.record("fusion", recipe_fusion)
-    points = vertex_count(d.fused)
-    if points == 0:
-        raise TooFewMatchesError("fusion produced no points: the depth maps do not agree "
-                                 "(try --quality quality or a lower --min-score)", d.fused)
+        points = _fusion_step(d, names, opts, state)
     vertices = 0
     if opts.mesh:
         with costs.stage("mesh"):
-            recipe_mesh = {"fused": _stamp(d.fused), "depth": opts.mesh_depth,
-                           "trim": opts.mesh_trim}
-            if not state.current("mesh", recipe_mesh) or not d.mesh.exists():
-                _mesh(d, opts)
-                state.record("mesh", recipe_mesh)
-        vertices = vertex_count(d.mesh)
-        if vertices == 0:
-            log.warning("Poisson meshing gave an empty mesh (try --mesh-depth 8 or "
-                        "--mesh-trim 0)")
+            vertices = _mesh_step(d, opts, state)
     link_latest_log(ws.colmap_log)
     result = DenseResult(fused_path=d.fused, mesh_path=d.mesh if opts.mesh else None,
                          dense_points=points, mesh_vertices=vertices, depth_maps=len(names),
@@ -155,6 +160,36 @@ def dense(ws: Workspace, opts: DenseOptions | None = None, *, verbose: bool = Fa
 
 
 # -- steps -------------------------------------------------------------------------------------
+def _fusion_step(d: DensePaths, names: list[str], opts: DenseOptions, state: StageState) -> int:
+    """Fuse the depth maps (unless the fused cloud is of these maps and settings already);
+    the number of points."""
+    recipe = {"maps": _maps_stamp(d, names, fusion_input(opts)),
+              "min_num_pixels": opts.min_num_pixels, "max_reproj_error": opts.max_reproj_error,
+              "max_depth_error": opts.max_depth_error,
+              "max_normal_error": opts.max_normal_error, "threads": opts.fusion_threads}
+    if not state.current("fusion", recipe) or not d.fused.exists():
+        _fuse(d, names, opts)
+        state.record("fusion", recipe)
+    points = vertex_count(d.fused)
+    if points == 0:
+        raise TooFewMatchesError("fusion produced no points: the depth maps do not agree "
+                                 "(try --quality quality or a lower --min-score)", d.fused)
+    return points
+
+
+def _mesh_step(d: DensePaths, opts: DenseOptions, state: StageState) -> int:
+    """Poisson-mesh the fused cloud (unless done for this cloud and settings); the number of
+    vertices (an empty mesh is a warning, not a failure: the cloud stands)."""
+    recipe = {"fused": _stamp(d.fused), "depth": opts.mesh_depth, "trim": opts.mesh_trim}
+    if not state.current("mesh", recipe) or not d.mesh.exists():
+        _mesh(d, opts)
+        state.record("mesh", recipe)
+    vertices = vertex_count(d.mesh)
+    if vertices == 0:
+        log.warning("Poisson meshing gave an empty mesh (try --mesh-depth 8 or --mesh-trim 0)")
+    return vertices
+
+
 def _undistort(ws: Workspace, model_dir: Path, opts: DenseOptions) -> None:
     d = ws.dense_paths
     for sub in d.undistorted:
@@ -444,9 +479,6 @@ def _maps_stamp(d: DensePaths, names: list[str], kind: str) -> str:
 
 def _add_to_report(ws: Workspace, result: DenseResult, opts: DenseOptions) -> None:
     paths = ws.models()
-    report = Report.read(paths.report_json)
-    if report is None:
-        return
-    report.dense_points = result.dense_points
-    report.dense = {**result.summary(), "stages": result.stages, "options": to_dict(opts)}
-    report.write(paths.report_json, paths.report_md)
+    if paths.load_report():
+        save_report(paths, "dense", {"dense_points": result.dense_points, "dense": {
+            **result.summary(), "stages": result.stages, "options": to_dict(opts)}})

@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 
 from ..core import atomic
-from .kernels import sweep_update, windowed_ncc
+from .ncc import sweep_update, windowed_ncc
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 
 from ..core.errors import OptionsError
-from .kernels import luma_lookup_rgb, luma_rgb
+from .luma import luma_lookup_rgb, luma_rgb
 
 #: The candidate maps, in the paper's order, with their OpenCV codes.
 COLORMAPS: dict[str, int] = {
@@ -84,6 +84,11 @@ def apply_colormap(gray: np.ndarray, name: str) -> np.ndarray:
 def colour_table(name: str) -> np.ndarray:
     """The map's 256 colours: ``table[v]`` is the RGB colour of gray level ``v``.
 
+    Parameters
+    ----------
+    name : str
+        One of :data:`COLORMAPS` (else :class:`OptionsError`).
+
     Returns
     -------
     ndarray, shape (256, 3), dtype uint8
@@ -95,6 +100,11 @@ def colour_table(name: str) -> np.ndarray:
 def tone_curve(name: str) -> np.ndarray:
     """The map's effective gray tone curve: ``curve[v] = colmap_gray(C(v))``.
 
+    Parameters
+    ----------
+    name : str
+        One of :data:`COLORMAPS` (else :class:`OptionsError`).
+
     Returns
     -------
     ndarray, shape (256,), dtype uint8
@@ -105,7 +115,23 @@ def tone_curve(name: str) -> np.ndarray:
 
 
 def apply_tone_curve(gray: np.ndarray, curve: np.ndarray) -> np.ndarray:
-    """Apply a 256-entry ``uint8`` curve to a ``(H, W)`` ``uint8`` gray image."""
+    """A gray image through a tone curve.
+
+    Parameters
+    ----------
+    gray : ndarray, shape (H, W), dtype uint8
+    curve : ndarray, shape (256,), dtype uint8
+        ``curve[v]`` replaces gray level ``v`` (:func:`tone_curve`).
+
+    Returns
+    -------
+    ndarray, shape (H, W), dtype uint8
+
+    Raises
+    ------
+    ValueError
+        Another shape or dtype.
+    """
     if gray.dtype != np.uint8 or gray.ndim != 2:
         raise ValueError(f"expected a (H, W) uint8 gray image, got {gray.dtype} {gray.shape}")
     if curve.shape != (256,) or curve.dtype != np.uint8:
@@ -141,6 +167,16 @@ def fold_depth(name: str) -> int:
 
     The smaller of its deepest fall below the running maximum and its highest rise above the
     running minimum: a curve that only rises, or only falls (``cool``), has depth 0.
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`COLORMAPS`.
+
+    Returns
+    -------
+    int
+        0 to 255.
     """
     curve = tone_curve(name).astype(np.int16)
     drop = int((np.maximum.accumulate(curve) - curve).max())

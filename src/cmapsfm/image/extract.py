@@ -19,7 +19,7 @@ from .colormaps import colmap_gray
 from .enhance import enhance_image, pixel_signature
 from .imageio import read_image
 from .sift import Features, extract_dense_enough, resize_long_side
-from .variants import check_variant, gray_of_variant, variant_gray
+from .variants import check_variant, variant_gray, variant_gray_from_grays
 
 log = logging.getLogger(__name__)
 
@@ -68,7 +68,7 @@ class VariantFeatures:
         t0 = time.perf_counter()
         scale = None
         if self.downscale_first:
-            gray = gray_of_variant(*self._prepared(name), check_variant(variant))
+            gray = variant_gray_from_grays(*self._prepared(name), check_variant(variant))
             size = (gray.shape[1], gray.shape[0])
         else:
             full = variant_gray(read_image(self.source / name), variant, self.enhance_opts)

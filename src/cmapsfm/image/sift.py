@@ -12,9 +12,9 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from numba import njit
 
 from ..core.colmap import pycolmap
-from .kernels import best_two
 
 
 @dataclass(frozen=True)
@@ -196,3 +196,50 @@ def resize_long_side(img: np.ndarray, max_size: int) -> np.ndarray:
         return img
     size = (max(1, round(w * scale)), max(1, round(h * scale)))
     return cv2.resize(img, size, interpolation=cv2.INTER_AREA)
+
+
+# The mutual-best search of the matcher, compiled: one pass over the similarity matrix.
+@njit(cache=True, nogil=True)
+def best_two(sim: np.ndarray):
+    """Best and second-best entry of every row and every column of ``sim``, in one pass.
+
+    Parameters
+    ----------
+    sim : ndarray, shape (N, M), dtype float32, N, M >= 2 (cosines of descriptor angles)
+
+    Returns
+    -------
+    row_best : int64 (N,)  column of each row's largest entry (the first on ties)
+    row_first, row_second : float32 (N,)  the largest and second-largest entries of each row
+    col_best : int64 (M,)  row of each column's largest entry (the first on ties)
+    col_first, col_second : float32 (M,)
+    """
+    n, m = sim.shape
+    row_best = np.empty(n, np.int64)
+    row_first = np.empty(n, np.float32)
+    row_second = np.empty(n, np.float32)
+    col_best = np.zeros(m, np.int64)
+    col_first = np.full(m, -np.inf, np.float32)
+    col_second = np.full(m, -np.inf, np.float32)
+    for i in range(n):
+        best = -1
+        first = np.float32(-np.inf)
+        second = np.float32(-np.inf)
+        for j in range(m):
+            v = sim[i, j]
+            if v > first:
+                second = first
+                first = v
+                best = j
+            elif v > second:
+                second = v
+            if v > col_first[j]:
+                col_second[j] = col_first[j]
+                col_first[j] = v
+                col_best[j] = i
+            elif v > col_second[j]:
+                col_second[j] = v
+        row_best[i] = best
+        row_first[i] = first
+        row_second[i] = second
+    return row_best, row_first, row_second, col_best, col_first, col_second

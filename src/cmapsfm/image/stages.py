@@ -14,7 +14,7 @@ from ..core import progress
 from ..core.errors import OptionsError, WorkspaceError
 from ..core.executor import Executor, using
 from ..core.options import ColormapOptions, EnhanceOptions, PreviewOptions
-from ..core.workspace import Workspace, guard
+from ..core.workspace import Workspace, write_guard
 from .batch import BatchResult, run_batch
 from .colormaps import COLORMAPS, check_name, colmap_gray, colormap_image
 from .enhance import enhance_image, pixel_signature
@@ -28,10 +28,28 @@ def enhance(ws: Workspace, opts: EnhanceOptions | None = None, *, on_error: str 
             executor: Executor | None = None) -> BatchResult:
     """The ``enhance`` stage: every image of ``ws.source`` into ``ws.enhanced_dir``.
 
-    Runs on ``executor`` (default: a local pool, one worker per core). Same names and formats
-    as the originals, EXIF copied. A rerun skips images whose source and pixel options are
-    unchanged. Returns the counts; ``result.output_dir`` is where they went. ``on_error``:
-    stop at a bad image (``fail``), or leave it out and count it (``skip``).
+    Same names and formats as the originals, EXIF copied. A rerun skips images whose source
+    and pixel options are unchanged.
+
+    Parameters
+    ----------
+    ws : Workspace
+    opts : EnhanceOptions, optional
+        Stretch and CLAHE settings (the paper's defaults when ``None``).
+    on_error : {"fail", "skip"}
+        Stop at an image that does not decode, or leave it out and count it.
+    executor : Executor, optional
+        Shared pool; a local one of one worker per core by default.
+
+    Returns
+    -------
+    BatchResult
+        Written, skipped and failed counts; ``output_dir`` is where they went.
+
+    Raises
+    ------
+    InputError
+        An image that does not decode, with ``on_error="fail"``.
     """
     opts = opts or EnhanceOptions()
     ws.save_options("enhance", opts)
@@ -57,11 +75,26 @@ class _EnhanceTask:
 def apply_colormaps(ws: Workspace, opts: ColormapOptions | None = None, *,
                     enhance_opts: EnhanceOptions | None = None, on_error: str = "fail",
                     executor: Executor | None = None) -> dict[str, BatchResult]:
-    """Write ``C(gray(image))`` of every image into ``ws.colormapped_dir(name)`` for each map
-    of ``opts.maps`` (``all``: the 22), on ``executor`` (default: a local pool).
+    """The ``colormap apply`` stage: ``C(gray(image))`` of every image into
+    ``ws.colormapped_dir(name)`` for each map of ``opts.maps``.
 
-    With ``opts.source == "enhanced"`` the enhanced images are brought up to date first (finished
-    ones are skipped). Outputs keep the names, formats and EXIF of the originals.
+    With ``opts.source == "enhanced"`` the enhanced images are brought up to date first
+    (finished ones are skipped). Outputs keep the names, formats and EXIF of the originals.
+
+    Parameters
+    ----------
+    ws : Workspace
+    opts : ColormapOptions, optional
+        The maps (``all``: the 22) and the source (``original`` or ``enhanced``).
+    enhance_opts : EnhanceOptions, optional
+        For ``source="enhanced"``.
+    on_error, executor
+        As for :func:`enhance`.
+
+    Returns
+    -------
+    dict of str to BatchResult
+        One per map.
     """
     opts = opts or ColormapOptions()
     names = [n.strip() for n in opts.maps.split(",") if n.strip()]
@@ -114,10 +147,24 @@ class PreviewResult:
 
 def preview(image: Path, opts: PreviewOptions, *,
             enhance_opts: EnhanceOptions | None = None) -> PreviewResult:
-    """``colormap preview``: :func:`preview_sheet` of ``image`` written to ``opts.output``."""
+    """``colormap preview``: :func:`preview_sheet` of ``image`` written to ``opts.output``.
+
+    Parameters
+    ----------
+    image : Path
+        One image; never written (the write guard refuses its folder for ``opts.output``).
+    opts : PreviewOptions
+        The sheet's output path, maps, size and whether to overwrite a file it did not write.
+    enhance_opts : EnhanceOptions, optional
+
+    Returns
+    -------
+    PreviewResult
+        Where the sheet went, and each tile's keypoint count.
+    """
     if not opts.output:
         raise OptionsError("colormap preview needs -o/--output FILE")
-    output = guard(Path(opts.output), Path(image).parent)
+    output = write_guard(Path(opts.output), Path(image).parent)
     if output.suffix.lower() not in (".png", ".jpg", ".jpeg"):
         raise OptionsError("the contact sheet is written as .png or .jpg", output)
     if output.is_dir():

@@ -30,8 +30,8 @@ def check_variant(variant: str, per_image: bool = False) -> str:
     return variant
 
 
-def gray_of_variant(original_gray: np.ndarray, enhanced_gray: np.ndarray,
-                    variant: str) -> np.ndarray:
+def variant_gray_from_grays(original_gray: np.ndarray, enhanced_gray: np.ndarray,
+                            variant: str) -> np.ndarray:
     """``variant``'s gray image, given the image's gray and its enhanced version's gray.
 
     Parameters

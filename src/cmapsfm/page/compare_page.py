@@ -9,7 +9,7 @@ from ..core.options import ReportOptions
 from ..core.workspace import Workspace
 from ..sfm.mapping import read_models
 from ..sfm.viewgraph import capture_order, inliers_between, model_of, read_links
-from . import figures
+from . import charts
 from .html import Section, document, esc, paragraph, picture, table
 from .scene import scene_of
 
@@ -38,12 +38,12 @@ def compare_page(ws: Workspace, rows: list[dict], verdict: str,
             models = read_models(paths) if paths.has_model(0) else []
             order = capture_order(names)
             if len(order) >= 2:
-                parts.append(picture(figures.link_bars(
+                parts.append(picture(charts.link_bars(
                     order, [inliers_between(links, a, b) for a, b in zip(order, order[1:])],
                     model_of(models), []), f"{label}: consecutive links"))
             if models:
                 scene = scene_of(models[0])
-                parts.append(picture(figures.cloud_views(
+                parts.append(picture(charts.cloud_views(
                     scene.points, scene.colours, scene.frame(), cameras=scene.cameras,
                     max_points=opts.max_points), f"{label}: the largest model"))
         columns.append(f"<div>{''.join(parts)}</div>")

@@ -15,7 +15,7 @@ from ..core.workspace import Workspace
 from ..image.imageio import scan_images
 from ..select.selection import read_selection
 from ..sfm.mapping import read_models
-from ..sfm.report import Report
+from ..sfm.report import load_report
 from ..sfm.viewgraph import read_links
 from .html import document
 from .sections import SECTIONS, Sources
@@ -39,7 +39,7 @@ class PageResult:
 def load_sources(ws: Workspace, opts: ReportOptions) -> Sources:
     """Read what the page shows; a workspace where nothing has run yet is an error."""
     paths = ws.models()
-    report = Report.read(paths.report_json) if paths.report_json.exists() else None
+    report = load_report(paths)
     selection = read_selection(ws)
     models = read_models(paths) if paths.has_model(0) else []
     if report is None and not selection and not models:
@@ -54,9 +54,23 @@ def load_sources(ws: Workspace, opts: ReportOptions) -> Sources:
 @progress.logged("report")
 def report_page(ws: Workspace, opts: ReportOptions | None = None, *,
                 executor: Executor | None = None) -> PageResult:
-    """Write ``ws.report_html`` from what is in ``ws`` now, each section only when its stage
-    ran; returns the path, the sections and the time taken. The tiles' keypoints are counted
-    on ``executor`` when given (a run's pool, already started), else in this process."""
+    """The ``report`` stage: ``ws.report_html`` from what is in ``ws`` now, each section only
+    when its stage ran.
+
+    Parameters
+    ----------
+    ws : Workspace
+    opts : ReportOptions, optional
+        How many samples and points the pictures draw.
+    executor : Executor, optional
+        The tiles' keypoints are counted on it when given (a run's pool, already started),
+        else in this process.
+
+    Returns
+    -------
+    PageResult
+        The path, the sections drawn and the time taken.
+    """
     start = time.perf_counter()
     src = replace(load_sources(ws, opts or ReportOptions()), executor=executor)
     sections = [s for s in (build(src) for build in SECTIONS) if s is not None]

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .figures import Frame, frame_of
+from .charts import Frame, frame_of
 
 
 @dataclass

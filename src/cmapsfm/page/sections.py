@@ -15,14 +15,14 @@ from ..core.options import EnhanceOptions, ReportOptions
 from ..core.workspace import Workspace
 from ..dense.ply import read_vertices, vertex_count
 from ..dense.stereo import read_colmap_array
-from ..image.colormaps import colmap_gray
 from ..image.imageio import read_image
 from ..image.sift import extractor, match, resize_long_side, verified_matches
+from ..image.variants import variant_gray
 from ..select.selection import read_tournaments
 from ..sfm.matching import verified_points
-from ..sfm.report import Report, detail_rows
+from ..sfm.report import Report, detail_rows, load_report
 from ..sfm.viewgraph import capture_order, inliers_between, model_of
-from . import figures, pictures
+from . import charts, image_panels
 from .html import Section, esc, paragraph, picture, table
 from .scene import scene_of
 
@@ -68,7 +68,8 @@ def verdict(src: Sources) -> Section | None:
     if r is None:
         return None
     whole = r.whole
-    body = [f'<p class="verdict {"good" if whole else "bad"}">{esc(r.verdict())}</p>']
+    # The times are in the Cost section alone: one total, not three.
+    body = [f'<p class="verdict {"good" if whole else "bad"}">{esc(r.verdict(timed=False))}</p>']
     body += [paragraph(f"Checked: {r.checked}")] if r.checked else []
     body += [paragraph(f"Warning: {w}", "bad") for w in r.warnings]
     body += [paragraph(f"Split: {d}", "bad") for d in r.diagnosis]
@@ -84,7 +85,6 @@ def verdict(src: Sources) -> Section | None:
     rows += detail_rows(r)
     if r.dense_points is not None:
         rows.append(("dense points", r.dense_points))
-    rows.append(("total time (s)", round(_total_seconds(src), 1)))
     body.append(table(("measure", "value"), rows))
     body.append(paragraph("* COLMAP stores a keypoint once per orientation it finds, so "
                           "features per image may pass --max-features.", "note"))
@@ -98,16 +98,17 @@ def enhancement(src: Sources) -> Section | None:
     note = "used" if src.report else "the selection's winner"
     body = []
     samples = src.samples()
-    tiles = [pictures.variant_tiles(read_image(src.ws.input_path(name)), variant,
-                                    src.enhance_opts) for name in samples]
-    counts = iter(src.map(pictures.keypoint_count, [rgb for strip in tiles for _, rgb in strip]))
+    tiles = [image_panels.variant_tiles(read_image(src.ws.input_path(name)), variant,
+                                        src.enhance_opts) for name in samples]
+    counts = iter(src.map(image_panels.keypoint_count,
+                          [rgb for strip in tiles for _, rgb in strip]))
     for name, strip_tiles in zip(samples, tiles, strict=True):
-        strip = pictures.labelled_strip(strip_tiles, [next(counts) for _ in strip_tiles],
-                                        variant, note=note)
-        body.append(picture(pictures.jpeg(strip), f"{name}: original, enhanced, {variant}",
+        strip = image_panels.labelled_strip(strip_tiles, [next(counts) for _ in strip_tiles],
+                                            variant, note=note)
+        body.append(picture(image_panels.jpeg(strip), f"{name}: original, enhanced, {variant}",
                             mime="image/jpeg", caption=name))
     body.append(paragraph(
-        f"Keypoints counted on each tile with pycolmap's SIFT at {pictures.COUNT_SIZE} px "
+        f"Keypoints counted on each tile with pycolmap's SIFT at {image_panels.COUNT_SIZE} px "
         "(first octave 0), as 'cmapsfm colormap preview' counts them; the model's own "
         "features are in the verdict's table.", "note"))
     return Section("enhancement", "Enhancement", "".join(body))
@@ -153,13 +154,13 @@ def view_graph(src: Sources) -> Section | None:
     inliers = [inliers_between(src.links, a, b) for a, b in zip(order, order[1:])]
     weakest = [tuple(w["images"]) for w in src.report.view_graph["consecutive"]["weakest"]]
     where = model_of(src.models)
-    body = [picture(figures.link_bars(order, inliers, where, weakest),
+    body = [picture(charts.link_bars(order, inliers, where, weakest),
                     "verified inliers between consecutive images",
                     caption="Verified inliers between each image and the next in capture "
                     "order (log scale), coloured by the model holding both. Weakest: " +
                     "; ".join(f"{a} - {b}: {inliers_between(src.links, a, b)}"
                               for a, b in weakest) + ".")]
-    body.append(picture(figures.pair_matrix(order, src.links), "pair matrix",
+    body.append(picture(charts.pair_matrix(order, src.links), "pair matrix",
                         caption="Every verified pair, in capture order.", width=620))
     parts = [(f"model {k}", m.num_reg_images(), m.num_points3D())
              for k, m in enumerate(src.models)]
@@ -179,8 +180,8 @@ def model(src: Sources) -> Section | None:
     for k, rec in enumerate(src.models[:3]):
         scene = scene_of(rec, k)
         body.append(picture(
-            figures.cloud_views(scene.points, scene.colours, scene.frame(),
-                                cameras=scene.cameras, max_points=src.opts.max_points),
+            charts.cloud_views(scene.points, scene.colours, scene.frame(),
+                               cameras=scene.cameras, max_points=src.opts.max_points),
             f"model {k} from above and from the side",
             caption=f"Model {k}: {rec.num_reg_images()} cameras (arrows: viewing direction), "
                     f"{rec.num_points3D():,} points in their colours (at most "
@@ -190,7 +191,7 @@ def model(src: Sources) -> Section | None:
     where = model_of(src.models)
     missing = [n for n in src.order if n not in where]
     if missing:
-        thumbs = "".join(picture(pictures.jpeg(pictures.fit_width(
+        thumbs = "".join(picture(image_panels.jpeg(image_panels.fit_width(
             resize_long_side(read_image(src.ws.input_path(n)), 400), 160)), n,
             mime="image/jpeg", caption=n) for n in missing[:24])
         body.append(paragraph(f"{len(missing)} image(s) not registered"
@@ -208,8 +209,10 @@ def weakest_link(src: Sources) -> Section | None:
     panels = [_link_panel(src, src.ws.database_path, a, b, f"'{r.variant}' (this model)")]
     if r.variant != "original":
         database = _originals_database(src.ws)
-        panels.append(_link_panel(src, database, a, b, "'original' (its database)")
-                      if database else _fresh_link_panel(src, a, b))
+        if database:
+            panels.append(_link_panel(src, database, a, b, "'original' (its database)"))
+        else:  # both found now at one size: a model's count beside a smaller image's misleads
+            panels = [_fresh_link_panel(src, a, b, v) for v in (r.variant, "original")]
     body.append("".join(panels))
     return Section("weakest-link", "The weakest link, shown", "".join(body))
 
@@ -242,9 +245,9 @@ def dense(src: Sources) -> Section | None:
         if not path.exists():
             continue
         xyz, rgb = _cloud(path)
-        frame = scene.frame() if scene else figures.frame_of(xyz, np.zeros((0, 3)),
-                                                             np.zeros((0, 3)))
-        body.append(picture(figures.cloud_views(
+        frame = scene.frame() if scene else charts.frame_of(xyz, np.zeros((0, 3)),
+                                                            np.zeros((0, 3)))
+        body.append(picture(charts.cloud_views(
             xyz, rgb, frame, cameras=scene.cameras if scene else [],
             max_points=src.opts.max_points),
             f"{what} from above and from the side",
@@ -256,7 +259,8 @@ def dense(src: Sources) -> Section | None:
                 return d.depth_map(name, kind)
         return None
 
-    thumbs = [picture(pictures.jpeg(pictures.depth_picture(read_colmap_array(depth_of(n)))),
+    thumbs = [picture(image_panels.jpeg(image_panels.depth_picture(
+                          read_colmap_array(depth_of(n)))),
                       f"depth map of {n}", mime="image/jpeg", caption=n)
               for n in src.samples([n for n in src.order if depth_of(n)])]
     if thumbs:
@@ -272,9 +276,11 @@ def cost(src: Sources) -> Section | None:
         return None
     rows = [(k, v.get("seconds"), v.get("cpu_seconds"), v.get("peak_memory_mb"))
             for k, v in stages.items()]
-    return Section("cost", "Cost", picture(figures.cost_bars(stages), "cost per stage") +
+    return Section("cost", "Cost", picture(charts.cost_bars(stages), "cost per stage") +
                    table(("stage", "seconds", "CPU seconds", "peak memory (MB)"), rows) +
-                   paragraph(f"Total: {_total_seconds(src):.1f} s.", "note"))
+                   paragraph(f"Total: {_total_seconds(src):.1f} s, every stage above (the "
+                             "build the originals check made beside the kept one included).",
+                             "note"))
 
 
 def next_steps(src: Sources) -> Section | None:
@@ -303,6 +309,9 @@ def _stages(src: Sources) -> dict[str, dict]:
                                   "cpu_seconds": None, "peak_memory_mb": None}
     if src.report is not None:
         out.update(src.report.stages)
+        for variant in src.ws.checked_variants() if src.report.checked else []:
+            checked = load_report(src.ws.checked_models(variant))
+            out.update(checked.stages if checked else {})  # "reconstruct (<variant>): ..."
         out.update({f"dense: {k}": v for k, v in (src.report.dense or {}).get("stages",
                                                                              {}).items()})
     return out
@@ -317,9 +326,9 @@ def _against_winner(ws: Workspace, winner: str | None) -> dict[str, tuple[int, s
         return {}
     first, out = tournaments[0], {}
     for c in first.candidates:
-        mine, theirs, _ = first.head_to_head(c, winner)
+        own, winners, _ = first.head_to_head(c, winner)
         out[c] = (sum(c in r.scores for r in first.rounds),
-                  f"{100 * mine / theirs:.1f}" if theirs else "")
+                  f"{100 * own / winners:.1f}" if winners else "")
     return out
 
 
@@ -346,26 +355,26 @@ def _originals_database(ws: Workspace) -> Path | None:
 
 def _link_panel(src: Sources, database: Path, a: str, b: str, label: str) -> str:
     xy_a, xy_b = verified_points(database, a, b)
-    img = pictures.matches_picture(read_image(src.ws.input_path(a)),
-                                   read_image(src.ws.input_path(b)), xy_a, xy_b,
-                                   title=f"{label}: {len(xy_a):,} verified matches")
-    return picture(pictures.jpeg(img), f"matches {a} - {b}", mime="image/jpeg",
+    img = image_panels.matches_picture(read_image(src.ws.input_path(a)),
+                                       read_image(src.ws.input_path(b)), xy_a, xy_b,
+                                       title=f"{label}: {len(xy_a):,} verified matches")
+    return picture(image_panels.jpeg(img), f"matches {a} - {b}", mime="image/jpeg",
                    caption=f"Features from {label}, drawn on the original images.")
 
 
-def _fresh_link_panel(src: Sources, a: str, b: str) -> str:
-    """The originals' matches across the link, found now (no originals' database here)."""
+def _fresh_link_panel(src: Sources, a: str, b: str, variant: str) -> str:
+    """``variant``'s matches across the link, found now at the page's counting size."""
     imgs = [read_image(src.ws.input_path(n)) for n in (a, b)]
-    small = [resize_long_side(i, pictures.COUNT_SIZE) for i in imgs]
+    small = [resize_long_side(i, image_panels.COUNT_SIZE) for i in imgs]
     sift = extractor(first_octave=0)
-    feats = [sift.extract(colmap_gray(s)) for s in small]
+    feats = [sift.extract(variant_gray(s, variant, src.enhance_opts)) for s in small]
     pairs = verified_matches(feats[0], feats[1], match(feats[0], feats[1]),
                              small[0].shape[1::-1], small[1].shape[1::-1])
     scale = [i.shape[1] / s.shape[1] for i, s in zip(imgs, small)]
     xy_a = feats[0].xy[pairs[:, 0]] * scale[0]
     xy_b = feats[1].xy[pairs[:, 1]] * scale[1]
-    img = pictures.matches_picture(imgs[0], imgs[1], xy_a, xy_b,
-                                   title=f"'original': {len(xy_a):,} verified matches")
-    return picture(pictures.jpeg(img), f"original matches {a} - {b}", mime="image/jpeg",
-                   caption=f"The originals' matches, found now at {pictures.COUNT_SIZE} px "
-                           "(this workspace has no originals' database).")
+    img = image_panels.matches_picture(imgs[0], imgs[1], xy_a, xy_b,
+                                       title=f"'{variant}': {len(xy_a):,} verified matches")
+    return picture(image_panels.jpeg(img), f"{variant} matches {a} - {b}", mime="image/jpeg",
+                   caption=f"Features from '{variant}', found now at {image_panels.COUNT_SIZE} "
+                           "px for both panels (this workspace has no originals' database).")

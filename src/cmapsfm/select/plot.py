@@ -63,8 +63,8 @@ def draw_tournament(tournaments: list[Tournament], ranking: list[dict], path: Pa
         winner = first.winner
         shares, played = [], []
         for n in names:
-            mine, theirs, rounds = first.head_to_head(n, winner)
-            shares.append(100.0 * mine / max(theirs, 1))
+            own, winners, rounds = first.head_to_head(n, winner)
+            shares.append(100.0 * own / max(winners, 1))
             played.append(rounds)
         right.barh(names, shares, color=colours)
         for y, (share, rounds) in enumerate(zip(shares, played)):

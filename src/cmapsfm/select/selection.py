@@ -25,8 +25,9 @@ from ..core.options import EnhanceOptions, FeatureOptions, SelectOptions, to_dic
 from ..core.workspace import Workspace
 from ..image.batch import readable_images
 from ..image.colormaps import COLORMAPS, check_name
-from ..image.imageio import scan_images, sequence_order
-from ..image.variants import NO_COLORMAP
+from ..image.imageio import read_image, scan_images, sequence_order
+from ..image.sift import resize_long_side
+from ..image.variants import NO_COLORMAP, variant_gray
 from .plot import draw_tournament
 from .scorer import PairScorer, Timing
 from .tournament import Round, Tournament, agreement, run_race, run_tournament
@@ -86,14 +87,27 @@ def select_colormap(ws: Workspace, opts: SelectOptions | None = None, *,
                     enhance_opts: EnhanceOptions | None = None,
                     feature_opts: FeatureOptions | None = None, on_error: str = "fail",
                     executor: Executor | None = None) -> SelectionResult:
-    """Run ``opts.repeats`` tournaments on ``ws.source``; write ``ws.selection_dir``.
-
-    Candidate evaluations run on ``executor`` (default: a local pool, one worker per core).
-    An image that does not decode stops the selection (``on_error="fail"``) or is left out
-    (``"skip"``, listed in ``result.failures``).
-
-    Writes ``rounds.txt`` (appended round by round), ``rounds.json``, ``ranking.json`` and
+    """Run ``opts.repeats`` tournaments on ``ws.source``; write ``ws.selection_dir``:
+    ``rounds.txt`` (appended round by round), ``rounds.json``, ``ranking.json`` and
     ``tournament.png``.
+
+    Parameters
+    ----------
+    ws : Workspace
+    opts : SelectOptions, optional
+        Candidates, schedule (``race`` or the paper's), sizes and the race's rules.
+    enhance_opts, feature_opts
+        How the enhanced images and the SIFT features are made.
+    on_error : {"fail", "skip"}
+        An image that does not decode stops the selection, or is left out (listed in
+        ``result.failures``).
+    executor : Executor, optional
+        Candidate evaluations run on it; a local pool of one worker per core by default.
+
+    Returns
+    -------
+    SelectionResult
+        The winner, the ranking, the tournaments and the verdict (a tie says so).
 
     Raises
     ------
@@ -143,6 +157,7 @@ def _select(ws: Workspace, opts: SelectOptions, enhance_opts: EnhanceOptions,
         and len(names) - 1 >= opts.min_pairs else None
     with PairScorer(ws, opts, enhance_opts, executor, density) as scorer:
         hardest = _hardest_pairs(ws, scorer, names) if opts.pairs == "hard" else None
+        prefer = tie_order(ws.input_path(names[0]), candidates, enhance_opts)
         with progress.bar("select-colormap", rounds_total) as advance:
             for r in range(opts.repeats):
                 seed = opts.seed + r
@@ -160,7 +175,7 @@ def _select(ws: Workspace, opts: SelectOptions, enhance_opts: EnhanceOptions,
                         coarse=coarse.evaluate if coarse else None,
                         coarse_rounds=opts.min_pairs, run=opts.run_length,
                         floor=opts.evidence_floor, full_size_only=["original"],
-                        hardest_first=hardest, on_round=record))
+                        hardest_first=hardest, prefer=prefer, on_round=record))
                 else:
                     tournaments.append(run_tournament(
                         names, candidates, scorer.evaluate, seed=seed, drop=opts.drop,
@@ -170,7 +185,7 @@ def _select(ws: Workspace, opts: SelectOptions, enhance_opts: EnhanceOptions,
 
     ranking = _overall_ranking(tournaments)
     winner = ranking[0]["name"]
-    verdict = verdict_against_no_colormap(tournaments, winner, opts.score)
+    verdict = verdict_against_no_colormap(tournaments, winner, opts.score, opts.evidence_floor)
     seconds = time.perf_counter() - start
     written.append(f"\nwinner: {winner}\n{verdict}\n")
     atomic.write_text(rounds_txt, "".join(written))
@@ -276,9 +291,50 @@ def _overall_ranking(tournaments: list[Tournament]) -> list[dict]:
     return rows
 
 
-def verdict_against_no_colormap(tournaments: list[Tournament], winner: str, score: str) -> str:
-    """One plain sentence: does the winner beat using no colormap, and by how much."""
+def tie_order(image: Path, candidates: list[str],
+              enhance_opts: EnhanceOptions | None = None) -> list[str]:
+    """How a tie is broken: the originals, then the enhanced images, then the colormaps by
+    how far each moves ``image``'s gray levels from the original's (mean absolute change at
+    256 px: the fewer pixels changed, the less there is to trust).
+
+    Parameters
+    ----------
+    image : Path
+        The first image of the sequence.
+    candidates : list of str
+        The raced variants.
+    enhance_opts : EnhanceOptions, optional
+
+    Returns
+    -------
+    list of str
+        ``candidates`` in the order a tie goes.
+    """
+    img = resize_long_side(read_image(image), 256)
+    base = variant_gray(img, "original").astype(np.int16)
+    change = {c: float(np.abs(variant_gray(img, c, enhance_opts) - base).mean())
+              for c in candidates if c not in NO_COLORMAP}
+    return [c for c in NO_COLORMAP if c in candidates] + sorted(change, key=change.get)
+
+
+def verdict_against_no_colormap(tournaments: list[Tournament], winner: str, score: str,
+                                floor: int = 30) -> str:
+    """One plain sentence: does the winner beat using no colormap, and by how much; for a
+    tie, who was tied and why the winner was taken."""
     what = "ratio-test matches" if score == "matches" else "verified inlier matches"
+    tie = tournaments[0].tie if len(tournaments) == 1 else []
+    if all(t.no_evidence for t in tournaments):
+        pairs = sum(1 for r in tournaments[0].rounds if not r.coarse)
+        return (f"No evidence: no candidate verified {floor} inliers on any of the {pairs} "
+                f"pairs played at full size, so the race stopped; {winner} had the most {what}."
+                " The views may share too little to reconstruct: the match graph decides.")
+    if tie:
+        pairs = sum(1 for r in tournaments[0].rounds if not r.coarse)
+        kind = {"original": "the originals", "enhanced": "the enhanced images"}
+        return (f"A tie: {', '.join(tie)} gave {what} within the race's tolerance of each "
+                f"other over {pairs} pairs; {kind.get(winner, winner)} taken (a tie goes to "
+                "the originals, then the enhanced images, then the colormap that changes the "
+                "fewest gray levels).")
     if winner in NO_COLORMAP:
         kind = "the original images" if winner == "original" else "the enhanced images"
         return f"No colormap wins: {kind} gave the most {what}; reconstruct from them."

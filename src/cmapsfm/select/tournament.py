@@ -59,8 +59,20 @@ SCORES = ("inliers", "matches", "log-inliers", "weakest")
 
 
 def total_of(values: Sequence[int], score: str) -> int | float:
-    """A candidate's total from its per-pair counts (``PairScore.get(score)``), by ``score``:
-    an exact integer for the sums, a float rounded to 6 places for the others."""
+    """A candidate's total from its per-pair counts.
+
+    Parameters
+    ----------
+    values : sequence of int
+        ``PairScore.get(score)`` of each pair played.
+    score : str
+        One of :data:`SCORES`.
+
+    Returns
+    -------
+    int or float
+        An exact integer for the sums, a float rounded to 6 places for the others.
+    """
     if score in ("inliers", "matches"):
         return int(sum(values))
     logs = math.fsum(math.log1p(v) for v in values)
@@ -117,6 +129,10 @@ class Tournament:
     candidates: list[str]
     rounds: list[Round] = field(default_factory=list)
     ranking: list[Standing] = field(default_factory=list)
+    #: The race's survivors it could not tell apart, the one taken first; empty: no tie.
+    tie: list[str] = field(default_factory=list)
+    #: The race stopped because no candidate reached the evidence floor on any full-size pair.
+    no_evidence: bool = False
 
     @property
     def winner(self) -> str:
@@ -134,7 +150,8 @@ class Tournament:
     def to_dict(self) -> dict:
         return {"seed": self.seed, "score": self.score, "candidates": self.candidates,
                 "winner": self.winner,
-                "ranking": [asdict(s) for s in self.ranking],
+                "ranking": [asdict(s) for s in self.ranking], "tie": list(self.tie),
+                "no_evidence": self.no_evidence,
                 "rounds": [r.to_dict() for r in self.rounds]}
 
     @classmethod
@@ -142,7 +159,8 @@ class Tournament:
         """The inverse of :meth:`to_dict` (``rounds.json`` holds a list of these)."""
         return cls(seed=d["seed"], score=d["score"], candidates=list(d["candidates"]),
                    rounds=[Round.from_dict(r) for r in d["rounds"]],
-                   ranking=[Standing(**s) for s in d["ranking"]])
+                   ranking=[Standing(**s) for s in d["ranking"]], tie=list(d.get("tie", [])),
+                   no_evidence=bool(d.get("no_evidence", False)))
 
 
 class PairSchedule:
@@ -219,13 +237,28 @@ def run_tournament(names: Sequence[str], candidates: Sequence[str],
                    seed: int = 0, drop: int = 1, keep: int = 1, score: str = "inliers",
                    hardest_first: Sequence[int] | None = None,
                    on_round: Callable[[Round], None] | None = None) -> Tournament:
-    """Run one tournament over ``names`` (in sequence order).
+    """The paper's tournament over ``names`` (in sequence order): each round drops the
+    ``drop`` worst totals until ``keep`` remain.
 
-    ``evaluate(pair, remaining)`` returns each remaining candidate's :class:`PairScore` on the
-    pair; ``hardest_first``: see :class:`PairSchedule`. Ties in the totals are broken by
-    candidate order: the one listed earlier stays (so listing ``original`` and ``enhanced``
-    first makes ties favour no colormap). The ranking lists survivors by total, then the
-    eliminated, the last dropped first.
+    Parameters
+    ----------
+    names : sequence of str
+    candidates : sequence of str
+    evaluate : callable
+        ``(pair, remaining) -> {candidate: PairScore}``.
+    drop, keep : int
+        Dropped per round; survivors at the end.
+    score : str
+        One of :data:`SCORES`.
+    hardest_first, on_round
+        See :class:`PairSchedule`; ``on_round`` is called with each :class:`Round`.
+
+    Returns
+    -------
+    Tournament
+        Survivors by total, then the eliminated, the last dropped first. Equal totals keep
+        the candidate listed earlier (listing ``original`` and ``enhanced`` first makes ties
+        favour no colormap).
     """
     candidates = _checked(candidates, keep, score)
     order = {c: i for i, c in enumerate(candidates)}
@@ -267,22 +300,49 @@ def run_race(names: Sequence[str], candidates: Sequence[str],
              coarse: Callable[[tuple[str, str], list[str]], dict[str, PairScore]] | None = None,
              coarse_rounds: int = 0, full_size_only: Sequence[str] = (), run: int = 1,
              floor: int = 30, hardest_first: Sequence[int] | None = None,
+             prefer: Sequence[str] = (),
              on_round: Callable[[Round], None] | None = None) -> Tournament:
     """Race ``candidates`` over pairs of ``names`` (see the module docstring).
 
-    The first ``coarse_rounds`` rounds (at most one per pair) are scored by ``coarse``, the
-    rest by ``evaluate``. A pair is never played twice by the same scorer (a repeat is no new
-    evidence), so the race ends when ``keep`` remain, after ``max_rounds`` rounds, when every
-    survivor is within ``tolerance`` of the leader (0: never), or when every pair has been
-    played at full size (with fewer pairs than ``min_pairs``, nobody is dropped); survivors
-    are ranked by their totals (``score``) over the full-size pairs they all played (the
-    coarse ones when there are none), the eliminated after them by their mean per-pair
-    log-ratio to the winner.
-    Ties favour the candidate listed first. ``run``: see :class:`PairSchedule`. Candidates in
-    ``full_size_only`` are judged on the full-size rounds alone: the coarse rounds never drop
-    them (a lower resolution can favour some variants, e.g. contrast-stretched ones over the
-    originals). ``floor``: the pairs that count between two candidates are those on which one
-    of them has at least this count (``min_pairs`` counts those pairs alone; 0: every pair).
+    Parameters
+    ----------
+    names : sequence of str
+        The images in sequence order; round ``k`` plays a pair of consecutive ones.
+    candidates : sequence of str
+        The variants raced (at least ``keep + 1``).
+    evaluate, coarse : callable
+        ``(pair, remaining) -> {candidate: PairScore}`` at full size, and at the coarse size
+        for the first ``coarse_rounds`` rounds (at most one per pair).
+    keep : int
+        The race ends when this many remain.
+    score : str
+        One of :data:`SCORES`: what the totals rank by.
+    min_pairs, z : int, float
+        A candidate is dropped only when, over at least ``min_pairs`` pairs, its mean per-pair
+        log-ratio to the leader plus ``z`` standard errors is below zero.
+    max_rounds : int
+        At most this many rounds (a pair is never played twice by the same scorer); fewer
+        when no candidate reaches ``floor`` on any of ``min_pairs`` full-size pairs.
+    tolerance : float
+        The race stops when every survivor is, with the same confidence, within this
+        log-ratio of the leader (0: never); at the end, survivors whose mean is within it
+        over at least ``min_pairs`` pairs are a tie (:attr:`Tournament.tie`).
+    full_size_only : sequence of str
+        Judged on the full-size rounds alone: the coarse rounds never drop them (a lower
+        resolution can favour contrast-stretched variants over the originals).
+    floor : int
+        The pairs that count between two candidates: where one has at least this (0: all).
+    prefer : sequence of str
+        How a tie is broken: the first of these among the tied wins (then the leader).
+    run, hardest_first, on_round
+        See :class:`PairSchedule`; ``on_round`` is called with each :class:`Round`.
+
+    Returns
+    -------
+    Tournament
+        Survivors by their totals over the full-size pairs they all played (a tie's winner
+        first, equal totals: the one listed first), the eliminated by their mean per-pair
+        log-ratio to the winner.
     """
     candidates = _checked(candidates, keep, score)
     if floor < 0:
@@ -291,79 +351,140 @@ def run_race(names: Sequence[str], candidates: Sequence[str],
         raise OptionsError(f"need 2 <= min_pairs ({min_pairs}) <= max_rounds ({max_rounds})")
     if tolerance < 0:
         raise OptionsError(f"tolerance must be >= 0, not {tolerance}")
-    order = {c: i for i, c in enumerate(candidates)}
     schedule = PairSchedule(names, np.random.default_rng(seed), hardest_first, run)
-    result = Tournament(seed=seed, score=score, candidates=candidates)
-    values: dict[str, list[int]] = {c: [] for c in candidates}
-    full_values: dict[str, list[int]] = {c: [] for c in candidates}
-    eliminated: list[Standing] = []
-
-    def totals_of(members: list[str]) -> dict[str, int | float]:
-        """Totals over the full-size rounds once there are any (the coarse ones only filter)."""
-        return {c: total_of(full_values[c] or values[c], score) for c in members}
-
-    remaining = list(candidates)
     pairs = len(names) - 1
     coarse_rounds = min(coarse_rounds, pairs) if coarse is not None else 0
+    race = _Race(candidates, score, keep, min_pairs, z, tolerance, floor, set(full_size_only),
+                 coarse_rounds)
+    result = Tournament(seed=seed, score=score, candidates=candidates)
     rounds = min(max_rounds, coarse_rounds + pairs)
     played: dict[bool, set[tuple[str, str]]] = {True: set(), False: set()}
-    close = False
-    while len(remaining) > keep and len(result.rounds) < rounds and not close:
-        index = len(result.rounds) + 1
-        is_coarse = index <= coarse_rounds
+    while len(race.remaining) > keep and len(result.rounds) < rounds and not race.stopped:
+        is_coarse = len(result.rounds) < coarse_rounds
         pair = schedule.next()
         while pair in played[is_coarse]:
             pair = schedule.next()
         played[is_coarse].add(pair)
-        scores = (coarse if is_coarse else evaluate)(pair, list(remaining))
-        for c in remaining:
-            values[c].append(scores[c].get(score))
-            if not is_coarse:
-                full_values[c].append(values[c][-1])
-        totals = totals_of(remaining)
-        leader = min(remaining, key=lambda c: (-totals[c], order[c]))
-        evidence = {c: _log_ratios(*((full_values[c], full_values[leader])
-                                     if c in full_size_only else (values[c], values[leader])),
-                                   floor) for c in remaining}
-        behind = {c: _confidently_behind(evidence[c], min_pairs, z)
-                  for c in remaining if c != leader}
-        dropped = sorted((c for c, out in behind.items() if out is not None),
-                         key=lambda c: (behind[c], -order[c]))
-        dropped = dropped[:len(remaining) - keep]
-        close = tolerance > 0 and all(
-            _confidently_within(evidence[c], min_pairs, z, tolerance)
-            for c in remaining if c != leader and c not in dropped)
-        rnd = Round(index=index, pair=pair, scores={c: scores[c] for c in remaining},
-                    totals=totals, dropped=dropped, coarse=is_coarse)
+        scores = (coarse if is_coarse else evaluate)(pair, list(race.remaining))
+        rnd = race.play(len(result.rounds) + 1, pair, scores, is_coarse)
         result.rounds.append(rnd)
-        eliminated += [Standing(c, totals[c], len(values[c]), index) for c in dropped]
-        remaining = [c for c in remaining if c not in dropped]
         if on_round is not None:
             on_round(rnd)
-    totals = totals_of(remaining)
-    survivors = sorted(remaining, key=lambda c: (-totals[c], order[c]))
-    result.ranking = [Standing(c, totals[c], len(values[c]), None) for c in survivors]
-    winner = survivors[0]
-
-    def against_winner(c: str) -> float:
-        """Mean per-pair log-ratio to the winner over the pairs both played (full-size ones
-        for ``full_size_only``): not the order of elimination, which would rank a candidate
-        the coarse rounds could not drop above better ones they dropped."""
-        mine = full_values[c] if c in full_size_only and full_values[c] else values[c]
-        start = 0 if mine is values[c] else coarse_rounds
-        theirs = values[winner][start:start + len(mine)]
-        ratios = _log_ratios(mine, theirs, floor)
-        return float(np.mean(ratios if len(ratios) else _log_ratios(mine, theirs, 0)))
-
-    result.ranking += sorted(reversed(eliminated), key=lambda s: -against_winner(s.name))
+    result.ranking, result.tie = race.ranking(prefer)
+    result.no_evidence = race.no_evidence
     return result
 
 
-def _log_ratios(mine: Sequence[int], leader: Sequence[int], floor: int) -> np.ndarray:
-    """``log(1 + mine) - log(1 + leader)`` per pair both played (the last ``len(mine)`` of the
+class _Race:
+    """The running state of :func:`run_race`: each candidate's counts, who remains."""
+
+    def __init__(self, candidates: list[str], score: str, keep: int, min_pairs: int, z: float,
+                 tolerance: float, floor: int, full_size_only: set[str],
+                 coarse_rounds: int) -> None:
+        self.score, self.keep, self.min_pairs, self.z = score, keep, min_pairs, z
+        self.tolerance, self.floor, self.full_size_only = tolerance, floor, full_size_only
+        self.coarse_rounds = coarse_rounds
+        self.order = {c: i for i, c in enumerate(candidates)}
+        self.values: dict[str, list[int]] = {c: [] for c in candidates}
+        self.full_values: dict[str, list[int]] = {c: [] for c in candidates}
+        self.remaining = list(candidates)
+        self.eliminated: list[Standing] = []
+        self.close = False
+        # Full-size rounds, and those on which some candidate reached the floor: none after
+        # ``min_pairs`` of them and the race can drop nobody, ever; it stops.
+        self.full_rounds = self.linked_rounds = 0
+        self.no_evidence = False
+
+    @property
+    def stopped(self) -> bool:
+        """Within tolerance of each other, or no evidence to drop anybody with."""
+        return self.close or self.no_evidence
+
+    def totals(self, members: list[str]) -> dict[str, int | float]:
+        """Totals over the full-size rounds once there are any (the coarse ones only filter)."""
+        return {c: total_of(self.full_values[c] or self.values[c], self.score) for c in members}
+
+    def leader(self, totals: dict[str, int | float]) -> str:
+        return min(self.remaining, key=lambda c: (-totals[c], self.order[c]))
+
+    def evidence(self, c: str, leader: str) -> np.ndarray:
+        """``c``'s per-pair log-ratios to ``leader`` on the pairs that count between them."""
+        pick = self.full_values if c in self.full_size_only else self.values
+        return _log_ratios(pick[c], pick[leader], self.floor)
+
+    def play(self, index: int, pair: tuple[str, str], scores: dict[str, PairScore],
+             is_coarse: bool) -> Round:
+        """Add one round's scores; drop who is confidently behind the leader."""
+        for c in self.remaining:
+            self.values[c].append(scores[c].get(self.score))
+            if not is_coarse:
+                self.full_values[c].append(self.values[c][-1])
+        if not is_coarse:
+            self.full_rounds += 1
+            self.linked_rounds += max(scores[c].get(self.score) for c in self.remaining) \
+                >= self.floor
+            self.no_evidence = self.floor > 0 and self.linked_rounds == 0 \
+                and self.full_rounds >= self.min_pairs
+        totals = self.totals(self.remaining)
+        leader = self.leader(totals)
+        evidence = {c: self.evidence(c, leader) for c in self.remaining}
+        behind = {c: _confidently_behind(evidence[c], self.min_pairs, self.z)
+                  for c in self.remaining if c != leader}
+        dropped = sorted((c for c, out in behind.items() if out is not None),
+                         key=lambda c: (behind[c], -self.order[c]))
+        dropped = dropped[:len(self.remaining) - self.keep]
+        self.close = self.tolerance > 0 and all(
+            _confidently_within(evidence[c], self.min_pairs, self.z, self.tolerance)
+            for c in self.remaining if c != leader and c not in dropped)
+        self.eliminated += [Standing(c, totals[c], len(self.values[c]), index) for c in dropped]
+        self.remaining = [c for c in self.remaining if c not in dropped]
+        return Round(index=index, pair=pair, scores={c: scores[c] for c in scores
+                                                     if c in totals},
+                     totals=totals, dropped=dropped, coarse=is_coarse)
+
+    def tied(self, leader: str) -> list[str]:
+        """The survivors within ``tolerance`` of ``leader`` (by their mean log-ratio over at
+        least ``min_pairs`` pairs), the leader first; only it when the race ended decided."""
+        if self.tolerance <= 0 or len(self.remaining) <= self.keep:
+            return [leader]
+        within = [c for c in self.remaining if c != leader
+                  and len(ratios := self.evidence(c, leader)) >= self.min_pairs
+                  and float(ratios.mean()) > -self.tolerance]
+        return [leader] + within
+
+    def ranking(self, prefer: Sequence[str]) -> tuple[list[Standing], list[str]]:
+        """Survivors by total (a tie's winner by ``prefer`` first), then the eliminated by
+        their mean per-pair log-ratio to the winner; and the tie (empty: none)."""
+        totals = self.totals(self.remaining)
+        tie = self.tied(self.leader(totals))
+        rank = {c: i for i, c in enumerate(prefer)}
+        tie.sort(key=lambda c: (rank.get(c, len(rank)), -totals[c], self.order[c]))
+        rest = sorted((c for c in self.remaining if c not in tie),
+                      key=lambda c: (-totals[c], self.order[c]))
+        ranking = [Standing(c, totals[c], len(self.values[c]), None) for c in tie + rest]
+        winner = tie[0]
+        ranking += sorted(reversed(self.eliminated),
+                          key=lambda s: -self.against_winner(s.name, winner))
+        return ranking, tie if len(tie) > 1 else []
+
+    def against_winner(self, c: str, winner: str) -> float:
+        """Mean per-pair log-ratio to the winner over the pairs both played (full-size ones
+        for ``full_size_only``): not the order of elimination, which would rank a candidate
+        the coarse rounds could not drop above better ones they dropped."""
+        own = self.values[c]
+        if c in self.full_size_only and self.full_values[c]:
+            own = self.full_values[c]
+        start = 0 if own is self.values[c] else self.coarse_rounds
+        theirs = self.values[winner][start:start + len(own)]
+        ratios = _log_ratios(own, theirs, self.floor)
+        return float(np.mean(ratios if len(ratios) else _log_ratios(own, theirs, 0)))
+
+
+def _log_ratios(own: Sequence[int], leader: Sequence[int], floor: int) -> np.ndarray:
+    """``log(1 + own) - log(1 + leader)`` per pair both played (the last ``len(own)`` of the
     leader's), on the pairs where one of the two counts reaches ``floor``."""
-    a = np.asarray(mine, float)
-    b = np.asarray(leader[len(leader) - len(mine):], float)
+    a = np.asarray(own, float)
+    b = np.asarray(leader[len(leader) - len(own):], float)
     kept = np.maximum(a, b) >= floor
     return np.log1p(a[kept]) - np.log1p(b[kept])
 

@@ -48,7 +48,26 @@ class ExportResult:
 
 @progress.logged("export")
 def export(ws: Workspace, opts: ExportOptions | None = None) -> ExportResult:
-    """Write ``ws``'s main sparse model as ``opts.format`` says (see the module docstring)."""
+    """The ``export`` stage: ``ws``'s main sparse model for other tools (see the module
+    docstring).
+
+    Parameters
+    ----------
+    ws : Workspace
+    opts : ExportOptions, optional
+        ``colmap`` (undistorted images and model), ``nerfstudio`` (plus ``transforms.json``)
+        or ``ply`` (the coloured points).
+
+    Returns
+    -------
+    ExportResult
+        The paths written, and the model's counts.
+
+    Raises
+    ------
+    WorkspaceError
+        No sparse model yet.
+    """
     opts = opts or ExportOptions()
     start = time.perf_counter()
     models = read_models(ws.models())

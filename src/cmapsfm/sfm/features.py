@@ -94,10 +94,8 @@ def camera_groups(source: Path, names: list[str]) -> dict[tuple, list[str]]:
     """Images that share a camera: same pixel size, EXIF make, model and focal length.
 
     COLMAP's own AUTO mode gives a camera to each image without EXIF, and video frames have
-    none. Each frame then gets its own focal length, which a flat seabed cannot fix. Measured
-    on 4 sample frames at 800 px: 3 images registered with 2 points under AUTO, 4 images with
-    2,919 points with one shared camera. An image whose header cannot be read forms its own
-    group (COLMAP reports it).
+    none. Each frame then gets its own focal length, which a flat seabed cannot fix. An image
+    whose header cannot be read forms its own group (COLMAP reports it).
     """
     from PIL import Image
 

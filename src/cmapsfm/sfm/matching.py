@@ -134,8 +134,7 @@ def batches(pairs: list[tuple[int, int]], tile: int = 0) -> list[list[tuple[int,
 
     A tile's batch holds up to ``tile**2`` pairs among at most ``2 * tile`` images. COLMAP
     indexes each image's descriptors once per batch, which costs about as much as matching one
-    pair (12 images, all 66 pairs: 15.7 CPU s in one batch, 18.8 s in tiles of 6, 21.5 s in
-    tiles of 4), so large tiles waste less and small ones spread better. ``0`` takes a quarter
+    pair, so large tiles waste less and small ones spread better. ``0`` takes a quarter
     of the images, within ``MIN_TILE..MAX_TILE``. Depends on the pair list only (not on the
     workers), so every run cuts the same batches.
     """

@@ -34,8 +34,8 @@ from .mapping import map_sparse, mapper_for, read_models, write_models
 from .matching import pair_counts
 from .pairing import match_pairs
 from .per_image import choose_per_image, copy_features
-from .repair import CHEAP, hopeless, is_whole, methods_of, repair
-from .report import Attempt, Report, build_report
+from .repair import FIRST, hopeless, is_whole, methods_of, repair
+from .report import Attempt, Report, build_report, save_report
 
 log = logging.getLogger(__name__)
 
@@ -70,139 +70,223 @@ def build_model(ws: Workspace, variant: str, opts: ReconstructOptions | None = N
                 enhance_opts: EnhanceOptions | None = None,
                 feature_opts: FeatureOptions | None = None, paths: ModelPaths | None = None,
                 candidates: Sequence[str] = (), notes: Sequence[str] = (),
-                defer_mapping_repairs: bool = False, on_error: str = "fail",
+                defer_later_repairs: bool = False, on_error: str = "fail",
                 executor: Executor | None = None, verbose: bool = False) -> ReconstructResult:
-    """Database, features, matches and models of ``variant`` in ``paths`` (default: the
-    workspace's main reconstruction); the report written beside them.
+    """Database, features, matches and models of one variant, with their report.
 
-    ``variant`` is ``original``, ``enhanced``, a colormap, or ``best-per-image`` choosing among
-    ``candidates`` (concrete variants). Per-image and per-pair work runs on ``executor``
-    (default: a local pool, one worker per core); mapping runs here, on its threads. An image
-    that does not decode stops it (``on_error="fail"``) or is left out (``"skip"``, listed in
-    the report).
+    Each step (features, matching, mapping with its repairs) resumes from what
+    ``state/reconstruct.json`` records (see the module docstring). Per-image and per-pair work
+    runs on the executor; mapping runs here, on its threads.
 
-    Repairs continue from the models already built: a later call whose mapping recipe differs
-    only in ``opts.repair`` (or an earlier call that deferred them) tries the repairs not yet
-    tried on those models instead of mapping again. ``defer_mapping_repairs`` tries only the
-    cheap ones now (:data:`CHEAP`); the report lists the rest as waiting.
+    Parameters
+    ----------
+    ws : Workspace
+        Its ``source`` images are reconstructed.
+    variant : str
+        ``original``, ``enhanced``, a colormap, or ``best-per-image`` choosing among
+        ``candidates`` (at least two concrete variants).
+    opts, enhance_opts, feature_opts
+        The ``reconstruct``, ``enhance`` and ``features`` options (defaults when ``None``).
+    paths : ModelPaths, optional
+        Where the build goes; the workspace's main reconstruction by default.
+    notes : sequence of str
+        Warnings the caller adds to the report.
+    defer_later_repairs : bool
+        Try only the first repairs (:data:`FIRST`) now; the report lists the rest as waiting
+        and a later call tries them on the models built, without mapping again.
+    on_error : {"fail", "skip"}
+        An image that does not decode stops the build, or is left out and listed.
+    executor : Executor, optional
+        Shared pool; a local one of one worker per core by default.
+    verbose : bool
+        COLMAP's log to stderr instead of ``logs/colmap.log``.
+
+    Returns
+    -------
+    ReconstructResult
+        The variant, its :class:`Report` (also written to ``reports/``) and model folder.
+
+    Raises
+    ------
+    InputError
+        Fewer than two readable images, or an unreadable one with ``on_error="fail"``.
+    TooFewMatchesError
+        No verified pair, or no model of the minimum size (the fragments are kept).
     """
     opts = opts or ReconstructOptions()
     if opts.mapper == "auto":  # resolved once, so the recipes and repairs see the mapper
         opts = replace(opts, mapper=mapper_for(opts, len(image_names(ws))))
-    enhance_opts = enhance_opts or EnhanceOptions()
-    feature_opts = feature_opts or FeatureOptions()
-    paths = paths or ws.models()
     check_variant(variant, per_image=True)
     if variant == PER_IMAGE and len(candidates) < 2:
         raise OptionsError("best-per-image needs at least 2 candidate variants to choose from")
     logs_to(ws.colmap_log, verbose)
+    with using(executor) as pool:
+        build = _start(ws, variant, opts, enhance_opts or EnhanceOptions(),
+                       feature_opts or FeatureOptions(), paths or ws.models(), candidates,
+                       on_error, pool)
+        choice = _features(build, candidates)
+        pairs_verified = _matching(build)
+        models, waiting = _mapping(build, pairs_verified, defer_later_repairs)
+    report = _report(build, models, waiting, notes, candidates, choice)
+    link_latest_log(ws.colmap_log)
+    measurements.record(ws, report, build.recipe)
+    return ReconstructResult(variant=variant, report=report,
+                             report_path=build.paths.report_json,
+                             model_dir=build.paths.model_dir(0))
+
+
+@dataclass
+class _Build:
+    """One variant's build in progress: what every step reads, and its records."""
+
+    ws: Workspace
+    paths: ModelPaths
+    variant: str
+    opts: ReconstructOptions
+    enhance_opts: EnhanceOptions
+    feature_opts: FeatureOptions
+    recipe: dict
+    names: list[str]
+    unreadable: dict[str, str]
+    state: StageState
+    pool: Executor
+    costs: CostMeter
+
+    def second_features(self, name: str):
+        """Features of ``name`` from the other of the originals and the enhanced images
+        (the pooled repair's second opinion)."""
+        second = "enhanced" if self.variant == "original" else "original"
+        return features_of(self.ws.source, name, second, self.opts, self.enhance_opts,
+                           self.feature_opts)
+
+
+def _start(ws: Workspace, variant: str, opts: ReconstructOptions, enhance_opts: EnhanceOptions,
+           feature_opts: FeatureOptions, paths: ModelPaths, candidates: Sequence[str],
+           on_error: str, pool: Executor) -> _Build:
+    """The readable images, the recipes, and the state of an earlier build (a database
+    made from another features recipe, or left by a killed repair, is removed)."""
     recipe = recipes(ws, variant, opts, enhance_opts, feature_opts)
     if variant == PER_IMAGE:
         recipe["features"]["candidates"] = list(candidates)
+    names, unreadable = readable_images(ws, on_error=on_error, executor=pool)
+    if len(names) < 2:
+        raise InputError(f"need at least 2 readable images to reconstruct, found "
+                         f"{len(names)}", ws.source)
+    # A fixed or a newly broken file changes the images mapped: map them again.
+    recipe["mapping"]["images"] = hashlib.sha256("\n".join(names).encode()).hexdigest()
+    state = StageState.load(paths.state_file, STEPS, valid=paths.database_path.exists())
+    # A repair killed halfway may have left added matches or pooled features behind.
+    if not state.current("features", recipe["features"]) or state.get("repairing"):
+        paths.remove_database()
+        state.clear()
+    else:
+        paths.check_database()
+    return _Build(ws, paths, variant, opts, enhance_opts, feature_opts, recipe, names,
+                  unreadable, state, pool, CostMeter(prefix=f"reconstruct ({variant})"))
+
+
+def _features(b: _Build, candidates: Sequence[str]) -> dict[str, str]:
+    """Cameras from the originals and keypoints from the variant's pixels (images already in
+    the database are skipped); for ``best-per-image``, the variant chosen for each image."""
     choice: dict[str, str] = {}
-    costs = CostMeter(prefix=f"reconstruct ({variant})")
-    with using(executor) as pool:
-        threads = pool.threads
-        names, unreadable = readable_images(ws, on_error=on_error, executor=pool)
-        if len(names) < 2:
-            raise InputError(f"need at least 2 readable images to reconstruct, found "
-                             f"{len(names)}", ws.source)
-        # A fixed or a newly broken file changes the images mapped: map them again.
-        recipe["mapping"]["images"] = hashlib.sha256("\n".join(names).encode()).hexdigest()
-        state = StageState.load(paths.state_file, STEPS, valid=paths.database_path.exists())
-        # A repair killed halfway may have left added matches or pooled features behind.
-        if not state.current("features", recipe["features"]) or state.get("repairing"):
-            paths.remove_database()
-            state.clear()
+    with b.costs.stage("features") as workers:
+        import_cameras(b.paths.database_path, b.ws.source, b.names, b.opts)
+        if b.variant == PER_IMAGE:
+            choice = choose_per_image(b.ws, b.names, list(candidates), b.opts, b.enhance_opts,
+                                      b.pool, workers, b.feature_opts)
+            copy_features(b.paths.database_path, choice,
+                          {c: b.ws.per_image_models(c).database_path for c in candidates})
         else:
-            paths.check_database()
-        with costs.stage("features") as workers:
-            import_cameras(paths.database_path, ws.source, names, opts)
-            if variant == PER_IMAGE:
-                choice = choose_per_image(ws, names, list(candidates), opts, enhance_opts, pool,
-                                          workers, feature_opts)
-                copy_features(paths.database_path, choice,
-                              {c: ws.per_image_models(c).database_path for c in candidates})
-            else:
-                extracted = extract_variant_features(paths.database_path, ws.source, variant,
-                                                     opts, enhance_opts, workers, pool,
-                                                     feature_opts)
-                state.note("peak_thresholds", {**state.get("peak_thresholds", {}),
-                                               **extracted.peak_thresholds})
-        state.record("features", recipe["features"])
-        if not state.current("matching", recipe["matching"]):
-            if state.get("matching_started") != recipe["matching"]:  # else: resume it
-                with pycolmap.Database.open(str(paths.database_path)) as db:
-                    db.clear_matches()
-                    db.clear_two_view_geometries()
-                state.invalidate("matching")
-                state.note("matching_started", recipe["matching"])
-            with costs.stage("matching") as workers:
-                pairing = match_pairs(paths.database_path, opts, pool, workers,
-                                      tree=paths.vocab_tree)
-            state.note("pairs", f"{pairing.matcher} ({pairing.why})")
-            state.record("matching", recipe["matching"])
-        # Matched once: a rerun must not pair again from the links a repair added.
-        pairs_verified = pair_counts(paths.database_path)[1]
-        if pairs_verified == 0:
-            raise TooFewMatchesError(
-                f"too few matches: no image pair has enough verified matches with features "
-                f"from '{variant}' (try --variant original, another colormap, or more overlap)",
-                ws.source)
-        wanted = methods_of(opts.repair)
-        tried = [a["method"] for a in state.get("repair", [])]
-        now = [m for m in wanted if not defer_mapping_repairs or m in CHEAP]
-        pending = [m for m in now if m not in tried]
-        continues = (_but_repair(state.get("mapping")) == _but_repair(recipe["mapping"])
-                     and set(tried) <= set(wanted))
-        models = read_models(paths) if continues else []
-        # A build that gave no usable model left its models in fragments/: repairs continue
-        # from them, and a call with nothing new to try fails again without mapping.
-        fragments = read_models(paths.fragments) if continues else []
-        try:
-            if not models and not fragments:
-                models = _map_and_repair(ws, paths, names, variant, opts, enhance_opts,
-                                         feature_opts, threads, pool, costs, state,
-                                         pairs_verified, now)
-            elif not models or (not is_whole(models, names) and pending):
-                if pending:
-                    log.info("'%s': continuing the repairs of the models built (%s)", variant,
-                             ", ".join(pending))
-                models = _map_and_repair(ws, paths, names, variant, opts, enhance_opts,
-                                         feature_opts, threads, pool, costs, state,
-                                         pairs_verified, pending, models + fragments)
-        except TooFewMatchesError:
-            state.record("mapping", recipe["mapping"])
-            raise
-        state.record("mapping", recipe["mapping"])
-        tried = [a["method"] for a in state.get("repair", [])]
-        waiting = [] if is_whole(models, names) or state.get("hopeless") else \
-            [m for m in wanted if m not in tried]
+            extracted = extract_variant_features(b.paths.database_path, b.ws.source, b.variant,
+                                                 b.opts, b.enhance_opts, workers, b.pool,
+                                                 b.feature_opts)
+            b.state.note("peak_thresholds", {**b.state.get("peak_thresholds", {}),
+                                             **extracted.peak_thresholds})
+    b.state.record("features", b.recipe["features"])
+    return choice
+
+
+def _matching(b: _Build) -> int:
+    """Match the pairs ``--matcher`` picks (an interrupted matching resumes); the number of
+    verified pairs, counted before any repair adds links."""
+    if not b.state.current("matching", b.recipe["matching"]):
+        if b.state.get("matching_started") != b.recipe["matching"]:  # else: resume it
+            with pycolmap.Database.open(str(b.paths.database_path)) as db:
+                db.clear_matches()
+                db.clear_two_view_geometries()
+            b.state.invalidate("matching")
+            b.state.note("matching_started", b.recipe["matching"])
+        with b.costs.stage("matching") as workers:
+            pairing = match_pairs(b.paths.database_path, b.opts, b.pool, workers,
+                                  tree=b.paths.vocab_tree)
+        b.state.note("pairs", f"{pairing.matcher} ({pairing.why})")
+        b.state.record("matching", b.recipe["matching"])
+    pairs_verified = pair_counts(b.paths.database_path)[1]
+    if pairs_verified == 0:
+        raise TooFewMatchesError(
+            f"too few matches: no image pair has enough verified matches with features "
+            f"from '{b.variant}' (try --variant original, another colormap, or more overlap)",
+            b.ws.source)
+    return pairs_verified
+
+
+def _mapping(b: _Build, pairs_verified: int, defer: bool) -> tuple[list, list[str]]:
+    """The models, mapped now or continued from an earlier call's (models and fragments
+    alike) with the repairs not tried on them yet; and the repairs still waiting."""
+    wanted = methods_of(b.opts.repair)
+    tried = [a["method"] for a in b.state.get("repair", [])]
+    now = [m for m in wanted if not defer or m in FIRST]
+    pending = [m for m in now if m not in tried]
+    continues = (_but_repair(b.state.get("mapping")) == _but_repair(b.recipe["mapping"])
+                 and set(tried) <= set(wanted))
+    models = read_models(b.paths) if continues else []
+    # A build that gave no usable model left its models in fragments/: repairs continue
+    # from them, and a call with nothing new to try fails again without mapping.
+    fragments = read_models(b.paths.fragments) if continues else []
+    try:
+        if not models and not fragments:
+            models = _map_and_repair(b, pairs_verified, now)
+        elif not models or (not is_whole(models, b.names) and pending):
+            if pending:
+                log.info("'%s': continuing the repairs of the models built (%s)", b.variant,
+                         ", ".join(pending))
+            models = _map_and_repair(b, pairs_verified, pending, models + fragments)
+    except TooFewMatchesError:  # a verdict, kept: a later call with nothing new fails alike
+        b.state.record("mapping", b.recipe["mapping"])
+        raise
+    b.state.record("mapping", b.recipe["mapping"])
+    tried = [a["method"] for a in b.state.get("repair", [])]
+    waiting = [] if is_whole(models, b.names) or b.state.get("hopeless") else \
+        [m for m in wanted if m not in tried]
+    return models, waiting
+
+
+def _report(b: _Build, models: list, waiting: list[str], notes: Sequence[str],
+            candidates: Sequence[str], choice: dict[str, str]) -> Report:
+    """The build's report, counted from the database and the models, written to ``reports/``
+    (replacing the parts later stages added to an earlier one)."""
     warnings = list(notes)
     warnings += [f"a model the mapper made does not count and is kept in "
-                 f"{paths.fragments.sparse_dir}: {why}" for why in state.get("fragments", [])]
+                 f"{b.paths.fragments.sparse_dir}: {why}" for why in b.state.get("fragments", [])]
     comparison = measurements.originals_do_better(
-        ws, variant, recipe, (models[0].num_reg_images(), models[0].num_points3D()),
-        margin=opts.originals_margin)
+        b.ws, b.variant, b.recipe, (models[0].num_reg_images(), models[0].num_points3D()),
+        margin=b.opts.originals_margin)
     if comparison and comparison not in warnings:
         warnings.insert(0, comparison[0].upper() + comparison[1:] + ".")
-    report = build_report(variant, paths.database_path, models, costs, warnings)
-    report.repair = [Attempt(**a) for a in state.get("repair", [])]
+    report = build_report(b.variant, b.paths.database_path, models, b.costs, warnings)
+    report.repair = [Attempt(**a) for a in b.state.get("repair", [])]
     report.repairs_waiting = waiting
-    if variant == PER_IMAGE:
-        choice = choice or atomic.read_json(ws.per_image_choice).get("choice", {})
+    if b.variant == PER_IMAGE:
+        choice = choice or atomic.read_json(b.ws.per_image_choice).get("choice", {})
         report.per_image = {c: sorted(n for n, v in choice.items() if v == c)
                             for c in candidates}
-    report.options = {**to_dict(opts), "features": to_dict(feature_opts)}
-    report.pairs = state.get("pairs", "")
-    report.unreadable = unreadable
-    report.peak_thresholds = {n: t for n, t in state.get("peak_thresholds", {}).items()
-                              if n in set(names)}
-    report.write(paths.report_json, paths.report_md)
-    link_latest_log(ws.colmap_log)
-    measurements.record(ws, report, recipe)
-    return ReconstructResult(variant=variant, report=report, report_path=paths.report_json,
-                             model_dir=paths.model_dir(0))
+    report.options = {**to_dict(b.opts), "features": to_dict(b.feature_opts)}
+    report.pairs = b.state.get("pairs", "")
+    report.unreadable = b.unreadable
+    kept = set(b.names)
+    report.peak_thresholds = {n: t for n, t in b.state.get("peak_thresholds", {}).items()
+                              if n in kept}
+    return save_report(b.paths, "reconstruct", report.to_dict())
 
 
 def _but_repair(mapping: dict | None) -> dict | None:
@@ -210,62 +294,66 @@ def _but_repair(mapping: dict | None) -> dict | None:
     return None if mapping is None else {k: v for k, v in mapping.items() if k != "repair"}
 
 
-def _map_and_repair(ws: Workspace, paths: ModelPaths, names: list[str], variant: str,
-                    opts: ReconstructOptions, enhance_opts: EnhanceOptions,
-                    feature_opts: FeatureOptions, threads: int,
-                    executor: Executor, costs: CostMeter, state: StageState,
-                    pairs_verified: int, methods: list[str], built: list | None = None) -> list:
+def _map_and_repair(b: _Build, pairs_verified: int, methods: list[str],
+                    built: list | None = None) -> list:
     """Map (or take the models ``built`` before, usable ones and fragments alike); when the
-    result is not whole, try the repairs ``methods`` (recorded in ``state`` after any tried
-    before on ``built``)."""
+    result is not whole, try the repairs ``methods`` (recorded after any tried before on
+    ``built``); the usable models, the rest kept in ``fragments/``."""
+    paths, names, state = b.paths, b.names, b.state
     earlier = state.get("repair", []) if built is not None else []
     if built is None:
-        impossible = hopeless(paths.database_path, names, opts)
+        impossible = hopeless(paths.database_path, names, b.opts)
         if impossible:  # no mapping can make a model: say so before mapping at all
             state.note("hopeless", impossible)
             raise TooFewMatchesError(f"too few matches: not mapped, since {impossible}",
-                                     ws.source)
-        with costs.stage("mapping"):
-            models = map_sparse(paths, ws.source, opts, threads, len(names), executor).models
+                                     b.ws.source)
+        with b.costs.stage("mapping"):
+            models = map_sparse(paths, b.ws.source, b.opts, b.pool.threads, len(names),
+                                b.pool).models
     else:
         models = sorted(built, key=lambda r: (-r.num_reg_images(), -r.num_points3D()))
-    attempts = []
-    skipped = None
-    if methods and not is_whole(models, names):
-        skipped = hopeless(paths.database_path, names, opts)
-        if skipped:
-            log.info("no repair tried: %s", skipped)
-    if methods and not is_whole(models, names) and not skipped:
-        with costs.stage("repair"):  # also when there is no model at all
-            state.note("repairing", True)
-            second = "enhanced" if variant == "original" else "original"
-            repaired, attempts = repair(
-                paths, ws.source, names, models, opts, threads, executor,
-                lambda name: features_of(ws.source, name, second, opts, enhance_opts,
-                                         feature_opts), methods)
-            if repaired is not models:
-                write_models(paths, repaired)
-                models = repaired
-    state.data.pop("repairing", None)  # finished: kept, or rolled back
-    state.note("hopeless", skipped)
+    models, attempts, skipped = _repairs(b, models, methods)
     attempts = earlier + [dataclasses.asdict(a) for a in attempts]
     state.note("repair", attempts)
     tried = (f"; repairs tried: {', '.join(a['method'] for a in attempts)}" if attempts else
              f"; no repair tried: {skipped}" if skipped else "")
     if not models:
         raise TooFewMatchesError(
-            f"too few matches: the mapper built no model from '{variant}' features "
-            f"({pairs_verified} verified pairs{tried})", ws.source)
-    kept, fragments, reasons = usable.split(models, len(names), opts.min_model_size)
+            f"too few matches: the mapper built no model from '{b.variant}' features "
+            f"({pairs_verified} verified pairs{tried})", b.ws.source)
+    kept, fragments, reasons = usable.split(models, len(names), b.opts.min_model_size)
     write_models(paths.fragments, fragments)  # kept for inspection, never taken as a result
     if len(kept) < len(models):
         write_models(paths, kept)
     if not kept:
         raise TooFewMatchesError(
-            f"no usable model from '{variant}' features: the largest has {reasons[0]}{tried}; "
-            f"the fragments are in {paths.fragments.sparse_dir}", ws.source)
+            f"no usable model from '{b.variant}' features: the largest has {reasons[0]}{tried}; "
+            f"the fragments are in {paths.fragments.sparse_dir}", b.ws.source)
     state.note("fragments", reasons)
     return kept
+
+
+def _repairs(b: _Build, models: list, methods: list[str]) -> tuple[list, list, str | None]:
+    """``methods`` tried on models that are not whole, unless the match graph says none can
+    help; the models (repaired, or as they were), the attempts, and why none was tried."""
+    attempts: list = []
+    skipped = None
+    if methods and not is_whole(models, b.names):
+        skipped = hopeless(b.paths.database_path, b.names, b.opts)
+        if skipped:
+            log.info("no repair tried: %s", skipped)
+        else:
+            with b.costs.stage("repair"):  # also when there is no model at all
+                b.state.note("repairing", True)
+                repaired, attempts = repair(b.paths, b.ws.source, b.names, models, b.opts,
+                                            b.pool.threads, b.pool, b.second_features,
+                                            methods)
+                if repaired is not models:
+                    write_models(b.paths, repaired)
+                    models = repaired
+    b.state.data.pop("repairing", None)  # finished: kept, or rolled back
+    b.state.note("hopeless", skipped)
+    return models, attempts, skipped
 
 
 def recipes(ws: Workspace, variant: str, opts: ReconstructOptions,

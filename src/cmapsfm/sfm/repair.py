@@ -28,9 +28,9 @@ image; the cheap, exact one first:
   matches exactly.
 - ``relaxed``: map again with lower registration thresholds (:data:`cmapsfm.sfm.mapping.RELAXED`):
   a weak link of 20-30 inliers, below COLMAP's 30, can then hold. pycolmap applies them to
-  every image, so the guard rails below decide.
+  every image, so the repair rails below decide.
 - ``restart``: map again from ``restarts`` other seeds (another initial pair, other RANSAC
-  samples); each is judged by the guard rails and the best that passes is kept. With more
+  samples); each is judged by the repair rails and the best that passes is kept. With more
   than one thread COLMAP's incremental mapper is not repeatable even from one seed, so a
   break that sits on a knife's edge is a coin toss; several tosses make it a choice.
 
@@ -43,7 +43,7 @@ soundly.
 ``relaxed``, ``global`` and ``restart`` are skipped when the largest model already holds every
 image of its part of the match graph: no mapping joins images with no verified match to it.
 
-Guard rails: a repair is kept only if the largest model gains images, or there are fewer
+Repair rails: a repair is kept only if the largest model gains images, or there are fewer
 models without the largest losing any; the mean reprojection error rises by at most
 ``MAX_REPROJ_RISE`` px; and the cameras of every old model keep their layout: after a
 similarity alignment on the images it shares with the new largest model, none moves by more
@@ -59,7 +59,7 @@ from __future__ import annotations
 import logging
 import sqlite3
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable
 
@@ -148,8 +148,10 @@ def hopeless(database: Path, names: list[str], opts: ReconstructOptions) -> str 
 
 #: ``--repair auto``'s repairs, in the order it tries them.
 AUTO = ("merge", "window", "global", "pooled", "relaxed", "restart")
-#: The repairs that do not map again: seconds, where the others take a mapping each.
-CHEAP = ("merge",)
+#: The repairs tried on a variant before the originals check builds a second one: ``merge``
+#: maps nothing, and ``global`` maps every image in one pass, where a second build extracts,
+#: matches and maps them all.
+FIRST = ("merge", "global")
 
 
 def methods_of(spec: str) -> list[str]:
@@ -161,11 +163,37 @@ def repair(paths: ModelPaths, source: Path, names: list[str], models: list,
            opts: ReconstructOptions, threads: int, executor: Executor | None = None,
            second_features: SecondFeatures | None = None,
            methods: list[str] | None = None) -> tuple[list, list[Attempt]]:
-    """Try ``methods`` (default: those ``opts.repair`` names) in order; returns the models to
-    keep and the attempts.
+    """Try ``methods`` (default: those ``opts.repair`` names) in order, until the model is
+    whole; each result is kept only if the repair rails pass (:func:`judge`).
 
-    ``window`` and ``pooled`` match on ``executor`` (default: a local pool), as the matcher
-    does; ``second_features`` gives ``pooled`` its second variant.
+    Parameters
+    ----------
+    paths : ModelPaths
+        The reconstruction: its database (a repair may add matches or features to it) and
+        its ``sparse/`` folder for staging.
+    source : Path
+        The original images (cameras and colours).
+    names : list of str
+        Every image meant to be registered.
+    models : list of pycolmap.Reconstruction
+        The models built, largest first.
+    opts : ReconstructOptions
+        Mapper, window, restarts and the minimum model size.
+    threads : int
+        Threads for the mapper.
+    executor : Executor, optional
+        ``window`` and ``pooled`` match on it, as the matcher does.
+    second_features : callable, optional
+        ``name -> (keypoints, descriptors)`` from a second variant, for ``pooled``.
+    methods : list of str, optional
+        The repairs in order; :func:`methods_of` ``(opts.repair)`` by default.
+
+    Returns
+    -------
+    models : list
+        The models to keep (``models`` itself when no repair was kept).
+    attempts : list of Attempt
+        One per repair tried or skipped, with why.
     """
     methods = methods_of(opts.repair) if methods is None else methods
     attempts: list[Attempt] = []
@@ -173,85 +201,126 @@ def repair(paths: ModelPaths, source: Path, names: list[str], models: list,
         if is_whole(models, names):
             break
         start = time.perf_counter()
-        where = break_images(models, names)
-        before = state_of(models, names)
-        added: list[tuple[str, str]] = []
-        merged: list[str] = []
-        if method == "merge":
-            candidate, merged = merge_models(models, paths.database_path, source,
-                                             paths.sparse_dir, threads)
-            if not merged:
-                why = ("no model to merge: there is at most one" if len(models) < 2 else
-                       "no smaller model aligns with the largest: too few shared images and "
-                       "common points, or none that agree")
-                attempts.append(Attempt(method, where, before, before, False, why,
-                                        round(time.perf_counter() - start, 3)))
-                continue
-        elif method == "window":
-            added = _match_window(paths.database_path, names, where, opts, executor)
-            if not added:
-                attempts.append(Attempt(method, where, before, before, False,
-                                        "every pair within the window was already matched",
-                                        round(time.perf_counter() - start, 3)))
-                continue
-            candidate = run_mapper(paths, source, opts, threads, len(names),
-                                   start_from=_continued(models, opts))
-        elif method == "pooled":
-            if second_features is None:
-                attempts.append(Attempt(method, where, before, before, False,
-                                        "no second variant to pool features from",
-                                        round(time.perf_counter() - start, 3)))
-                continue
-            undo = _pool_features(paths.database_path, names, where, opts, executor,
-                                  second_features)
-            # From scratch: the model's images hold fewer keypoints than the database now.
-            candidate = run_mapper(paths, source, opts, threads, len(names))
-        elif method in ("relaxed", "global", "restart") and \
-                _part_is_whole(paths, names, models):
-            attempts.append(Attempt(method, where, before, before, False,
-                                    "the largest model holds every image of its part of the "
-                                    "match graph: no mapping joins images with no verified "
-                                    "match to it", round(time.perf_counter() - start, 3)))
-            continue
-        elif method == "global":
-            if opts.mapper == "global":
-                attempts.append(Attempt(method, where, before, before, False,
-                                        "the model is from the global mapper already",
-                                        round(time.perf_counter() - start, 3)))
-                continue
-            candidate = run_mapper(paths, source, replace(opts, mapper="global"), threads,
-                                   len(names))
-        elif method == "restart":
-            candidate, why = _best_restart(paths, source, names, models, before, opts, threads)
-        elif opts.mapper != "incremental":
-            attempts.append(Attempt(method, where, before, before, False,
-                                    "relaxed registration needs the incremental mapper",
+        where, before = break_images(models, names), state_of(models, names)
+        job = _Job(paths, source, names, models, opts, threads, executor, second_features,
+                   where)
+        tried = _TRIES[method](job)
+        if tried.models is None:
+            attempts.append(Attempt(method, where, before, before, False, tried.note,
                                     round(time.perf_counter() - start, 3)))
             continue
-        else:
-            # From scratch: continued from one side of a real split, it registered the other
-            # side onto it and bent the model (see the module docstring).
-            candidate = run_mapper(paths, source, opts, threads, len(names), relaxed=True)
-        after = state_of(candidate, names)
-        kept, judged = judge(models, candidate, before, after,
-                             min_model_size(opts.min_model_size, len(names)))
+        after = state_of(tried.models, names)
+        kept, why = judge(models, tried.models, before, after,
+                          min_model_size(opts.min_model_size, len(names)))
         if kept and method == "global":
-            doubt = untrusted(paths.database_path, candidate[0])
+            doubt = untrusted(paths.database_path, tried.models[0])
             if doubt is not None:
-                kept, judged = False, f"the global mapper's cameras are not trusted: {doubt}"
-        why = f"{judged} ({why})" if method == "restart" else judged
-        if merged:
-            why = f"{why} ({'; '.join(merged)})"
-        if not kept and added:
-            _delete_pairs(paths.database_path, added)
-        if not kept and method == "pooled":
-            undo()
+                kept, why = False, f"the global mapper's cameras are not trusted: {doubt}"
+        why = f"{why} ({tried.note})" if tried.note else why
+        if not kept:
+            tried.undo()
         attempts.append(Attempt(method, where, before, after, kept, why,
                                 round(time.perf_counter() - start, 3)))
         log.info("repair %s: %s -> %s: %s", method, before["models"], after["models"], why)
         if kept:
-            models = candidate
+            models = tried.models
     return models, attempts
+
+
+@dataclass
+class _Job:
+    """What every repair reads: the reconstruction, its models and where they break."""
+
+    paths: ModelPaths
+    source: Path
+    names: list[str]
+    models: list
+    opts: ReconstructOptions
+    threads: int
+    executor: Executor | None
+    second_features: SecondFeatures | None
+    where: list[str]
+
+    def map(self, opts: ReconstructOptions | None = None, **kwargs) -> list:
+        return run_mapper(self.paths, self.source, opts or self.opts, self.threads,
+                          len(self.names), **kwargs)
+
+
+@dataclass
+class _Tried:
+    """One repair's result: the models it made (``None``: not tried, ``note`` says why),
+    what its verdict adds (``note``), and how to take back what it wrote when not kept."""
+
+    models: list | None
+    note: str = ""
+    undo: Callable[[], None] = lambda: None
+
+
+def _merge(job: _Job) -> _Tried:
+    candidate, merged = merge_models(job.models, job.paths.database_path, job.source,
+                                     job.paths.sparse_dir, job.threads)
+    if not merged:
+        return _Tried(None, "no model to merge: there is at most one" if len(job.models) < 2
+                      else "no smaller model aligns with the largest: too few shared images "
+                      "and common points, or none that agree")
+    return _Tried(candidate, "; ".join(merged))
+
+
+def _window(job: _Job) -> _Tried:
+    database = job.paths.database_path
+    added = _match_window(database, job.names, job.where, job.opts, job.executor)
+    if not added:
+        return _Tried(None, "every pair within the window was already matched")
+    return _Tried(job.map(start_from=_continued(job.models, job.opts)),
+                  undo=lambda: _delete_pairs(database, added))
+
+
+def _pooled(job: _Job) -> _Tried:
+    if job.second_features is None:
+        return _Tried(None, "no second variant to pool features from")
+    undo = _pool_features(job.paths.database_path, job.names, job.where, job.opts,
+                          job.executor, job.second_features)
+    # From scratch: the model's images hold fewer keypoints than the database now.
+    return _Tried(job.map(), undo=undo)
+
+
+def _mapping_again(method: Callable[[_Job], _Tried]) -> Callable[[_Job], _Tried]:
+    """A repair that maps again: useless where the largest model already holds its whole
+    part of the match graph."""
+    def tried(job: _Job) -> _Tried:
+        if _part_is_whole(job.paths, job.names, job.models):
+            return _Tried(None, "the largest model holds every image of its part of the match "
+                          "graph: no mapping joins images with no verified match to it")
+        return method(job)
+    return tried
+
+
+@_mapping_again
+def _global(job: _Job) -> _Tried:
+    if job.opts.mapper == "global":
+        return _Tried(None, "the model is from the global mapper already")
+    return _Tried(job.map(replace(job.opts, mapper="global")))
+
+
+@_mapping_again
+def _restart(job: _Job) -> _Tried:
+    candidate, seeds = _best_restart(job.paths, job.source, job.names, job.models,
+                                     state_of(job.models, job.names), job.opts, job.threads)
+    return _Tried(candidate, seeds)
+
+
+@_mapping_again
+def _relaxed(job: _Job) -> _Tried:
+    if job.opts.mapper != "incremental":
+        return _Tried(None, "relaxed registration needs the incremental mapper")
+    # From scratch: continued from one side of a real split, it registered the other side
+    # onto it and bent the model (see the module docstring).
+    return _Tried(job.map(relaxed=True))
+
+
+_TRIES: dict[str, Callable[[_Job], _Tried]] = {
+    "merge": _merge, "window": _window, "pooled": _pooled, "global": _global,
+    "restart": _restart, "relaxed": _relaxed}
 
 
 def _continued(models: list, opts: ReconstructOptions):
@@ -271,7 +340,7 @@ def _part_is_whole(paths: ModelPaths, names: list[str], models: list) -> bool:
 
 def _best_restart(paths: ModelPaths, source: Path, names: list[str], models: list,
                   before: dict, opts: ReconstructOptions, threads: int) -> tuple[list, str]:
-    """The best of ``opts.restarts`` mappings from seeds ``seed+1...`` that pass the guard
+    """The best of ``opts.restarts`` mappings from seeds ``seed+1...`` that pass the repair
     rails (most images in the largest model, then fewer models, then points), or the last
     one tried when none passes; and what each seed gave."""
     size = min_model_size(opts.min_model_size, len(names))
@@ -293,7 +362,7 @@ def _best_restart(paths: ModelPaths, source: Path, names: list[str], models: lis
 
 def judge(old: list, new: list, before: dict, after: dict,
           min_size: int = 2) -> tuple[bool, str]:
-    """Whether to keep ``new`` over ``old`` (the guard rails of the module docstring; the new
+    """Whether to keep ``new`` over ``old`` (the repair rails of the module docstring; the new
     largest model must hold at least ``min_size`` images)."""
     gained = after["main_registered"] > before["main_registered"]
     fewer = (len(after["models"]) < len(before["models"])

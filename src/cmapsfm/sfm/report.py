@@ -4,14 +4,13 @@ the :class:`Report` behind ``reports/report.json``, ``report.md`` and ``--json``
 from __future__ import annotations
 
 import dataclasses
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..core import atomic
 from ..core.colmap import pycolmap
 from ..core.cost import CostMeter
+from ..core.workspace import ModelPaths
 from .matching import pair_counts
 from .viewgraph import describe_breaks, link_health, read_links
 
@@ -74,7 +73,7 @@ class Report:
     seconds: float
     repair: list[Attempt] = field(default_factory=list)
     #: Repairs of ``--repair`` not tried yet on a model that is not whole (``auto`` tries
-    #: the cheap ones on both variants before mapping again for either).
+    #: the first ones on both variants before the later ones on either).
     repairs_waiting: list[str] = field(default_factory=list)
     per_image: dict[str, list[str]] = field(default_factory=dict)
     options: dict[str, Any] = field(default_factory=dict)
@@ -98,15 +97,16 @@ class Report:
         """One model holding every image."""
         return len(self.models) == 1 and self.registered_images == self.images
 
-    def verdict(self) -> str:
-        """The report's first sentence."""
+    def verdict(self, timed: bool = True) -> str:
+        """The report's first sentence (``timed``: with the build's time)."""
         if not self.models:
             return f"No model from '{self.variant}' features."
         shape = "one model" if len(self.models) == 1 else f"{len(self.models)} models"
+        took = f" in {self.seconds:.0f} s" if timed else ""
         return (f"Features from '{self.variant}': {self.registered_images} of {self.images} "
                 f"images registered ({shape}, the largest with {self.points3D:,} points, mean "
                 f"track length {self.mean_track_length:.2f}, reprojection error "
-                f"{self.mean_reprojection_error:.2f} px) in {self.seconds:.0f} s.")
+                f"{self.mean_reprojection_error:.2f} px){took}.")
 
     def summary(self) -> dict:
         """The ``--json`` object of ``reconstruct``."""
@@ -131,14 +131,30 @@ class Report:
         values["repair"] = [Attempt(**a) for a in data.get("repair", [])]
         return cls(**values)
 
-    def write(self, json_path: Path, md_path: Path) -> None:
-        atomic.write_text(json_path, json.dumps(self.to_dict(), indent=1) + "\n")
-        atomic.write_text(md_path, render_markdown(self))
 
-    @classmethod
-    def read(cls, json_path: Path) -> "Report | None":
-        data = atomic.read_json(json_path)
-        return cls.from_dict(data) if data else None
+
+def load_report(paths: ModelPaths) -> Report | None:
+    """The report of ``paths``' reconstruction, if one was written."""
+    data = paths.load_report()
+    return Report.from_dict(data) if data else None
+
+
+def save_report(paths: ModelPaths, stage: str, values: dict) -> Report:
+    """Write ``stage``'s part of the report (:meth:`ModelPaths.save_report` merges the parts)
+    and its Markdown; the whole report is returned.
+
+    Parameters
+    ----------
+    paths : ModelPaths
+        The reconstruction whose ``reports/report.json`` and ``report.md`` are written.
+    stage : str
+        ``"reconstruct"`` (the counts: replaces the whole report), ``"checked"``,
+        ``"selection"`` or ``"dense"``.
+    values : dict
+        The part's keys, as in :meth:`Report.to_dict`; keys of other parts are ignored.
+    """
+    merged = paths.save_report(stage, values, lambda d: render_markdown(Report.from_dict(d)))
+    return Report.from_dict(merged)
 
 
 def database_counts(database: Path) -> dict:
@@ -222,7 +238,7 @@ def render_markdown(report: Report) -> str:
     if r.dense_points is not None:
         rows.append(("dense points", r.dense_points))
     rows += detail_rows(r)
-    rows.append(("total time (s)", r.seconds))
+    rows.append(("reconstruct time (s)", r.seconds))
     lines += [f"| {k} | {v} |" for k, v in rows]
     if len(r.models) > 1:
         lines += ["", "| model | registered images | points3D |", "|---:|---:|---:|"]

@@ -2,15 +2,11 @@
 
 The global mapper (GLOMAP) solves every rotation at once by averaging the pairs' relative
 rotations. Where those are weak it can return a model that holds every image and passes the
-guard rails that compare it with the model it replaces, with cameras tens of degrees wrong
-(dinoSparseRing: 16 of 16 images, 26-134 degrees off). Such a model no longer agrees with its
-own evidence: for each registered image, the relative rotations the model implies to its
-verified neighbours differ from the ones each pair's inlier matches give on their own.
-
-Measured on correct global models (the median over an image's pairs; one run each): at most
-0.7 degrees on fountain-P11, 4.3 on Lund (29 images), 5.7 on templeRing (47 images). On
-dinoSparseRing, whose pairs hold 17-20 inliers, 3-5 of the 8 images of a correct partial model
-and 11 of the 16 of a wrong one (26 degrees off) are above 10 degrees.
+repair rails that compare it with the model it replaces, with cameras tens of degrees wrong.
+Such a model no longer agrees with its own evidence: for each registered image, the relative
+rotations the model implies to its verified neighbours differ from the ones each pair's inlier
+matches give on their own. The thresholds below, and what they give on correct and wrong
+models of real sets, are in ``docs/performance.md`` (the rotation rail).
 """
 
 from __future__ import annotations
@@ -36,9 +32,8 @@ def rotation_disagreement(database: Path, model) -> dict[str, float]:
     essential matrix fitted to that pair's inlier matches alone gives, in the model's cameras.
 
     OpenCV's five-point RANSAC (2 px, a fixed seed inside each call) fits the essential
-    matrix; the angle is to the nearer of its two rotations. COLMAP's LO-RANSAC estimator was
-    tried first: on Lund's weak pairs (15-37 inliers) it returned rotations 140-160 degrees
-    off (the twisted-pair ambiguity) where OpenCV's agreed with the model within 1-2 degrees.
+    matrix; the angle is to the nearer of its two rotations (COLMAP's own estimator falls
+    into the twisted-pair ambiguity on weak pairs: ``docs/performance.md``).
     """
     posed = {im.image_id: im for im in model.images.values() if im.has_pose}
     angles: dict[str, list[float]] = {}
@@ -87,9 +82,8 @@ def _pair_rotations(a: np.ndarray, b: np.ndarray, threshold: float) -> list[np.n
     normalised points ``a``, ``b`` (N, 2); none when no essential matrix is found.
 
     Both are kept: they differ by a half turn about the baseline (the twisted pair), and on a
-    weak pair the cheirality test that picks one is unreliable: on a 28-inlier link it once
-    picked the other, and both images of the link, with two pairs each, came out 90 degrees
-    off (the mean of about 0 and 180)."""
+    weak pair the cheirality test that picks one is unreliable, and an image whose pairs
+    disagree on it would average to a quarter turn off."""
     essential, _ = cv2.findEssentialMat(a, b, np.eye(3), cv2.RANSAC, 0.999, threshold)
     if essential is None or essential.shape[0] < 3:
         return []

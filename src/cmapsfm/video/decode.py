@@ -72,8 +72,22 @@ def _open(path: Path) -> cv2.VideoCapture:
 
 
 def probe(path: str | Path) -> VideoInfo:
-    """The container's frame count, frame rate and size (raises :class:`InputError` when
-    OpenCV cannot open ``path``)."""
+    """The container's frame count, frame rate and size, without decoding.
+
+    Parameters
+    ----------
+    path : str or Path
+        A video file OpenCV's FFmpeg backend reads.
+
+    Returns
+    -------
+    VideoInfo
+
+    Raises
+    ------
+    InputError
+        OpenCV cannot open it (the message names the file).
+    """
     capture = _open(Path(path))
     try:
         return _info(capture)
@@ -90,11 +104,28 @@ def _info(capture: cv2.VideoCapture) -> VideoInfo:
 
 
 def read_frames(path: str | Path, step: int = 1) -> Iterator[Frame]:
-    """Every ``step``-th frame of the video at ``path``, in order.
+    """Every ``step``-th frame of the video at ``path``, in order, one at a time.
 
-    Frames in between are grabbed without being converted. Raises :class:`InputError` naming
-    the file when it cannot be opened, holds no frame, or ends more than :data:`COUNT_SLACK`
-    short of its declared frame count.
+    Frames in between are grabbed without being converted.
+
+    Parameters
+    ----------
+    path : str or Path
+    step : int
+        At least 1.
+
+    Yields
+    ------
+    Frame
+        Its index, timestamp (s) and pixels, shape (H, W, 3), dtype uint8, BGR.
+
+    Raises
+    ------
+    InputError
+        The file cannot be opened, holds no frame, or ends more than :data:`COUNT_SLACK` short
+        of its declared frame count (truncated).
+    ValueError
+        ``step`` below 1.
     """
     if step < 1:
         raise ValueError(f"step must be >= 1, got {step}")

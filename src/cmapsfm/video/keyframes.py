@@ -170,8 +170,22 @@ class _Chooser:
 
 def pick_keyframes(frames: Iterable[Frame], opts: FramesOptions | None = None
                    ) -> Iterator[Decision]:
-    """A :class:`Decision` for every frame of ``frames`` (in order of decision, which may
-    differ from capture order by the look-ahead)."""
+    """Which frames of a video to keep, in one streaming pass.
+
+    Parameters
+    ----------
+    frames : iterable of Frame
+        In capture order (:func:`cmapsfm.video.decode.read_frames`); only ``opts.blur_window``
+        frames ahead and the last keyframe are held.
+    opts : FramesOptions, optional
+        Blank, blur, motion and overlap thresholds.
+
+    Yields
+    ------
+    Decision
+        One per frame, kept or dropped with why, in order of decision (which may differ from
+        capture order by the look-ahead).
+    """
     opts = opts or FramesOptions()
     window = opts.blur_window
     ahead: deque[_Seen] = deque()

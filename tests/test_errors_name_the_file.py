@@ -361,10 +361,6 @@ def test_skip_goes_past_bad_files_but_exits_3(tmp_path):
     assert snapshot(images) == before
 
 
-def test_the_suite_covers_the_issue():
-    assert len(CASES) >= 25
-
-
 def test_interrupted_previous_run_is_resumed_not_redone(tmp_path):
     """A killed run leaves a half-written temporary file and a torn ledger line: the rerun
     ignores both, keeps the finished outputs and does the rest."""

@@ -119,8 +119,10 @@ def frame_of(points: np.ndarray, centres: np.ndarray, camera_ups: np.ndarray) ->
     is that plane's normal; cameras along a line or bunched (a transect, a few views): up is
     the normal of the points' flattest direction (the sea floor, a wall, a facade). Either
     points from the scene towards the cameras when they stand off it (a survey looks down at
-    its floor), else along the cameras' mean up. ``right`` is the points' widest direction
-    across up.
+    its floor), else along the cameras' mean up. Cameras held upright walking past a wall (their
+    ups agree, across the line they walk and the wall's normal) set up themselves, so a facade
+    stands upright in the view from the side. ``right`` is the points' widest direction across
+    up.
 
     Parameters
     ----------
@@ -132,18 +134,22 @@ def frame_of(points: np.ndarray, centres: np.ndarray, camera_ups: np.ndarray) ->
     if points.ndim != 2 or points.shape[1] != 3 or not len(points):
         raise ValueError(f"points must be (N, 3) with N >= 1, got {points.shape}")
     centres = np.asarray(centres, float).reshape(-1, 3)
-    mean_up = np.asarray(camera_ups, float).reshape(-1, 3).sum(axis=0)
-    spread = np.linalg.svd(centres - centres.mean(axis=0), compute_uv=False) \
-        if len(centres) >= 3 else np.zeros(3)
+    ups = np.asarray(camera_ups, float).reshape(-1, 3)
+    mean_up = ups.sum(axis=0)
+    spread, axes = np.linalg.svd(centres - centres.mean(axis=0), full_matrices=False)[1:] \
+        if len(centres) >= 3 else (np.zeros(3), np.eye(3))
+    upright = _upright(ups, axes[0] if spread[0] > 0 else None, points)
     if spread[0] > 0 and spread[1] > 0.3 * spread[0]:
-        up = np.linalg.svd(centres - centres.mean(axis=0), full_matrices=False)[2][2]
+        up = axes[2]
+    elif upright is not None:
+        up = upright
     elif len(points) >= 3:
         up = np.linalg.svd(points - points.mean(axis=0), full_matrices=False)[2][2]
     else:
         up = mean_up if np.linalg.norm(mean_up) > 1e-9 else np.array([0.0, 0.0, 1.0])
     offset = (centres.mean(axis=0) - points.mean(axis=0)) @ up if len(centres) else 0.0
     scale = np.ptp(points @ up) if len(points) >= 2 else 0.0
-    if (offset < 0 if abs(offset) > 0.1 * scale else up @ mean_up < 0):
+    if upright is None and (offset < 0 if abs(offset) > 0.1 * scale else up @ mean_up < 0):
         up = -up
     up = up / np.linalg.norm(up)
     flat = points - points.mean(axis=0)
@@ -155,6 +161,21 @@ def frame_of(points: np.ndarray, centres: np.ndarray, camera_ups: np.ndarray) ->
     right = right - (right @ up) * up
     right /= np.linalg.norm(right)
     return Frame(right=right, forward=np.cross(up, right), up=up)
+
+
+def _upright(ups: np.ndarray, line: np.ndarray | None, points: np.ndarray) -> np.ndarray | None:
+    """The cameras' shared up, when they were held upright walking past a wall: their ups
+    agree, and lie across both the line they walk and the wall's normal. (A transect over a
+    floor holds image-up along the line it swims.) ``None`` otherwise."""
+    if line is None or len(ups) < 3 or len(points) < 3:
+        return None
+    unit = ups / np.maximum(np.linalg.norm(ups, axis=1, keepdims=True), 1e-12)
+    mean = unit.mean(axis=0)
+    if np.linalg.norm(mean) < 0.8:
+        return None
+    mean /= np.linalg.norm(mean)
+    normal = np.linalg.svd(points - points.mean(axis=0), full_matrices=False)[2][2]
+    return mean if abs(mean @ line) < 0.5 and abs(mean @ normal) < 0.5 else None
 
 
 def subsample(n: int, max_points: int, seed: int = 0) -> np.ndarray:

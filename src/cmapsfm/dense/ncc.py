@@ -1,5 +1,6 @@
-"""Compiled per-pixel loops of the plane sweep (numba), where NumPy would make several
-full-size temporaries. Compiled on first use and cached on disk beside the module.
+"""The plane sweep's windowed normalised cross-correlation and best-plane update, compiled
+(numba) per pixel where NumPy would make several full-size temporaries. Compiled on first use
+and cached on disk beside the module.
 """
 
 from __future__ import annotations

@@ -21,7 +21,7 @@ from conftest import digest_tree as checksums
 from cmapsfm.cli import main
 from cmapsfm.core import errors
 from cmapsfm.core.errors import InputError, WorkspaceError
-from cmapsfm.core.workspace import Ledger, Workspace, guard
+from cmapsfm.core.workspace import Ledger, Workspace, write_guard
 from cmapsfm.dense.ply import vertex_count
 from cmapsfm.image.imageio import write_image
 from cmapsfm.sfm.groundtruth import load_ground_truth
@@ -56,12 +56,12 @@ def test_guard_refuses_the_input_folder_what_is_inside_it_and_what_contains_it(t
     (tmp_path / "out").mkdir()
     for path in (inputs, inputs / "a.jpg", inputs / "sub" / "b.png", tmp_path / "in", tmp_path):
         with pytest.raises(WorkspaceError, match="overlaps the input folder"):
-            guard(path, inputs)
-    assert guard(tmp_path / "out" / "a.jpg", inputs) == tmp_path / "out" / "a.jpg"
-    assert guard(tmp_path / "in" / "other", inputs) == tmp_path / "in" / "other"
+            write_guard(path, inputs)
+    assert write_guard(tmp_path / "out" / "a.jpg", inputs) == tmp_path / "out" / "a.jpg"
+    assert write_guard(tmp_path / "in" / "other", inputs) == tmp_path / "in" / "other"
     (tmp_path / "out" / "link").symlink_to(inputs)  # a symlink is followed before comparing
     with pytest.raises(WorkspaceError):
-        guard(tmp_path / "out" / "link" / "a.jpg", inputs)
+        write_guard(tmp_path / "out" / "link" / "a.jpg", inputs)
 
 
 def test_preview_never_overwrites_a_photo(tmp_path):

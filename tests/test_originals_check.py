@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from cmapsfm.core import atomic
-from cmapsfm.core.options import EnhanceOptions, ReconstructOptions
+from cmapsfm.core.options import EnhanceOptions, PipelineOptions, ReconstructOptions
 from cmapsfm.core.workspace import Workspace
 from cmapsfm.image.colormaps import tone_curve
 from cmapsfm.image.imageio import read_image, write_image
@@ -61,7 +61,7 @@ def test_auto_keeps_the_originals_where_the_variant_splits(half_dark, tmp_path):
     ws = Workspace.create(tmp_path / "ws", half_dark)
     chosen(ws, "ocean", "original")
     opts = ReconstructOptions(max_image_size=640, repair="off")
-    result = reconstruct(ws, opts, enhance_opts=AS_THEY_ARE)
+    result = reconstruct(ws, PipelineOptions(reconstruct=opts, enhance=AS_THEY_ARE))
     assert result.variant == "original" and result.report.registered_images == 10
     assert result.report.checked.startswith("Features from 'ocean' gave ")
     assert "the originals, built to check, gave 10/10 images in 1 model(s)" in result.report.checked
@@ -69,7 +69,8 @@ def test_auto_keeps_the_originals_where_the_variant_splits(half_dark, tmp_path):
     checked = json.loads(ws.checked_models("ocean").report_json.read_text())
     assert checked["registered_images"] < 10 or len(checked["models"]) > 1
     assert "**Checked:** Features from 'ocean'" in ws.models().report_md.read_text()
-    again = reconstruct(ws, opts, enhance_opts=AS_THEY_ARE)  # the measurement now decides
+    # The measurement now decides:
+    again = reconstruct(ws, PipelineOptions(reconstruct=opts, enhance=AS_THEY_ARE))
     assert again.variant == "original" and "mapping" not in again.report.stages
     assert again.report.registered_images == 10
 
@@ -82,8 +83,8 @@ def test_auto_builds_the_originals_where_the_variant_gives_no_model(tmp_path):
     assert len(set(tone_curve("ocean")[8:21])) == 1
     ws = Workspace.create(tmp_path / "ws", frames)
     chosen(ws, "ocean", "original")
-    result = reconstruct(ws, ReconstructOptions(max_image_size=640, repair="off"),
-                         enhance_opts=AS_THEY_ARE)
+    result = reconstruct(ws, PipelineOptions(
+        reconstruct=ReconstructOptions(max_image_size=640, repair="off"), enhance=AS_THEY_ARE))
     assert result.variant == "original" and result.report.registered_images == 10
     assert result.report.checked.startswith("Features from 'ocean' gave no usable model")
     assert "kept the originals" in result.report.checked
@@ -99,8 +100,9 @@ def test_auto_builds_the_runner_up_where_the_chosen_originals_give_no_model(tmp_
     frames = darkened(tmp_path, 2, 8, 12, pinned=False)
     ws = Workspace.create(tmp_path / "ws", frames)
     chosen(ws, "original", "enhanced")
-    result = reconstruct(ws, ReconstructOptions(max_image_size=640, repair="off"),
-                         feature_opts=FeatureOptions(min_features=0))
+    result = reconstruct(ws, PipelineOptions(
+        reconstruct=ReconstructOptions(max_image_size=640, repair="off"),
+        features=FeatureOptions(min_features=0)))
     assert result.variant == "enhanced" and result.report.registered_images == 10
     assert result.report.checked.startswith("Features from 'original' gave no usable model")
     assert "kept 'enhanced'" in result.report.checked
@@ -109,24 +111,24 @@ def test_auto_builds_the_runner_up_where_the_chosen_originals_give_no_model(tmp_
 
 @pytest.mark.slow
 def test_auto_tries_the_originals_before_mapping_repairs_on_the_variant(half_dark, tmp_path):
-    """With ``--repair auto`` the cheap repair (merge) is tried on both variants first: the
-    originals' whole model makes the variant's mapping repairs needless, so they never run."""
+    """With ``--repair auto`` the first repairs (merge, global) are tried on the variant before
+    the originals are built: the originals' whole model makes the later repairs needless."""
     ws = Workspace.create(tmp_path / "ws", half_dark)
     chosen(ws, "ocean", "original")
-    result = reconstruct(ws, ReconstructOptions(max_image_size=640, repair="auto"),
-                         enhance_opts=AS_THEY_ARE)
+    result = reconstruct(ws, PipelineOptions(
+        reconstruct=ReconstructOptions(max_image_size=640, repair="auto"), enhance=AS_THEY_ARE))
     assert result.variant == "original" and result.report.whole
     checked = json.loads(ws.checked_models("ocean").report_json.read_text())
-    assert [a["method"] for a in checked["repair"]] == ["merge"]
-    assert checked["repairs_waiting"] == ["window", "global", "pooled", "relaxed", "restart"]
-    assert "(repairs not tried: window, global, pooled, relaxed, restart)" in result.report.checked
-    assert "Not tried yet: window, global, pooled, relaxed, restart." in \
+    assert [a["method"] for a in checked["repair"]] == ["merge", "global"]
+    assert checked["repairs_waiting"] == ["window", "pooled", "relaxed", "restart"]
+    assert "(repairs not tried: window, pooled, relaxed, restart)" in result.report.checked
+    assert "Not tried yet: window, pooled, relaxed, restart." in \
         ws.checked_models("ocean").report_md.read_text()
-    # Without the measurement that now decides, a rerun goes through the guard again: each
+    # Without the measurement that now decides, a rerun goes through the check again: each
     # build resumes where it is (the originals in place, 'ocean' in checked/), none maps again.
     ws.measurements_path.unlink()
-    again = reconstruct(ws, ReconstructOptions(max_image_size=640, repair="auto"),
-                        enhance_opts=AS_THEY_ARE)
+    again = reconstruct(ws, PipelineOptions(
+        reconstruct=ReconstructOptions(max_image_size=640, repair="auto"), enhance=AS_THEY_ARE))
     assert again.variant == "original" and again.report.whole
     assert "mapping" not in again.report.stages
     assert "mapping" not in json.loads(
@@ -144,14 +146,15 @@ def test_auto_spends_the_mapping_repairs_on_both_when_neither_joins(tmp_path):
 
     ws = Workspace.create(tmp_path / "ws", two_unrelated_scenes(tmp_path))
     chosen(ws, "enhanced", "original")
-    result = reconstruct(ws, ReconstructOptions(max_image_size=640, repair="auto"),
-                         feature_opts=FeatureOptions(min_features=0))
+    result = reconstruct(ws, PipelineOptions(
+        reconstruct=ReconstructOptions(max_image_size=640, repair="auto"),
+        features=FeatureOptions(min_features=0)))
     other = "original" if result.variant == "enhanced" else "enhanced"
     theirs = json.loads(ws.checked_models(other).report_json.read_text())
     for report in (result.report.to_dict(), theirs):
         assert len(report["models"]) == 2
         assert [a["method"] for a in report["repair"]] == [
-            "merge", "window", "global", "pooled", "relaxed", "restart"]
+            "merge", "global", "window", "pooled", "relaxed", "restart"]
         assert report["repairs_waiting"] == []
         assert "mapping" not in report["stages"] and "repair" in report["stages"]
     assert "repairs not tried" not in result.report.checked
@@ -180,7 +183,7 @@ def test_a_build_without_a_usable_model_is_not_mapped_again(tmp_path, caplog):
         caplog.clear()
         with caplog.at_level("INFO"), pytest.raises(TooFewMatchesError) as failed:
             build_model(ws, "ocean", opts, enhance_opts=AS_THEY_ARE,
-                        defer_mapping_repairs=defer)
+                        defer_later_repairs=defer)
         return str(failed.value), caplog.text
 
     first, log = build(defer=True)
