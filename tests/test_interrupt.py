@@ -76,8 +76,9 @@ def no_partial_files(ws: Path) -> None:
     assert not [p for p in ws.rglob("*") if ".tmp" in p.name], "a partial file was left"
 
 
-#: Runs per kill point, each with its own seeded delay after the stage's first output.
-SEEDS = [1, 2, 3]
+#: Runs per kill point, each with its own seeded delay after the stage's first output: one in
+#: the suite (CI's time), more with ``CMAPSFM_KILL_RUNS=N`` for a soak run.
+SEEDS = list(range(1, 1 + int(os.environ.get("CMAPSFM_KILL_RUNS", "1"))))
 
 
 @pytest.fixture(scope="module")
@@ -207,7 +208,8 @@ def test_killed_reconstruct_resumes_to_the_same_model(rendered, tmp_path, point,
     images, args, reference = rendered
     ws = tmp_path / "ws"
     cmd = cli("reconstruct", images, "-w", ws, *args)
-    kill_when(cmd, KILL_POINTS[point](ws), random.Random(seed).uniform(0.0, 0.3))
+    offset = list(KILL_POINTS).index(point)  # each point its own delay, also with one run
+    kill_when(cmd, KILL_POINTS[point](ws), random.Random(seed + offset).uniform(0.0, 0.3))
     assert not (ws / "reports" / "report.json").exists()  # killed mid-stage
     got = finish(cmd)
     for key in ("images", "registered_images", "features_per_image"):

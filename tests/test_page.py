@@ -138,7 +138,8 @@ def sample_run(tmp_path_factory):
     for src in sorted(SAMPLES.glob("*.jpg"))[:6]:
         shutil.copy2(src, images / src.name)
     ws = Workspace.create(root / "ws", images)
-    opts = PipelineOptions(select=SelectOptions(max_size=640),
+    opts = PipelineOptions(select=SelectOptions(max_size=640,
+                                                candidates="original,enhanced,bone,pink,jet"),
                            reconstruct=ReconstructOptions(max_image_size=1024, dense=True),
                            dense=DenseOptions(max_image_size=400))
     return ws, run(ws, opts)

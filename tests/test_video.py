@@ -202,7 +202,9 @@ def test_run_on_a_video_registers_every_keyframe(tmp_path):
     frames, _ = dive(8, size=(1280, 720))
     video = write_video(tmp_path / "dive.mp4", frames, "mp4v", fps=5)
     ws = tmp_path / "ws"
-    proc = _cli("run", str(video), "-w", str(ws), "--json")
+    # The frames stage and the pipeline after it are under test, not the race: no selection.
+    proc = _cli("run", str(video), "-w", str(ws), "--json", "--variant", "original",
+                "--max-image-size", "960")
     assert proc.returncode == 0, proc.stderr
     summary = json.loads(proc.stdout)
     assert summary["frames"]["kept"] == 8

@@ -107,16 +107,21 @@ def _cost(ref, srcs, sizes, Kinv, A, b, x, y, depth, nx, ny, nz, radius, step, b
             continue
         cov = srs / count - sr * ss / (count * count)
         scratch[s] = 1.0 - cov / np.sqrt(var_r * var_s)
-    # Mean of the best_k smallest (n_src is small: a partial selection sort).
-    k = min(best_k, n_src)
+    return _mean_of_smallest(scratch, n_src, min(best_k, n_src))
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _mean_of_smallest(values, n, k):
+    """Mean of the ``k`` smallest of ``values[:n]`` (reordered in place): ``n`` is a handful
+    of sources, so a partial selection sort. Inlined: as fast as written inside the caller."""
     total = 0.0
     for i in range(k):
         j_min = i
-        for j in range(i + 1, n_src):
-            if scratch[j] < scratch[j_min]:
+        for j in range(i + 1, n):
+            if values[j] < values[j_min]:
                 j_min = j
-        scratch[i], scratch[j_min] = scratch[j_min], scratch[i]
-        total += scratch[i]
+        values[i], values[j_min] = values[j_min], values[i]
+        total += values[i]
     return total / k
 
 

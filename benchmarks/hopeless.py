@@ -1,0 +1,90 @@
+"""A clip with nothing to reconstruct: how fast ``cmapsfm run`` says no, against plain
+pycolmap's whole run on the same frames, one run each, back to back.
+
+    python benchmarks/hopeless.py [--plain-overlap 10]
+
+The clip: 28 frames of 1280 x 720, each a different tile of one image of a different shared
+set (fountain-P11, Lund, SUBVO, templeRing, dinoSparseRing), interleaved so that no two frames
+share a view: every pair holds only chance matches. Plain pycolmap: SIFT, sequential matching
+(``--plain-overlap`` neighbours, quadratic), incremental mapping (``reconstruct.py``'s
+``plain_pycolmap``). cmapsfm: ``run`` with its defaults; its exit is 5 with one line, and the
+table gives each stage's time from the records it left.
+Target: exit 5 in at most plain pycolmap's wall time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+from bench_inputs import DATASETS
+from reconstruct import plain_pycolmap
+
+from cmapsfm.core import atomic
+from cmapsfm.core.errors import TooFewMatchesError
+from cmapsfm.core.options import ReconstructOptions
+from cmapsfm.core.workspace import Workspace
+from cmapsfm.image.imageio import read_image, write_image
+from cmapsfm.pipeline import run
+
+#: (dataset, image, tiles across, tiles down): one image of each set, cut into tiles.
+SOURCES = (("strecha_fountain-P11", "0000.jpg", 3, 2), ("opensfm_lund", "01.jpg", 3, 2),
+           ("subvo_full", "frame_00_00_21.000.jpg", 2, 2),
+           ("subvo_full", "frame_00_04_00.000.jpg", 2, 2),
+           ("middlebury_templeRing", "templeR0001.png", 2, 2),
+           ("middlebury_dinoSparseRing", "dinoSR0001.png", 2, 2))
+
+
+def unrelated_frames(into: Path) -> Path:
+    """The clip: each source image cut into tiles, frames taken from each source in turn."""
+    into.mkdir(parents=True)
+    tiles = []
+    for dataset, name, across, down in SOURCES:
+        img = read_image(DATASETS / dataset / "images" / name)
+        h, w = img.shape[0] // down, img.shape[1] // across
+        tiles.append([cv2.resize(img[r * h:(r + 1) * h, c * w:(c + 1) * w], (1280, 720),
+                                 interpolation=cv2.INTER_AREA)
+                      for r in range(down) for c in range(across)])
+    frames = [t for round_ in itertools.zip_longest(*tiles) for t in round_ if t is not None]
+    for k, tile in enumerate(frames):
+        write_image(into / f"clip_{k:03d}.jpg", tile)
+    return into
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--plain-overlap", type=int, default=10)
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        images = unrelated_frames(Path(tmp) / "images")
+        count = len(list(images.iterdir()))
+        (Path(tmp) / "plain").mkdir()
+        plain_s, plain = plain_pycolmap(images, Path(tmp) / "plain", ReconstructOptions(
+            matcher="sequential", sequential_overlap=args.plain_overlap))
+        print(f"{'pipeline':<10}{'wall s':>8}{'ratio':>7}  outcome", flush=True)
+        print(f"{'plain':<10}{plain_s:>8.0f}{1:>7.2f}  {plain['registered']}/{count} "
+              f"registered, models {plain['models']}, {plain['points3D']} points", flush=True)
+        ws = Workspace.create(Path(tmp) / "ws", images)
+        start = time.perf_counter()
+        try:
+            run(ws)
+            outcome = "a model (not expected)"
+        except TooFewMatchesError as err:
+            outcome = f"exit 5: {err}"
+        seconds = time.perf_counter() - start
+        selection = atomic.read_json(ws.selection_file("ranking.json"))
+        state = atomic.read_json(ws.models().state_file)
+        print(f"{'cmapsfm':<10}{seconds:>8.0f}{seconds / plain_s:>7.2f}  {outcome}")
+        rounds = json.loads(ws.selection_file("rounds.json").read_text())
+        print(f"  select-colormap {selection.get('seconds', 0):.0f} s, "
+              f"{sum(len(t['rounds']) for t in rounds)} rounds: {selection.get('verdict', '')}")
+        print(f"  pairs: {state.get('pairs', '')}")
+
+
+if __name__ == "__main__":
+    main()
