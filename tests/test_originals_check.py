@@ -193,3 +193,35 @@ def test_a_build_without_a_usable_model_is_not_mapped_again(tmp_path, caplog):
     assert "mapping: started" not in log and second == first
     third, log = build(defer=False)
     assert "mapping: started" not in log and third == second
+
+
+@pytest.mark.slow
+def test_frames_that_share_nothing_are_a_fast_no_without_a_second_build(tmp_path):
+    """Ten frames of unrelated texture: the race finds no pair any candidate links and stops
+    after --min-pairs rounds; the winner makes no model; and since every candidate was
+    measured already, no other variant is built to check."""
+    import cv2
+
+    from cmapsfm.core.errors import TooFewMatchesError
+    from cmapsfm.core.options import SelectOptions
+
+    images = tmp_path / "images"
+    images.mkdir()
+    rng = np.random.default_rng(5)
+    for k in range(10):  # each its own texture: chance matches only
+        noise = cv2.GaussianBlur(rng.uniform(0, 255, (240, 320)).astype(np.float32), (0, 0), 2)
+        grey = cv2.normalize(noise, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+        write_image(images / f"f{k:02d}.png", np.dstack([grey] * 3))
+    ws = Workspace.create(tmp_path / "ws", images)
+    opts = PipelineOptions(select=SelectOptions(candidates="original,enhanced,bone",
+                                                max_size=320, min_pairs=4, max_rounds=9),
+                           reconstruct=ReconstructOptions(max_image_size=320))
+    with pytest.raises(TooFewMatchesError, match="not built to check") as failed:
+        reconstruct(ws, opts)
+    assert "too few matches" in str(failed.value) and "built to check, gave" not in \
+        str(failed.value)
+    selection = atomic.read_json(ws.selection_file("ranking.json"))
+    assert selection["no_evidence"] and selection["verdict"].startswith("No evidence")
+    rounds = json.loads(ws.selection_file("rounds.json").read_text())[0]["rounds"]
+    assert len(rounds) == 4  # --min-pairs, not --max-rounds
+    assert ws.checked_variants() == []

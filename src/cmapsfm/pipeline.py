@@ -84,6 +84,7 @@ def reconstruct(ws: Workspace, opts: PipelineOptions | None = None, *,
     image_names(ws)  # a folder that cannot be reconstructed fails before any selection
     with using(executor) as pool:
         winner = runner_up = None
+        evidence = True
         if r.variant == "auto":
             winner = read_winner(ws)
             if winner is None:
@@ -92,6 +93,7 @@ def reconstruct(ws: Workspace, opts: PipelineOptions | None = None, *,
                                          feature_opts=opts.features, on_error=on_error,
                                          executor=pool).winner
             runner_up = _runner_up(ws)
+            evidence = not read_selection(ws).get("no_evidence", False)
         candidates: list[str] = []
         if r.variant == PER_IMAGE:
             candidates = expand_variants(ws, r.per_image_candidates, select_opts=opts.select,
@@ -99,7 +101,8 @@ def reconstruct(ws: Workspace, opts: PipelineOptions | None = None, *,
                                          feature_opts=opts.features, executor=pool,
                                          per_image=False)
         result = sfm_stage.reconstruct(ws, r, winner=winner, runner_up=runner_up,
-                                       candidates=candidates, enhance_opts=opts.enhance,
+                                       candidates=candidates, evidence=evidence,
+                                       enhance_opts=opts.enhance,
                                        feature_opts=opts.features, on_error=on_error,
                                        executor=pool, verbose=verbose)
         if r.variant == "auto":

@@ -184,16 +184,16 @@ def _select(ws: Workspace, opts: SelectOptions, enhance_opts: EnhanceOptions,
         timing = scorer.timing.plus(coarse.timing) if coarse else scorer.timing
 
     ranking = _overall_ranking(tournaments)
-    winner = ranking[0]["name"]
+    winner, seconds = ranking[0]["name"], time.perf_counter() - start
     verdict = verdict_against_no_colormap(tournaments, winner, opts.score, opts.evidence_floor)
-    seconds = time.perf_counter() - start
     written.append(f"\nwinner: {winner}\n{verdict}\n")
     atomic.write_text(rounds_txt, "".join(written))
     atomic.write_text(ws.selection_file("rounds.json"),
                       json.dumps([t.to_dict() for t in tournaments], indent=1) + "\n")
     record = {"winner": winner, "verdict": verdict, "score": opts.score, "ranking": ranking,
               "images": len(names), "seconds": round(seconds, 3), "timing": timing.to_dict(),
-              "options": to_dict(opts), "enhance": to_dict(enhance_opts)}
+              "options": to_dict(opts), "enhance": to_dict(enhance_opts),
+              "no_evidence": all(t.no_evidence for t in tournaments)}
     if len(tournaments) > 1:
         record["repeats"] = agreement(tournaments)
     earlier = read_selection(ws)
@@ -324,10 +324,10 @@ def verdict_against_no_colormap(tournaments: list[Tournament], winner: str, scor
     what = "ratio-test matches" if score == "matches" else "verified inlier matches"
     tie = tournaments[0].tie if len(tournaments) == 1 else []
     if all(t.no_evidence for t in tournaments):
-        pairs = sum(1 for r in tournaments[0].rounds if not r.coarse)
-        return (f"No evidence: no candidate verified {floor} inliers on any of the {pairs} "
-                f"pairs played at full size, so the race stopped; {winner} had the most {what}."
-                " The views may share too little to reconstruct: the match graph decides.")
+        return (f"No evidence: no candidate verified {floor} inliers on any of the "
+                f"{len(tournaments[0].rounds)} pairs played, so the race stopped; {winner} had "
+                f"the most {what}. The views may share too little to reconstruct: the match "
+                "graph decides.")
     if tie:
         pairs = sum(1 for r in tournaments[0].rounds if not r.coarse)
         kind = {"original": "the originals", "enhanced": "the enhanced images"}

@@ -131,7 +131,7 @@ class Tournament:
     ranking: list[Standing] = field(default_factory=list)
     #: The race's survivors it could not tell apart, the one taken first; empty: no tie.
     tie: list[str] = field(default_factory=list)
-    #: The race stopped because no candidate reached the evidence floor on any full-size pair.
+    #: The race stopped because no candidate reached the evidence floor on any pair played.
     no_evidence: bool = False
 
     @property
@@ -322,7 +322,7 @@ def run_race(names: Sequence[str], candidates: Sequence[str],
         log-ratio to the leader plus ``z`` standard errors is below zero.
     max_rounds : int
         At most this many rounds (a pair is never played twice by the same scorer); fewer
-        when no candidate reaches ``floor`` on any of ``min_pairs`` full-size pairs.
+        when no candidate reaches ``floor`` on any of the first ``min_pairs`` rounds.
     tolerance : float
         The race stops when every survivor is, with the same confidence, within this
         log-ratio of the leader (0: never); at the end, survivors whose mean is within it
@@ -390,9 +390,9 @@ class _Race:
         self.remaining = list(candidates)
         self.eliminated: list[Standing] = []
         self.close = False
-        # Full-size rounds, and those on which some candidate reached the floor: none after
-        # ``min_pairs`` of them and the race can drop nobody, ever; it stops.
-        self.full_rounds = self.linked_rounds = 0
+        # Rounds, and those on which some candidate reached the floor: none after
+        # ``min_pairs`` of them and the race has no evidence to drop anybody with; it stops.
+        self.rounds_played = self.linked_rounds = 0
         self.no_evidence = False
 
     @property
@@ -419,12 +419,13 @@ class _Race:
             self.values[c].append(scores[c].get(self.score))
             if not is_coarse:
                 self.full_values[c].append(self.values[c][-1])
-        if not is_coarse:
-            self.full_rounds += 1
-            self.linked_rounds += max(scores[c].get(self.score) for c in self.remaining) \
-                >= self.floor
-            self.no_evidence = self.floor > 0 and self.linked_rounds == 0 \
-                and self.full_rounds >= self.min_pairs
+        # Coarse rounds count too: a set whose pairs are chance matches at the coarse size on
+        # min_pairs pairs stops there, and the build's match graph decides the rest.
+        self.rounds_played += 1
+        self.linked_rounds += max(scores[c].get(self.score) for c in self.remaining) \
+            >= self.floor
+        self.no_evidence = self.floor > 0 and self.linked_rounds == 0 \
+            and self.rounds_played >= self.min_pairs
         totals = self.totals(self.remaining)
         leader = self.leader(totals)
         evidence = {c: self.evidence(c, leader) for c in self.remaining}

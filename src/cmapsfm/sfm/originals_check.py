@@ -33,8 +33,9 @@ class OriginalsCheck:
     def __init__(self, ws: Workspace, variant: str, other: str, opts: ReconstructOptions, *,
                  enhance_opts: EnhanceOptions, feature_opts: FeatureOptions | None,
                  candidates: Sequence[str], notes: Sequence[str], on_error: str,
-                 executor: Executor, verbose: bool) -> None:
+                 executor: Executor, verbose: bool, evidence: bool = True) -> None:
         self.ws, self.variant, self.other, self.opts = ws, variant, other, opts
+        self.evidence = evidence
         self.common = dict(enhance_opts=enhance_opts, feature_opts=feature_opts,
                            on_error=on_error, executor=executor, verbose=verbose)
         self.variant_only = dict(candidates=candidates, notes=notes)
@@ -48,6 +49,12 @@ class OriginalsCheck:
         variant, other = self.variant, self.other
         if _whole(self.build(variant, defer=staged)):
             return self.built[variant]
+        if not self.evidence and not isinstance(self.built[variant], ReconstructResult):
+            # Every candidate was measured already (the race found no pair that links under
+            # any) and this one made no model: another build would only say so again, slower.
+            raise TooFewMatchesError(f"{self.built[variant]}; {variant_in_words(other)} not "
+                                     "built to check: the race found no pair that any "
+                                     "candidate links") from None
         log.info("'%s' gave %s: building %s to check", variant,
                  describe_build(self.built[variant]), variant_in_words(other))
         self.build(other, defer=staged)

@@ -26,7 +26,8 @@ log = logging.getLogger(__name__)
 
 def reconstruct(ws: Workspace, opts: ReconstructOptions | None = None, *,
                 winner: str | None = None, runner_up: str | None = None,
-                candidates: Sequence[str] = (), enhance_opts: EnhanceOptions | None = None,
+                candidates: Sequence[str] = (), evidence: bool = True,
+                enhance_opts: EnhanceOptions | None = None,
                 feature_opts: FeatureOptions | None = None, on_error: str = "fail",
                 executor: Executor | None = None, verbose: bool = False) -> ReconstructResult:
     """``ws.source`` into ``ws.sparse_dir`` with features from ``opts.variant``.
@@ -42,6 +43,9 @@ def reconstruct(ws: Workspace, opts: ReconstructOptions | None = None, *,
         the originals (built to check when the winner is the originals and falls short).
     candidates : sequence of str
         For ``best-per-image``: the concrete variants each image chooses among.
+    evidence : bool
+        For ``auto``: whether the tournament found a pair some candidate links. Without it a
+        winner that makes no usable model is not checked against another build.
     enhance_opts, feature_opts, on_error, executor, verbose
         As for :func:`~cmapsfm.sfm.reconstruct.build_model`, which builds each variant.
 
@@ -84,7 +88,8 @@ def reconstruct(ws: Workspace, opts: ReconstructOptions | None = None, *,
                                  executor=pool, **common)
         else:
             result = OriginalsCheck(ws, variant, other, opts, candidates=candidates,
-                                    notes=notes, executor=pool, **common).run()
+                                    notes=notes, executor=pool, evidence=evidence,
+                                    **common).run()
         if auto and result.variant == variant != "original" and result.report.checked is None:
             better = _originals_do_better(ws, variant, opts, enhance_opts, feature_opts)
             if better is not None:  # this run measured worse than the originals did
