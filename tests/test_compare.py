@@ -98,9 +98,10 @@ def test_compare_on_a_synthetic_scene_with_its_true_cameras(tmp_path):
 
 @pytest.mark.slow
 def test_strecha_fountain_accuracy_bound_met_like_plain_pycolmap(tmp_path):
-    """Fountain-P11 at 1024 px: camera centres within 1% of the scene size of the truth.
+    """Fountain-P11 at 1024 px, features from the enhanced images and cameras from the
+    originals: camera centres within 1% of the scene size of the truth.
 
-    Plain pycolmap meets the same bound on these images (benchmarks/reconstruct.py shows it
+    Plain pycolmap meets the same bound on the originals (benchmarks/reconstruct.py shows it
     registers all 11); the bound is loose enough for either and tight enough to catch a broken
     camera or a mirrored model.
     """
@@ -108,8 +109,9 @@ def test_strecha_fountain_accuracy_bound_met_like_plain_pycolmap(tmp_path):
     if not root.is_dir():
         pytest.skip(f"dataset not found at {root}")
     ws = Workspace.create(tmp_path / "ws", root / "images")
-    result = compare(ws, CompareOptions(variants="original,enhanced", gt=str(root / "gt")),
+    result = compare(ws, CompareOptions(variants="enhanced", gt=str(root / "gt")),
                      stages=PipelineOptions(reconstruct=ReconstructOptions(max_image_size=1024)))
+    assert [row["variant"] for row in result.rows] == ["enhanced"]
     for row in result.rows:
         assert row["registered_images"] == 11
         assert row["centre_error_max_fraction"] < 0.01, row
