@@ -138,13 +138,16 @@ def frame_of(points: np.ndarray, centres: np.ndarray, camera_ups: np.ndarray) ->
     mean_up = ups.sum(axis=0)
     spread, axes = np.linalg.svd(centres - centres.mean(axis=0), full_matrices=False)[1:] \
         if len(centres) >= 3 else (np.zeros(3), np.eye(3))
-    upright = _upright(ups, axes[0] if spread[0] > 0 else None, points)
+    # The normal of the points' flattest direction (the floor, the wall), once.
+    flattest = np.linalg.svd(points - points.mean(axis=0), full_matrices=False)[2][2] \
+        if len(points) >= 3 else None
+    upright = _upright(ups, axes[0] if spread[0] > 0 else None, flattest)
     if spread[0] > 0 and spread[1] > 0.3 * spread[0]:
         up = axes[2]
     elif upright is not None:
         up = upright
-    elif len(points) >= 3:
-        up = np.linalg.svd(points - points.mean(axis=0), full_matrices=False)[2][2]
+    elif flattest is not None:
+        up = flattest
     else:
         up = mean_up if np.linalg.norm(mean_up) > 1e-9 else np.array([0.0, 0.0, 1.0])
     offset = (centres.mean(axis=0) - points.mean(axis=0)) @ up if len(centres) else 0.0
@@ -163,18 +166,18 @@ def frame_of(points: np.ndarray, centres: np.ndarray, camera_ups: np.ndarray) ->
     return Frame(right=right, forward=np.cross(up, right), up=up)
 
 
-def _upright(ups: np.ndarray, line: np.ndarray | None, points: np.ndarray) -> np.ndarray | None:
+def _upright(ups: np.ndarray, line: np.ndarray | None,
+             normal: np.ndarray | None) -> np.ndarray | None:
     """The cameras' shared up, when they were held upright walking past a wall: their ups
     agree, and lie across both the line they walk and the wall's normal. (A transect over a
     floor holds image-up along the line it swims.) ``None`` otherwise."""
-    if line is None or len(ups) < 3 or len(points) < 3:
+    if line is None or normal is None or len(ups) < 3:
         return None
     unit = ups / np.maximum(np.linalg.norm(ups, axis=1, keepdims=True), 1e-12)
     mean = unit.mean(axis=0)
     if np.linalg.norm(mean) < 0.8:
         return None
     mean /= np.linalg.norm(mean)
-    normal = np.linalg.svd(points - points.mean(axis=0), full_matrices=False)[2][2]
     return mean if abs(mean @ line) < 0.5 and abs(mean @ normal) < 0.5 else None
 
 

@@ -390,9 +390,9 @@ class _Race:
         self.remaining = list(candidates)
         self.eliminated: list[Standing] = []
         self.close = False
-        # Rounds, and those on which some candidate reached the floor: none after
-        # ``min_pairs`` of them and the race has no evidence to drop anybody with; it stops.
-        self.rounds_played = self.linked_rounds = 0
+        # Rounds on which some candidate reached the floor: none after ``min_pairs`` rounds
+        # and the race has no evidence to drop anybody with; it stops.
+        self.linked_rounds = 0
         self.no_evidence = False
 
     @property
@@ -421,11 +421,10 @@ class _Race:
                 self.full_values[c].append(self.values[c][-1])
         # Coarse rounds count too: a set whose pairs are chance matches at the coarse size on
         # min_pairs pairs stops there, and the build's match graph decides the rest.
-        self.rounds_played += 1
         self.linked_rounds += max(scores[c].get(self.score) for c in self.remaining) \
             >= self.floor
         self.no_evidence = self.floor > 0 and self.linked_rounds == 0 \
-            and self.rounds_played >= self.min_pairs
+            and len(self.values[self.remaining[0]]) >= self.min_pairs
         totals = self.totals(self.remaining)
         leader = self.leader(totals)
         evidence = {c: self.evidence(c, leader) for c in self.remaining}
@@ -439,8 +438,7 @@ class _Race:
             for c in self.remaining if c != leader and c not in dropped)
         self.eliminated += [Standing(c, totals[c], len(self.values[c]), index) for c in dropped]
         self.remaining = [c for c in self.remaining if c not in dropped]
-        return Round(index=index, pair=pair, scores={c: scores[c] for c in scores
-                                                     if c in totals},
+        return Round(index=index, pair=pair, scores={c: scores[c] for c in totals},
                      totals=totals, dropped=dropped, coarse=is_coarse)
 
     def tied(self, leader: str) -> list[str]:

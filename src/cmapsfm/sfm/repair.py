@@ -203,7 +203,7 @@ def repair(paths: ModelPaths, source: Path, names: list[str], models: list,
         start = time.perf_counter()
         where, before = break_images(models, names), state_of(models, names)
         job = _Job(paths, source, names, models, opts, threads, executor, second_features,
-                   where)
+                   where, before)
         tried = _TRIES[method](job)
         if tried.models is None:
             attempts.append(Attempt(method, where, before, before, False, tried.note,
@@ -240,6 +240,7 @@ class _Job:
     executor: Executor | None
     second_features: SecondFeatures | None
     where: list[str]
+    before: dict
 
     def map(self, opts: ReconstructOptions | None = None, **kwargs) -> list:
         return run_mapper(self.paths, self.source, opts or self.opts, self.threads,
@@ -305,7 +306,7 @@ def _global(job: _Job) -> _Tried:
 @_mapping_again
 def _restart(job: _Job) -> _Tried:
     candidate, seeds = _best_restart(job.paths, job.source, job.names, job.models,
-                                     state_of(job.models, job.names), job.opts, job.threads)
+                                     job.before, job.opts, job.threads)
     return _Tried(candidate, seeds)
 
 
