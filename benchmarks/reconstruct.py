@@ -14,6 +14,7 @@ Target: cmapsfm / plain <= 1.15 for the same variant of pixels (original).
 from __future__ import annotations
 
 import argparse
+import sqlite3
 import tempfile
 import time
 from pathlib import Path
@@ -29,9 +30,35 @@ from cmapsfm.sfm.reconstruct import build_model
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def pairs_tried(database: Path) -> int:
+    """Pairs with a row in the database: every pair cmapsfm tried (it writes an empty one for a
+    pair without matches; COLMAP's own matchers leave none)."""
+    con = sqlite3.connect(f"file:{database}?mode=ro", uri=True)
+    try:
+        return con.execute("SELECT COUNT(*) FROM (SELECT pair_id FROM matches UNION "
+                           "SELECT pair_id FROM two_view_geometries)").fetchone()[0]
+    finally:
+        con.close()
+
+
+def _stage_clock():
+    """A function giving ``{"seconds", "cpu_seconds"}`` since its last call (threads count)."""
+    last = [time.perf_counter(), time.process_time()]
+
+    def lap() -> dict:
+        now = [time.perf_counter(), time.process_time()]
+        spent = {"seconds": now[0] - last[0], "cpu_seconds": now[1] - last[1]}
+        last[:] = now
+        return spent
+    return lap
+
+
 def plain_pycolmap(images: Path, out: Path, opts: ReconstructOptions) -> tuple[float, dict]:
+    """Plain pycolmap on ``images``: ``(seconds, {"registered", "points3D", "models",
+    "pairs", "stages"})``, the stages' wall and CPU seconds as ``{"features": {...}, ...}``."""
     threads = resolve_jobs(0)
     start = time.perf_counter()
+    lap = _stage_clock()
     db = out / "database.db"
     pycolmap.Database.open(str(db)).close()
     reader = pycolmap.ImageReaderOptions()
@@ -48,6 +75,7 @@ def plain_pycolmap(images: Path, out: Path, opts: ReconstructOptions) -> tuple[f
     extraction.sift.first_octave = opts.first_octave
     pycolmap.extract_features(db, images, reader_options=reader, extraction_options=extraction,
                               device=pycolmap.Device.cpu)
+    stages = {"features": lap()}
     matching = pycolmap.FeatureMatchingOptions()
     matching.num_threads = threads
     common = dict(matching_options=matching, verification_options=verification_options(opts),
@@ -56,8 +84,13 @@ def plain_pycolmap(images: Path, out: Path, opts: ReconstructOptions) -> tuple[f
         pairing = pycolmap.SequentialPairingOptions()
         pairing.overlap = opts.sequential_overlap
         pycolmap.match_sequential(db, pairing_options=pairing, **common)
+        with pycolmap.Database.open(str(db)) as opened:
+            pairs = len({tuple(sorted(p)) for p in
+                         pycolmap.SequentialPairGenerator(pairing, opened).all_pairs()})
     else:
         pycolmap.match_exhaustive(db, **common)
+        pairs = len(list(images.iterdir())) * (len(list(images.iterdir())) - 1) // 2
+    stages["matching"] = lap()
     mapping = pycolmap.IncrementalPipelineOptions()
     mapping.num_threads = threads
     mapping.random_seed = opts.seed
@@ -65,12 +98,14 @@ def plain_pycolmap(images: Path, out: Path, opts: ReconstructOptions) -> tuple[f
     mapping.min_model_size = max(2, min(opts.min_model_size, n // 2))
     (out / "sparse").mkdir()
     models = pycolmap.incremental_mapping(db, images, out / "sparse", mapping)
+    stages["mapping"] = lap()
     seconds = time.perf_counter() - start
     best = max(models.values(), key=lambda r: r.num_reg_images()) if models else None
     return seconds, {"registered": best.num_reg_images() if best else 0,
                      "points3D": best.num_points3D() if best else 0,
                      "models": sorted((m.num_reg_images() for m in models.values()),
-                                      reverse=True)}
+                                      reverse=True),
+                     "pairs": pairs, "stages": stages}
 
 
 def main() -> None:

@@ -1,107 +1,218 @@
-"""Scale-out: enhance, feature extraction and matching on 1 and 2 local workers and on a Dask
-LocalCluster of 2 workers, as ratios within one run; and Dask's overhead per task.
+"""A survey's cost as it grows: the whole ``cmapsfm run`` (defaults) against plain pycolmap's
+sequential pipeline, per stage, on every 4th, every 2nd and every frame of ``subvo_full``
+(55, 110 and 220 frames).
 
-Each executor is started and warmed up before it is timed (a pool's start is paid once per
-command, not per image). Every stage runs in a fresh workspace, and the outputs of all
-executors are checked to be identical.
+    python benchmarks/scale.py [--steps 4 2 1] [--pipelines plain cmapsfm]
+                               [--dataset subvo_full] [--rows rows.jsonl]
 
-    python benchmarks/scale.py [IMAGES] [--max-image-size 1600] [--tasks 400]
-
-Prints a Markdown table (seconds, speed-up over one worker, Dask against the local pool).
+Each pipeline runs in a process of its own; the parent samples the resident memory of that
+process and every process it starts (workers included) twice a second, so the peak is the
+whole tree's. Plain pycolmap: cameras as cmapsfm groups them, SIFT on the original files with
+COLMAP's defaults, sequential matching (10 neighbours and the quadratic ones, COLMAP's default),
+incremental mapping, one thread per core. cmapsfm: ``run`` with its defaults (enhance, the race,
+reconstruct with ``--matcher auto``, repairs, the report page). Per stage: wall and CPU
+seconds (CPU where the stage records it), pairs matched, registered frames, models, points,
+peak memory; then each stage's growth exponent (log time ratio / log size ratio) and the
+whole run's. ``--rows`` keeps each finished row as a JSON line (and reads the ones already
+there, so a stopped benchmark goes on where it was). Mapping on 1,000 and 2,000 synthetic
+views with known cameras: ``scale_mapping.py``.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import math
+import resource
+import subprocess
+import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
-from cmapsfm.core.colmap import pycolmap
-from cmapsfm.core.executor import DaskExecutor, LocalExecutor
-from cmapsfm.core.options import EnhanceOptions, ReconstructOptions
-from cmapsfm.core.workspace import Workspace
-from cmapsfm.image.stages import enhance
-from cmapsfm.sfm.features import extract_variant_features, import_cameras
-from cmapsfm.sfm.matching import match_database, pair_counts
+from bench_inputs import DATASETS, every_nth
 
-ROOT = Path(__file__).resolve().parents[1]
+PIPELINES = ("plain", "cmapsfm")
 
 
-class _Nothing:
-    def __call__(self, x: int) -> int:
-        return x
+def _cpu() -> float:
+    """CPU seconds of this process and of its children that have ended."""
+    own, children = (resource.getrusage(who) for who in (resource.RUSAGE_SELF,
+                                                         resource.RUSAGE_CHILDREN))
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
 
 
-def _digest(folder: Path) -> dict:
-    import hashlib
+def plain(images: Path, out: Path) -> dict:
+    """Plain pycolmap: features, sequential matching, incremental mapping; seconds per stage."""
+    from reconstruct import plain_pycolmap
 
-    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.iterdir())}
+    from cmapsfm.core.options import ReconstructOptions
 
-
-def _keypoints(database: Path) -> dict:
-    with pycolmap.Database.open(str(database)) as db:
-        return {im.name: db.read_keypoints(im.image_id).tobytes() for im in db.read_all_images()}
-
-
-def run_stages(images: Path, executor, opts: ReconstructOptions, tmp: Path, label: str) -> dict:
-    ws = Workspace.create(tmp / label, images)
-    t0 = time.perf_counter()
-    enhance(ws, EnhanceOptions(), executor=executor)
-    t1 = time.perf_counter()
-    names = sorted(p.name for p in images.iterdir())
-    import_cameras(ws.database_path, images, names, opts)
-    t2 = time.perf_counter()
-    extract_variant_features(ws.database_path, images, "enhanced", opts, EnhanceOptions(),
-                             executor=executor)
-    t3 = time.perf_counter()
-    match_database(ws.database_path, opts, executor)
-    t4 = time.perf_counter()
-    return {"enhance": t1 - t0, "features": t3 - t2, "matching": t4 - t3,
-            "outputs": (_digest(ws.enhanced_dir), _keypoints(ws.database_path),
-                        pair_counts(ws.database_path))}
+    _, r = plain_pycolmap(images, out, ReconstructOptions(matcher="sequential",
+                                                          sequential_overlap=10))
+    return {"stages": r["stages"], "pairs": r["pairs"], "registered": r["registered"],
+            "models": len(r["models"]), "points": r["points3D"]}
 
 
-def overhead(executor, tasks: int) -> float:
-    """Seconds per task of a task that does nothing."""
-    start = time.perf_counter()
-    for _ in executor.map(_Nothing(), range(tasks)):
-        pass
-    return (time.perf_counter() - start) / tasks
+def cmapsfm(images: Path, out: Path) -> dict:
+    """``run`` with its defaults; seconds per stage as the run records them."""
+    from reconstruct import pairs_tried
+
+    from cmapsfm.core.workspace import Workspace
+    from cmapsfm.pipeline import PipelineOptions, run
+
+    ws = Workspace.create(out / "ws", images)
+    result = run(ws, PipelineOptions())
+    r = result.reconstruction.report
+    stages = {"enhance": {"seconds": result.enhanced.seconds},
+              "race": {"seconds": result.selection.seconds},
+              **{k: {"seconds": v["seconds"], "cpu_seconds": v.get("cpu_seconds")}
+                 for k, v in r.stages.items()},
+              "page": {"seconds": result.page.seconds}}
+    return {"stages": stages, "pairs": pairs_tried(ws.database_path),
+            "registered": r.registered_images, "models": len(r.models), "points": r.points3D,
+            "variant": r.variant,
+            "pairing": r.pairs, "repaired": [a.method for a in r.repair if a.kept]}
+
+
+def _one(pipeline: str, images: Path, out: Path) -> None:
+    from cmapsfm.core.colmap import quiet_logs
+
+    quiet_logs()
+    start, cpu = time.perf_counter(), _cpu()
+    row = {"plain": plain, "cmapsfm": cmapsfm}[pipeline](images, out)
+    row.update(wall=time.perf_counter() - start, cpu=_cpu() - cpu)
+    print(json.dumps(row, default=str))
+
+
+def _tree_rss_mb(pid: int) -> float:
+    import psutil
+
+    try:
+        root = psutil.Process(pid)
+        procs = [root, *root.children(recursive=True)]
+    except psutil.NoSuchProcess:
+        return 0.0
+    total = 0
+    for p in procs:
+        try:
+            total += p.memory_info().rss
+        except psutil.NoSuchProcess:
+            pass
+    return total / 2**20
+
+
+def measure(pipeline: str, images: Path, out: Path) -> dict:
+    """One pipeline on ``images`` in a child process, with its process tree's peak memory."""
+    child = subprocess.Popen([sys.executable, __file__, "--one", pipeline, str(images),
+                              str(out)], stdout=subprocess.PIPE, text=True)
+    peak = [0.0]
+
+    def sample() -> None:
+        while child.poll() is None:
+            peak[0] = max(peak[0], _tree_rss_mb(child.pid))
+            time.sleep(0.5)
+
+    sampler = threading.Thread(target=sample, daemon=True)
+    sampler.start()
+    stdout, _ = child.communicate()
+    sampler.join()
+    if child.returncode != 0:
+        return {"failed": child.returncode, "peak_mb": peak[0]}
+    row = json.loads(stdout.strip().splitlines()[-1])
+    row["peak_mb"] = peak[0]
+    return row
+
+
+def _exponent(a: float, b: float, size_a: int, size_b: int) -> str:
+    return f"{math.log(b / a) / math.log(size_b / size_a):.2f}" if a > 0 and b > 0 else "-"
+
+
+def table(rows: list[dict]) -> None:
+    """The per-stage table, the whole-run comparison and the growth exponents."""
+    print("\n| frames | pipeline | stage | wall s | CPU s |")
+    print("|---:|---|---|---:|---:|")
+    for r in rows:
+        for stage, v in r.get("stages", {}).items():
+            cpu = f"{v['cpu_seconds']:.0f}" if v.get("cpu_seconds") else ""
+            print(f"| {r['frames']} | {r['pipeline']} | {stage} | {v['seconds']:.0f} | {cpu} |")
+    print("\n| frames | pipeline | wall s | CPU s | peak MB (all processes) | pairs tried | "
+          "registered | models | points | cmapsfm / plain wall |")
+    print("|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    by = {(r["frames"], r["pipeline"]): r for r in rows}
+    for r in rows:
+        if "failed" in r:
+            print(f"| {r['frames']} | {r['pipeline']} | failed (exit {r['failed']}) |")
+            continue
+        base = by.get((r["frames"], "plain"))
+        ratio = (f"{r['wall'] / base['wall']:.2f}x"
+                 if r["pipeline"] == "cmapsfm" and base and "wall" in base else "")
+        print(f"| {r['frames']} | {r['pipeline']} | {r['wall']:.0f} | {r['cpu']:.0f} | "
+              f"{r['peak_mb']:,.0f} | {r['pairs']:,} | {r['registered']}/{r['frames']} | "
+              f"{r['models']} | {r['points']:,} | {ratio} |")
+    print("\n| pipeline | stage | " + " | ".join(
+        f"{a} -> {b}" for a, b in _spans(rows)) + " |")
+    print("|---|---|" + "---:|" * len(_spans(rows)))
+    for pipeline in PIPELINES:
+        mine = [r for r in rows if r["pipeline"] == pipeline and "wall" in r]
+        stages = list(dict.fromkeys(s for r in mine for s in r["stages"])) + ["whole run"]
+        for stage in stages:
+            cells = []
+            for a, b in _spans(rows):
+                ra, rb = by.get((a, pipeline)), by.get((b, pipeline))
+                if not ra or not rb or "wall" not in ra or "wall" not in rb:
+                    cells.append("-")
+                    continue
+                ta, tb = ((ra["wall"], rb["wall"]) if stage == "whole run" else
+                          (ra["stages"].get(stage, {}).get("seconds", 0),
+                           rb["stages"].get(stage, {}).get("seconds", 0)))
+                cells.append(_exponent(ta, tb, a, b))
+            print(f"| {pipeline} | {stage} | " + " | ".join(cells) + " |")
+
+
+def _spans(rows: list[dict]) -> list[tuple[int, int]]:
+    sizes = sorted({r["frames"] for r in rows})
+    spans = list(zip(sizes, sizes[1:]))
+    return spans + ([(sizes[0], sizes[-1])] if len(sizes) > 2 else [])
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("images", nargs="?", type=Path, default=ROOT / "data/samples/images")
-    parser.add_argument("--max-image-size", type=int, default=1600)
-    parser.add_argument("--tasks", type=int, default=400)
+    parser.add_argument("--dataset", default="subvo_full")
+    parser.add_argument("--steps", type=int, nargs="+", default=[4, 2, 1])
+    parser.add_argument("--pipelines", nargs="+", choices=PIPELINES, default=list(PIPELINES))
+    parser.add_argument("--rows", type=Path, help="JSON lines of finished rows (read and added)")
+    parser.add_argument("--one", nargs=3, help=argparse.SUPPRESS)
     args = parser.parse_args()
-    opts = ReconstructOptions(max_image_size=args.max_image_size, matcher="exhaustive")
-    images = sorted(args.images.iterdir())
-    print(f"{len(images)} images from {args.images}, features at {args.max_image_size} px, "
-          f"exhaustive matching")
-    rows, per_task = {}, {}
+    if args.one:
+        _one(args.one[0], Path(args.one[1]), Path(args.one[2]))
+        return
+    source = DATASETS / args.dataset / "images"
+    rows = ([json.loads(line) for line in args.rows.read_text().splitlines() if line.strip()]
+            if args.rows and args.rows.exists() else [])
+    done = {(r["step"], r["pipeline"]) for r in rows}
     with tempfile.TemporaryDirectory() as tmp:
-        for label, make in (("local, 1 worker", lambda: LocalExecutor(1)),
-                            ("local, 2 workers", lambda: LocalExecutor(2)),
-                            ("dask, 2 workers", lambda: DaskExecutor("", jobs=2))):
-            with make() as executor:
-                per_task[label] = overhead(executor, args.tasks)  # also warms the workers up
-                rows[label] = run_stages(args.images, executor, opts, Path(tmp), label)
-    reference = rows["local, 1 worker"]["outputs"]
-    same = all(r["outputs"] == reference for r in rows.values())
-    one, two, dask = (rows[k] for k in rows)
-    print("\n| stage | local, 1 worker s | local, 2 workers s | dask, 2 workers s | "
-          "local 2 / local 1 speed-up | dask 2 / local 2 time |")
-    print("|---|---:|---:|---:|---:|---:|")
-    for stage in ("enhance", "features", "matching"):
-        print(f"| {stage} | {one[stage]:.2f} | {two[stage]:.2f} | {dask[stage]:.2f} | "
-              f"{one[stage] / two[stage]:.2f}x | {dask[stage] / two[stage]:.2f}x |")
-    print("\n| executor | overhead per task ms |")
-    print("|---|---:|")
-    for label, seconds in per_task.items():
-        print(f"| {label} | {seconds * 1000:.2f} |")
-    print(f"\nidentical outputs (enhanced files, keypoints, pair counts) on all three: {same}")
+        for step in args.steps:
+            images = every_nth(source, step, Path(tmp) / f"every_{step}" / "images")
+            frames = len(list(images.iterdir()))
+            for pipeline in args.pipelines:
+                if (step, pipeline) in done:
+                    continue
+                out = Path(tmp) / f"every_{step}" / pipeline
+                out.mkdir()
+                row = {"step": step, "frames": frames, "pipeline": pipeline,
+                       **measure(pipeline, images, out)}
+                rows.append(row)
+                if args.rows:
+                    with args.rows.open("a") as f:
+                        f.write(json.dumps(row, default=str) + "\n")
+                print(f"{frames} frames, {pipeline}: " + (
+                    f"{row['wall']:.0f} s, {row['registered']}/{frames}, {row['points']:,} "
+                    f"points, {row['pairs']:,} pairs, peak {row['peak_mb']:,.0f} MB"
+                    if "wall" in row else f"failed (exit {row['failed']})"), flush=True)
+    print(f"\n{args.dataset}, every {', '.join(map(str, args.steps))} frame(s)")
+    table(sorted(rows, key=lambda r: (r["frames"], PIPELINES.index(r["pipeline"]))))
 
 
 if __name__ == "__main__":

@@ -1,4 +1,5 @@
 import hashlib
+import os
 import shutil
 import zlib  # noqa: F401  (before anything imports pycolmap; see src/cmapsfm/__init__.py)
 from pathlib import Path
@@ -32,3 +33,25 @@ def dataset(name: str) -> Path:
     if not path.is_dir():
         pytest.skip(f"dataset {name} not found at {path}")
     return path
+
+
+CHROMIUM, CHROMEDRIVER = Path("/usr/bin/chromium"), Path("/usr/bin/chromedriver")
+
+
+def headless_chromium():
+    """Debian's headless Chromium through chromedriver (WebGL in software); skips where it is
+    not installed, fails in CI, which must install it."""
+    if not (CHROMIUM.exists() and CHROMEDRIVER.exists()):
+        if os.environ.get("CI"):
+            pytest.fail("CI must install chromium and chromium-driver (.ci/run does)")
+        pytest.skip("Debian's chromium and chromium-driver are not installed")
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    opts = webdriver.ChromeOptions()
+    for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--window-size=1300,900",
+                "--disable-dev-shm-usage", "--enable-unsafe-swiftshader"):  # WebGL in software
+        opts.add_argument(arg)
+    opts.binary_location = str(CHROMIUM)
+    opts.set_capability("goog:loggingPrefs", {"browser": "ALL"})
+    return webdriver.Chrome(service=Service(str(CHROMEDRIVER)), options=opts)

@@ -2,15 +2,13 @@
 run opened in headless Chromium (every section, every picture decoded, nothing failed)."""
 
 import base64
-import os
 import re
 import shutil
-from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
-from conftest import SAMPLES
+from conftest import SAMPLES, headless_chromium
 
 from cmapsfm.core.colmap import pycolmap
 from cmapsfm.core.errors import WorkspaceError
@@ -30,8 +28,6 @@ from cmapsfm.page.html import table
 from cmapsfm.pipeline import PipelineOptions, run
 from cmapsfm.select.selection import select_colormap
 from cmapsfm.sfm.matching import verified_points
-
-CHROMIUM, CHROMEDRIVER = Path("/usr/bin/chromium"), Path("/usr/bin/chromedriver")
 
 
 def test_a_survey_over_a_floor_is_seen_from_above():
@@ -151,7 +147,7 @@ def test_the_run_writes_a_page_whose_numbers_are_the_models(sample_run):
     page = ws.report_html.read_text()
     assert result.page.path == ws.report_html
     assert result.page.sections == ["verdict", "enhancement", "selection", "view-graph", "model",
-                                    "weakest-link", "dense", "cost", "next"]
+                                    "model-3d", "weakest-link", "dense", "cost", "next"]
     model = pycolmap.Reconstruction(str(ws.sparse_model_dir(0)))
     assert f"{model.num_points3D():,} points" in page
     assert f"{vertex_count(ws.dense_paths.fused):,} dense points" in page
@@ -169,29 +165,12 @@ def test_verified_points_are_the_same_pair_read_either_way(sample_run):
     assert np.array_equal(ab[0], ba[1]) and np.array_equal(ab[1], ba[0])
 
 
-def _browser():
-    if not (CHROMIUM.exists() and CHROMEDRIVER.exists()):
-        if os.environ.get("CI"):
-            pytest.fail("CI must install chromium and chromium-driver (.ci/run does)")
-        pytest.skip("Debian's chromium and chromium-driver are not installed")
-    from selenium import webdriver
-    from selenium.webdriver.chrome.service import Service
-
-    opts = webdriver.ChromeOptions()
-    for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--window-size=1300,900",
-                "--disable-dev-shm-usage"):
-        opts.add_argument(arg)
-    opts.binary_location = str(CHROMIUM)
-    opts.set_capability("goog:loggingPrefs", {"browser": "ALL"})
-    return webdriver.Chrome(service=Service(str(CHROMEDRIVER)), options=opts)
-
-
 @pytest.mark.slow
 def test_the_page_renders_in_headless_chromium(sample_run, tmp_path):
     ws, result = sample_run
     from selenium.webdriver.support.ui import WebDriverWait
 
-    driver = _browser()
+    driver = headless_chromium()
     try:
         driver.get(ws.report_html.resolve().as_uri())
         # get() can return before a large offline page has finished loading (seen once in CI

@@ -92,11 +92,11 @@ def test_two_unrelated_scenes_are_reported_as_a_split(tmp_path):
                for line in first)
     # The repairs were tried, found nothing to join, and were rolled back.
     assert [(a.method, a.kept) for a in report.repair] == [
-        ("merge", False), ("window", False), ("global", False), ("pooled", False),
-        ("relaxed", False), ("restart", False)]
+        ("merge", False), ("bridge", False), ("window", False), ("global", False),
+        ("pooled", False), ("relaxed", False), ("restart", False)]
     assert "no smaller model aligns" in report.repair[0].why
-    assert "already matched" in report.repair[1].why
-    assert all("every image of its part" in report.repair[k].why for k in (2, 4, 5))
+    assert "already matched" in report.repair[2].why
+    assert all("every image of its part" in report.repair[k].why for k in (1, 3, 5, 6))
     md = ws.models().report_md.read_text().splitlines()
     assert md[0].startswith("**Features from 'original': ") and "(2 models" in md[0]
     assert any(ln.startswith("**Split:** The reconstruction split into 2 models") for ln in md)

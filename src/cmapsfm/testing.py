@@ -324,3 +324,34 @@ def synthetic_sequence(database: str | Path, views: int, *, points: int = 500,
             noise.point2D_stddev = noise_px
             pycolmap.synthesize_noise(noise, truth, db)
     return truth
+
+
+def weaken_links(database: str | Path, truth, pairs: list[tuple[str, str]], keep: int,
+                 *, tracked: bool = True, seed: int = 0) -> None:
+    """Keep ``keep`` matches in each image pair ``(name_a, name_b)`` of ``database``: a weak
+    stretch of a survey, where COLMAP's mapper (30 inliers to register an image) splits.
+
+    ``tracked``: the matches of the same ``keep`` 3D points of ``truth``
+    (:func:`synthetic_sequence`'s reconstruction) in every pair, so a few features are tracked
+    through the stretch; otherwise each pair keeps its own random ``keep``, and no track runs
+    through it (two-view tracks only: the scale across it is not measured).
+    """
+    rng = np.random.default_rng(seed)
+    chosen = set(rng.choice(sorted(truth.points3D), keep, replace=False).tolist())
+    by_name = {im.name: im for im in truth.images.values()}
+    with pycolmap.Database.open(str(database)) as db:
+        ids = {im.name: im.image_id for im in db.read_all_images()}
+        for name_a, name_b in pairs:
+            a, b = ids[name_a], ids[name_b]
+            geometry = db.read_two_view_geometry(a, b)
+            inliers = geometry.inlier_matches
+            if tracked:
+                observed = by_name[name_a].points2D
+                kept = [observed[int(i)].point3D_id in chosen for i in inliers[:, 0]]
+            else:
+                kept = np.sort(rng.choice(len(inliers), keep, replace=False))
+            geometry.inlier_matches = inliers[kept]
+            db.delete_matches(a, b)
+            db.write_matches(a, b, geometry.inlier_matches)
+            db.delete_two_view_geometry(a, b)
+            db.write_two_view_geometry(a, b, geometry)

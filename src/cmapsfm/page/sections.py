@@ -22,7 +22,7 @@ from ..select.selection import read_tournaments
 from ..sfm.matching import verified_points
 from ..sfm.report import Report, detail_rows, load_report
 from ..sfm.viewgraph import capture_order, inliers_between, model_of
-from . import charts, image_panels
+from . import charts, image_panels, viewer
 from .html import Section, esc, paragraph, picture, table
 from .scene import scene_of
 
@@ -200,6 +200,25 @@ def model(src: Sources) -> Section | None:
     return Section("model", "The model", "".join(body))
 
 
+def model_3d(src: Sources) -> Section | None:
+    if not src.models:
+        return None
+    rec = src.models[0]
+    weakest = src.report.view_graph["consecutive"]["weakest"] if src.report else []
+    fused = src.ws.dense_paths.fused
+    dense = _cloud(fused) if fused.exists() else None
+    data = viewer.payload(rec, scene_of(rec).frame(), max_points=src.opts.max_points,
+                          weakest=tuple(weakest[0]["images"]) if weakest else None, dense=dense)
+    shown = data["clouds"]["sparse"]["count"]
+    caption = (f"Model 0: {rec.num_reg_images()} cameras"
+               + (" (the weakest link's two in red)" if weakest else "")
+               + f", {shown:,} of its {rec.num_points3D():,} points"
+               + (f"; the dense cloud ({data['clouds']['dense']['count']:,} of "
+                  f"{len(dense[0]):,} points) by its button" if dense is not None else "")
+               + ". Drag to turn, wheel to zoom, right-drag to pan.")
+    return Section("model-3d", "The model, in 3D", viewer.viewer_html(data, caption))
+
+
 def weakest_link(src: Sources) -> Section | None:
     r = src.report
     if r is None or not r.view_graph["consecutive"]["weakest"]:
@@ -297,8 +316,8 @@ def next_steps(src: Sources) -> Section | None:
     return Section("next", "Next", "<ul>" + "".join(f"<li>{i}</li>" for i in items) + "</ul>")
 
 
-SECTIONS = (verdict, enhancement, selection, view_graph, model, weakest_link, repairs, dense,
-            cost, next_steps)
+SECTIONS = (verdict, enhancement, selection, view_graph, model, model_3d, weakest_link, repairs,
+            dense, cost, next_steps)
 
 
 # -- helpers -------------------------------------------------------------------------------------

@@ -26,6 +26,7 @@ from scipy.sparse.linalg import eigsh
 from ..core.colmap import pycolmap
 from ..core.cost import own_peak_memory_mb
 from ..core.executor import Executor, limit_threads, using
+from .registration import relax
 
 log = logging.getLogger(__name__)
 
@@ -126,11 +127,13 @@ class ClusterModel:
 
 class MapCluster:
     """Worker side: COLMAP's incremental mapper on one cluster's images of the shared
-    database, one thread; the largest model is written to the cluster's folder."""
+    database, one thread (``relaxed``: with the repairs' lower registration thresholds); the
+    largest model is written to the cluster's folder."""
 
-    def __init__(self, database: Path, images: Path, min_model_size: int, seed: int) -> None:
+    def __init__(self, database: Path, images: Path, min_model_size: int, seed: int,
+                 relaxed: bool = False) -> None:
         self.database, self.images = str(database), str(images)
-        self.min_model_size, self.seed = min_model_size, seed
+        self.min_model_size, self.seed, self.relaxed = min_model_size, seed, relaxed
 
     def __call__(self, item: tuple[int, list[str], Path]) -> ClusterModel:
         limit_threads(1)
@@ -142,6 +145,8 @@ class MapCluster:
         options.min_model_size = min(self.min_model_size, len(names))
         options.random_seed = self.seed
         options.extract_colors = False  # the driver colours the joined model
+        if self.relaxed:
+            relax(options)
         shutil.rmtree(folder, ignore_errors=True)
         scratch = folder.with_name(f".tmp-{folder.name}")
         shutil.rmtree(scratch, ignore_errors=True)
@@ -164,9 +169,10 @@ class MapCluster:
 
 def map_clusters(database: Path, images: Path, clusters: list[list[str]],
                  folders: list[Path], *, min_model_size: int, seed: int,
-                 executor: Executor | None = None) -> list[ClusterModel]:
+                 executor: Executor | None = None, relaxed: bool = False
+                 ) -> list[ClusterModel]:
     """Map each cluster as one task on ``executor``; the results in cluster order."""
-    task = MapCluster(database, images, min_model_size, seed)
+    task = MapCluster(database, images, min_model_size, seed, relaxed)
     out: list[ClusterModel] = []
     with using(executor) as pool:
         for outcome in pool.map(task, list(zip(range(len(clusters)), clusters, folders))):

@@ -19,6 +19,7 @@ from ..core.options import ReconstructOptions
 from ..core.workspace import ModelPaths
 from .clusters import map_clusters, partition
 from .merge import merge_clusters
+from .registration import relax
 from .usable import min_model_size
 from .viewgraph import capture_order, read_links
 
@@ -60,7 +61,8 @@ def run_mapper(paths: ModelPaths, source: Path, opts: ReconstructOptions, thread
                executor: Executor | None = None) -> list:
     """The mapper's models, largest first, coloured from the originals; nothing is written.
 
-    ``relaxed`` lowers the registration thresholds (see :data:`RELAXED`) for the repair stage.
+    ``relaxed`` lowers the registration thresholds (:data:`.registration.RELAXED`) for a
+    repair.
     ``start_from``: a model of this database the incremental mapper continues (registering
     the images it lacks, then making models of what is left) instead of starting over.
     """
@@ -86,9 +88,7 @@ def run_mapper(paths: ModelPaths, source: Path, opts: ReconstructOptions, thread
             options.min_model_size = min_size
             options.random_seed = opts.seed
             if relaxed:
-                for key, value in RELAXED.items():
-                    target = options.mapper if hasattr(options.mapper, key) else options
-                    setattr(target, key, value)
+                relax(options)
             with progress.bar("mapping (registered images)", num_images) as advance:
                 models = pycolmap.incremental_mapping(
                     paths.database_path, source, tmp / "models", options, input_path=start,
@@ -149,16 +149,6 @@ def _without_redundant(models: list) -> list:
         kept.append(rec)
         seen |= names
     return kept
-
-
-#: Registration thresholds of the ``relaxed`` repair (COLMAP's defaults in the comments).
-#: The initial pair keeps COLMAP's 100 inliers: lowering it let a weak pair start a model
-#: whose cameras collapsed onto one point.
-RELAXED = {
-    "abs_pose_min_num_inliers": 15,     # 30
-    "abs_pose_min_inlier_ratio": 0.1,   # 0.25
-    "min_num_matches": 10,              # 15
-}
 
 
 def write_models(paths: ModelPaths, models: list) -> None:

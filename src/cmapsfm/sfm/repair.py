@@ -6,8 +6,15 @@ image; the cheap, exact one first:
 - ``merge``: align each smaller model to the largest through the images they share or the
   points they have in common (through a shared image or the cross matches at the break), then
   triangulate again and adjust (:mod:`cmapsfm.sfm.merge`); the mapper is not run again, so it
-  takes seconds where the others map every image again, and it declines at once when the
+  takes seconds where the others map again, and it declines at once when the
   models have too little in common.
+- ``bridge``: map only the images within ``2 * repair_window`` of each break (capture order),
+  with the lower registration thresholds of ``relaxed``, one task per break on the executor;
+  each such bridge shares images with the models on both sides of its break, and merge's
+  checks chain them into one (:func:`cmapsfm.sfm.merge.merge_clusters`). The repair of a
+  survey: it maps a few dozen images where the others map every one again. Skipped when the
+  breaks' neighbourhoods hold half the images or more (then mapping everything costs little
+  more).
 - ``window``: match every pair within ``repair_window`` images of each break (and of each
   unregistered image) that the matcher did not try (sequential, spatial and vocabulary-tree
   matching skip most pairs), and the break images' transitive pairs (linked through a common
@@ -19,16 +26,17 @@ image; the cheap, exact one first:
   degrees apart, links of 17-20 inliers) it has made 16 images with cameras 26-134 degrees
   wrong, which the rails that compare a repair with the model it replaces cannot see, so a
   global model is also checked against its own pairs' rotations
-  (:func:`cmapsfm.sfm.rotations.untrusted`).
+  (:func:`cmapsfm.sfm.rotations.untrusted`), and its scale must carry through it
+  (:func:`cmapsfm.sfm.tracks.unscaled`).
 - ``pooled``: give each image at a break the keypoints of a second variant too (the originals,
   or the enhanced images when the model is from the originals), minus those within
   ``POOL_RADIUS`` px of one it has, so neither variant loses what the other found; then match
   the pairs within the window again and map again. New keypoints are appended, so the
   existing matches of these images stay valid, and a rollback restores the old features and
   matches exactly.
-- ``relaxed``: map again with lower registration thresholds (:data:`cmapsfm.sfm.mapping.RELAXED`):
-  a weak link of 20-30 inliers, below COLMAP's 30, can then hold. pycolmap applies them to
-  every image, so the repair rails below decide.
+- ``relaxed``: map again with lower registration thresholds
+  (:data:`cmapsfm.sfm.registration.RELAXED`): a weak link of 20-30 inliers, below COLMAP's
+  30, can then hold. pycolmap applies them to every image, so the repair rails below decide.
 - ``restart``: map again from ``restarts`` other seeds (another initial pair, other RANSAC
   samples); each is judged by the repair rails and the best that passes is kept. With more
   than one thread COLMAP's incremental mapper is not repeatable even from one seed, so a
@@ -40,8 +48,9 @@ registered again. ``pooled`` maps from scratch (its break images hold more keypo
 model knows), and so does ``relaxed``: continued, it bent a model that from scratch it joined
 soundly.
 
-``relaxed``, ``global`` and ``restart`` are skipped when the largest model already holds every
-image of its part of the match graph: no mapping joins images with no verified match to it.
+``bridge``, ``relaxed``, ``global`` and ``restart`` are skipped when the largest model already
+holds every image of its part of the match graph: no mapping joins images with no verified
+match to it.
 
 Repair rails: a repair is kept only if the largest model gains images, or there are fewer
 models without the largest losing any; the mean reprojection error rises by at most
@@ -57,6 +66,7 @@ says why. Every attempt is recorded with its numbers before and after.
 from __future__ import annotations
 
 import logging
+import shutil
 import sqlite3
 import time
 from dataclasses import dataclass, replace
@@ -70,13 +80,15 @@ from ..core.colmap import pycolmap
 from ..core.executor import Executor
 from ..core.options import ReconstructOptions
 from ..core.workspace import ModelPaths
+from .clusters import map_clusters
 from .groundtruth import similarity
 from .mapping import run_mapper
 from .matching import match_database, tried_pairs
-from .merge import merge_models
+from .merge import merge_clusters, merge_models
 from .pairing import transitive_pairs
 from .report import Attempt
 from .rotations import untrusted
+from .tracks import unscaled
 from .usable import min_model_size
 from .viewgraph import (
     capture_breaks,
@@ -147,11 +159,11 @@ def hopeless(database: Path, names: list[str], opts: ReconstructOptions) -> str 
 
 
 #: ``--repair auto``'s repairs, in the order it tries them.
-AUTO = ("merge", "window", "global", "pooled", "relaxed", "restart")
+AUTO = ("merge", "bridge", "window", "global", "pooled", "relaxed", "restart")
 #: The repairs tried on a variant before the originals check builds a second one: ``merge``
-#: maps nothing, and ``global`` maps every image in one pass, where a second build extracts,
-#: matches and maps them all.
-FIRST = ("merge", "global")
+#: maps nothing, ``bridge`` maps the breaks' neighbourhoods, and ``global`` maps every image
+#: in one pass, where a second build extracts, matches and maps them all.
+FIRST = ("merge", "bridge", "global")
 
 
 def methods_of(spec: str) -> list[str]:
@@ -213,7 +225,7 @@ def repair(paths: ModelPaths, source: Path, names: list[str], models: list,
         kept, why = judge(models, tried.models, before, after,
                           min_model_size(opts.min_model_size, len(names)))
         if kept and method == "global":
-            doubt = untrusted(paths.database_path, tried.models[0])
+            doubt = untrusted(paths.database_path, tried.models[0]) or unscaled(tried.models[0])
             if doubt is not None:
                 kept, why = False, f"the global mapper's cameras are not trusted: {doubt}"
         why = f"{why} ({tried.note})" if tried.note else why
@@ -297,6 +309,50 @@ def _mapping_again(method: Callable[[_Job], _Tried]) -> Callable[[_Job], _Tried]
 
 
 @_mapping_again
+def _bridge(job: _Job) -> _Tried:
+    spans = neighbourhoods(capture_order(job.names), job.where, 2 * job.opts.repair_window)
+    held = sum(map(len, spans))
+    if 2 * held >= len(job.names):
+        return _Tried(None, f"the breaks' neighbourhoods hold {held} of {len(job.names)} "
+                      "images: mapping every image costs little more")
+    staging = job.paths.new_staging_dir("bridge")
+    try:
+        folders = [staging / str(k) for k in range(len(spans))]
+        size = min_model_size(job.opts.min_model_size, len(job.names))
+        results = map_clusters(job.paths.database_path, job.source, spans, folders,
+                               min_model_size=min(size, min(map(len, spans)) // 2),
+                               seed=job.opts.seed, executor=job.executor, relaxed=True)
+        bridges = [pycolmap.Reconstruction(str(r.folder)) for r in results
+                   if r.folder is not None]
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    if not bridges:
+        return _Tried(None, f"no model of the {held} images around the breaks")
+    joined, notes = merge_clusters([*job.models, *bridges], job.paths.database_path,
+                                   job.source, job.paths.sparse_dir, job.threads)
+    mine = {id(b) for b in bridges}
+    if not notes or id(joined[0]) in mine:
+        return _Tried(None, "no bridge aligned with the models on both sides of its break")
+    return _Tried([m for m in joined if id(m) not in mine],
+                  f"mapped {held} of {len(job.names)} images around {len(spans)} "
+                  f"break(s); {'; '.join(notes)}")
+
+
+def neighbourhoods(order: list[str], where: list[str], reach: int) -> list[list[str]]:
+    """The images within ``reach`` of each ``where`` image in ``order`` (capture order), as
+    runs of consecutive images; runs that overlap or touch are one."""
+    index = {n: i for i, n in enumerate(order)}
+    runs: list[list[int]] = []
+    for i in sorted(index[n] for n in where):
+        start, end = max(0, i - reach), min(len(order) - 1, i + reach)
+        if runs and start <= runs[-1][1] + 1:
+            runs[-1][1] = max(runs[-1][1], end)
+        else:
+            runs.append([start, end])
+    return [order[a:b + 1] for a, b in runs]
+
+
+@_mapping_again
 def _global(job: _Job) -> _Tried:
     if job.opts.mapper == "global":
         return _Tried(None, "the model is from the global mapper already")
@@ -320,7 +376,7 @@ def _relaxed(job: _Job) -> _Tried:
 
 
 _TRIES: dict[str, Callable[[_Job], _Tried]] = {
-    "merge": _merge, "window": _window, "pooled": _pooled, "global": _global,
+    "merge": _merge, "window": _window, "bridge": _bridge, "pooled": _pooled, "global": _global,
     "restart": _restart, "relaxed": _relaxed}
 
 
