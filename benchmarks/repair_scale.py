@@ -67,7 +67,7 @@ def measure(views: int, keep: int) -> list[dict]:
                      if attempt.kept else None)
             rows.append({"views": views, "step": method, "wall": wall, "kept": attempt.kept,
                          "whole": whole, "models": [m.num_reg_images() for m in out],
-                         "error": error})
+                         "error": error, "why": attempt.why})
             print(f"{views} {method}: {wall:.1f} s, {rows[-1]['models'][:4]}", flush=True)
     return rows
 
@@ -80,13 +80,14 @@ def main() -> None:
     rows = [row for views in args.views for row in measure(views, args.keep)]
     print(f"\nsynthetic chained sequences, the middle four links tracking {args.keep} points\n")
     print("| views | step | wall s | kept | models (registered each) | largest centre error "
-          "/ extent |")
-    print("|---:|---|---:|---|---|---:|")
+          "/ extent | why |")
+    print("|---:|---|---:|---|---|---:|---|")
     for r in rows:
         kept = "" if "kept" not in r else "yes" if r["kept"] else "no"
         error = f"{r['error']:.2%}" if r["error"] is not None else "-"
         sizes = ", ".join(map(str, r["models"][:4])) + (" ..." if len(r["models"]) > 4 else "")
-        print(f"| {r['views']} | {r['step']} | {r['wall']:.1f} | {kept} | {sizes} | {error} |")
+        print(f"| {r['views']} | {r['step']} | {r['wall']:.1f} | {kept} | {sizes} | {error} | "
+              f"{r.get('why', '')[:160]} |")
 
 
 if __name__ == "__main__":
