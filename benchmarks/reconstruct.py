@@ -57,6 +57,7 @@ def plain_pycolmap(images: Path, out: Path, opts: ReconstructOptions) -> tuple[f
     """Plain pycolmap on ``images``: ``(seconds, {"registered", "points3D", "models",
     "pairs", "stages"})``, the stages' wall and CPU seconds as ``{"features": {...}, ...}``."""
     threads = resolve_jobs(0)
+    n = len(list(images.iterdir()))
     start = time.perf_counter()
     lap = _stage_clock()
     db = out / "database.db"
@@ -89,12 +90,11 @@ def plain_pycolmap(images: Path, out: Path, opts: ReconstructOptions) -> tuple[f
                          pycolmap.SequentialPairGenerator(pairing, opened).all_pairs()})
     else:
         pycolmap.match_exhaustive(db, **common)
-        pairs = len(list(images.iterdir())) * (len(list(images.iterdir())) - 1) // 2
+        pairs = n * (n - 1) // 2
     stages["matching"] = lap()
     mapping = pycolmap.IncrementalPipelineOptions()
     mapping.num_threads = threads
     mapping.random_seed = opts.seed
-    n = len(list(images.iterdir()))
     mapping.min_model_size = max(2, min(opts.min_model_size, n // 2))
     (out / "sparse").mkdir()
     models = pycolmap.incremental_mapping(db, images, out / "sparse", mapping)

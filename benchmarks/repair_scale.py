@@ -3,9 +3,9 @@ at sizes where mapping every image again is what costs.
 
     python benchmarks/repair_scale.py [--views 250 1000] [--keep 22]
 
-Each sequence is ``cmapsfm.testing.synthetic_sequence`` (chained matches, 500 points seen by
-every view, 0.5 px of keypoint noise, no pixels) whose middle four links keep the matches of
-only ``--keep`` points (``weaken_links``): COLMAP's incremental mapper splits there. Each
+Each sequence is ``cmapsfm.testing.weak_stretch_sequence`` (``synthetic_sequence``: chained
+matches, 500 points seen by every view, 0.5 px of keypoint noise, no pixels; its middle four
+links keep the matches of only ``--keep`` points): COLMAP's incremental mapper splits there. Each
 repair then runs alone, on its own copy of the database, from the same split models; one
 process, 2 threads. Prints wall seconds, registered views, models, and the largest centre
 error against the truth as a share of the extent.
@@ -29,8 +29,7 @@ def measure(views: int, keep: int) -> list[dict]:
     from cmapsfm.sfm.groundtruth import accuracy, model_poses
     from cmapsfm.sfm.mapping import run_mapper
     from cmapsfm.sfm.repair import repair
-    from cmapsfm.sfm.viewgraph import read_links
-    from cmapsfm.testing import synthetic_sequence, weaken_links
+    from cmapsfm.testing import weak_stretch_sequence
 
     quiet_logs()
     opts = ReconstructOptions(mapper="incremental")
@@ -38,11 +37,7 @@ def measure(views: int, keep: int) -> list[dict]:
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         split_db = root / "split.db"
-        truth = synthetic_sequence(split_db, views, noise_px=0.5, seed=1)
-        names = sorted(read_links(split_db)[0])
-        middle = views // 2
-        weaken_links(split_db, truth, [(names[k], names[k + 1])
-                                       for k in range(middle - 2, middle + 2)], keep)
+        truth, names = weak_stretch_sequence(split_db, views, keep)
 
         def fresh(label: str) -> ModelPaths:
             folder = root / label

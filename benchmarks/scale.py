@@ -151,15 +151,15 @@ def table(rows: list[dict]) -> None:
         print(f"| {r['frames']} | {r['pipeline']} | {r['wall']:.0f} | {r['cpu']:.0f} | "
               f"{r['peak_mb']:,.0f} | {r['pairs']:,} | {r['registered']}/{r['frames']} | "
               f"{r['models']} | {r['points']:,} | {ratio} |")
-    print("\n| pipeline | stage | " + " | ".join(
-        f"{a} -> {b}" for a, b in _spans(rows)) + " |")
-    print("|---|---|" + "---:|" * len(_spans(rows)))
+    spans = _spans(rows)
+    print("\n| pipeline | stage | " + " | ".join(f"{a} -> {b}" for a, b in spans) + " |")
+    print("|---|---|" + "---:|" * len(spans))
     for pipeline in PIPELINES:
         mine = [r for r in rows if r["pipeline"] == pipeline and "wall" in r]
         stages = list(dict.fromkeys(s for r in mine for s in r["stages"])) + ["whole run"]
         for stage in stages:
             cells = []
-            for a, b in _spans(rows):
+            for a, b in spans:
                 ra, rb = by.get((a, pipeline)), by.get((b, pipeline))
                 if not ra or not rb or "wall" not in ra or "wall" not in rb:
                     cells.append("-")

@@ -10,8 +10,7 @@ from cmapsfm.sfm.groundtruth import accuracy, model_poses
 from cmapsfm.sfm.mapping import run_mapper
 from cmapsfm.sfm.repair import neighbourhoods, repair
 from cmapsfm.sfm.tracks import unscaled
-from cmapsfm.sfm.viewgraph import read_links
-from cmapsfm.testing import synthetic_sequence, weaken_links
+from cmapsfm.testing import weak_stretch_sequence
 
 OPTS = ReconstructOptions(mapper="incremental")
 
@@ -20,13 +19,7 @@ def _split_survey(tmp_path, views: int, tracked: bool = True):
     """A chained sequence whose middle four links keep only 22 matches (``tracked``: of the
     same 22 points): COLMAP's mapper (30 inliers to register an image) leaves the frames there
     out and splits the model."""
-    database = tmp_path / "database.db"
-    truth = synthetic_sequence(database, views, noise_px=0.5, seed=1)
-    names = sorted(read_links(database)[0])
-    middle = views // 2
-    weaken_links(database, truth, [(names[k], names[k + 1]) for k in range(middle - 2,
-                                                                             middle + 2)], 22,
-                 tracked=tracked)
+    truth, names = weak_stretch_sequence(tmp_path / "database.db", views, 22, tracked=tracked)
     (tmp_path / "images").mkdir()
     paths = ModelPaths(tmp_path, (tmp_path / "images",))
     models = run_mapper(paths, tmp_path / "images", OPTS, 2, views)

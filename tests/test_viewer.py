@@ -29,7 +29,7 @@ def model(tmp_path_factory):
 
 def _page(tmp_path, rec, dense=None):
     names = sorted(im.name for im in rec.images.values())
-    data = payload(rec, scene_of(rec).frame(), max_points=200_000, weakest=(names[5], names[6]),
+    data = payload(rec, scene_of(rec), max_points=200_000, weakest=(names[5], names[6]),
                    dense=dense)
     path = tmp_path / "page.html"
     path.write_text(document("viewer", "", [Section("model-3d", "3D", viewer_html(data, ""))]))

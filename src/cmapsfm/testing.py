@@ -355,3 +355,17 @@ def weaken_links(database: str | Path, truth, pairs: list[tuple[str, str]], keep
             db.write_matches(a, b, geometry.inlier_matches)
             db.delete_two_view_geometry(a, b)
             db.write_two_view_geometry(a, b, geometry)
+
+
+def weak_stretch_sequence(database: str | Path, views: int, keep: int, *,
+                          tracked: bool = True):
+    """:func:`synthetic_sequence` (0.5 px of noise) whose middle four links keep only
+    ``keep`` matches (:func:`weaken_links`): a survey COLMAP's mapper splits in the middle.
+    Returns the true reconstruction and the image names in capture order."""
+    truth = synthetic_sequence(database, views, noise_px=0.5, seed=1)
+    names = sorted(im.name for im in truth.images.values())
+    middle = views // 2
+    weaken_links(database, truth, [(names[k], names[k + 1])
+                                   for k in range(middle - 2, middle + 2)], keep,
+                 tracked=tracked)
+    return truth, names

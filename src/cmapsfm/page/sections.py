@@ -4,7 +4,7 @@ database, the models and the dense outputs."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
@@ -24,7 +24,7 @@ from ..sfm.report import Report, detail_rows, load_report
 from ..sfm.viewgraph import capture_order, inliers_between, model_of
 from . import charts, image_panels, viewer
 from .html import Section, esc, paragraph, picture, table
-from .scene import scene_of
+from .scene import Scene, scene_of
 
 
 @dataclass
@@ -40,6 +40,21 @@ class Sources:
     links: dict[tuple[str, str], int]
     models: list
     executor: Executor | None = None  # the run's pool, for the SIFT counts; None: this process
+    _scenes: dict[int, Scene] = field(default_factory=dict, init=False, repr=False)
+    _clouds: dict[Path, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict, init=False,
+                                                                 repr=False)
+
+    def scene(self, k: int = 0) -> Scene:
+        """Model ``k`` as arrays, read once for every section that draws it."""
+        if k not in self._scenes:
+            self._scenes[k] = scene_of(self.models[k], k)
+        return self._scenes[k]
+
+    def cloud(self, path: Path) -> tuple[np.ndarray, np.ndarray]:
+        """A PLY's points and colours (:func:`_cloud`), read once for every section."""
+        if path not in self._clouds:
+            self._clouds[path] = _cloud(path)
+        return self._clouds[path]
 
     def map(self, fn: Callable[[Any], Any], items: list) -> list:
         """``[fn(item) for item in items]``, on the executor when there is one."""
@@ -178,7 +193,7 @@ def model(src: Sources) -> Section | None:
         return None
     body = []
     for k, rec in enumerate(src.models[:3]):
-        scene = scene_of(rec, k)
+        scene = src.scene(k)
         body.append(picture(
             charts.cloud_views(scene.points, scene.colours, scene.frame(),
                                cameras=scene.cameras, max_points=src.opts.max_points),
@@ -206,8 +221,8 @@ def model_3d(src: Sources) -> Section | None:
     rec = src.models[0]
     weakest = src.report.view_graph["consecutive"]["weakest"] if src.report else []
     fused = src.ws.dense_paths.fused
-    dense = _cloud(fused) if fused.exists() else None
-    data = viewer.payload(rec, scene_of(rec).frame(), max_points=src.opts.max_points,
+    dense = src.cloud(fused) if fused.exists() else None
+    data = viewer.payload(rec, src.scene(0), max_points=src.opts.max_points,
                           weakest=tuple(weakest[0]["images"]) if weakest else None, dense=dense)
     shown = data["clouds"]["sparse"]["count"]
     caption = (f"Model 0: {rec.num_reg_images()} cameras"
@@ -258,12 +273,12 @@ def dense(src: Sources) -> Section | None:
     if not d.fused.exists():
         return None
     count = vertex_count(d.fused)
-    scene = scene_of(src.models[0]) if src.models else None
+    scene = src.scene(0) if src.models else None
     body = [paragraph(f"{count:,} dense points in {d.fused.name}.")]
     for path, what in ((d.fused, "fused point cloud"), (d.mesh, "mesh vertices")):
         if not path.exists():
             continue
-        xyz, rgb = _cloud(path)
+        xyz, rgb = src.cloud(path)
         frame = scene.frame() if scene else charts.frame_of(xyz, np.zeros((0, 3)),
                                                             np.zeros((0, 3)))
         body.append(picture(charts.cloud_views(

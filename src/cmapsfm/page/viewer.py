@@ -17,6 +17,7 @@ import numpy as np
 
 from .charts import Frame, subsample
 from .html import esc
+from .scene import Scene
 
 #: The frusta's depth, as a share of the median spacing of neighbouring cameras, and at most
 #: this share of the model's extent.
@@ -63,9 +64,8 @@ def frusta(rec, frame: Frame, origin: np.ndarray, depth: float,
         if not image.has_pose or (names is not None and image.name not in names):
             continue
         camera = rec.camera(image.camera_id)
-        pose = image.cam_from_world()
-        r = np.asarray(pose.rotation.matrix())
-        centre = -r.T @ np.asarray(pose.translation)
+        r = np.asarray(image.cam_from_world().rotation.matrix())
+        centre = np.asarray(image.projection_center())
         corners = np.array([[0, 0], [camera.width, 0], [camera.width, camera.height],
                             [0, camera.height]], float)
         rays = np.array([np.append(camera.cam_from_img(c), 1.0) for c in corners])
@@ -75,14 +75,13 @@ def frusta(rec, frame: Frame, origin: np.ndarray, depth: float,
     return _to_view(np.array(segments).reshape(-1, 3), frame, origin).astype("<f4")
 
 
-def payload(rec, frame: Frame, *, max_points: int, weakest: tuple[str, str] | None = None,
+def payload(rec, scene: Scene, *, max_points: int, weakest: tuple[str, str] | None = None,
             dense: tuple[np.ndarray, np.ndarray] | None = None) -> dict:
-    """What the viewer draws of ``rec`` (a ``pycolmap.Reconstruction``): its points, its
-    cameras (``weakest``'s two apart) and, given as ``(xyz, rgb)``, the dense cloud."""
-    ids = list(rec.points3D)
-    xyz = np.array([rec.points3D[i].xyz for i in ids], float).reshape(-1, 3)
-    rgb = np.array([rec.points3D[i].color for i in ids], np.uint8).reshape(-1, 3)
-    centres = np.array([im.projection_center() for im in rec.images.values() if im.has_pose])
+    """What the viewer draws of ``rec`` (a ``pycolmap.Reconstruction``) and its ``scene``
+    (:func:`scene.scene_of`): its points, its cameras (``weakest``'s two apart) and, given as
+    ``(xyz, rgb)``, the dense cloud."""
+    xyz, rgb, frame = scene.points, scene.colours, scene.frame()
+    centres = np.array([c[0] for c in scene.cameras]).reshape(-1, 3)
     origin = np.median(xyz, axis=0) if len(xyz) else centres.mean(axis=0)
     both = np.vstack([xyz, centres])
     lo, hi = np.percentile(_to_view(both, frame, origin), [1, 99], axis=0)

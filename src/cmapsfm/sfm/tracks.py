@@ -15,6 +15,8 @@ from __future__ import annotations
 
 from collections import Counter
 
+from .viewgraph import parts
+
 #: Images are linked when they share at least this many points that a third image sees too.
 MIN_SCALE_POINTS = 5
 
@@ -29,21 +31,9 @@ def scale_parts(model, min_points: int = MIN_SCALE_POINTS) -> list[list[str]]:
         seen = sorted({e.image_id for e in point.track.elements} & names.keys())
         if len(seen) >= 3:  # neighbours in the track: enough to connect every image it has
             shared.update(zip(seen, seen[1:]))
-    parent = {i: i for i in names}
-
-    def root(i: int) -> int:
-        while parent[i] != i:
-            parent[i] = parent[parent[i]]
-            i = parent[i]
-        return i
-
-    for (a, b), count in shared.items():
-        if count >= min_points:
-            parent[root(a)] = root(b)
-    parts: dict[int, list[str]] = {}
-    for i in names:
-        parts.setdefault(root(i), []).append(names[i])
-    return sorted((sorted(p) for p in parts.values()), key=lambda p: (-len(p), p))
+    links = {(names[a], names[b]): count for (a, b), count in shared.items()
+             if count >= min_points}
+    return parts(sorted(names.values()), links)
 
 
 def unscaled(model) -> str | None:

@@ -90,27 +90,27 @@ def maximum_spanning_tree(names: list[str], links: dict[tuple[str, str], int]
     return edges, len(names) - len(edges)
 
 
-def component_sizes(names: list[str], links: dict[tuple[str, str], int]) -> list[int]:
-    """The images in each connected part of the match graph, largest first."""
+def parts(names: list[str], links: dict[tuple[str, str], int]) -> list[list[str]]:
+    """The connected parts of the graph ``links`` draws on ``names`` (a link between names
+    not in ``names`` is ignored), largest first, each in ``names``' order."""
     forest = _Forest(names)
     for a, b in links:
         if a in forest.parent and b in forest.parent:
             forest.join(a, b)
-    sizes: dict[str, int] = {}
+    out: dict[str, list[str]] = {}
     for n in names:
-        root = forest.find(n)
-        sizes[root] = sizes.get(root, 0) + 1
-    return sorted(sizes.values(), reverse=True)
+        out.setdefault(forest.find(n), []).append(n)
+    return sorted(out.values(), key=len, reverse=True)
+
+
+def component_sizes(names: list[str], links: dict[tuple[str, str], int]) -> list[int]:
+    """The images in each connected part of the match graph, largest first."""
+    return [len(part) for part in parts(names, links)]
 
 
 def part_of(names: list[str], links: dict[tuple[str, str], int], image: str) -> set[str]:
     """The images of the match graph's connected part that holds ``image``."""
-    forest = _Forest(names)
-    for a, b in links:
-        if a in forest.parent and b in forest.parent:
-            forest.join(a, b)
-    root = forest.find(image)
-    return {n for n in names if forest.find(n) == root}
+    return next(set(part) for part in parts(names, links) if image in part)
 
 
 def _summary(edges: list[tuple[str, str, int]]) -> dict:
