@@ -23,8 +23,8 @@ import numpy as np
 
 from cmapsfm.core.executor import LocalExecutor, resolve_jobs
 from cmapsfm.core.options import DenseOptions
+from cmapsfm.core.ply import read_vertices
 from cmapsfm.core.workspace import Workspace
-from cmapsfm.dense.ply import read_vertices
 from cmapsfm.dense.stage import dense
 from cmapsfm.testing import cloud_scores, make_scene, surface_samples
 

@@ -11,8 +11,8 @@ from conftest import digest_tree
 from cmapsfm.cli import main
 from cmapsfm.core import errors
 from cmapsfm.core.options import DenseOptions
+from cmapsfm.core.ply import read_vertices, vertex_count
 from cmapsfm.core.workspace import Workspace
-from cmapsfm.dense.ply import read_vertices, vertex_count
 from cmapsfm.dense.stage import dense
 from cmapsfm.dense.stereo import (
     inverse_depth_planes,

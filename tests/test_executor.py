@@ -29,7 +29,7 @@ from cmapsfm.core.options import (
 from cmapsfm.core.workspace import Workspace
 from cmapsfm.image.stages import enhance
 from cmapsfm.select.selection import select_colormap
-from cmapsfm.sfm.matching import batches
+from cmapsfm.sfm.matching import batches, walk_order
 from cmapsfm.sfm.reconstruct import build_model
 
 SELECT = dict(candidates="original,enhanced,jet,bone,pink", max_size=512, max_features=2048,
@@ -135,6 +135,18 @@ def test_batches_cover_each_pair_once_in_bounded_tiles():
         assert batches(pairs, tile) == cut  # the same cut every time
     sequential = [(i, j) for i in ids for j in ids if 0 < j - i <= 3]
     assert sorted(p for b in batches(sequential) for p in b) == sorted(sequential)
+
+
+def test_a_chain_of_pairs_at_one_step_shares_its_batches():
+    """The pairs at +8 of a 220-frame sequence are 8 chains (0, 8, 16, ...): cut along the
+    chains, a batch's images are about as many as its pairs; in name order, twice as many."""
+    pairs = [(i, i + 8) for i in range(212)]
+    cut = batches(pairs)
+    images = sum(len({i for p in b for i in p}) for b in cut)
+    assert sorted(p for b in cut for p in b) == pairs
+    assert images < 1.1 * len(pairs)
+    assert walk_order([(1, 9), (9, 17), (2, 10)]) == [1, 9, 17, 2, 10]
+    assert walk_order([(i, i + 1) for i in range(5)]) == list(range(6))  # a band: name order
 
 
 def test_executor_options_come_from_config_and_environment(tmp_path):

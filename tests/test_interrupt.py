@@ -141,8 +141,8 @@ def test_killed_select_colormap_resumes_to_the_same_ranking(tmp_path, seed):
 
 @pytest.mark.parametrize("seed", SEEDS)
 def test_killed_dense_resumes_to_the_same_cloud(tmp_path, seed):
+    from cmapsfm.core.ply import vertex_count
     from cmapsfm.core.workspace import Workspace
-    from cmapsfm.dense.ply import vertex_count
     from cmapsfm.testing import make_scene
 
     images, model, _ = make_scene(tmp_path / "scene", width=640, height=480, views=6)
@@ -272,7 +272,7 @@ def test_ctrl_c_to_the_process_group_is_one_clean_line_and_no_worker_traceback(t
     images = tmp_path / "images"
     images.mkdir()
     frames = sorted(SAMPLES.glob("*.jpg"))
-    for k in range(48):
+    for k in range(160):  # seconds of work: the signal must land while it runs
         shutil.copy2(frames[k % len(frames)], images / f"f{k:03d}.jpg")
     proc = subprocess.Popen(cli("enhance", images, "-w", tmp_path / "ws", "-j", "2", "-q"),
                             stderr=subprocess.PIPE, text=True, env=ENV, start_new_session=True)
@@ -285,6 +285,7 @@ def test_ctrl_c_to_the_process_group_is_one_clean_line_and_no_worker_traceback(t
     else:
         os.killpg(proc.pid, signal.SIGKILL)
         pytest.fail("no workers at work")
+    assert proc.poll() is None, "the run ended before the signal"
     os.killpg(proc.pid, signal.SIGINT)
     try:
         _, err = proc.communicate(timeout=60)

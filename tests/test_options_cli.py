@@ -37,12 +37,14 @@ EXPECTED = {("frames",): ("frames",),
             ("reconstruct",): ("reconstruct", "features", "input", "executor"),
             ("run",): ("reconstruct", "features", "input", "executor"),
             ("dense",): ("dense", "input", "executor"), ("export",): ("export",),
+            ("scale",): ("scale", "executor"), ("ortho",): ("ortho",),
             ("report",): ("report",),
             ("compare",): ("compare", "reconstruct", "features", "input", "executor")}
 
 
 #: Options that are valid only with others set too.
-COMPANIONS = {("reconstruct", "loop_detection"): {"matcher": "sequential", "vocab_tree": "t.bin"}}
+COMPANIONS = {("reconstruct", "loop_detection"): {"matcher": "sequential", "vocab_tree": "t.bin"},
+              ("scale", "markers"): {"marker_size": 0.1}}
 
 
 def _other_value(cls: type, field: dataclasses.Field, companions: dict):
@@ -58,7 +60,8 @@ def _other_value(cls: type, field: dataclasses.Field, companions: dict):
     elif hint is float:
         candidates = [default + 0.5, default / 2, default * 2]
     else:
-        candidates = ["original,enhanced", "PINHOLE", "x.png", "0,2000"]
+        candidates = ["original,enhanced", "PINHOLE", "x.png", "0,2000", "4X4_50",
+                      "a.png:1,2 b.png:3,4 0.5"]
     for value in candidates:
         try:
             cls(**{**companions, field.name: value})
@@ -94,11 +97,12 @@ def test_flag_config_key_and_environment_variable_agree(path, cmd):
             values = {**companions, field.name: _other_value(cls, field, companions)}
             args, environ = [], {}
             for key, value in values.items():
-                long = flag_of(stage, next(f for f in dataclasses.fields(cls) if f.name == key))[0]
+                spec = next(f for f in dataclasses.fields(cls) if f.name == key)
+                long = flag_of(stage, spec)[0]
                 if isinstance(value, bool):
                     args.append(long if value else f"--no-{long[2:]}")
-                else:
-                    args += [long, str(value)]
+                else:  # a flag of several words takes them apart
+                    args += [long, *str(value).split(" ", spec.metadata["nargs"] - 1)]
                 environ[f"CMAPSFM_{stage.upper()}_{key.upper()}"] = \
                     str(value).lower() if isinstance(value, bool) else str(value)
             ctx = cmd.make_context(path[-1], [*required, *args])

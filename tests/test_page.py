@@ -20,13 +20,14 @@ from cmapsfm.core.options import (
     ReportOptions,
     SelectOptions,
 )
+from cmapsfm.core.ply import vertex_count
 from cmapsfm.core.workspace import Workspace
-from cmapsfm.dense.ply import vertex_count
 from cmapsfm.image.imageio import read_image
 from cmapsfm.page import charts, image_panels, report_page
 from cmapsfm.page.html import table
 from cmapsfm.pipeline import PipelineOptions, run
 from cmapsfm.select.selection import select_colormap
+from cmapsfm.sfm.frame import frame_of
 from cmapsfm.sfm.matching import verified_points
 
 
@@ -35,7 +36,7 @@ def test_a_survey_over_a_floor_is_seen_from_above():
     floor = np.c_[rng.uniform(-10, 10, 500), rng.uniform(-3, 3, 500), rng.normal(0, 0.05, 500)]
     centres = np.c_[np.linspace(-8, 8, 12), np.zeros(12), np.full(12, 4.0)]  # a line above
     ups = np.tile([1.0, 0.0, 0.3], (12, 1))  # looking down and ahead: image up is forwards
-    frame = charts.frame_of(floor, centres, ups)
+    frame = frame_of(floor, centres, ups)
     assert frame.up @ [0, 0, 1] > 0.99  # the floor's normal, towards the cameras
     assert abs(frame.right @ [1, 0, 0]) > 0.99  # the floor's long side across the view
     assert np.allclose(np.cross(frame.right, frame.forward), frame.up)
@@ -47,7 +48,7 @@ def test_a_facade_photographed_walking_past_it_stands_upright():
     roof = np.c_[rng.uniform(0, 20, 100), rng.uniform(0, 2, 100), rng.uniform(8, 9, 100)]
     centres = np.c_[np.linspace(1, 19, 11), np.full(11, -10.0), np.full(11, 1.6)]
     ups = np.tile([0.0, 0.05, 1.0], (11, 1))  # held upright, tilted up a little
-    frame = charts.frame_of(np.vstack([wall, roof]), centres, ups)
+    frame = frame_of(np.vstack([wall, roof]), centres, ups)
     assert frame.up @ [0, 0, 1] > 0.99  # roofs up, ground down: not the wall's normal
     assert abs(frame.right @ [1, 0, 0]) > 0.99
     assert np.allclose(np.cross(frame.right, frame.forward), frame.up)
@@ -58,13 +59,13 @@ def test_a_ring_of_cameras_sets_up_even_around_a_tall_object():
     pole = np.c_[rng.normal(0, 0.1, 300), rng.normal(0, 0.1, 300), rng.uniform(0, 5, 300)]
     angles = np.linspace(0, 2 * np.pi, 16, endpoint=False)
     centres = np.c_[3 * np.cos(angles), 3 * np.sin(angles), np.full(16, 2.5)]
-    frame = charts.frame_of(pole, centres, np.tile([0.0, 0.0, 1.0], (16, 1)))
+    frame = frame_of(pole, centres, np.tile([0.0, 0.0, 1.0], (16, 1)))
     assert frame.up @ [0, 0, 1] > 0.99  # the ring's normal, not the pole's thin side
 
 
 def test_bad_geometry_is_refused_early():
     with pytest.raises(ValueError, match=r"\(N, 3\)"):
-        charts.frame_of(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)))
+        frame_of(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)))
     with pytest.raises(ValueError, match="3 images need 2 links"):
         charts.link_bars(["a", "b", "c"], [5], {}, [])
     with pytest.raises(ValueError, match="depth map"):

@@ -11,14 +11,24 @@ from cmapsfm.core.options import EnhanceOptions, FeatureOptions, ReconstructOpti
 from cmapsfm.core.workspace import Workspace
 from cmapsfm.image.imageio import read_image, write_image
 from cmapsfm.sfm.matching import tried_pairs
-from cmapsfm.sfm.pairing import ordered_fraction, sequence_pairs
+from cmapsfm.sfm.pairing import (
+    REACH_INLIERS,
+    base_steps,
+    loop_queries,
+    ordered_fraction,
+    reaching_starts,
+    sequence_pairs,
+    step_pairs,
+    weak_links,
+    window_pairs,
+)
 from cmapsfm.sfm.reconstruct import build_model
 from cmapsfm.sfm.viewgraph import read_links
 
 FIXED = FeatureOptions(min_features=0)
 
 
-def test_sequence_pairs_are_the_neighbours_their_powers_of_two_and_across_the_ends():
+def test_sequence_pairs_are_the_neighbours_and_their_powers_of_two():
     order = [f"f{k}" for k in range(8)]
 
     def at(pairs):
@@ -29,12 +39,49 @@ def test_sequence_pairs_are_the_neighbours_their_powers_of_two_and_across_the_en
     # overlap 3: +1, +2, +3, and the quadratic +4 (2**2)
     assert at(sequence_pairs(order, 3)) == sorted(
         (i, i + s) for i in range(8) for s in (1, 2, 3, 4) if i + s < 8)
-    # across the ends: the last 2 images with the first 2, as in a loop
-    assert set(at(sequence_pairs(order, 2, quadratic=False, ends=True))) - set(
-        at(sequence_pairs(order, 2, quadratic=False))) == {(0, 6), (0, 7), (1, 7)}
-    assert all(a < b for a, b in sequence_pairs(order, 3, ends=True))
+    assert all(a < b for a, b in sequence_pairs(order, 3))
     with pytest.raises(ValueError):
         sequence_pairs(order, 0)
+
+
+def _at(pairs):
+    return sorted(tuple(sorted((int(a[1:]), int(b[1:])))) for a, b in pairs)
+
+
+def test_steps_wrap_past_the_end_and_start_where_told():
+    order = [f"f{k}" for k in range(6)]
+    assert _at(step_pairs(order, [1])) == [(k, k + 1) for k in range(5)]
+    # across the ends: the last 2 images with the first 2, as in a loop
+    assert _at(step_pairs(order, [2], ends=True)) == sorted(
+        [(k, k + 2) for k in range(4)] + [(0, 4), (1, 5)])
+    assert _at(step_pairs(order, [2, 4], start=[1])) == [(1, 3), (1, 5)]
+    assert base_steps(1) == [1] and base_steps(2) == [1, 2] and base_steps(10) == [1, 2, 4]
+
+
+def test_a_weak_link_is_a_consecutive_pair_far_below_the_median_and_gets_its_window():
+    order = [f"f{k}" for k in range(8)]
+    links = {(f"f{k}", f"f{k + 1}"): 400 for k in range(7)}
+    links[("f2", "f3")] = 99   # under a quarter of the median (400): weak
+    links[("f5", "f6")] = 101  # over it: not weak
+    del links[("f6", "f7")]    # not verified at all: weak
+    assert weak_links(order, links) == [2, 6]
+    # every pair at most 2 apart across f2 | f3
+    assert _at(window_pairs(order, [2], 2)) == [(1, 3), (2, 3), (2, 4)]
+    assert _at(window_pairs(order, [2, 6], 1)) == [(2, 3), (6, 7)]
+
+
+def test_every_period_th_image_and_those_near_a_weak_link_look_for_loops():
+    order = [f"f{k:02d}" for k in range(30)]
+    assert loop_queries(order, [], 10, 10) == ["f00", "f10", "f20"]
+    # the weak link between f14 and f15: the 5 images each side of it too
+    assert loop_queries(order, [14], 10, 10) == ["f00", "f10"] + [f"f{k}" for k in
+                                                                    range(10, 20)][1:] + ["f20"]
+
+
+def test_only_the_images_whose_step_still_verifies_reach_twice_as_far():
+    order = [f"f{k}" for k in range(6)]
+    links = {("f0", "f2"): REACH_INLIERS, ("f1", "f3"): REACH_INLIERS - 1, ("f3", "f5"): 500}
+    assert reaching_starts(order, links, 2) == [0, 3]
 
 
 def test_ordered_fraction_counts_the_consecutive_pairs_that_verified():
@@ -57,21 +104,36 @@ def _renamed(frames: list, into, size: int = 640):
 
 def test_auto_matches_ordered_frames_in_natural_name_order(tmp_path):
     """12 video frames named f1..f12, sets of at most 4 matched exhaustively: ``auto`` takes
-    the sequential path with 2 loop closures per frame, and registers every frame;
-    ``sequential`` pairs in natural order (f9 with f10), where COLMAP's name sort would pair
-    f1 with f10."""
+    the sequential path, and every pair it tried is one its rule names from the links found:
+    +1, +2, +4 (and across the ends), +8 only from an image whose +4 verified, the window
+    across a weak link, or a loop closure further along than the window; every frame
+    registers. ``sequential`` pairs in natural order (f9 with f10), where COLMAP's name sort
+    would pair f1 with f10."""
     images = _renamed(sorted(SAMPLES.glob("*.jpg")), tmp_path / "images")
     ws = Workspace.create(tmp_path / "ws", images)
-    opts = ReconstructOptions(max_image_size=640, exhaustive_max_images=4, sequential_overlap=1,
-                              retrieval_images=2)
+    opts = ReconstructOptions(max_image_size=640, exhaustive_max_images=4, sequential_overlap=4,
+                              retrieval_images=2, loop_period=5)
     report = build_model(ws, "original", opts, enhance_opts=EnhanceOptions(),
                          feature_opts=FIXED).report
     assert "12 images; 100% of consecutive names verify" in report.pairs
-    assert "loop-closure pair(s) from each image's 2 most similar" in report.pairs
-    # 12 consecutive pairs with the one across the ends, and at most 2 more per frame.
-    assert 12 < len(tried_pairs(ws.database_path)) <= 12 + 2 * 12
+    assert "loop-closure pair(s) from the 2 most similar" in report.pairs
+    assert "of every 5th image and those near a weak link" in report.pairs
+    order = [f"f{k}.png" for k in range(1, 13)]
     links = read_links(ws.database_path)[1]
-    assert all(tuple(sorted((f"f{k}.png", f"f{k + 1}.png"))) in links for k in range(1, 12))
+    with pycolmap.Database.open(str(ws.database_path)) as db:
+        name = {im.image_id: im.name for im in db.read_all_images()}
+    tried = {tuple(sorted((name[a], name[b]))) for a, b in tried_pairs(ws.database_path)}
+    at = {n: i for i, n in enumerate(order)}
+    ruled = (set(step_pairs(order, [1, 2, 4], ends=True))
+             | set(step_pairs(order, [8], start=reaching_starts(order, links, 4)))
+             | set(window_pairs(order, weak_links(order, links), 4)))
+    assert ruled <= tried
+    loops = tried - ruled
+    assert all(abs(at[a] - at[b]) > 4 for a, b in loops)
+    queries = loop_queries(order, weak_links(order, links), 5, 4)
+    assert set(order[::5]) <= set(queries)
+    assert len(loops) <= 2 * len(queries)
+    assert all(tuple(sorted(p)) in links for p in zip(order, order[1:]))
     assert report.registered_images == 12
     sequential = Workspace.create(tmp_path / "sequential", images)
     build_model(sequential, "original", ReconstructOptions(

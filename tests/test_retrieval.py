@@ -48,6 +48,12 @@ def test_retrieval_finds_the_views_of_the_same_scene(tmp_path):
     # The user's tree, read and not rebuilt, gives the same pairs.
     again = similar_pairs(paths.database_path, 1, tree=paths.vocab_tree, user_tree=True)
     assert not again.built and again.pairs == found.pairs
+    # Queries asked of two images only: every pair holds one of them, each its own scene's.
+    asked = similar_pairs(paths.database_path, 2, tree=paths.vocab_tree, user_tree=True,
+                          queries=["a1.png", "b3.png"])
+    pairs = [(name[a], name[b]) for a, b in asked.pairs]
+    assert len(pairs) == 4 and all({"a1.png", "b3.png"} & {a, b} for a, b in pairs), pairs
+    assert all(a[0] == b[0] for a, b in pairs)
 
 
 @pytest.mark.slow
@@ -64,7 +70,8 @@ def test_auto_closes_a_loop_the_sequence_window_never_pairs(tmp_path):
         shutil.copy2(src, images / f"s{k:02d}{src.suffix}")
     ws = Workspace.create(tmp_path / "ws", images)
     opts = ReconstructOptions(max_image_size=640, exhaustive_max_images=4, sequential_overlap=2,
-                              retrieval_images=3, repair="off", min_model_size=3)
+                              retrieval_images=3, loop_period=1, repair="off",
+                              min_model_size=3)
     report = build_model(ws, "original", opts, enhance_opts=EnhanceOptions(),
                          feature_opts=FIXED).report
     assert "loop-closure pair(s)" in report.pairs, report.pairs

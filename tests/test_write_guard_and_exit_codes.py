@@ -21,8 +21,8 @@ from conftest import digest_tree as checksums
 from cmapsfm.cli import main
 from cmapsfm.core import errors
 from cmapsfm.core.errors import InputError, WorkspaceError
+from cmapsfm.core.ply import vertex_count
 from cmapsfm.core.workspace import Ledger, Workspace, write_guard
-from cmapsfm.dense.ply import vertex_count
 from cmapsfm.image.imageio import write_image
 from cmapsfm.sfm.groundtruth import load_ground_truth
 

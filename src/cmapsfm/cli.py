@@ -60,6 +60,11 @@ def _option(stage: str, cls: type, f: dataclasses.Field) -> Callable:
         kind: Any = click.Choice(typing.get_args(hint))
     else:
         kind = {int: int, float: float, str: str}[hint]
+    if f.metadata.get("nargs", 1) > 1:  # the words joined: the config file's form
+        return click.option(long, *short, name, type=kind, nargs=f.metadata["nargs"],
+                            default=None, help=help_text,
+                            callback=lambda _ctx, _param, words: " ".join(words) if words
+                            else None)
     return click.option(long, *short, name, type=kind, default=None, help=help_text)
 
 
@@ -505,6 +510,49 @@ def export_cmd(ctx: Context, workspace: Path) -> None:
             if result.format == "ply" else f"{result.images} images, {result.points} points")
     ctx.emit(result.summary(), f"{result.format}: {what} -> "
              + ", ".join(str(p) for p in result.paths))
+
+
+@command(main, "scale", "scale", "executor")
+@workspace_option
+def scale_cmd(ctx: Context, workspace: Path) -> None:
+    """Give the model true scale: metres from markers of known size or one known length.
+
+    --markers 4X4_50 --marker-size 0.10 triangulates the markers' corners in the model;
+    --distance IMG:X,Y IMG:X,Y METRES names two model points by a pixel each. The sparse
+    models, the dense model, cloud and mesh are scaled; WS/reports/scale.json says how.
+    """
+    from .page import report_page
+    from .sfm.scale import scale
+
+    ws = ctx.workspace(None, workspace)
+    with ctx.executor(ws) as executor:
+        result = scale(ws, ctx.opts("scale"), executor=executor)
+        page = report_page(ws, ctx.opts("report"), executor=executor)
+    spread = (f", sides within {100 * result.residual:.2f}% (1 sd) over {result.lengths} "
+              "marker sides" if result.method != "distance" else "")
+    ctx.emit(result.summary(), f"scaled by {result.factor:.6g} to metres ({result.method}"
+             f"{spread}): " + ", ".join(result.rescaled) + f"\npage: {page.path}")
+
+
+@command(main, "ortho", "ortho")
+@workspace_option
+def ortho_cmd(ctx: Context, workspace: Path) -> None:
+    """A site plan from above: an orthomosaic and a height map, with world files.
+
+    Looks down the model's up (the plane the cameras move over, or the floor), from the
+    dense cloud when there is one. Writes WS/ortho/ (orthomosaic.png, height.png, their .pgw
+    world files, preview.png with a scale bar, ortho.json) and the page's site plan.
+    """
+    from .dense.ortho import ortho
+    from .page import report_page
+
+    ws = ctx.workspace(None, workspace)
+    result = ortho(ws, ctx.opts("ortho"))
+    page = report_page(ws, ctx.opts("report"))
+    ctx.emit(result.summary(), f"plan {result.width} x {result.height} px at "
+             f"{result.gsd:.4g} {result.units} per pixel from {result.points:,} {result.source} "
+             f"points ({100 * result.coverage:.0f}% covered) -> {result.orthomosaic}, "
+             f"{result.height_map}\npage: {page.path}")
 
 
 @command(main, "compare", "compare", "reconstruct", "features", "input", "executor",

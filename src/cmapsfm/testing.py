@@ -59,6 +59,63 @@ def _textures(count: int, size: int, seed: int) -> list[np.ndarray]:
     return out
 
 
+#: The scene's texture colours, one RGB row per texture (0..1).
+TINTS = np.array([[0.55, 0.75, 0.9], [0.5, 0.85, 0.8], [0.8, 0.7, 0.5], [0.7, 0.6, 0.5],
+                  [0.6, 0.7, 0.6], [0.75, 0.65, 0.55], [0.65, 0.6, 0.7], [0.9, 0.6, 0.4]])
+
+
+@dataclass(frozen=True)
+class Marker:
+    """An ArUco marker of ``dictionary`` (an OpenCV name), its black square ``size`` metres
+    wide with a white margin: hung on the scene's wall centred at ``(x, z)`` = ``(x, at)``,
+    or laid on its floor centred at ``(x, y)`` = ``(x, at)``, its top towards +y."""
+
+    marker_id: int
+    x: float
+    at: float
+    size: float
+    on: str = "wall"
+    dictionary: str = "DICT_4X4_50"
+
+    def _place(self, a: float, b: float) -> np.ndarray:
+        """The point ``a`` along the marker's right and ``b`` along its up from its centre."""
+        if self.on == "wall":
+            return np.array([self.x + a, WALL_Y - MARKER_OFFSET, self.at + b])
+        return np.array([self.x + a, self.at + b, MARKER_OFFSET])
+
+    def corners(self) -> np.ndarray:
+        """The black square's corners in the world, in OpenCV's order (top-left, top-right,
+        bottom-right, bottom-left as seen facing the marker)."""
+        h = self.size / 2
+        return np.array([self._place(-h, h), self._place(h, h), self._place(h, -h),
+                         self._place(-h, -h)])
+
+    def centre(self) -> np.ndarray:
+        return self._place(0.0, 0.0)
+
+
+#: The wall's plane (y), and how far in front of it markers hang.
+WALL_Y, MARKER_OFFSET = 3.0, 0.002
+#: A marker's white margin, as a fraction of its black square's side, on each side.
+MARKER_MARGIN = 0.25
+
+
+def _marker_rect_and_texture(marker: Marker, texture: int, size: int = 512
+                             ) -> tuple[Rect, np.ndarray]:
+    side = marker.size * (1 + 2 * MARKER_MARGIN)
+    inner = int(round(size / (1 + 2 * MARKER_MARGIN)))
+    dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, marker.dictionary))
+    code = cv2.aruco.generateImageMarker(dictionary, marker.marker_id, inner)
+    tex = np.full((size, size), 0.95, np.float32)
+    at = (size - inner) // 2
+    tex[at:at + inner, at:at + inner] = np.where(code > 127, 0.95, 0.05)
+    origin = marker._place(-side / 2, -side / 2)
+    up = marker._place(-side / 2, side / 2) - origin
+    # the texture's rows run up the marker (v): its first row is the marker's bottom
+    return Rect(origin, np.array([side, 0.0, 0.0]), up, texture), \
+        np.ascontiguousarray(tex[::-1])
+
+
 @dataclass
 class View:
     K: np.ndarray   # 3x3, COLMAP convention (pixel centres at +0.5)
@@ -117,9 +174,7 @@ def render(rects: list[Rect], textures: list[np.ndarray], K: np.ndarray, R: np.n
     value, tint, _ = cast((xs + 0.5) / s, (ys + 0.5) / s)
     gray = value.reshape(height, s, width, s).mean((1, 3))
     if tints is None:
-        tints = np.array([[0.55, 0.75, 0.9], [0.5, 0.85, 0.8], [0.8, 0.7, 0.5], [0.7, 0.6, 0.5],
-                          [0.6, 0.7, 0.6], [0.75, 0.65, 0.55], [0.65, 0.6, 0.7],
-                          [0.9, 0.6, 0.4]])
+        tints = TINTS
     colour = tints[tint].reshape(height, s, width, s, 3).mean((1, 3))
     image = np.clip(gray[..., None] * colour * 255 + 0.5, 0, 255).astype(np.uint8)
     yc, xc = np.mgrid[0:height, 0:width].astype(np.float64)
@@ -136,13 +191,16 @@ def _quaternion(R: np.ndarray) -> np.ndarray:
 
 
 def make_scene(folder: str | Path, *, width: int = 640, height: int = 480, views: int = 6,
-               points: int = 3000, seed: int = 0, angles: list[float] | None = None
+               points: int = 3000, seed: int = 0, angles: list[float] | None = None,
+               markers: tuple[Marker, ...] = (),
+               poses: list[tuple[np.ndarray, np.ndarray]] | None = None
                ) -> tuple[Path, Path, list[View]]:
     """Render the scene into ``folder/images`` and write its sparse model to ``folder/sparse``.
 
     The cameras stand on an arc around the scene, ``views`` of them evenly from -35 to +35
-    degrees, or at ``angles`` (degrees) when given. Returns the images folder, the model folder
-    and the views (with true depth maps).
+    degrees, or at ``angles`` (degrees) when given, or at ``poses`` (each a centre and the
+    point it looks at); ``markers`` hang on the wall or lie on the floor. Returns the images
+    folder, the model folder and the views (with true depth maps).
     """
     folder = Path(folder)
     images_dir, model_dir = folder / "images", folder / "sparse"
@@ -150,17 +208,24 @@ def make_scene(folder: str | Path, *, width: int = 640, height: int = 480, views
     model_dir.mkdir(parents=True, exist_ok=True)
     rects = scene_rects()
     textures = _textures(8, 512, seed)
+    tints = TINTS
+    for marker in markers:
+        rect, texture = _marker_rect_and_texture(marker, len(textures))
+        rects.append(rect)
+        textures.append(texture)
+        tints = np.vstack([tints, [1.0, 1.0, 1.0]])
     f = 0.9 * width
     K = np.array([[f, 0, width / 2], [0, f, height / 2], [0, 0, 1.0]])
     target = np.array([0.0, 1.6, 0.5])
     out: list[View] = []
     if angles is None:
         angles = [-35 + 70 * i / max(views - 1, 1) for i in range(views)]
-    for i, degrees in enumerate(angles):
-        angle = np.radians(degrees)
-        centre = np.array([3.6 * np.sin(angle), 1.6 - 3.6 * np.cos(angle), 1.9])
-        R, t = look_at(centre, target)
-        image, depth = render(rects, textures, K, R, t, width, height)
+    if poses is None:
+        poses = [(np.array([3.6 * np.sin(a), 1.6 - 3.6 * np.cos(a), 1.9]), target)
+                 for a in np.radians(angles)]
+    for i, (centre, looks_at) in enumerate(poses):
+        R, t = look_at(np.asarray(centre, float), np.asarray(looks_at, float))
+        image, depth = render(rects, textures, K, R, t, width, height, tints=tints)
         write_image(images_dir / f"view{i:02d}.png", image)
         out.append(View(K=K, R=R, t=t, image=image, depth=depth))
 

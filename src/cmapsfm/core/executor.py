@@ -108,6 +108,10 @@ class Executor(ABC):
     def close(self) -> None:
         """Free the workers."""
 
+    def release(self) -> None:
+        """Free what idle workers hold before work that stays in this process (a local pool
+        starts again on the next ``map``; a Dask cluster is kept)."""
+
     def __enter__(self) -> "Executor":
         return self
 
@@ -156,6 +160,9 @@ class LocalExecutor(Executor):
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
+
+    def release(self) -> None:
+        self.close()
 
     def _stop_workers(self) -> None:
         """End the pool now, running tasks too: their results are no longer wanted, and a

@@ -22,10 +22,13 @@ from typing import Any, Literal, Mapping
 from .errors import OptionsError
 
 
-def option(default: Any, help: str, *, flag: str | None = None, short: str | None = None) -> Any:
+def option(default: Any, help: str, *, flag: str | None = None, short: str | None = None,
+           nargs: int = 1) -> Any:
     """A dataclass field with its documentation in metadata: the CLI makes its flag from it
-    (``--name-with-dashes``, or ``flag``; ``short`` adds a one-letter alias)."""
-    return field(default=default, metadata={"help": help, "flag": flag, "short": short})
+    (``--name-with-dashes``, or ``flag``; ``short`` adds a one-letter alias; a string flag of
+    ``nargs`` words joins them with spaces, the config file's and environment's form)."""
+    return field(default=default, metadata={"help": help, "flag": flag, "short": short,
+                                            "nargs": nargs})
 
 
 @dataclass(frozen=True)
@@ -216,12 +219,18 @@ class ReconstructOptions:
         "closures by retrieval); or all pairs, neighbours in name order (video), EXIF GPS "
         "neighbours, or a vocabulary tree (--vocab-tree).")
     retrieval_images: int = option(
-        25, "--matcher auto on ordered images: each image is also matched with this many "
-        "most similar images (loop closures), found with --vocab-tree or a tree built from "
-        "the set's own descriptors; 0: none.")
+        25, "--matcher auto on ordered images: every --loop-period-th image is also matched "
+        "with this many most similar images further along than --sequential-overlap (loop "
+        "closures), found with --vocab-tree or a tree built from the set's own descriptors; "
+        "0: none.")
+    loop_period: int = option(
+        10, "--matcher auto on ordered images: every this many images looks for loop "
+        "closures (COLMAP's loop detection period).")
     exhaustive_max_images: int = option(
         40, "--matcher auto: sets of up to this many images are matched exhaustively.")
-    sequential_overlap: int = option(10, "Sequential matcher: neighbours matched each side.")
+    sequential_overlap: int = option(
+        10, "Sequential matcher: neighbours matched each side; --matcher auto: the window "
+        "matched across a weak link, and +2**(N-1) the farthest step.")
     loop_detection: bool = option(
         False, "Sequential matcher: also find loop closures (needs --vocab-tree).")
     spatial_max_distance: float = option(
@@ -285,6 +294,7 @@ class ReconstructOptions:
         _check(self.exhaustive_max_images >= 2, "reconstruct.exhaustive_max_images must be >= 2")
         _check(self.sequential_overlap >= 1, "reconstruct.sequential_overlap must be >= 1")
         _check(self.retrieval_images >= 0, "reconstruct.retrieval_images must be >= 0")
+        _check(self.loop_period >= 1, "reconstruct.loop_period must be >= 1")
         _check(self.cluster_size >= 10, "reconstruct.cluster_size must be >= 10")
         _check(self.cluster_overlap >= 1, "reconstruct.cluster_overlap must be >= 1")
         _check(self.spatial_max_distance > 0, "reconstruct.spatial_max_distance must be > 0")
@@ -348,6 +358,58 @@ class ExportOptions:
     def __post_init__(self) -> None:
         _check(self.max_image_size == 0 or self.max_image_size >= 64,
                "export.max_image_size must be 0 or >= 64")
+
+
+@dataclass(frozen=True)
+class OrthoOptions:
+    """Options of ``ortho``: the site plan, an orthomosaic and a height map from above."""
+
+    gsd: float = option(
+        0.0, "Ground sampling distance, the plan's pixel size, in model units (metres after "
+        "'cmapsfm scale'); 0: what the images resolve at the scene.")
+    source: Literal["auto", "dense", "sparse"] = option(
+        "auto", "The points the plan is made of: the dense cloud (auto, when there is one) or "
+        "the sparse model's points.")
+    max_size: int = option(8000, "Longest side of the plan in pixels: a finer --gsd is "
+                                 "coarsened to fit.")
+    fill: int = option(2, "Empty cells within this many cells of a filled one are filled "
+                          "from their neighbours; 0: none.")
+
+    def __post_init__(self) -> None:
+        _check(self.gsd >= 0, "ortho.gsd must be >= 0")
+        _check(self.max_size >= 16, "ortho.max_size must be >= 16")
+        _check(0 <= self.fill <= 50, "ortho.fill must be in 0..50")
+
+
+#: Marker dictionaries ``scale --markers`` takes (OpenCV's ``cv2.aruco`` names without ``DICT_``).
+MARKER_DICTIONARIES = tuple(f"{n}X{n}_{k}" for n in range(4, 8) for k in (50, 100, 250, 1000)) \
+    + ("APRILTAG_16H5", "APRILTAG_25H9", "APRILTAG_36H10", "APRILTAG_36H11",
+       "ARUCO_MIP_36H12", "ARUCO_ORIGINAL")
+
+
+@dataclass(frozen=True)
+class ScaleOptions:
+    """Options of ``scale``: the model in metres, from markers of known size or one length."""
+
+    markers: str = option(
+        "", "ArUco or AprilTag dictionary of the markers laid in the scene (4X4_50, "
+        "APRILTAG_36H11, ...): their corners are triangulated in the model.")
+    marker_size: float = option(0.0, "Side of each marker's black square, in metres.")
+    distance: str = option(
+        "", "Two model points and the metres between them: IMG:X,Y IMG:X,Y METRES (pixels of "
+        "the original images; each end is the model point observed nearest the pixel).",
+        nargs=3)
+
+    def __post_init__(self) -> None:
+        name = self.markers.upper().removeprefix("DICT_")
+        _check(not self.markers or name in MARKER_DICTIONARIES,
+               f"scale.markers must be one of {', '.join(MARKER_DICTIONARIES)}, not "
+               f"{self.markers!r}")
+        _check(self.marker_size >= 0, "scale.marker_size must be >= 0")
+        _check(not self.markers or self.marker_size > 0,
+               "scale.markers needs scale.marker_size (metres) > 0")
+        _check(len(self.distance.split()) in (0, 3),
+               "scale.distance takes IMG:X,Y IMG:X,Y METRES")
 
 
 @dataclass(frozen=True)
@@ -446,6 +508,7 @@ STAGES: dict[str, type] = {"input": InputOptions, "frames": FramesOptions,
                            "preview": PreviewOptions, "select": SelectOptions,
                            "reconstruct": ReconstructOptions, "dense": DenseOptions,
                            "compare": CompareOptions, "export": ExportOptions,
+                           "scale": ScaleOptions, "ortho": OrthoOptions,
                            "report": ReportOptions,
                            "executor": ExecutorOptions}
 

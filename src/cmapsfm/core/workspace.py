@@ -110,7 +110,7 @@ class Workspace(_Layout):
     LOCK = ".lock"
     OUTPUTS = (".lock", "workspace.json", "options.toml", "frames", "enhanced", "colormapped",
                "selection", "database.db", "vocab_tree.bin", "clusters", "sparse", "fragments",
-               "dense",
+               "dense", "ortho",
                "export", "reports", "compare", "checked", "per-image", "logs", "state",
                ".write-test")
 
@@ -346,6 +346,14 @@ class Workspace(_Layout):
         return DensePaths(self.dense_dir, self.inputs)
 
     @property
+    def ortho_dir(self) -> Path:
+        """The site plan (``cmapsfm ortho``)."""
+        return self._out("ortho")
+
+    def ortho_file(self, name: str) -> Path:
+        return self._out("ortho", name)
+
+    @property
     def reports_dir(self) -> Path:
         return self._out("reports")
 
@@ -354,6 +362,12 @@ class Workspace(_Layout):
         """Registered images and points of every variant reconstructed here (for the safety
         check: do the originals do better?)."""
         return self._out("reports", "measurements.json")
+
+    @property
+    def scale_report(self) -> Path:
+        """``scale``'s record: the factor to metres, how it was measured, and the parts of the
+        workspace still to be scaled when a call was stopped."""
+        return self._out("reports", "scale.json")
 
     @property
     def compare_md(self) -> Path:

@@ -29,6 +29,7 @@ from ..core.cost import CostMeter, own_peak_memory_mb
 from ..core.errors import TooFewMatchesError, WorkspaceError
 from ..core.executor import Executor, resolve_jobs, using
 from ..core.options import DenseOptions, to_dict
+from ..core.ply import vertex_count
 from ..core.state import StageState
 from ..core.workspace import DensePaths, ModelPaths, Workspace
 from ..image.batch import readable_images
@@ -36,7 +37,6 @@ from ..image.colormaps import colmap_gray
 from ..image.imageio import read_image
 from ..sfm.report import save_report
 from .patchmatch import sweep_then_patchmatch
-from .ply import vertex_count
 from .stereo import (
     SourceView,
     filter_depth,

@@ -8,9 +8,10 @@ package docstring).
 from __future__ import annotations
 
 import io
-from dataclasses import dataclass
 
 import numpy as np
+
+from ..sfm.frame import Frame
 
 #: One colour per model (largest first), then gray for the rest.
 MODEL_COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b")
@@ -103,82 +104,6 @@ def pair_matrix(order: list[str], links: dict[tuple[str, str], int]) -> bytes:
     ax.set_title("every verified pair; blank: no verified geometry", fontsize=10)
     fig.tight_layout()
     return png_of(fig)
-
-
-@dataclass(frozen=True)
-class Frame:
-    """A right-handed view basis: ``right`` and ``forward`` span the ground, ``up`` is up."""
-
-    right: np.ndarray
-    forward: np.ndarray
-    up: np.ndarray
-
-
-def frame_of(points: np.ndarray, centres: np.ndarray, camera_ups: np.ndarray) -> Frame:
-    """A view basis for a scene. Cameras spread over a plane (a ring, a lawnmower survey): up
-    is that plane's normal; cameras along a line or bunched (a transect, a few views): up is
-    the normal of the points' flattest direction (the sea floor, a wall, a facade). Either
-    points from the scene towards the cameras when they stand off it (a survey looks down at
-    its floor), else along the cameras' mean up. Cameras held upright walking past a wall (their
-    ups agree, across the line they walk and the wall's normal) set up themselves, so a facade
-    stands upright in the view from the side. ``right`` is the points' widest direction across
-    up.
-
-    Parameters
-    ----------
-    points : ndarray, shape (N, 3), float; N >= 1
-    centres : ndarray, shape (M, 3), float; the cameras' centres
-    camera_ups : ndarray, shape (M, 3), float; each camera's up vector in world coordinates
-    """
-    points = np.asarray(points, float)
-    if points.ndim != 2 or points.shape[1] != 3 or not len(points):
-        raise ValueError(f"points must be (N, 3) with N >= 1, got {points.shape}")
-    centres = np.asarray(centres, float).reshape(-1, 3)
-    ups = np.asarray(camera_ups, float).reshape(-1, 3)
-    mean_up = ups.sum(axis=0)
-    spread, axes = np.linalg.svd(centres - centres.mean(axis=0), full_matrices=False)[1:] \
-        if len(centres) >= 3 else (np.zeros(3), np.eye(3))
-    # The normal of the points' flattest direction (the floor, the wall), once.
-    flattest = np.linalg.svd(points - points.mean(axis=0), full_matrices=False)[2][2] \
-        if len(points) >= 3 else None
-    upright = _upright(ups, axes[0] if spread[0] > 0 else None, flattest)
-    if spread[0] > 0 and spread[1] > 0.3 * spread[0]:
-        up = axes[2]
-    elif upright is not None:
-        up = upright
-    elif flattest is not None:
-        up = flattest
-    else:
-        up = mean_up if np.linalg.norm(mean_up) > 1e-9 else np.array([0.0, 0.0, 1.0])
-    offset = (centres.mean(axis=0) - points.mean(axis=0)) @ up if len(centres) else 0.0
-    scale = np.ptp(points @ up) if len(points) >= 2 else 0.0
-    if upright is None and (offset < 0 if abs(offset) > 0.1 * scale else up @ mean_up < 0):
-        up = -up
-    up = up / np.linalg.norm(up)
-    flat = points - points.mean(axis=0)
-    flat = flat - np.outer(flat @ up, up)
-    if len(flat) >= 2 and np.linalg.norm(flat) > 1e-12:
-        right = np.linalg.svd(flat, full_matrices=False)[2][0]
-    else:
-        right = np.cross(up, [1.0, 0.0, 0.0] if abs(up[0]) < 0.9 else [0.0, 1.0, 0.0])
-    right = right - (right @ up) * up
-    right /= np.linalg.norm(right)
-    return Frame(right=right, forward=np.cross(up, right), up=up)
-
-
-def _upright(ups: np.ndarray, line: np.ndarray | None,
-             normal: np.ndarray | None) -> np.ndarray | None:
-    """The cameras' shared up, when they were held upright walking past a wall: their ups
-    agree, and lie across both the line they walk and the wall's normal. (A transect over a
-    floor holds image-up along the line it swims.) ``None`` otherwise."""
-    if line is None or normal is None or len(ups) < 3:
-        return None
-    unit = ups / np.maximum(np.linalg.norm(ups, axis=1, keepdims=True), 1e-12)
-    mean = unit.mean(axis=0)
-    if np.linalg.norm(mean) < 0.8:
-        return None
-    mean /= np.linalg.norm(mean)
-    return mean if abs(mean @ line) < 0.5 and abs(mean @ normal) < 0.5 else None
 
 
 def subsample(n: int, max_points: int, seed: int = 0) -> np.ndarray:

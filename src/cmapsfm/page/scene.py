@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .charts import Frame, frame_of
+from ..sfm.frame import Frame, camera_axes, frame_of
 
 
 @dataclass
@@ -29,13 +29,6 @@ def scene_of(rec, model: int = 0) -> Scene:
     ids = list(rec.points3D)
     points = np.array([rec.points3D[i].xyz for i in ids], float).reshape(-1, 3)
     colours = np.array([rec.points3D[i].color for i in ids], np.uint8).reshape(-1, 3)
-    cameras, ups = [], []
-    for image in rec.images.values():
-        if not image.has_pose:
-            continue
-        pose = image.cam_from_world()
-        r = np.asarray(pose.rotation.matrix())
-        centre = -r.T @ np.asarray(pose.translation)
-        cameras.append((centre, r.T @ np.array([0.0, 0.0, 1.0]), model))
-        ups.append(r.T @ np.array([0.0, -1.0, 0.0]))  # image rows grow downwards
-    return Scene(points, colours, cameras, np.array(ups).reshape(-1, 3))
+    centres, forwards, ups = camera_axes(rec)
+    cameras = [(c, f, model) for c, f in zip(centres, forwards)]
+    return Scene(points, colours, cameras, ups)

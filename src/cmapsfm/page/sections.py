@@ -10,15 +10,17 @@ from typing import Any, Callable
 
 import numpy as np
 
+from ..core import atomic
 from ..core.executor import Executor
 from ..core.options import EnhanceOptions, ReportOptions
+from ..core.ply import read_vertices, vertex_count
 from ..core.workspace import Workspace
-from ..dense.ply import read_vertices, vertex_count
 from ..dense.stereo import read_colmap_array
 from ..image.imageio import read_image
 from ..image.sift import extractor, match, resize_long_side, verified_matches
 from ..image.variants import variant_gray
 from ..select.selection import read_tournaments
+from ..sfm.frame import frame_of
 from ..sfm.matching import verified_points
 from ..sfm.report import Report, detail_rows, load_report
 from ..sfm.viewgraph import capture_order, inliers_between, model_of
@@ -234,6 +236,26 @@ def model_3d(src: Sources) -> Section | None:
     return Section("model-3d", "The model, in 3D", viewer.viewer_html(data, caption))
 
 
+def true_scale(src: Sources) -> Section | None:
+    record = atomic.read_json(src.ws.scale_report)
+    if not record:
+        return None
+    body = [paragraph(f"The model is in metres: {record['total_factor']:.6g} metres per unit "
+                      f"of the model as mapped, measured by {esc(record['method'])}"
+                      + (f"; {record['pending']} still to be scaled (rerun "
+                         "<code>cmapsfm scale</code>)" if record.get("pending") else "") + ".")]
+    if record.get("markers"):
+        body.append(paragraph(
+            f"{record['lengths']} marker sides; after scaling they spread by "
+            f"{100 * record['residual']:.2f}% (one standard deviation of the sides over the "
+            "marker size): how far a length measured in this model can be trusted."))
+        body.append(table(("marker", "views", "sides (m)"), [
+            (m, v["views"], ", ".join(f"{s:.4f}" for s in v["sides_m"]))
+            for m, v in sorted(record["markers"].items(), key=lambda kv: int(kv[0]))],
+            numeric_from=1))
+    return Section("scale", "True scale", "".join(body))
+
+
 def weakest_link(src: Sources) -> Section | None:
     r = src.report
     if r is None or not r.view_graph["consecutive"]["weakest"]:
@@ -279,7 +301,7 @@ def dense(src: Sources) -> Section | None:
         if not path.exists():
             continue
         xyz, rgb = src.cloud(path)
-        frame = scene.frame() if scene else charts.frame_of(xyz, np.zeros((0, 3)),
+        frame = scene.frame() if scene else frame_of(xyz, np.zeros((0, 3)),
                                                             np.zeros((0, 3)))
         body.append(picture(charts.cloud_views(
             xyz, rgb, frame, cameras=scene.cameras if scene else [],
@@ -304,6 +326,24 @@ def dense(src: Sources) -> Section | None:
     return Section("dense", "Dense", "".join(body))
 
 
+def site_plan(src: Sources) -> Section | None:
+    record = atomic.read_json(src.ws.ortho_file("ortho.json"))
+    if not record or not src.ws.ortho_file("preview.png").exists():
+        return None
+    w, h = record["size"]
+    pictures = "".join(picture(image_panels.jpeg(resize_long_side(read_image(
+        src.ws.ortho_file(name)), 1200)), what, mime="image/jpeg", caption=what)
+        for name, what in (("orthomosaic.png", "orthomosaic"),
+                           ("preview.png", "height, shaded (scale bar lower left)")))
+    return Section("site-plan", "Site plan", f'<div class="cols">{pictures}</div>' + paragraph(
+        f"From above, looking down the model's up: {w:,} x {h:,} cells of "
+        f"{record['gsd']:.4g} {esc(record['units'])} from {record['points']:,} "
+        f"{esc(record['source'])} points, {100 * record['coverage']:.0f}% covered; heights "
+        f"{record['height_range'][0]:.3g} to {record['height_range'][1]:.3g}. "
+        "<code>ortho/orthomosaic.png</code> and <code>ortho/height.png</code> (16-bit) with "
+        "their world files open in QGIS."))
+
+
 def cost(src: Sources) -> Section | None:
     stages = _stages(src)
     if not stages:
@@ -324,6 +364,10 @@ def next_steps(src: Sources) -> Section | None:
     if not src.ws.dense_paths.fused.exists():
         items.append("<code>cmapsfm dense -w WS</code> makes a dense point cloud "
                      "(<code>--mesh</code>: a mesh) from the original images.")
+    if not src.ws.scale_report.exists():
+        items.append("<code>cmapsfm scale -w WS --markers 4X4_50 --marker-size 0.10</code> (or "
+                     "<code>--distance IMG:X,Y IMG:X,Y METRES</code>) puts the model in "
+                     "metres.")
     items += ["<code>cmapsfm export -w WS --format colmap|nerfstudio|ply</code> writes the "
               "model for COLMAP's GUI, 3D Gaussian Splatting, nerfstudio or MeshLab.",
               "COLMAP's GUI opens <code>sparse/0</code> (File &gt; Import model, images from "
@@ -331,8 +375,8 @@ def next_steps(src: Sources) -> Section | None:
     return Section("next", "Next", "<ul>" + "".join(f"<li>{i}</li>" for i in items) + "</ul>")
 
 
-SECTIONS = (verdict, enhancement, selection, view_graph, model, model_3d, weakest_link, repairs,
-            dense, cost, next_steps)
+SECTIONS = (verdict, enhancement, selection, view_graph, model, model_3d, true_scale,
+            weakest_link, repairs, dense, site_plan, cost, next_steps)
 
 
 # -- helpers -------------------------------------------------------------------------------------

@@ -135,10 +135,13 @@ def batches(pairs: list[tuple[int, int]], tile: int = 0) -> list[list[tuple[int,
     A tile's batch holds up to ``tile**2`` pairs among at most ``2 * tile`` images. COLMAP
     indexes each image's descriptors once per batch, which costs about as much as matching one
     pair, so large tiles waste less and small ones spread better. ``0`` takes a quarter
-    of the images, within ``MIN_TILE..MAX_TILE``. Depends on the pair list only (not on the
-    workers), so every run cuts the same batches.
+    of the images, within ``MIN_TILE..MAX_TILE``. The matrix's rows and columns run in the
+    order a walk along the pairs meets the images (:func:`walk_order`), so images that pair
+    share tiles: the pairs at +8 of a sequence form chains (0, 8, 16, ...), which in name order
+    would cost two indexings a pair. Depends on the pair list only (not on the workers), so
+    every run cuts the same batches.
     """
-    ids = sorted({i for pair in pairs for i in pair})
+    ids = walk_order(pairs)
     tile = tile or min(MAX_TILE, max(MIN_TILE, -(-len(ids) // 4)))
     position = {image_id: k for k, image_id in enumerate(ids)}
     tiles: dict[tuple[int, int], list[tuple[int, int]]] = {}
@@ -146,6 +149,28 @@ def batches(pairs: list[tuple[int, int]], tile: int = 0) -> list[list[tuple[int,
         ta, tb = sorted((position[a] // tile, position[b] // tile))
         tiles.setdefault((ta, tb), []).append((a, b))
     return [tiles[key] for key in sorted(tiles)]
+
+
+def walk_order(pairs: list[tuple[int, int]]) -> list[int]:
+    """The images of ``pairs`` in depth-first order along them, from the smallest id and
+    always to the smallest unvisited neighbour (a sequence's band of neighbours comes out in
+    order, a chain of pairs at one step as the chain)."""
+    neighbours: dict[int, set[int]] = {}
+    for a, b in pairs:
+        neighbours.setdefault(a, set()).add(b)
+        neighbours.setdefault(b, set()).add(a)
+    order: list[int] = []
+    seen: set[int] = set()
+    for root in sorted(neighbours):
+        stack = [root]
+        while stack:
+            image = stack.pop()
+            if image in seen:
+                continue
+            seen.add(image)
+            order.append(image)
+            stack.extend(sorted(neighbours[image] - seen, reverse=True))
+    return order
 
 
 class _Payloads:

@@ -1,14 +1,19 @@
 """Which image pairs to match: ``--matcher auto`` picks by the data, the others as named.
 
 ``auto``: all pairs for a set of up to ``--exhaustive-max-images``; GPS neighbours when the
-images carry GPS. Otherwise the images are matched in capture order (natural name order) with
-their ``--sequential-overlap`` neighbours, their quadratic neighbours (+1, +2, +4, ...) and the
-pairs across the ends of the sequence (a diver circling a wreck ends where the dive began). If
-most consecutive images verify, the order is taken as the capture order, and loop closures are
-added by retrieval: each image with its ``--retrieval-images`` most similar images, by a
-vocabulary tree built from the set's own descriptors (or ``--vocab-tree``). Pairs then grow
-linearly with the images. If they do not verify, the names do not follow the views: a set of
-up to :data:`UNORDERED_EXHAUSTIVE_MAX` images is matched exhaustively, a larger one by
+images carry GPS. Otherwise the images are matched in capture order (natural name order): each
+with its neighbours at +1, +2 and +4, then at +8, +16, ... (up to COLMAP's quadratic overlap,
++2**(``--sequential-overlap`` - 1)) from each image whose pair at half that step still
+verified with :data:`REACH_INLIERS`, so the pairs follow how far frames still see each other
+rather than a fixed window; the whole ``--sequential-overlap`` window across each weak link
+(consecutive images that verify with under :data:`WEAK_FRACTION` of the median, where a model
+breaks), and the pairs across the ends of the sequence (a diver circling a wreck ends where
+the dive began). If most consecutive images verify, the order is taken as the capture order,
+and loop closures are added by retrieval: every ``--loop-period``-th image, and each image
+near a weak link, with its ``--retrieval-images`` most similar images further along than the
+window, by a vocabulary tree built from the set's own descriptors (or ``--vocab-tree``). Pairs
+then grow linearly with the images. If they do not verify, the names do not follow the views:
+a set of up to :data:`UNORDERED_EXHAUSTIVE_MAX` images is matched exhaustively, a larger one by
 retrieval alone with :data:`UNORDERED_RETRIEVAL` images each. An image left without a verified
 pair is matched against all the others in a set of up to :data:`ALONE_ALL_MAX` images.
 """
@@ -17,6 +22,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Callable
+
+import numpy as np
 
 from ..core.colmap import pycolmap
 from ..core.cost import WorkerCost
@@ -38,6 +46,15 @@ UNORDERED_RETRIEVAL = 30
 #: past it, such images keep the pairs retrieval gave them (matching each against all would
 #: make a hopeless set's pairs grow as its images squared).
 ALONE_ALL_MAX = 200
+#: Steps every image of an ordered set is matched at before the pairs follow the verified ones.
+BASE_STEPS = (1, 2, 4)
+#: Inliers a pair at step s needs for its first image to be matched at 2s too: below it, a
+#: pair further apart verifies only by chance (at 220 frames of subvo_full, the +64 pairs
+#: verified with a median of 16 inliers).
+REACH_INLIERS = 30
+#: Consecutive images that verify with fewer than this fraction of the sequence's median
+#: consecutive inliers (or not at all) are a weak link: the whole window across it is matched.
+WEAK_FRACTION = 0.25
 
 
 @dataclass
@@ -48,23 +65,77 @@ class Pairing:
     why: str
 
 
-def sequence_pairs(order: list[str], overlap: int, quadratic: bool = True,
-                   ends: bool = False) -> list[tuple[str, str]]:
-    """Pairs of ``order`` (names in capture order) within ``overlap`` of each other, sorted.
+def sequence_pairs(order: list[str], overlap: int, quadratic: bool = True
+                   ) -> list[tuple[str, str]]:
+    """Pairs of ``order`` (names in capture order) within ``overlap`` of each other, sorted
+    (``--matcher sequential``).
 
     ``quadratic`` adds each image's neighbours at +1, +2, +4, ... +2**(overlap-1) (COLMAP's
-    quadratic overlap); ``ends`` adds the pairs within ``overlap`` across the sequence's ends,
-    as if it were a loop. Each pair is ``(a, b)`` with ``a < b``, once.
+    quadratic overlap). Each pair is ``(a, b)`` with ``a < b``, once.
     """
     if overlap < 1:
         raise ValueError(f"overlap must be >= 1, got {overlap}")
-    n = len(order)
     steps = set(range(1, overlap + 1)) | ({2 ** k for k in range(overlap)} if quadratic else set())
-    index_pairs = {(i, i + s) for i in range(n) for s in steps if i + s < n}
-    if ends:
-        index_pairs |= {(i, i + s - n) for i in range(n) for s in range(1, overlap + 1)
-                        if i + s >= n}
-    return sorted({tuple(sorted((order[i], order[j]))) for i, j in index_pairs if i != j})
+    return step_pairs(order, sorted(steps))
+
+
+def _pair(a: str, b: str) -> tuple[str, str]:
+    return (a, b) if a < b else (b, a)
+
+
+def step_pairs(order: list[str], steps: list[int] | tuple[int, ...], *, ends: bool = False,
+               start: list[int] | None = None) -> list[tuple[str, str]]:
+    """Pairs ``(order[i], order[i + s])`` for each step ``s`` and each ``i`` of ``start``
+    (default: every image), sorted; ``ends`` adds the pairs that wrap past the last image."""
+    n = len(order)
+    starts = range(n) if start is None else start
+    found = set()
+    for s in steps:
+        for i in starts:
+            if i + s < n:
+                found.add(_pair(order[i], order[i + s]))
+            elif ends and 0 <= i + s - n < i:
+                found.add(_pair(order[i], order[i + s - n]))
+    return sorted(found)
+
+
+def base_steps(overlap: int) -> list[int]:
+    """:data:`BASE_STEPS` up to the quadratic overlap's farthest, +2**(overlap - 1)."""
+    return [s for s in BASE_STEPS if s <= 2 ** (overlap - 1)]
+
+
+def weak_links(order: list[str], links: dict[tuple[str, str], int]) -> list[int]:
+    """Indices ``i`` where ``order[i]`` and ``order[i + 1]`` verify with fewer than
+    :data:`WEAK_FRACTION` of the median consecutive inliers, or not at all."""
+    counts = [links.get(_pair(a, b), 0) for a, b in zip(order, order[1:])]
+    if not counts:
+        return []
+    floor = WEAK_FRACTION * float(np.median(counts))
+    return [i for i, count in enumerate(counts) if count < floor]
+
+
+def window_pairs(order: list[str], cuts: list[int], overlap: int) -> list[tuple[str, str]]:
+    """Every pair at most ``overlap`` apart across each cut (between ``order[i]`` and
+    ``order[i + 1]`` for ``i`` in ``cuts``), sorted."""
+    n = len(order)
+    return sorted({_pair(order[a], order[b]) for c in cuts
+                   for a in range(max(0, c - overlap + 1), c + 1)
+                   for b in range(c + 1, min(n, a + overlap + 1))})
+
+
+def loop_queries(order: list[str], weak: list[int], period: int, overlap: int) -> list[str]:
+    """The images that look for loop closures: every ``period``-th, and every image within
+    ``overlap // 2`` of a weak link (what joins the frames past a gap in a survey is the mass
+    of weak loop closures across it), in capture order."""
+    reach = max(1, overlap // 2)
+    near = {i for c in weak for i in range(c + 1 - reach, c + 1 + reach)}
+    return [name for i, name in enumerate(order) if i % period == 0 or i in near]
+
+
+def reaching_starts(order: list[str], links: dict[tuple[str, str], int], step: int) -> list[int]:
+    """Indices ``i`` whose pair with ``order[i + step]`` verified with :data:`REACH_INLIERS`."""
+    return [i for i in range(len(order) - step)
+            if links.get(_pair(order[i], order[i + step]), 0) >= REACH_INLIERS]
 
 
 def transitive_pairs(links: dict[tuple[str, str], int], where: list[str],
@@ -121,12 +192,12 @@ def match_pairs(database: Path, opts: ReconstructOptions, executor: Executor | N
     def match_listed(pairs: list[tuple[str, str]]) -> int:
         return match_ids([tuple(sorted((ids[a], ids[b]))) for a, b in pairs])
 
-    def similar(per_image: int) -> list[tuple[int, int]]:
+    def similar(per_image: int, queries: list[str] | None = None) -> list[tuple[int, int]]:
         if tree is None and not opts.vocab_tree:
             raise ValueError("retrieval needs a tree path or --vocab-tree")
         found = similar_pairs(database, min(per_image, n - 1),
                               tree=user_vocab_tree(opts) if opts.vocab_tree else tree,
-                              user_tree=bool(opts.vocab_tree), seed=opts.seed)
+                              user_tree=bool(opts.vocab_tree), queries=queries, seed=opts.seed)
         return found.pairs
 
     if opts.matcher == "sequential" and not opts.loop_detection:  # natural order, not COLMAP's
@@ -143,7 +214,7 @@ def match_pairs(database: Path, opts: ReconstructOptions, executor: Executor | N
         match("spatial")
         return Pairing("spatial", f"{n} images with GPS")
     order = capture_order(list(ids))
-    match_listed(sequence_pairs(order, opts.sequential_overlap, ends=True))
+    match_listed(step_pairs(order, base_steps(opts.sequential_overlap), ends=True))
     fraction = ordered_fraction(order, read_links(database)[1])
     source = "--vocab-tree" if opts.vocab_tree else "a vocabulary tree of the set's own " \
         "descriptors"
@@ -156,16 +227,45 @@ def match_pairs(database: Path, opts: ReconstructOptions, executor: Executor | N
         added = match_ids(similar(UNORDERED_RETRIEVAL))
         return Pairing("retrieval", f"{why}: each image with its {UNORDERED_RETRIEVAL} most "
                        f"similar by {source} ({added} pairs)")
-    loops = match_ids(similar(opts.retrieval_images)) if opts.retrieval_images else 0
+    reach = _follow_the_verified(order, opts.sequential_overlap, match_listed,
+                                 lambda: read_links(database)[1])
+    weak = weak_links(order, read_links(database)[1])
+    match_listed(window_pairs(order, weak, opts.sequential_overlap))
+    loops = 0
+    if opts.retrieval_images:
+        position = {name: i for i, name in enumerate(order)}
+        name_of = {i: name for name, i in ids.items()}
+        queries = loop_queries(order, weak, opts.loop_period, opts.sequential_overlap)
+        loops = match_ids([(a, b) for a, b in similar(opts.retrieval_images, queries)
+                           if abs(position[name_of[a]] - position[name_of[b]])
+                           > opts.sequential_overlap])
     links = read_links(database)[1]
     alone = [name for name in order if not any(name in pair for pair in links)]
     if alone and n <= ALONE_ALL_MAX:
         match_listed([tuple(sorted((a, b))) for a in alone for b in order if a != b])
     return Pairing("sequential", f"{n} images; {fraction:.0%} of consecutive names verify: "
-                   f"overlap {opts.sequential_overlap}, quadratic and across the ends, "
-                   + (f"{loops} loop-closure pair(s) from each image's "
-                      f"{opts.retrieval_images} most similar by {source}"
+                   f"+{', +'.join(map(str, base_steps(opts.sequential_overlap)))} and across "
+                   f"the ends, then doubling while frames verify (to +{reach}), the whole "
+                   f"window of {opts.sequential_overlap} across {len(weak)} weak link(s), "
+                   + (f"{loops} loop-closure pair(s) from the {opts.retrieval_images} most "
+                      f"similar by {source} of every {opts.loop_period}th image and those "
+                      "near a weak link"
                       if opts.retrieval_images else "no loop closures (--retrieval-images 0)")
                    + (f", {len(alone)} image(s) without a verified pair"
                       + (" matched against all" if n <= ALONE_ALL_MAX else "")
                       if alone else ""))
+
+
+def _follow_the_verified(order: list[str], overlap: int,
+                         match_listed: Callable[[list[tuple[str, str]]], int],
+                         links: Callable[[], dict[tuple[str, str], int]]) -> int:
+    """Match each image at twice a step where its pair at that step verified, from the last
+    of :func:`base_steps` up to +2**(overlap - 1); the largest step matched."""
+    step, most = base_steps(overlap)[-1], 2 ** (overlap - 1)
+    while 2 * step <= most and 2 * step < len(order):
+        starts = reaching_starts(order, links(), step)
+        if not starts:
+            break
+        step *= 2
+        match_listed(step_pairs(order, [step], start=starts))
+    return step

@@ -126,6 +126,7 @@ def build_model(ws: Workspace, variant: str, opts: ReconstructOptions | None = N
                        on_error, pool)
         choice = _features(build, candidates)
         pairs_verified = _matching(build)
+        pool.release()  # mapping runs here: the matching workers' memory is not needed
         models, waiting = _mapping(build, pairs_verified, defer_later_repairs)
     report = _report(build, models, waiting, notes, candidates, choice)
     link_latest_log(ws.colmap_log)
@@ -367,6 +368,7 @@ def recipes(ws: Workspace, variant: str, opts: ReconstructOptions,
     if opts.matcher == "auto":
         matching["exhaustive_max_images"] = opts.exhaustive_max_images
         matching["retrieval_images"] = opts.retrieval_images
+        matching["loop_period"] = opts.loop_period
     if opts.matcher == "spatial":
         matching["max_distance"] = opts.spatial_max_distance
     if opts.matcher in ("vocabtree", "auto") or opts.loop_detection:

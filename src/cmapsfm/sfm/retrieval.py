@@ -11,6 +11,7 @@ squared, so a survey's loop closures (the diver back over the bow) cost as much 
 from __future__ import annotations
 
 import logging
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -94,8 +95,10 @@ def build_tree(database: Path, tree: Path, *, seed: int = 0, threads: int = -1) 
 
 
 def similar_pairs(database: Path, per_image: int, *, tree: Path, user_tree: bool = False,
-                  seed: int = 0, threads: int = -1) -> Retrieval:
-    """Each image of ``database`` paired with its ``per_image`` most similar images.
+                  queries: list[str] | None = None, seed: int = 0,
+                  threads: int = -1) -> Retrieval:
+    """Each image of ``database`` (or each image named in ``queries``) paired with its
+    ``per_image`` most similar images among all of them.
 
     ``tree``: the tree to use when ``user_tree``, else where the tree built here is written.
     """
@@ -110,7 +113,12 @@ def similar_pairs(database: Path, per_image: int, *, tree: Path, user_tree: bool
     pairing.num_images = per_image + 1  # an image finds itself first
     pairing.max_num_features = MAX_FEATURES
     pairing.num_threads = threads
-    with pycolmap.Database.open(str(database)) as db:
-        found = pycolmap.VocabTreePairGenerator(pairing, db).all_pairs()
+    with tempfile.TemporaryDirectory(prefix="cmapsfm-retrieval-") as scratch, \
+            pycolmap.Database.open(str(database)) as db:
+        if queries is not None:  # COLMAP queries only the images its match list names
+            pairing.match_list_path = str(Path(scratch) / "queries.txt")
+            Path(pairing.match_list_path).write_text("".join(f"{q}\n" for q in queries))
+        found = pycolmap.VocabTreePairGenerator(pairing, db).all_pairs() if queries != [] \
+            else []
     pairs = sorted({(min(a, b), max(a, b)) for a, b in found if a != b})
     return Retrieval(pairs, tree, not user_tree, time.perf_counter() - start)

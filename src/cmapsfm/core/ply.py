@@ -1,4 +1,5 @@
-"""Reading the PLY point clouds COLMAP writes (binary little-endian or ASCII vertices)."""
+"""PLY files as COLMAP writes them (binary little-endian or ASCII): the vertex table read, and
+scaled."""
 
 from __future__ import annotations
 
@@ -6,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.errors import WorkspaceError
+from .errors import WorkspaceError
 
 _TYPES = {"float": "f4", "float32": "f4", "double": "f8", "float64": "f8", "uchar": "u1",
           "uint8": "u1", "char": "i1", "int8": "i1", "ushort": "u2", "uint16": "u2",
@@ -65,3 +66,42 @@ def read_vertices(path: str | Path) -> np.ndarray:
     endian = "<" if fmt == "binary_little_endian" else ">"
     dtype = np.dtype([(n, endian + t) for n, t in props])
     return np.fromfile(path, dtype=dtype, count=count, offset=offset)
+
+
+def scale_vertices(path: str | Path, factor: float, out: str | Path) -> int:
+    """Write ``path`` to ``out`` with every vertex's ``x, y, z`` times ``factor`` (normals,
+    colours, faces and the header unchanged); the vertices scaled.
+
+    Raises
+    ------
+    WorkspaceError
+        The file is not a PLY with ``x, y, z`` vertex properties.
+    """
+    path = Path(path)
+    try:
+        fmt, count, props, offset = _header(path)
+    except (ValueError, KeyError, IndexError):
+        raise WorkspaceError("not a PLY file (damaged?)", path) from None
+    names = [n for n, _ in props]
+    if not {"x", "y", "z"} <= set(names):
+        raise WorkspaceError("PLY vertices have no x, y, z", path)
+    data = path.read_bytes()
+    if fmt == "ascii":
+        lines = data[offset:].decode("ascii").splitlines(keepends=True)
+        at = [names.index(c) for c in "xyz"]
+        for k in range(count):
+            values = lines[k].split()
+            for i in at:
+                values[i] = repr(float(values[i]) * factor)
+            lines[k] = " ".join(values) + "\n"
+        body = "".join(lines).encode("ascii")
+    else:
+        endian = "<" if fmt == "binary_little_endian" else ">"
+        dtype = np.dtype([(n, endian + t) for n, t in props])
+        vertices = np.frombuffer(data, dtype, count, offset).copy()
+        for c in "xyz":
+            vertices[c] = vertices[c] * factor
+        body = vertices.tobytes() + data[offset + count * dtype.itemsize:]
+    with open(out, "wb") as f:
+        f.write(data[:offset] + body)
+    return count
