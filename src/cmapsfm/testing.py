@@ -257,12 +257,21 @@ def make_scene(folder: str | Path, *, width: int = 640, height: int = 480, views
         else:  # keep only observations of accepted points
             for j, _ in track:
                 observations[j].pop()
-    text = folder / "sparse_text"
+    _write_model(folder / "sparse_text", model_dir, out, observations, points3d, width, height)
+    return images_dir, model_dir, out
+
+
+def _write_model(text: Path, model_dir: Path, views: list[View],
+                 observations: list[list[tuple[float, float, int]]],
+                 points3d: list[tuple[np.ndarray, list[tuple[int, int]]]], width: int,
+                 height: int) -> None:
+    """The views and points as a COLMAP text model in ``text``, then binary in ``model_dir``."""
+    f = views[0].K[0, 0]
     text.mkdir(exist_ok=True)
     (text / "cameras.txt").write_text(f"1 PINHOLE {width} {height} {f} {f} {width / 2} "
                                       f"{height / 2}\n")
     lines = []
-    for i, v in enumerate(out):
+    for i, v in enumerate(views):
         q = _quaternion(v.R)
         lines.append(f"{i + 1} {q[0]} {q[1]} {q[2]} {q[3]} {v.t[0]} {v.t[1]} {v.t[2]} 1 "
                      f"view{i:02d}.png")
@@ -274,7 +283,6 @@ def make_scene(folder: str | Path, *, width: int = 640, height: int = 480, views
         for k, (X, track) in enumerate(points3d)))
     rec = pycolmap.Reconstruction(str(text))
     rec.write(str(model_dir))
-    return images_dir, model_dir, out
 
 
 def two_unrelated_scenes(folder: str | Path, views: int = 5) -> Path:

@@ -63,9 +63,13 @@ def read_vertices(path: str | Path) -> np.ndarray:
         for k, (n, _) in enumerate(props):
             out[n] = table[:, k]
         return out
+    return np.fromfile(path, dtype=_binary_dtype(fmt, props), count=count, offset=offset)
+
+
+def _binary_dtype(fmt: str, props: list[tuple[str, str]]) -> np.dtype:
+    """A binary PLY's vertex record, in the file's byte order."""
     endian = "<" if fmt == "binary_little_endian" else ">"
-    dtype = np.dtype([(n, endian + t) for n, t in props])
-    return np.fromfile(path, dtype=dtype, count=count, offset=offset)
+    return np.dtype([(n, endian + t) for n, t in props])
 
 
 def scale_vertices(path: str | Path, factor: float, out: str | Path) -> int:
@@ -96,8 +100,7 @@ def scale_vertices(path: str | Path, factor: float, out: str | Path) -> int:
             lines[k] = " ".join(values) + "\n"
         body = "".join(lines).encode("ascii")
     else:
-        endian = "<" if fmt == "binary_little_endian" else ">"
-        dtype = np.dtype([(n, endian + t) for n, t in props])
+        dtype = _binary_dtype(fmt, props)
         vertices = np.frombuffer(data, dtype, count, offset).copy()
         for c in "xyz":
             vertices[c] = vertices[c] * factor

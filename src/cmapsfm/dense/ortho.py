@@ -28,7 +28,7 @@ from ..core.errors import WorkspaceError
 from ..core.options import OrthoOptions
 from ..core.workspace import Workspace
 from ..image.imageio import write_image
-from ..sfm.frame import Frame, camera_axes, frame_of
+from ..sfm.frame import Frame, camera_axes, frame_of, points_of
 from ..sfm.mapping import read_models
 
 #: Percentiles of the plan's extent: stray points far out do not make an empty plan.
@@ -200,8 +200,7 @@ def ortho(ws: Workspace, opts: OrthoOptions | None = None) -> OrthoResult:
         raise WorkspaceError("no sparse model to make a plan of: run 'cmapsfm reconstruct' "
                              "first", ws.sparse_model_dir(0))
     rec = models[0]
-    ids = list(rec.points3D)
-    sparse = np.array([rec.points3D[i].xyz for i in ids], float).reshape(-1, 3)
+    sparse, sparse_rgb = points_of(rec)
     fused = ws.dense_paths.fused
     source = "dense" if opts.source == "dense" or (opts.source == "auto" and fused.exists()) \
         else "sparse"
@@ -214,12 +213,11 @@ def ortho(ws: Workspace, opts: OrthoOptions | None = None) -> OrthoResult:
         rgb = np.column_stack([table[c] for c in ("red", "green", "blue")]).astype(np.uint8) \
             if "red" in table.dtype.names else np.full((len(xyz), 3), 160, np.uint8)
     else:
-        xyz = sparse
-        rgb = np.array([rec.points3D[i].color for i in ids], np.uint8).reshape(-1, 3)
+        xyz, rgb = sparse, sparse_rgb
     if not len(xyz):
         raise WorkspaceError(f"the {source} cloud has no points to make a plan of")
     centres, _, ups = camera_axes(rec)
-    frame = frame_of(sparse if len(sparse) else centres, centres, ups)
+    frame = frame_of(sparse, centres, ups)
     gsd = opts.gsd or implied_gsd(rec)
     colour, heights, filled, corner, gsd = rasterize(xyz, rgb, frame, gsd, opts.max_size)
     colour, heights, filled = fill_holes(colour, heights, filled, opts.fill)

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..sfm.frame import Frame, camera_axes, frame_of
+from ..sfm.frame import Frame, camera_axes, frame_of, points_of
 
 
 @dataclass
@@ -20,15 +20,12 @@ class Scene:
     ups: np.ndarray
 
     def frame(self) -> Frame:
-        centres = np.array([c[0] for c in self.cameras]).reshape(-1, 3)
-        return frame_of(self.points if len(self.points) else centres, centres, self.ups)
+        return frame_of(self.points, np.array([c[0] for c in self.cameras]), self.ups)
 
 
 def scene_of(rec, model: int = 0) -> Scene:
     """The points and cameras of a pycolmap ``Reconstruction``."""
-    ids = list(rec.points3D)
-    points = np.array([rec.points3D[i].xyz for i in ids], float).reshape(-1, 3)
-    colours = np.array([rec.points3D[i].color for i in ids], np.uint8).reshape(-1, 3)
+    points, colours = points_of(rec)
     centres, forwards, ups = camera_axes(rec)
     cameras = [(c, f, model) for c, f in zip(centres, forwards)]
     return Scene(points, colours, cameras, ups)

@@ -1,4 +1,5 @@
-"""Which way is up in a model: the frame the page draws it in and the site plan looks down.
+"""Which way is up in a model: the frame the page draws it in and the site plan looks down,
+and the model's points and cameras as the arrays it is found from.
 
 A monocular model has no gravity; the cameras and the points say where up is (see
 :func:`frame_of`).
@@ -32,14 +33,17 @@ def frame_of(points: np.ndarray, centres: np.ndarray, camera_ups: np.ndarray) ->
 
     Parameters
     ----------
-    points : ndarray, shape (N, 3), float; N >= 1
-    centres : ndarray, shape (M, 3), float; the cameras' centres
+    points : ndarray, shape (N, 3), float; without points (N = 0) the cameras' centres stand
+        for them
+    centres : ndarray, shape (M, 3), float; the cameras' centres; N + M >= 1
     camera_ups : ndarray, shape (M, 3), float; each camera's up vector in world coordinates
     """
     points = np.asarray(points, float)
+    centres = np.asarray(centres, float).reshape(-1, 3)
+    if points.ndim == 2 and points.shape[1] == 3 and not len(points):
+        points = centres
     if points.ndim != 2 or points.shape[1] != 3 or not len(points):
         raise ValueError(f"points must be (N, 3) with N >= 1, got {points.shape}")
-    centres = np.asarray(centres, float).reshape(-1, 3)
     ups = np.asarray(camera_ups, float).reshape(-1, 3)
     mean_up = ups.sum(axis=0)
     spread, axes = np.linalg.svd(centres - centres.mean(axis=0), full_matrices=False)[1:] \
@@ -100,3 +104,11 @@ def camera_axes(rec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         forwards.append(r.T @ np.array([0.0, 0.0, 1.0]))
         ups.append(r.T @ np.array([0.0, -1.0, 0.0]))
     return tuple(np.array(a, float).reshape(-1, 3) for a in (centres, forwards, ups))
+
+
+def points_of(rec) -> tuple[np.ndarray, np.ndarray]:
+    """``(xyz, rgb)`` of a pycolmap ``Reconstruction``'s 3D points: (N, 3) float and (N, 3)
+    uint8, in one order."""
+    ids = list(rec.points3D)
+    return (np.array([rec.points3D[i].xyz for i in ids], float).reshape(-1, 3),
+            np.array([rec.points3D[i].color for i in ids], np.uint8).reshape(-1, 3))

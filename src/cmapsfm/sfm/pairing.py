@@ -231,18 +231,9 @@ def match_pairs(database: Path, opts: ReconstructOptions, executor: Executor | N
                                  lambda: read_links(database)[1])
     weak = weak_links(order, read_links(database)[1])
     match_listed(window_pairs(order, weak, opts.sequential_overlap))
-    loops = 0
-    if opts.retrieval_images:
-        position = {name: i for i, name in enumerate(order)}
-        name_of = {i: name for name, i in ids.items()}
-        queries = loop_queries(order, weak, opts.loop_period, opts.sequential_overlap)
-        loops = match_ids([(a, b) for a, b in similar(opts.retrieval_images, queries)
-                           if abs(position[name_of[a]] - position[name_of[b]])
-                           > opts.sequential_overlap])
-    links = read_links(database)[1]
-    alone = [name for name in order if not any(name in pair for pair in links)]
-    if alone and n <= ALONE_ALL_MAX:
-        match_listed([tuple(sorted((a, b))) for a in alone for b in order if a != b])
+    loops = match_ids(_loop_closures(order, ids, weak, opts, similar)) \
+        if opts.retrieval_images else 0
+    alone = _match_the_alone(order, read_links(database)[1], match_listed)
     return Pairing("sequential", f"{n} images; {fraction:.0%} of consecutive names verify: "
                    f"+{', +'.join(map(str, base_steps(opts.sequential_overlap)))} and across "
                    f"the ends, then doubling while frames verify (to +{reach}), the whole "
@@ -254,6 +245,29 @@ def match_pairs(database: Path, opts: ReconstructOptions, executor: Executor | N
                    + (f", {len(alone)} image(s) without a verified pair"
                       + (" matched against all" if n <= ALONE_ALL_MAX else "")
                       if alone else ""))
+
+
+def _match_the_alone(order: list[str], links: dict[tuple[str, str], int],
+                     match_listed: Callable[[list[tuple[str, str]]], int]) -> list[str]:
+    """The images without a verified pair, each matched against all the others in a set of
+    up to :data:`ALONE_ALL_MAX` images."""
+    alone = [name for name in order if not any(name in pair for pair in links)]
+    if alone and len(order) <= ALONE_ALL_MAX:
+        match_listed([_pair(a, b) for a in alone for b in order if a != b])
+    return alone
+
+
+def _loop_closures(order: list[str], ids: dict[str, int], weak: list[int],
+                   opts: ReconstructOptions,
+                   similar: Callable[[int, list[str]], list[tuple[int, int]]]
+                   ) -> list[tuple[int, int]]:
+    """The retrieved pairs of :func:`loop_queries`' images that lie further apart in capture
+    order than ``--sequential-overlap`` (nearer ones are the sequence's to match)."""
+    position = {ids[name]: i for i, name in enumerate(order)}
+    return [(a, b) for a, b in similar(opts.retrieval_images,
+                                       loop_queries(order, weak, opts.loop_period,
+                                                    opts.sequential_overlap))
+            if abs(position[a] - position[b]) > opts.sequential_overlap]
 
 
 def _follow_the_verified(order: list[str], overlap: int,

@@ -317,8 +317,7 @@ def scale(ws: Workspace, opts: ScaleOptions | None = None, *,
                              ws.sparse_model_dir(0))
     record = atomic.read_json(ws.scale_report)
     if record.get("pending"):  # a call killed while applying: its factor goes on first
-        _apply(ws, record)
-        models = read_models(paths)
+        _apply(ws, record, models)
     result = measure(models[0], ws.source, opts, executor)
     record = result.summary() | {
         "total_factor": result.factor * record.get("total_factor", 1.0),
@@ -326,7 +325,7 @@ def scale(ws: Workspace, opts: ScaleOptions | None = None, *,
     result.rescaled = [str(path.parent if part == "dense_model" else path)
                        for part, path in _parts(ws) if part in record["pending"]]
     atomic.write_json(ws.scale_report, record)
-    _apply(ws, record)
+    _apply(ws, record, models)
     result.seconds = time.perf_counter() - start
     return result
 
@@ -342,14 +341,13 @@ def _similarity(factor: float):
     return pycolmap.Sim3d(factor, pycolmap.Rotation3d(), np.zeros(3))
 
 
-def _apply(ws: Workspace, record: dict) -> None:
+def _apply(ws: Workspace, record: dict, models: list) -> None:
     """Scale each part ``record["pending"]`` names by ``record["factor"]``, each replaced
     whole and struck from the record once done, so a killed call resumes without scaling a
-    part twice."""
+    part twice. ``models``: the sparse models as read, scaled in place with their files."""
     factor, d, paths = record["factor"], ws.dense_paths, ws.models()
     for part in list(record["pending"]):
         if part == "sparse":
-            models = read_models(paths)
             for rec in models:
                 rec.transform(_similarity(factor))
             write_models(paths, models)
