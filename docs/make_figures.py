@@ -31,7 +31,7 @@ WINGS = {
     "compare": (2.35, 4.5, "one model per variant, one row each"),
     "pipeline": (1.0, 3.8, "run(), auto, topN, the originals' guard"),
     "page": (-0.1, 3.1, "report.html, compare.html"),
-    "dense": (2.35, 3.25, "undistort, sweep / PatchMatch, fusion, mesh"),
+    "dense": (2.35, 3.25, "undistort, sweep / PatchMatch, fusion, mesh, texture"),
     "select": (-0.1, 2.0, "the tournament"),
     "video": (2.8, 1.95, "keyframes of a video"),
     "sfm": (1.35, 1.9, "one variant's sparse model"),

@@ -143,6 +143,15 @@ def test_quality_filters_with_the_neighbours_and_meshes(scene, tmp_path):
     mesh = points_of(d.mesh)
     lo, hi = scene["truth"].min(axis=0) - 0.5, scene["truth"].max(axis=0) + 0.5
     assert np.mean(np.all((mesh >= lo) & (mesh <= hi), axis=1)) > 0.95
+    # --texture reuses the maps and the mesh, and a rerun reuses the textured mesh.
+    textured = DenseOptions(**FAST, quality="quality", texture=True, texture_size=512,
+                            texture_faces=3000)
+    painted = dense(ws, textured)
+    assert painted.depth_maps_skipped == 6 and painted.textured["views"] == 6
+    assert painted.textured["faces"] <= 3000 * 1.05 and d.textured_obj.exists()
+    stamp = d.textured_glb.stat().st_mtime_ns
+    assert dense(ws, textured).textured == painted.textured
+    assert d.textured_glb.stat().st_mtime_ns == stamp
 
 
 def test_dense_cli_needs_a_sparse_model(tmp_path, sample_images):

@@ -78,10 +78,14 @@ def test_every_period_th_image_and_those_near_a_weak_link_look_for_loops():
                                                                     range(10, 20)][1:] + ["f20"]
 
 
-def test_only_the_images_whose_step_still_verifies_reach_twice_as_far():
-    order = [f"f{k}" for k in range(6)]
-    links = {("f0", "f2"): REACH_INLIERS, ("f1", "f3"): REACH_INLIERS - 1, ("f3", "f5"): 500}
+def test_only_the_images_expected_to_verify_twice_as_far_reach_there():
+    order = [f"f{k}" for k in range(8)]
+    # f0: 60 inliers at +2 after 120 at +1, so about 30 at +4; f1: 59 after 120, under 30;
+    # f3: 500 after 500 (no decay); f4: nothing at +1, so no expectation.
+    links = {("f0", "f1"): 120, ("f0", "f2"): 60, ("f1", "f2"): 120, ("f1", "f3"): 59,
+             ("f3", "f4"): 500, ("f3", "f5"): 500, ("f4", "f6"): 900}
     assert reaching_starts(order, links, 2) == [0, 3]
+    assert reaching_starts(order, {("f0", "f1"): REACH_INLIERS, ("f1", "f2"): 29}, 1) == [0]
 
 
 def test_ordered_fraction_counts_the_consecutive_pairs_that_verified():

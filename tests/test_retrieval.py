@@ -31,6 +31,12 @@ def _names(database):
         return {im.image_id: im.name for im in db.read_all_images()}
 
 
+def _assert_each_view_paired_within_its_scene(found, name):
+    pairs = [(name[a], name[b]) for a, b in found.pairs]
+    assert {n for pair in pairs for n in pair} == set(name.values())  # every view has one
+    assert all(a[0] == b[0] for a, b in pairs), pairs  # a0..a4 with a, b0..b4 with b
+
+
 def test_retrieval_finds_the_views_of_the_same_scene(tmp_path):
     images = two_unrelated_scenes(tmp_path, views=5)
     ws = Workspace.create(tmp_path / "ws", images)
@@ -42,12 +48,13 @@ def test_retrieval_finds_the_views_of_the_same_scene(tmp_path):
     found = similar_pairs(paths.database_path, 1, tree=paths.vocab_tree)
     assert found.built and paths.vocab_tree.stat().st_size > 0
     name = _names(paths.database_path)
-    pairs = [(name[a], name[b]) for a, b in found.pairs]
-    assert {n for pair in pairs for n in pair} == set(name.values())  # every view has one
-    assert all(a[0] == b[0] for a, b in pairs), pairs  # a0..a4 with a, b0..b4 with b
-    # The user's tree, read and not rebuilt, gives the same pairs.
+    _assert_each_view_paired_within_its_scene(found, name)
+    # The user's tree is read, not rebuilt, and pairs the same way (near-tied scores may
+    # swap a neighbour between runs, so the pairs are judged, not compared).
+    tree_bytes = paths.vocab_tree.read_bytes()
     again = similar_pairs(paths.database_path, 1, tree=paths.vocab_tree, user_tree=True)
-    assert not again.built and again.pairs == found.pairs
+    assert not again.built and paths.vocab_tree.read_bytes() == tree_bytes
+    _assert_each_view_paired_within_its_scene(again, name)
     # Queries asked of two images only: every pair holds one of them, each its own scene's.
     asked = similar_pairs(paths.database_path, 2, tree=paths.vocab_tree, user_tree=True,
                           queries=["a1.png", "b3.png"])

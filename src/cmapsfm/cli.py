@@ -472,8 +472,9 @@ def run_cmd(ctx: Context, images: Path, workspace: Path) -> None:
 def dense_cmd(ctx: Context, workspace: Path) -> None:
     """Dense point cloud on the CPU from the sparse model and the ORIGINAL images.
 
-    Writes WS/dense/ (undistorted images, stereo/depth_maps, normal_maps, fused.ply and, with
-    --mesh, mesh.ply). A rerun skips finished depth maps.
+    Writes WS/dense/ (undistorted images, stereo/depth_maps, normal_maps, fused.ply; with
+    --mesh, mesh.ply; with --texture, textured/mesh.obj and mesh.glb too). A rerun skips
+    finished work.
     """
     from .dense.stage import dense
     from .page import report_page
@@ -489,6 +490,10 @@ def dense_cmd(ctx: Context, workspace: Path) -> None:
             f"{result.fused_path}")
     if result.mesh_path is not None:
         text += f"\nmesh: {result.mesh_vertices} vertices -> {result.mesh_path}"
+    if result.textured is not None:
+        t = result.textured
+        text += (f"\ntextured mesh: {t['faces']} faces, {t['texture_size']} px texture from "
+                 f"{t['views']} views -> {t['obj']}, {t['glb']}")
     ctx.emit(result.summary(), text + f"\npage: {page.path}")
     _exit_if_failed(len(result.failures))
 

@@ -45,6 +45,23 @@ def scene_rects() -> list[Rect]:
     return rects
 
 
+def scene_mesh(rects: list[Rect] | None = None, cells: int = 8) -> tuple[np.ndarray, np.ndarray]:
+    """The scene's exact surface as a triangle mesh: ``(vertices (V, 3), faces (F, 3))``, each
+    rectangle a grid of ``cells`` x ``cells`` quads, two triangles each."""
+    rects = scene_rects() if rects is None else rects
+    a, b = (g.reshape(-1, 1) for g in np.meshgrid(np.linspace(0, 1, cells + 1),
+                                                    np.linspace(0, 1, cells + 1), indexing="ij"))
+    grid = np.arange((cells + 1) ** 2).reshape(cells + 1, cells + 1)
+    quads = np.stack([grid[:-1, :-1], grid[1:, :-1], grid[1:, 1:], grid[:-1, 1:]], -1)
+    quads = quads.reshape(-1, 4)
+    vertices, faces = [], []
+    for k, rect in enumerate(rects):
+        vertices.append(rect.origin + a * rect.u + b * rect.v)
+        offset = k * (cells + 1) ** 2
+        faces += [quads[:, [0, 1, 2]] + offset, quads[:, [0, 2, 3]] + offset]
+    return np.vstack(vertices), np.vstack(faces)
+
+
 def _textures(count: int, size: int, seed: int) -> list[np.ndarray]:
     """Band-limited random textures (several octaves of smoothed noise) in [0.1, 0.9]."""
     rng = np.random.default_rng(seed)

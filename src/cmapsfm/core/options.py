@@ -331,6 +331,11 @@ class DenseOptions:
     mesh: bool = option(False, "Also build a Poisson mesh (dense/mesh.ply).")
     mesh_depth: int = option(9, "Poisson octree depth (COLMAP's 13 gave empty meshes here).")
     mesh_trim: float = option(5.0, "Poisson trim value (0-10).")
+    texture: bool = option(
+        False, "Also a textured mesh (implies --mesh; dense/textured/: OBJ with MTL and PNG, "
+        "and GLB), painted from the undistorted originals.")
+    texture_faces: int = option(100_000, "Faces the mesh is simplified to before texturing.")
+    texture_size: int = option(2048, "Side of the square texture, in pixels.")
 
     def __post_init__(self) -> None:
         _check(self.max_image_size >= 64, "dense.max_image_size must be >= 64")
@@ -343,16 +348,19 @@ class DenseOptions:
         _check(self.fusion_threads >= 0, "dense.fusion_threads must be >= 0")
         _check(5 <= self.mesh_depth <= 14, "dense.mesh_depth must be in 5..14")
         _check(0 <= self.mesh_trim <= 10, "dense.mesh_trim must be in 0..10")
+        _check(self.texture_faces >= 100, "dense.texture_faces must be >= 100")
+        _check(256 <= self.texture_size <= 16384, "dense.texture_size must be in 256..16384")
 
 
 @dataclass(frozen=True)
 class ExportOptions:
     """Options of ``export``: the main sparse model in a layout other tools read."""
 
-    format: Literal["colmap", "nerfstudio", "ply"] = option(
+    format: Literal["colmap", "nerfstudio", "ply", "obj", "glb"] = option(
         "colmap", "colmap: undistorted original images + sparse/0 (COLMAP's GUI, 3D Gaussian "
         "Splatting, nerfstudio's colmap data); nerfstudio: the same plus transforms.json; ply: "
-        "the sparse points in their colours and the camera centres.")
+        "the sparse points in their colours and the camera centres; obj, glb: the textured "
+        "mesh of 'dense --texture'.")
     max_image_size: int = option(0, "Long side of the undistorted images; 0: full size.")
 
     def __post_init__(self) -> None:

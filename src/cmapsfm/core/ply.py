@@ -52,6 +52,25 @@ def vertex_count(path: str | Path) -> int:
         raise WorkspaceError("not a PLY point cloud (damaged?)", path) from None
 
 
+def face_count(path: str | Path) -> int:
+    """Faces declared in the header (0 for a point cloud).
+
+    Raises
+    ------
+    WorkspaceError
+        The file is missing, unreadable or not a PLY.
+    """
+    vertex_count(path)  # the same errors
+    end = _header(Path(path))[3]
+    with open(path, "rb") as f:
+        header = f.read(end).decode("ascii", "replace")
+    for line in header.splitlines():
+        parts = line.split()
+        if parts[:2] == ["element", "face"]:
+            return int(parts[2])
+    return 0
+
+
 def read_vertices(path: str | Path) -> np.ndarray:
     """The vertex table as a structured array (fields ``x, y, z``, and colours if present)."""
     path = Path(path)

@@ -648,6 +648,29 @@ class DensePaths(_Layout):
     def mesh(self) -> Path:
         return self._out("mesh.ply")
 
+    @property
+    def textured_dir(self) -> Path:
+        """The textured mesh: ``mesh.obj`` with ``mesh.mtl`` and its PNG, and ``mesh.glb``."""
+        return self._out("textured")
+
+    @property
+    def textured_obj(self) -> Path:
+        return self._out("textured", "mesh.obj")
+
+    @property
+    def textured_glb(self) -> Path:
+        return self._out("textured", "mesh.glb")
+
+    @property
+    def texture_preview(self) -> Path:
+        """The textured mesh rendered from a view's camera, beside that view's image."""
+        return self._out("textured", "preview.jpg")
+
+    @property
+    def texture_report(self) -> Path:
+        """What texturing made (faces, charts, texture size, views, seconds), as JSON."""
+        return self._out("textured", "texture.json")
+
     def staging(self, final: Path) -> Path:
         """Where COLMAP writes ``final`` before it is renamed into place."""
         return write_guard(final.with_name(".tmp-" + final.name), *self.inputs)

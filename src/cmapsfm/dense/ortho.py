@@ -121,19 +121,32 @@ def fill_holes(colour: np.ndarray, heights: np.ndarray, filled: np.ndarray, cell
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Empty cells within ``cells`` of a filled one take the colour and height of the nearest
     filled cell (no value is made up between them)."""
+    if cells <= 0:
+        return colour, heights, filled
+    (colour, heights), filled = nearest_fill((colour, heights), filled, cells)
+    return colour, heights, filled
+
+
+def nearest_fill(values: tuple[np.ndarray, ...], filled: np.ndarray, within: float = np.inf
+                 ) -> tuple[tuple[np.ndarray, ...], np.ndarray]:
+    """Each of ``values`` (arrays of ``filled``'s shape, then any channels) with the cells not
+    ``filled`` but within ``within`` cells of one set to the nearest filled cell's value;
+    copies, and the mask of the cells that now hold a value."""
     import cv2
 
-    if cells <= 0 or filled.all() or not filled.any():
-        return colour, heights, filled
+    if filled.all() or not filled.any():
+        return values, filled
     distance, label = cv2.distanceTransformWithLabels(
         (~filled).astype(np.uint8), cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL)
-    holes = ~filled & (distance <= cells)
+    holes = ~filled & (distance <= within)
     rows, cols = np.nonzero(filled)  # the labels number the filled cells in this order
     nearest = label[holes] - 1
-    colour, heights = colour.copy(), heights.copy()
-    colour[holes] = colour[rows[nearest], cols[nearest]]
-    heights[holes] = heights[rows[nearest], cols[nearest]]
-    return colour, heights, filled | holes
+    out = []
+    for value in values:
+        value = value.copy()
+        value[holes] = value[rows[nearest], cols[nearest]]
+        out.append(value)
+    return tuple(out), filled | holes
 
 
 def hillshade(heights: np.ndarray, gsd: float) -> np.ndarray:

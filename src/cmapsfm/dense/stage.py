@@ -8,8 +8,10 @@
    then a geometric-consistency pass against the neighbours' maps. With a CUDA build of
    pycolmap, COLMAP's own PatchMatch runs instead.
 3. ``pycolmap.stereo_fusion`` fuses them into ``dense/fused.ply`` (colours from the originals);
-   ``--mesh`` adds ``pycolmap.poisson_meshing`` -> ``dense/mesh.ply``.
-Finished depth maps are skipped on a rerun; fusion and mesh rerun only when their inputs change.
+   ``--mesh`` adds ``pycolmap.poisson_meshing`` -> ``dense/mesh.ply``, and ``--texture`` the
+   textured mesh (:mod:`cmapsfm.dense.texture`) -> ``dense/textured/``.
+Finished depth maps are skipped on a rerun; fusion, mesh and texture rerun only when their inputs
+change.
 """
 
 from __future__ import annotations
@@ -46,6 +48,7 @@ from .stereo import (
     read_colmap_array,
     write_colmap_array,
 )
+from .texture import texture_mesh
 
 log = logging.getLogger(__name__)
 
@@ -62,16 +65,21 @@ class DenseResult:
     seconds: float = 0.0
     #: Images without a depth map with ``on_error="skip"``, each with its one-line error.
     failures: dict[str, str] = field(default_factory=dict)
+    #: ``--texture``: the textured mesh's record (``dense/textured/texture.json``).
+    textured: dict | None = None
 
     def summary(self) -> dict:
         out = {"dense_points": self.dense_points, "depth_maps": self.depth_maps,
                "depth_maps_skipped": self.depth_maps_skipped, "seconds": round(self.seconds, 3)}
         if self.mesh_path is not None:
             out["mesh_vertices"] = self.mesh_vertices
+        if self.textured is not None:
+            out["textured"] = {k: self.textured[k] for k in ("obj", "glb", "faces",
+                                                              "texture_size", "views")}
         return out
 
 
-STEPS = ("undistort", "depth", "fusion", "mesh")
+STEPS = ("undistort", "depth", "fusion", "mesh", "texture")
 
 
 def planes_of(opts: DenseOptions) -> int:
@@ -145,12 +153,11 @@ def dense(ws: Workspace, opts: DenseOptions | None = None, *, verbose: bool = Fa
             names, skipped = compute_depth_maps(ws, opts, workers, pool, on_error, failures)
     with costs.stage("fusion"):
         points = _fusion_step(d, names, opts, state)
-    vertices = 0
-    if opts.mesh:
-        with costs.stage("mesh"):
-            vertices = _mesh_step(d, opts, state)
+    vertices, textured = _mesh_steps(d, opts, state, costs)
     link_latest_log(ws.colmap_log)
-    result = DenseResult(fused_path=d.fused, mesh_path=d.mesh if opts.mesh else None,
+    result = DenseResult(fused_path=d.fused,
+                         mesh_path=d.mesh if opts.mesh or opts.texture else None,
+                         textured=textured,
                          dense_points=points, mesh_vertices=vertices, depth_maps=len(names),
                          depth_maps_skipped=skipped,
                          stages={k: vars(v) for k, v in costs.stages.items()},
@@ -177,6 +184,20 @@ def _fusion_step(d: DensePaths, names: list[str], opts: DenseOptions, state: Sta
     return points
 
 
+def _mesh_steps(d: DensePaths, opts: DenseOptions, state: StageState,
+                costs: CostMeter) -> tuple[int, dict | None]:
+    """The mesh (``--mesh``, or ``--texture``) and the textured mesh: the mesh's vertices and
+    the textured mesh's record."""
+    vertices, textured = 0, None
+    if opts.mesh or opts.texture:
+        with costs.stage("mesh"):
+            vertices = _mesh_step(d, opts, state)
+    if opts.texture and vertices:
+        with costs.stage("texture"):
+            textured = _texture_step(d, opts, state)
+    return vertices, textured
+
+
 def _mesh_step(d: DensePaths, opts: DenseOptions, state: StageState) -> int:
     """Poisson-mesh the fused cloud (unless done for this cloud and settings); the number of
     vertices (an empty mesh is a warning, not a failure: the cloud stands)."""
@@ -188,6 +209,18 @@ def _mesh_step(d: DensePaths, opts: DenseOptions, state: StageState) -> int:
     if vertices == 0:
         log.warning("Poisson meshing gave an empty mesh (try --mesh-depth 8 or --mesh-trim 0)")
     return vertices
+
+
+def _texture_step(d: DensePaths, opts: DenseOptions, state: StageState) -> dict:
+    """Simplify, unwrap and paint the mesh (unless done for this mesh and settings); what
+    :func:`.texture.texture_mesh` recorded."""
+    recipe = {"mesh": _stamp(d.mesh), "cameras": _stamp(ModelPaths.images_file(d.sparse)),
+              "faces": opts.texture_faces, "size": opts.texture_size}
+    if not state.current("texture", recipe) or not d.texture_report.exists() or \
+            not d.textured_glb.exists():
+        texture_mesh(d, opts)
+        state.record("texture", recipe)
+    return atomic.read_json(d.texture_report)
 
 
 def _undistort(ws: Workspace, model_dir: Path, opts: DenseOptions) -> None:

@@ -326,6 +326,25 @@ def dense(src: Sources) -> Section | None:
     return Section("dense", "Dense", "".join(body))
 
 
+def textured_mesh(src: Sources) -> Section | None:
+    d = src.ws.dense_paths
+    record = atomic.read_json(d.texture_report)
+    if not record or not d.texture_preview.exists():
+        return None
+    size = record["texture_size"]
+    return Section("textured-mesh", "Textured mesh", picture(
+        image_panels.jpeg(read_image(d.texture_preview)),
+        "the textured mesh rendered from a camera, beside that camera's photo",
+        mime="image/jpeg",
+        caption=f"Left: the textured mesh seen from {esc(record['preview_view'])}'s camera; "
+                "right: that undistorted photo.") + paragraph(
+        f"{record['faces']:,} faces in {record['charts']:,} charts on one {size:,} x {size:,} "
+        f"texture, painted from {record['views']:,} views ({100 * record['covered']:.0f}% of "
+        "the charts' texels seen by one). <code>dense/textured/mesh.obj</code> (with its MTL "
+        "and PNG) opens in Blender and MeshLab, <code>mesh.glb</code> on Sketchfab and in any "
+        "glTF viewer."))
+
+
 def site_plan(src: Sources) -> Section | None:
     record = atomic.read_json(src.ws.ortho_file("ortho.json"))
     if not record or not src.ws.ortho_file("preview.png").exists():
@@ -363,20 +382,22 @@ def next_steps(src: Sources) -> Section | None:
     items = []
     if not src.ws.dense_paths.fused.exists():
         items.append("<code>cmapsfm dense -w WS</code> makes a dense point cloud "
-                     "(<code>--mesh</code>: a mesh) from the original images.")
+                     "(<code>--mesh</code>: a mesh; <code>--texture</code>: a textured one) "
+                     "from the original images.")
     if not src.ws.scale_report.exists():
         items.append("<code>cmapsfm scale -w WS --markers 4X4_50 --marker-size 0.10</code> (or "
                      "<code>--distance IMG:X,Y IMG:X,Y METRES</code>) puts the model in "
                      "metres.")
-    items += ["<code>cmapsfm export -w WS --format colmap|nerfstudio|ply</code> writes the "
-              "model for COLMAP's GUI, 3D Gaussian Splatting, nerfstudio or MeshLab.",
+    items += ["<code>cmapsfm export -w WS --format colmap|nerfstudio|ply|obj|glb</code> "
+              "writes the model for COLMAP's GUI, 3D Gaussian Splatting, nerfstudio or MeshLab, "
+              "or the textured mesh for Blender and Sketchfab.",
               "COLMAP's GUI opens <code>sparse/0</code> (File &gt; Import model, images from "
               "the input folder); MeshLab opens <code>sparse/0/points3D.ply</code>."]
     return Section("next", "Next", "<ul>" + "".join(f"<li>{i}</li>" for i in items) + "</ul>")
 
 
 SECTIONS = (verdict, enhancement, selection, view_graph, model, model_3d, true_scale,
-            weakest_link, repairs, dense, site_plan, cost, next_steps)
+            weakest_link, repairs, dense, textured_mesh, site_plan, cost, next_steps)
 
 
 # -- helpers -------------------------------------------------------------------------------------

@@ -9,6 +9,7 @@
   file states with ``"applied_transform"``).
 - ``ply``: ``export/sparse.ply``, the sparse points in their colours (from the originals) and
   the camera centres (red, ``camera`` = 1), binary little-endian.
+- ``obj``, ``glb``: the textured mesh of ``dense --texture`` (Blender, MeshLab, Sketchfab).
 """
 
 from __future__ import annotations
@@ -76,6 +77,10 @@ def export(ws: Workspace, opts: ExportOptions | None = None) -> ExportResult:
                              ws.sparse_model_dir(0))
     model = models[0]
     ws.clear_partial(ws.export_dir)
+    if opts.format in ("obj", "glb"):
+        paths = copy_textured(ws, opts.format)
+        return ExportResult(opts.format, paths, model.num_reg_images(), model.num_points3D(),
+                            time.perf_counter() - start)
     if opts.format == "ply":
         path = write_ply(model, ws.export_file("sparse.ply"))
         return ExportResult("ply", [path], model.num_reg_images(), model.num_points3D(),
@@ -112,6 +117,22 @@ def undistort(ws: Workspace, opts: ExportOptions) -> tuple[Path, Path]:
         atomic.replace_dir(staging / name, final)
     shutil.rmtree(staging, ignore_errors=True)
     return ws.export_file("images"), ws.export_file("sparse", "0")
+
+
+def copy_textured(ws: Workspace, fmt: str) -> list[Path]:
+    """The textured mesh ``dense --texture`` made, as ``export/mesh.glb``, or
+    ``export/mesh.obj`` with its MTL and texture beside it."""
+    d = ws.dense_paths
+    if not d.textured_glb.exists():
+        raise WorkspaceError("no textured mesh yet: run 'cmapsfm dense -w WS --texture' first",
+                             d.textured_dir)
+    names = ["mesh.glb"] if fmt == "glb" else ["mesh.obj", "mesh.mtl", *sorted(
+        p.name for p in d.textured_dir.glob("*.png"))]
+    paths = []
+    for name in names:
+        paths.append(ws.export_file(name))
+        atomic.write_bytes(paths[-1], (d.textured_dir / name).read_bytes())
+    return paths
 
 
 def camera_to_world(image) -> np.ndarray:

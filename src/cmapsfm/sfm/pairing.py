@@ -3,19 +3,20 @@
 ``auto``: all pairs for a set of up to ``--exhaustive-max-images``; GPS neighbours when the
 images carry GPS. Otherwise the images are matched in capture order (natural name order): each
 with its neighbours at +1, +2 and +4, then at +8, +16, ... (up to COLMAP's quadratic overlap,
-+2**(``--sequential-overlap`` - 1)) from each image whose pair at half that step still
-verified with :data:`REACH_INLIERS`, so the pairs follow how far frames still see each other
-rather than a fixed window; the whole ``--sequential-overlap`` window across each weak link
-(consecutive images that verify with under :data:`WEAK_FRACTION` of the median, where a model
-breaks), and the pairs across the ends of the sequence (a diver circling a wreck ends where
-the dive began). If most consecutive images verify, the order is taken as the capture order,
-and loop closures are added by retrieval: every ``--loop-period``-th image, and each image
-near a weak link, with its ``--retrieval-images`` most similar images further along than the
-window, by a vocabulary tree built from the set's own descriptors (or ``--vocab-tree``). Pairs
-then grow linearly with the images. If they do not verify, the names do not follow the views:
-a set of up to :data:`UNORDERED_EXHAUSTIVE_MAX` images is matched exhaustively, a larger one by
-retrieval alone with :data:`UNORDERED_RETRIEVAL` images each. An image left without a verified
-pair is matched against all the others in a set of up to :data:`ALONE_ALL_MAX` images.
++2**(``--sequential-overlap`` - 1)) from each image whose pair at twice its last step is
+expected to verify with :data:`REACH_INLIERS` (its inliers' own decay so far), so the pairs
+follow how far frames still see each other rather than a fixed window; the whole
+``--sequential-overlap`` window across each weak link (consecutive images that verify with under
+:data:`WEAK_FRACTION` of the median, where a model breaks), and the pairs across the ends of the
+sequence (a diver circling a wreck ends where the dive began). If most consecutive images
+verify, the order is taken as the capture order, and loop closures are added by retrieval: every
+``--loop-period``-th image, and each image near a weak link, with its ``--retrieval-images``
+most similar images further along than the window, by a vocabulary tree built from the set's own
+descriptors (or ``--vocab-tree``). Pairs then grow linearly with the images. If they do not
+verify, the names do not follow the views: a set of up to :data:`UNORDERED_EXHAUSTIVE_MAX`
+images is matched exhaustively, a larger one by retrieval alone with :data:`UNORDERED_RETRIEVAL`
+images each. An image left without a verified pair is matched against all the others in a set of
+up to :data:`ALONE_ALL_MAX` images.
 """
 
 from __future__ import annotations
@@ -48,9 +49,10 @@ UNORDERED_RETRIEVAL = 30
 ALONE_ALL_MAX = 200
 #: Steps every image of an ordered set is matched at before the pairs follow the verified ones.
 BASE_STEPS = (1, 2, 4)
-#: Inliers a pair at step s needs for its first image to be matched at 2s too: below it, a
-#: pair further apart verifies only by chance (at 220 frames of subvo_full, the +64 pairs
-#: verified with a median of 16 inliers).
+#: Inliers a frame's pair at 2s is expected to verify with for the frame to be matched at 2s:
+#: its inliers at s times their ratio to those at s/2 (each frame's own decay). At 220 frames
+#: of subvo_full the median fell 583, 237, 68, 19 from +8 to +64, and not one +64 pair reached
+#: 30 (85 pairs matched for nothing, 10% of the matching time, when a +32 pair's 30 sufficed).
 REACH_INLIERS = 30
 #: Consecutive images that verify with fewer than this fraction of the sequence's median
 #: consecutive inliers (or not at all) are a weak link: the whole window across it is matched.
@@ -133,9 +135,17 @@ def loop_queries(order: list[str], weak: list[int], period: int, overlap: int) -
 
 
 def reaching_starts(order: list[str], links: dict[tuple[str, str], int], step: int) -> list[int]:
-    """Indices ``i`` whose pair with ``order[i + step]`` verified with :data:`REACH_INLIERS`."""
-    return [i for i in range(len(order) - step)
-            if links.get(_pair(order[i], order[i + step]), 0) >= REACH_INLIERS]
+    """Indices ``i`` whose pair with ``order[i + 2 * step]`` is expected to verify with
+    :data:`REACH_INLIERS`: the inliers at ``step`` times their ratio to those at ``step // 2``
+    (the inliers at ``step`` alone for step 1)."""
+    def expected(i: int) -> float:
+        at = links.get(_pair(order[i], order[i + step]), 0)
+        if step == 1:
+            return at
+        half = links.get(_pair(order[i], order[i + step // 2]), 0)
+        return at * at / half if half else 0.0
+
+    return [i for i in range(len(order) - step) if expected(i) >= REACH_INLIERS]
 
 
 def transitive_pairs(links: dict[tuple[str, str], int], where: list[str],

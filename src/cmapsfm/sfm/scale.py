@@ -11,7 +11,8 @@ observation in ``IMG`` lies nearest the pixel ``(X, Y)`` of the original image (
 :data:`NEAREST_PX`), and the factor makes the two points ``METRES`` apart.
 
 The factor scales every model in ``sparse/`` about the origin (a similarity: cameras, points
-and their colours kept), the dense workspace's undistorted model, fused cloud and mesh, so
+and their colours kept), the dense workspace's undistorted model, fused cloud, mesh and
+textured mesh (OBJ and GLB), so
 every later output (exports, the page, ``ortho``) is in metres; ``reports/scale.json`` records
 how. The depth maps are not rescaled: a later ``dense`` computes them again from the scaled
 model. A second call measures the scaled model again: with the same markers its factor is 1.
@@ -28,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core import atomic, ply, progress
+from ..core import atomic, meshes, ply, progress
 from ..core.colmap import pycolmap
 from ..core.errors import InputError, OptionsError, WorkspaceError
 from ..core.executor import Executor, using
@@ -334,7 +335,8 @@ def _parts(ws: Workspace) -> list[tuple[str, Path]]:
     """What a scale applies to, each with the file that says it exists."""
     d = ws.dense_paths
     return [("sparse", ws.models().sparse_dir), ("dense_model", d.sparse / "images.bin"),
-            ("fused", d.fused), ("mesh", d.mesh)]
+            ("fused", d.fused), ("mesh", d.mesh), ("textured_obj", d.textured_obj),
+            ("textured_glb", d.textured_glb)]
 
 
 def _similarity(factor: float):
@@ -360,8 +362,11 @@ def _apply(ws: Workspace, record: dict, models: list) -> None:
             rec.write(str(staging))
             atomic.replace_dir(staging, d.sparse)
         else:
-            path = d.fused if part == "fused" else d.mesh
+            path, scale = {"fused": (d.fused, ply.scale_vertices),
+                           "mesh": (d.mesh, ply.scale_vertices),
+                           "textured_obj": (d.textured_obj, meshes.scale_obj),
+                           "textured_glb": (d.textured_glb, meshes.scale_glb)}[part]
             with atomic.atomic_path(path) as staging:
-                ply.scale_vertices(path, factor, staging)
+                scale(path, factor, staging)
         record["pending"].remove(part)
         atomic.write_json(ws.scale_report, record)
