@@ -272,10 +272,13 @@ def test_ctrl_c_to_the_process_group_is_one_clean_line_and_no_worker_traceback(t
     images = tmp_path / "images"
     images.mkdir()
     frames = sorted(SAMPLES.glob("*.jpg"))
-    for k in range(160):  # seconds of work: the signal must land while it runs
+    for k in range(400):  # seconds of work: the signal must land while it runs
         shutil.copy2(frames[k % len(frames)], images / f"f{k:03d}.jpg")
+    # A shell's background job (a CI script, nohup) ignores SIGINT, and a child inherits that:
+    # give the run a terminal's default, as a user's Ctrl-C meets it.
     proc = subprocess.Popen(cli("enhance", images, "-w", tmp_path / "ws", "-j", "2", "-q"),
-                            stderr=subprocess.PIPE, text=True, env=ENV, start_new_session=True)
+                            stderr=subprocess.PIPE, text=True, env=ENV, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     main = psutil.Process(proc.pid)
     for _ in range(600):
         workers = [c for c in main.children(recursive=True) if c.status() != "zombie"]
@@ -285,7 +288,8 @@ def test_ctrl_c_to_the_process_group_is_one_clean_line_and_no_worker_traceback(t
     else:
         os.killpg(proc.pid, signal.SIGKILL)
         pytest.fail("no workers at work")
-    assert proc.poll() is None, "the run ended before the signal"
+    done = len(list((tmp_path / "ws").glob("enhanced/*.jpg")))
+    assert proc.poll() is None and done < 200, f"{done} of 400 done before the signal"
     os.killpg(proc.pid, signal.SIGINT)
     try:
         _, err = proc.communicate(timeout=60)
