@@ -191,8 +191,10 @@ def paint(o3d, mesh, views: list, photos: list[np.ndarray], size: int
     total = np.zeros((len(xyz), 3))
     weights = np.zeros(len(xyz))
     sharp = np.array([_sharpness(photo) for photo in photos])
+    centres = np.array([view.projection_center() for view in views])
+    reference = float(np.median(np.linalg.norm(xyz - centres.mean(axis=0), axis=1)))
     for view, photo, sharpness in zip(views, photos, sharp / sharp.max()):
-        weight, x, y = _seen_from(scene, o3d, view, xyz, normal)
+        weight, x, y = _seen_from(scene, o3d, view, xyz, normal, max(reference, 1e-12))
         weight *= sharpness
         seen = weight > 0
         colour = _bilinear(photo, x[seen], y[seen])
@@ -207,10 +209,11 @@ def paint(o3d, mesh, views: list, photos: list[np.ndarray], size: int
     return nearest_fill((texture,), painted)[0][0], painted
 
 
-def _seen_from(scene, o3d, view, xyz: np.ndarray, normal: np.ndarray
+def _seen_from(scene, o3d, view, xyz: np.ndarray, normal: np.ndarray, reference: float
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per texel: its weight from ``view`` (cos / distance**2, relative to the median
-    distance's; 0 where unseen) and its pixel position (OpenCV's: centres at integers)."""
+    """Per texel: its weight from ``view`` (cos * (reference / distance)**2, the same
+    ``reference`` for every view so that weights compare across views; 0 where unseen) and its
+    pixel position (OpenCV's: centres at integers)."""
     rotation = view.cam_from_world().rotation.matrix()
     centre = np.asarray(view.projection_center())
     rays = xyz - centre
@@ -229,7 +232,6 @@ def _seen_from(scene, o3d, view, xyz: np.ndarray, normal: np.ndarray
         (y <= camera_model.height - 1)
     distance = np.linalg.norm(rays, axis=1)
     cosine = np.abs(np.einsum("ij,ij->i", normal, rays)) / np.maximum(distance, 1e-12)
-    reference = float(np.median(distance[inside])) if inside.any() else 1.0
     weight = np.where(unoccluded & inside, cosine * (reference / np.maximum(distance, 1e-12))
                       ** 2, 0.0)
     return weight, x, y
