@@ -16,11 +16,17 @@ _TYPES = {"float": "f4", "float32": "f4", "double": "f8", "float64": "f8", "ucha
 
 def _header(path: Path) -> tuple[str, int, list[tuple[str, str]], int]:
     """(format, vertex count, vertex properties, header length in bytes)."""
+    fmt, counts, props, end = _elements(path)
+    return fmt, counts.get("vertex", 0), props, end
+
+
+def _elements(path: Path) -> tuple[str, dict[str, int], list[tuple[str, str]], int]:
+    """(format, the count of each element, vertex properties, header length in bytes)."""
     with open(path, "rb") as f:
         head = f.read(65536)
     end = head.index(b"end_header") + len(b"end_header")
     end += 2 if head[end:end + 2] == b"\r\n" else 1
-    fmt, count, props, in_vertex = "ascii", 0, [], False
+    fmt, counts, props, in_vertex = "ascii", {}, [], False
     for line in head[:end].decode("ascii", "replace").splitlines():
         parts = line.split()
         if not parts:
@@ -29,11 +35,10 @@ def _header(path: Path) -> tuple[str, int, list[tuple[str, str]], int]:
             fmt = parts[1]
         elif parts[0] == "element":
             in_vertex = parts[1] == "vertex"
-            if in_vertex:
-                count = int(parts[2])
+            counts[parts[1]] = int(parts[2])
         elif parts[0] == "property" and in_vertex and parts[1] != "list":
             props.append((parts[2], _TYPES[parts[1]]))
-    return fmt, count, props, end
+    return fmt, counts, props, end
 
 
 def vertex_count(path: str | Path) -> int:
@@ -44,31 +49,21 @@ def vertex_count(path: str | Path) -> int:
     WorkspaceError
         The file is missing, unreadable or not a PLY.
     """
+    return _counts(path).get("vertex", 0)
+
+
+def face_count(path: str | Path) -> int:
+    """Faces declared in the header (0 for a point cloud); raises as :func:`vertex_count`."""
+    return _counts(path).get("face", 0)
+
+
+def _counts(path: str | Path) -> dict[str, int]:
     try:
-        return _header(Path(path))[1]
+        return _elements(Path(path))[1]
     except OSError as err:
         raise WorkspaceError(f"cannot read point cloud: {err.strerror}", path) from None
     except (ValueError, KeyError, IndexError):
         raise WorkspaceError("not a PLY point cloud (damaged?)", path) from None
-
-
-def face_count(path: str | Path) -> int:
-    """Faces declared in the header (0 for a point cloud).
-
-    Raises
-    ------
-    WorkspaceError
-        The file is missing, unreadable or not a PLY.
-    """
-    vertex_count(path)  # the same errors
-    end = _header(Path(path))[3]
-    with open(path, "rb") as f:
-        header = f.read(end).decode("ascii", "replace")
-    for line in header.splitlines():
-        parts = line.split()
-        if parts[:2] == ["element", "face"]:
-            return int(parts[2])
-    return 0
 
 
 def read_vertices(path: str | Path) -> np.ndarray:

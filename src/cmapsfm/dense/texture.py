@@ -97,9 +97,7 @@ def texture_mesh(d: DensePaths, opts: DenseOptions) -> TextureResult:
     clock.lap("simplify")
     uvs, charts = atlas(vertices, faces, opts.texture_size)
     clock.lap("atlas")
-    mesh = o3d.t.geometry.TriangleMesh()
-    mesh.vertex.positions = o3d.core.Tensor(vertices)
-    mesh.triangle.indices = o3d.core.Tensor(faces.astype(np.int32))
+    mesh = _tensor_mesh(o3d, vertices, faces)
     mesh.triangle.texture_uvs = o3d.core.Tensor(uvs)
     views = painting_views(pycolmap.Reconstruction(str(d.sparse)))
     photos = [rgb8(read_image(d.images / im.name)) for im in views]
@@ -260,6 +258,14 @@ def _sharpness(photo: np.ndarray) -> float:
     return float(cv2.Laplacian(gray, cv2.CV_32F).var() / max(gray.var(), 1e-6))
 
 
+def _tensor_mesh(o3d, vertices: np.ndarray, faces: np.ndarray):
+    """An Open3D tensor mesh of ``vertices`` (V, 3) and ``faces`` (F, 3)."""
+    mesh = o3d.t.geometry.TriangleMesh()
+    mesh.vertex.positions = o3d.core.Tensor(np.asarray(vertices, np.float32))
+    mesh.triangle.indices = o3d.core.Tensor(np.asarray(faces, np.int32))
+    return mesh
+
+
 def painting_views(model) -> list:
     """The registered images texturing paints from: all, or :data:`MAX_VIEWS` spread evenly
     in name order."""
@@ -304,18 +310,16 @@ def render_textured(vertices: np.ndarray, faces: np.ndarray, uvs: np.ndarray,
     if uvs.shape != (len(faces), 3, 2) or texture.ndim != 3:
         raise ValueError("uvs must be (F, 3, 2) and texture (S, S, 3)")
     o3d = open3d()
-    mesh = o3d.t.geometry.TriangleMesh()
-    mesh.vertex.positions = o3d.core.Tensor(np.asarray(vertices, np.float32))
-    mesh.triangle.indices = o3d.core.Tensor(np.asarray(faces, np.int32))
     scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(mesh)
+    scene.add_triangles(_tensor_mesh(o3d, vertices, faces))
     extrinsic = np.vstack([cam_from_world, [0, 0, 0, 1]])
     hit = scene.cast_rays(o3d.t.geometry.RaycastingScene.create_rays_pinhole(
         o3d.core.Tensor(pixel_index_intrinsic(K)), o3d.core.Tensor(extrinsic), width, height))
     ids = hit["primitive_ids"].numpy()
     mask = ids != scene.INVALID_ID
     face = np.where(mask, ids, 0)
-    b1, b2 = hit["primitive_uvs"].numpy()[..., 0], hit["primitive_uvs"].numpy()[..., 1]
+    barycentric = hit["primitive_uvs"].numpy()
+    b1, b2 = barycentric[..., 0], barycentric[..., 1]
     uv = ((1 - b1 - b2)[..., None] * uvs[face, 0] + b1[..., None] * uvs[face, 1]
           + b2[..., None] * uvs[face, 2])
     size_y, size_x = texture.shape[:2]
