@@ -65,7 +65,8 @@ def main() -> None:
         r = result.reconstruction.report
         stages = {"enhance": {"seconds": result.enhanced.seconds, "cpu_seconds": None},
                   "select": {"seconds": result.selection.seconds, "cpu_seconds": None},
-                  **r.stages, "page": {"seconds": result.page.seconds, "cpu_seconds": None}}
+                  **(r.spent or r.stages),
+                  "page": {"seconds": result.page.seconds, "cpu_seconds": None}}
         shown = ", ".join(f"{k} {v['seconds']:.0f}" + (f"/{v['cpu_seconds']:.0f}"
                                                       if v.get("cpu_seconds") else "")
                           for k, v in stages.items())

@@ -5,17 +5,17 @@ sequential pipeline, per stage, on every 4th, every 2nd and every frame of ``sub
     python benchmarks/scale.py [--steps 4 2 1] [--pipelines plain cmapsfm]
                                [--dataset subvo_full] [--rows rows.jsonl]
 
-Each pipeline runs in a process of its own; the parent samples the resident memory of that
-process and every process it starts (workers included) twice a second, so the peak is the
-whole tree's. Plain pycolmap: cameras as cmapsfm groups them, SIFT on the original files with
-COLMAP's defaults, sequential matching (10 neighbours and the quadratic ones, COLMAP's default),
-incremental mapping, one thread per core. cmapsfm: ``run`` with its defaults (enhance, the race,
-reconstruct with ``--matcher auto``, repairs, the report page). Per stage: wall and CPU
-seconds (CPU where the stage records it), pairs matched, registered frames, models, points,
-peak memory; then each stage's growth exponent (log time ratio / log size ratio) and the
-whole run's. ``--rows`` keeps each finished row as a JSON line (and reads the ones already
-there, so a stopped benchmark goes on where it was). Mapping on 1,000 and 2,000 synthetic
-views with known cameras: ``scale_mapping.py``.
+Each pipeline runs in a process of its own; the parent samples the resident memory and CPU time
+of that process and every process it starts (workers included) twice a second, so the peak and
+the CPU seconds are the whole tree's. Plain pycolmap: cameras as cmapsfm groups them, SIFT on
+the original files with COLMAP's defaults, sequential matching (10 neighbours and the quadratic
+ones, COLMAP's default), incremental mapping, one thread per core. cmapsfm: ``run`` with its
+defaults (enhance, the race, reconstruct with ``--matcher auto``, repairs, the report page).
+Per stage: wall and CPU seconds (CPU where the stage records it), pairs matched, registered
+frames, models, points, peak memory; then each stage's growth exponent (log time ratio / log
+size ratio) and the whole run's. ``--rows`` keeps each finished row as a JSON line (and reads
+the ones already there, so a stopped benchmark goes on where it was). Mapping on 1,000 and
+2,000 synthetic views with known cameras: ``scale_mapping.py``.
 """
 
 from __future__ import annotations
@@ -61,15 +61,21 @@ def cmapsfm(images: Path, out: Path) -> dict:
 
     from cmapsfm.core.workspace import Workspace
     from cmapsfm.pipeline import PipelineOptions, run
+    from cmapsfm.sfm.report import load_report
 
     ws = Workspace.create(out / "ws", images)
     result = run(ws, PipelineOptions())
     r = result.reconstruction.report
     stages = {"enhance": {"seconds": result.enhanced.seconds},
-              "race": {"seconds": result.selection.seconds},
-              **{k: {"seconds": v["seconds"], "cpu_seconds": v.get("cpu_seconds")}
-                 for k, v in r.stages.items()},
-              "page": {"seconds": result.page.seconds}}
+              "race": {"seconds": result.selection.seconds}}
+    # Each stage over every build: the kept one and the one the originals check made.
+    builds = [r, *(load_report(ws.checked_models(v)) for v in ws.checked_variants())]
+    for build in filter(None, builds):
+        for k, v in (build.spent or build.stages).items():
+            total = stages.setdefault(k, {"seconds": 0.0, "cpu_seconds": 0.0})
+            total["seconds"] += v["seconds"]
+            total["cpu_seconds"] += v.get("cpu_seconds") or 0.0
+    stages["page"] = {"seconds": result.page.seconds}
     return {"stages": stages, "pairs": pairs_tried(ws.database_path),
             "registered": r.registered_images, "models": len(r.models), "points": r.points3D,
             "variant": r.variant,
@@ -86,32 +92,38 @@ def _one(pipeline: str, images: Path, out: Path) -> None:
     print(json.dumps(row, default=str))
 
 
-def _tree_rss_mb(pid: int) -> float:
+def _tree(pid: int) -> list:
     import psutil
 
     try:
         root = psutil.Process(pid)
-        procs = [root, *root.children(recursive=True)]
+        return [root, *root.children(recursive=True)]
     except psutil.NoSuchProcess:
-        return 0.0
-    total = 0
-    for p in procs:
-        try:
-            total += p.memory_info().rss
-        except psutil.NoSuchProcess:
-            pass
-    return total / 2**20
+        return []
 
 
 def measure(pipeline: str, images: Path, out: Path) -> dict:
-    """One pipeline on ``images`` in a child process, with its process tree's peak memory."""
+    """One pipeline on ``images`` in a child process, with its process tree's peak memory
+    and CPU time: each process's own CPU seconds as last sampled (workers included, whether
+    they ended before the run or not), summed."""
+    import psutil
+
     child = subprocess.Popen([sys.executable, __file__, "--one", pipeline, str(images),
                               str(out)], stdout=subprocess.PIPE, text=True)
-    peak = [0.0]
+    peak, cpu = [0.0], {}
 
     def sample() -> None:
         while child.poll() is None:
-            peak[0] = max(peak[0], _tree_rss_mb(child.pid))
+            rss = 0
+            for p in _tree(child.pid):
+                try:
+                    with p.oneshot():
+                        rss += p.memory_info().rss
+                        times = p.cpu_times()
+                        cpu[(p.pid, p.create_time())] = times.user + times.system
+                except psutil.NoSuchProcess:
+                    pass
+            peak[0] = max(peak[0], rss / 2**20)
             time.sleep(0.5)
 
     sampler = threading.Thread(target=sample, daemon=True)
@@ -122,6 +134,7 @@ def measure(pipeline: str, images: Path, out: Path) -> dict:
         return {"failed": child.returncode, "peak_mb": peak[0]}
     row = json.loads(stdout.strip().splitlines()[-1])
     row["peak_mb"] = peak[0]
+    row["cpu"] = max(row["cpu"], sum(cpu.values()))
     return row
 
 

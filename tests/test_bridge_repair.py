@@ -55,13 +55,18 @@ def test_a_global_join_whose_scale_nothing_measured_is_rolled_back(tmp_path):
     them out of place by tens of percent of the extent: the scale rail says so."""
     paths, names, models, truth = _split_survey(tmp_path, 64, tracked=False)
     [joined] = run_mapper(paths, tmp_path / "images", replace(OPTS, mapper="global"), 2, 64)
-    assert joined.num_reg_images() == 64
+    # Both sides in one model; at most a frame or two of the weak stretch left out, held by
+    # fewer than MIN_HELD_POINTS points (measured: one).
+    names_in = {im.name for im in joined.images.values() if im.has_pose}
+    assert all(names_in & {im.name for im in m.images.values() if im.has_pose} for m in models)
+    assert joined.num_reg_images() >= 62
     assert accuracy(joined, model_poses(truth))["centre_error_max_fraction"] > 0.05  # wrong
     assert "scale does not carry through" in unscaled(joined)
     kept, [attempt] = repair(paths, tmp_path / "images", names, models, OPTS, 2,
                              methods=["global"])
     assert not attempt.kept and "scale does not carry through" in attempt.why, attempt.why
-    assert attempt.after["models"] == [64]  # it did join them: the rail, not the mapper, said no
+    [size] = attempt.after["models"]  # it did join them: the rail, not the mapper, said no
+    assert size >= 62
     assert kept is models
 
 

@@ -7,7 +7,7 @@ from test_viewgraph import SEQUENTIAL, _centre_error, weak_link  # noqa: F401  (
 from cmapsfm.core.colmap import pycolmap
 from cmapsfm.core.options import EnhanceOptions, ReconstructOptions
 from cmapsfm.core.workspace import Workspace
-from cmapsfm.sfm.mapping import read_models
+from cmapsfm.sfm.mapping import MIN_HELD_POINTS, _ordered_and_coloured, read_models
 from cmapsfm.sfm.merge import align, common_points, merge_models, registered
 from cmapsfm.sfm.reconstruct import build_model
 
@@ -120,3 +120,24 @@ def test_merge_alone_joins_the_weak_link(weak_link, tmp_path, camera_mode):  # n
     assert report.diagnosis == []
     # Measured 1.9% of the extent both ways: the 2% strip holds the halves loosely.
     assert _centre_error(read_models(ws.models())[0], views) < 0.03
+
+
+@pytest.mark.parametrize(("held", "kept"), [(MIN_HELD_POINTS - 1, False), (MIN_HELD_POINTS, True)])
+def test_an_image_its_model_barely_holds_is_left_out(whole, held, kept):
+    """The mapper can leave a pose its model no longer holds (every 4th frame of subvo_full:
+    9 points, far from its neighbours); such an image is not counted as registered."""
+    model, _, images = whole
+    rec = pycolmap.Reconstruction(model)
+    image = next(im for im in rec.images.values() if im.name == "view05.png")
+    observed = [k for k, p in enumerate(image.points2D) if p.has_point3D()]
+    assert len(observed) > held
+    for k in observed[held:]:
+        rec.delete_observation(image.image_id, k)
+    points = rec.num_points3D()
+
+    (out,) = _ordered_and_coloured([rec], images)
+    assert out.image(image.image_id).has_pose is kept
+    assert out.num_reg_images() == 9 + kept
+    assert all(p.track.length() >= 2 for p in out.points3D.values())
+    # Only its own points can go: those no other two images see.
+    assert points - (0 if kept else held) <= out.num_points3D() <= points

@@ -111,8 +111,8 @@ def test_auto_builds_the_runner_up_where_the_chosen_originals_give_no_model(tmp_
 
 @pytest.mark.slow
 def test_auto_tries_the_originals_before_mapping_repairs_on_the_variant(half_dark, tmp_path):
-    """With ``--repair auto`` the first repairs (merge, bridge, global) are tried on the variant
-    before the originals are built: the originals' whole model makes the later repairs
+    """With ``--repair auto`` the first repairs (merge, bridge, global, loops) are tried on the
+    variant before the originals are built: the originals' whole model makes the later repairs
     needless."""
     ws = Workspace.create(tmp_path / "ws", half_dark)
     chosen(ws, "ocean", "original")
@@ -120,7 +120,7 @@ def test_auto_tries_the_originals_before_mapping_repairs_on_the_variant(half_dar
         reconstruct=ReconstructOptions(max_image_size=640, repair="auto"), enhance=AS_THEY_ARE))
     assert result.variant == "original" and result.report.whole
     checked = json.loads(ws.checked_models("ocean").report_json.read_text())
-    assert [a["method"] for a in checked["repair"]] == ["merge", "bridge", "global"]
+    assert [a["method"] for a in checked["repair"]] == ["merge", "bridge", "global", "loops"]
     assert checked["repairs_waiting"] == ["window", "pooled", "relaxed", "restart"]
     assert "(repairs not tried: window, pooled, relaxed, restart)" in result.report.checked
     assert "Not tried yet: window, pooled, relaxed, restart." in \
@@ -155,7 +155,7 @@ def test_auto_spends_the_mapping_repairs_on_both_when_neither_joins(tmp_path):
     for report in (result.report.to_dict(), theirs):
         assert len(report["models"]) == 2
         assert [a["method"] for a in report["repair"]] == [
-            "merge", "bridge", "global", "window", "pooled", "relaxed", "restart"]
+            "merge", "bridge", "global", "loops", "window", "pooled", "relaxed", "restart"]
         assert report["repairs_waiting"] == []
         assert "mapping" not in report["stages"] and "repair" in report["stages"]
     assert "repairs not tried" not in result.report.checked

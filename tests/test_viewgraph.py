@@ -93,10 +93,11 @@ def test_two_unrelated_scenes_are_reported_as_a_split(tmp_path):
     # The repairs were tried, found nothing to join, and were rolled back.
     assert [(a.method, a.kept) for a in report.repair] == [
         ("merge", False), ("bridge", False), ("window", False), ("global", False),
-        ("pooled", False), ("relaxed", False), ("restart", False)]
+        ("loops", False), ("pooled", False), ("relaxed", False), ("restart", False)]
     assert "no smaller model aligns" in report.repair[0].why
     assert "already matched" in report.repair[2].why
-    assert all("every image of its part" in report.repair[k].why for k in (1, 3, 5, 6))
+    assert "matched already" in report.repair[4].why
+    assert all("every image of its part" in report.repair[k].why for k in (1, 3, 6, 7))
     md = ws.models().report_md.read_text().splitlines()
     assert md[0].startswith("**Features from 'original': ") and "(2 models" in md[0]
     assert any(ln.startswith("**Split:** The reconstruction split into 2 models") for ln in md)
@@ -131,6 +132,7 @@ SEQUENTIAL = dict(max_image_size=640, matcher="sequential", sequential_overlap=1
 @pytest.mark.parametrize(("method", "joined_by", "largest_error"), [
     ("auto", "merge", 0.03),   # the first repair tried; measured 1.9% of the extent
     ("window", "window", 0.01),
+    ("loops", "loops", 0.01),
 ])
 def test_a_weak_link_splits_and_the_repair_joins_it(weak_link, tmp_path, method, joined_by,
                                                     largest_error):
@@ -190,6 +192,17 @@ def test_repairs_continue_from_the_models_built(weak_link, tmp_path):
     plain = build("off")  # maps again, on the database as window left it (matches kept)
     assert "mapping" in plain.stages and plain.repair == []
     assert [m.registered_images for m in plain.models] == [10]
+    # What the build spent counts every call's share of the work that stands: the features
+    # and matching of the first call, and the mapping of the last, which started it over.
+    calls = (deferred, joined, same, plain)
+    for stage in ("features", "matching"):
+        assert plain.spent[stage]["seconds"] == pytest.approx(
+            sum(r.stages[stage]["seconds"] for r in calls if stage in r.stages), abs=0.01)
+    assert plain.spent["mapping"] == plain.stages["mapping"]
+    assert plain.spent.get("repair") == plain.stages.get("repair")
+    assert joined.spent["repair"]["seconds"] == pytest.approx(sum(
+        r.stages["repair"]["seconds"] for r in (deferred, joined) if "repair" in r.stages),
+        abs=0.01)
 
 
 @pytest.mark.slow

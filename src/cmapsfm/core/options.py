@@ -258,20 +258,22 @@ class ReconstructOptions:
     first_octave: int = option(-1, "SIFT's first octave (COLMAP's default -1 doubles the image).")
     min_model_size: int = option(10, "Smallest model kept, in registered images "
                                      "(lowered to half the images for small sets).")
-    repair: Literal["auto", "off", "window", "bridge", "pooled", "relaxed", "merge", "global",
-                    "restart"] = option(
-        "auto", "When the model splits or leaves images out: auto tries merge, bridge, "
-        "window, global, pooled, relaxed, then restart; merge aligns the smaller models to the "
-        "largest through shared images or cross matches and adjusts them together, without "
-        "mapping again; bridge maps only the images near each break, with relaxed thresholds, "
-        "and joins the models through them (a survey's repair); window matches the untried "
-        "pairs near each break; global maps with the global "
-        "mapper (GLOMAP), kept only if each image's rotations agree with its own pairs'; "
-        "pooled adds a second variant's keypoints to the break images and matches them again; "
-        "relaxed maps again with lower registration thresholds; restart maps again from --restarts "
-        "other seeds and keeps the best; a repair is kept only if it passes the "
-        "repair rails. A rerun that adds repairs tries them on the models built, without "
-        "mapping again.")
+    repair: Literal["auto", "off", "window", "bridge", "loops", "pooled", "relaxed", "merge",
+                    "global", "restart"] = option(
+        "auto", "When the model splits or leaves images out: auto tries merge, bridge, window, "
+        "global, loops, pooled, relaxed, then restart; merge aligns the smaller models to the"
+        " largest through shared images or cross matches and adjusts them together, without "
+        "mapping again; bridge maps only the images near each break, with relaxed thresholds,"
+        " and joins the models through them (a survey's repair); window matches the untried "
+        "pairs near each break; global maps with the global mapper (GLOMAP), kept only if "
+        "each image's rotations agree with its own pairs'; loops matches the images outside "
+        "the largest model with those in it (each with its --retrieval-images most similar "
+        "when all such pairs would outnumber those matched: loop closures far from the "
+        "break) and maps again; pooled adds a second variant's"
+        " keypoints to the break images and matches them again; relaxed maps again with lower"
+        " registration thresholds; restart maps again from --restarts other seeds and keeps "
+        "the best; a repair is kept only if it passes the repair rails. A rerun that adds "
+        "repairs tries them on the models built, without mapping again.")
     originals_margin: float = option(
         0.05, "auto: a variant registering as many images as the originals is kept over them "
         "only with more than this fraction more points; a near tie goes to the originals, "

@@ -54,6 +54,26 @@ class StageState:
         self.data[key] = value
         self._write()
 
+    def spend(self, costs: dict[str, dict]) -> dict[str, dict]:
+        """Add this call's ``{step: {"seconds", "cpu_seconds", "peak_memory_mb"}}`` to what
+        earlier calls spent on the same work (a resumed or continued step costs every call's
+        share); returns the totals. :meth:`clear` and :meth:`forget_spent` start them over."""
+        spent = self.data.setdefault("spent", {})
+        for step, cost in costs.items():
+            old = spent.get(step)
+            spent[step] = dict(cost) if old is None else {
+                "seconds": round(old["seconds"] + cost["seconds"], 3),
+                "cpu_seconds": round((old["cpu_seconds"] or 0) + (cost["cpu_seconds"] or 0), 3),
+                "peak_memory_mb": max(old["peak_memory_mb"] or 0, cost["peak_memory_mb"] or 0)}
+        self._write()
+        return {step: dict(cost) for step, cost in spent.items()}
+
+    def forget_spent(self, *steps: str) -> None:
+        """The work of ``steps`` starts over: what earlier calls spent on it no longer counts."""
+        for step in steps:
+            self.data.get("spent", {}).pop(step, None)
+        self._write()
+
     def get(self, key: str, default: Any = None) -> Any:
         return self.data.get(key, default)
 

@@ -407,13 +407,20 @@ def _stages(src: Sources) -> dict[str, dict]:
         out["select-colormap"] = {"seconds": src.selection["seconds"],
                                   "cpu_seconds": None, "peak_memory_mb": None}
     if src.report is not None:
-        out.update(src.report.stages)
+        out.update(_build_stages(src.report))
         for variant in src.ws.checked_variants() if src.report.checked else []:
             checked = load_report(src.ws.checked_models(variant))
-            out.update(checked.stages if checked else {})  # "reconstruct (<variant>): ..."
+            out.update(_build_stages(checked, "checked") if checked else {})
         out.update({f"dense: {k}": v for k, v in (src.report.dense or {}).get("stages",
                                                                              {}).items()})
     return out
+
+
+def _build_stages(report: Report, note: str = "") -> dict[str, dict]:
+    """A build's stages as every call spent on them, named with its variant (the kept build's
+    and the one the originals check made share the stage names)."""
+    label = f"{report.variant}, {note}" if note else report.variant
+    return {f"{stage} ({label})": cost for stage, cost in (report.spent or report.stages).items()}
 
 
 def _against_winner(ws: Workspace, winner: str | None) -> dict[str, tuple[int, str]]:

@@ -19,7 +19,7 @@ from ..core.options import ReconstructOptions
 from ..core.workspace import ModelPaths
 from .clusters import map_clusters, partition
 from .merge import merge_clusters
-from .registration import relax
+from .registration import RELAXED, relax
 from .usable import min_model_size
 from .viewgraph import capture_order, read_links
 
@@ -105,8 +105,20 @@ def run_mapper(paths: ModelPaths, source: Path, opts: ReconstructOptions, thread
     return _ordered_and_coloured(list(models.values()), source)
 
 
+#: A registered image that observes fewer 3D points than this is left out of its model: fewer
+#: than any registration here accepts (:data:`.registration.RELAXED`), a pose the model no
+#: longer holds after its points were filtered. Every 4th frame of subvo_full: a frame held by
+#: 9 points, far from its neighbours, in the model it did not belong to, while the next model
+#: held it by 339; its wrong pose kept the two from being merged and made the repair rails
+#: reject a join that moved only it.
+MIN_HELD_POINTS = RELAXED["abs_pose_min_num_inliers"]
+
+
 def _ordered_and_coloured(models: list, source: Path) -> list:
-    ordered = sorted(models, key=lambda r: (-r.num_reg_images(), -r.num_points3D()))
+    for rec in models:
+        _without_unheld_images(rec)
+    ordered = sorted((r for r in models if r.num_reg_images()),
+                     key=lambda r: (-r.num_reg_images(), -r.num_points3D()))
     ordered = _without_redundant(ordered)
     for rec in ordered:
         rec.extract_colors_for_all_images(str(source))  # colours from the originals, always
@@ -134,6 +146,18 @@ def _map_clustered(paths: ModelPaths, source: Path, opts: ReconstructOptions, th
                                    threads)
     log.info("joined %d of %d cluster models", len(notes) + 1, len(models))
     return joined
+
+
+def _without_unheld_images(rec) -> None:
+    """Deregister the images ``rec`` holds by fewer than :data:`MIN_HELD_POINTS` points (their
+    points seen by two images or fewer go with them)."""
+    unheld = sorted((im.name, im.frame_id) for im in rec.images.values()
+                    if im.has_pose and im.num_points3D < MIN_HELD_POINTS)
+    for _, frame_id in unheld:
+        rec.deregister_frame(frame_id)
+    if unheld:
+        log.info("left out %d image(s) the model held by fewer than %d points: %s", len(unheld),
+                 MIN_HELD_POINTS, ", ".join(name for name, _ in unheld))
 
 
 def _without_redundant(models: list) -> list:

@@ -216,6 +216,7 @@ def _matching(b: _Build) -> int:
                 db.clear_matches()
                 db.clear_two_view_geometries()
             b.state.invalidate("matching")
+            b.state.forget_spent("matching", "mapping", "repair")
             b.state.note("matching_started", b.recipe["matching"])
         with b.costs.stage("matching") as workers:
             pairing = match_pairs(b.paths.database_path, b.opts, b.pool, workers,
@@ -241,6 +242,8 @@ def _mapping(b: _Build, pairs_verified: int, defer: bool) -> tuple[list, list[st
     continues = (_but_repair(b.state.get("mapping")) == _but_repair(b.recipe["mapping"])
                  and set(tried) <= set(wanted))
     models = read_models(b.paths) if continues else []
+    if not continues:
+        b.state.forget_spent("mapping", "repair")
     # A build that gave no usable model left its models in fragments/: repairs continue
     # from them, and a call with nothing new to try fails again without mapping.
     fragments = read_models(b.paths.fragments) if continues else []
@@ -275,6 +278,7 @@ def _report(b: _Build, models: list, waiting: list[str], notes: Sequence[str],
     if comparison and comparison not in warnings:
         warnings.insert(0, comparison[0].upper() + comparison[1:] + ".")
     report = build_report(b.variant, b.paths.database_path, models, b.costs, warnings)
+    report.spent = b.state.spend(report.stages)
     report.repair = [Attempt(**a) for a in b.state.get("repair", [])]
     report.repairs_waiting = waiting
     if b.variant == PER_IMAGE:

@@ -19,6 +19,15 @@ image; the cheap, exact one first:
   unregistered image) that the matcher did not try (sequential, spatial and vocabulary-tree
   matching skip most pairs), and the break images' transitive pairs (linked through a common
   neighbour but never tried), then map again.
+- ``loops``: match the images outside the largest model with those inside it, the pairs the
+  matcher did not try: all of them when they are no more than the pairs matched so far, else
+  each outside image with its ``--retrieval-images`` most similar inside (a vocabulary tree of
+  the set's own descriptors, or ``--vocab-tree``); then map again. A survey that comes back
+  over where it began after a gap is joined by loop closures far from the break in capture
+  order, which ``window`` never tries (every 4th frame of subvo_full: 16 frames after a 17 s
+  gap link to the first minute by dozens of pairs of 20-29 inliers, and to the frame before
+  the gap by one). Its pairs grow as the images outside the model times the retrieved, not
+  as the model's size times theirs.
 - ``global``: map with the global mapper (GLOMAP), which solves every camera at once from
   the whole match graph instead of growing one model pair by pair: where exhaustive matching
   leaves ``window`` nothing to add, it is the repair that can still register every image
@@ -83,10 +92,11 @@ from ..core.workspace import ModelPaths
 from .clusters import map_clusters
 from .groundtruth import similarity
 from .mapping import run_mapper
-from .matching import match_database, tried_pairs
+from .matching import match_database, tried_pairs, user_vocab_tree
 from .merge import merge_clusters, merge_models
 from .pairing import transitive_pairs
 from .report import Attempt
+from .retrieval import similar_pairs
 from .rotations import untrusted
 from .tracks import unscaled
 from .usable import min_model_size
@@ -159,11 +169,12 @@ def hopeless(database: Path, names: list[str], opts: ReconstructOptions) -> str 
 
 
 #: ``--repair auto``'s repairs, in the order it tries them.
-AUTO = ("merge", "bridge", "window", "global", "pooled", "relaxed", "restart")
+AUTO = ("merge", "bridge", "window", "global", "loops", "pooled", "relaxed", "restart")
 #: The repairs tried on a variant before the originals check builds a second one: ``merge``
-#: maps nothing, ``bridge`` maps the breaks' neighbourhoods, and ``global`` maps every image
-#: in one pass, where a second build extracts, matches and maps them all.
-FIRST = ("merge", "bridge", "global")
+#: maps nothing, ``bridge`` maps the breaks' neighbourhoods, ``global`` maps every image in
+#: one pass, and ``loops`` matches a few pairs per image outside the model and registers
+#: those images, where a second build extracts, matches and maps them all.
+FIRST = ("merge", "bridge", "global", "loops")
 
 
 def methods_of(spec: str) -> list[str]:
@@ -288,6 +299,19 @@ def _window(job: _Job) -> _Tried:
                   undo=lambda: _delete_pairs(database, added))
 
 
+def _loops(job: _Job) -> _Tried:
+    if not job.opts.retrieval_images:
+        return _Tried(None, "no retrieval (--retrieval-images 0)")
+    database = job.paths.database_path
+    added, how = _match_across(job.paths, job.names, job.models[0], job.opts, job.executor)
+    if not added:
+        return _Tried(None, f"no pair to add between the largest model and the images outside "
+                      f"it ({how}): every one was matched already")
+    # From scratch: continued, the mapper bent the largest model where it was weak.
+    return _Tried(job.map(), f"{len(added)} pair(s) across the split matched ({how})",
+                  undo=lambda: _delete_pairs(database, added))
+
+
 def _pooled(job: _Job) -> _Tried:
     if job.second_features is None:
         return _Tried(None, "no second variant to pool features from")
@@ -376,8 +400,8 @@ def _relaxed(job: _Job) -> _Tried:
 
 
 _TRIES: dict[str, Callable[[_Job], _Tried]] = {
-    "merge": _merge, "window": _window, "bridge": _bridge, "pooled": _pooled, "global": _global,
-    "restart": _restart, "relaxed": _relaxed}
+    "merge": _merge, "window": _window, "bridge": _bridge, "loops": _loops, "pooled": _pooled,
+    "global": _global, "restart": _restart, "relaxed": _relaxed}
 
 
 def _continued(models: list, opts: ReconstructOptions):
@@ -495,6 +519,40 @@ def _match_window(database: Path, names: list[str], where: list[str],
     if pairs:
         _match_pairs(database, pairs, opts, executor)
     return pairs
+
+
+def _match_across(paths: ModelPaths, names: list[str], largest, opts: ReconstructOptions,
+                  executor: Executor | None) -> tuple[list[tuple[str, str]], str]:
+    """Match the untried pairs between the images outside ``largest`` and those inside it:
+    all of them when they are no more than the pairs matched so far, else each outside image
+    with its ``opts.retrieval_images`` most similar images inside it. Returns the pairs and
+    which of the two it was, in words."""
+    inside = {im.name for im in largest.images.values() if im.has_pose}
+    outside = [n for n in names if n not in inside]
+    with pycolmap.Database.open(str(paths.database_path)) as db:
+        ids = {im.name: im.image_id for im in db.read_all_images()}
+    name_of = {i: n for n, i in ids.items()}
+    tried = tried_pairs(paths.database_path)
+
+    def across(a: int, b: int) -> bool:
+        return (name_of[a] in inside) != (name_of[b] in inside) and (a, b) not in tried
+
+    # Counted, not listed: a survey split in halves has millions of pairs across.
+    untried = len(outside) * len(inside) - sum(1 for a, b in tried
+                                                if (name_of[a] in inside) != (name_of[b] in inside))
+    if untried <= len(tried):
+        found, how = [(min(ids[a], ids[b]), max(ids[a], ids[b])) for a in outside
+                      for b in inside], "all pairs across"
+    else:
+        found = similar_pairs(
+            paths.database_path, min(opts.retrieval_images, len(names) - 1),
+            tree=user_vocab_tree(opts) if opts.vocab_tree else paths.vocab_tree,
+            user_tree=bool(opts.vocab_tree), queries=outside, seed=opts.seed).pairs
+        how = f"each outside image's {opts.retrieval_images} most similar, by retrieval"
+    pairs = sorted({tuple(sorted((name_of[a], name_of[b]))) for a, b in found if across(a, b)})
+    if pairs:
+        _match_pairs(paths.database_path, pairs, opts, executor)
+    return pairs, how
 
 
 def _match_pairs(database: Path, pairs: list[tuple[str, str]], opts: ReconstructOptions,

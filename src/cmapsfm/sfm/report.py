@@ -69,6 +69,7 @@ class Report:
     weakest_consecutive_link: int
     p10_consecutive_link: int
     view_graph: dict
+    #: What this call spent, per stage (``reconstruct (<variant>): features``, ...).
     stages: dict[str, dict]
     seconds: float
     repair: list[Attempt] = field(default_factory=list)
@@ -91,6 +92,9 @@ class Report:
     cameras: list[dict] = field(default_factory=list)
     #: The tournament behind ``--variant auto``: its winner, verdict and chart, when it ran.
     selection: dict | None = None
+    #: What every call spent on this build's stages as they stand (a build resumed, moved to
+    #: ``checked/`` and back, or repaired in a later call counts each call's share).
+    spent: dict[str, dict] = field(default_factory=dict)
 
     @property
     def whole(self) -> bool:
