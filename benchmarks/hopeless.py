@@ -8,7 +8,7 @@ set (fountain-P11, Lund, SUBVO, templeRing, dinoSparseRing), interleaved so that
 share a view: every pair holds only chance matches. Plain pycolmap: SIFT, sequential matching
 (``--plain-overlap`` neighbours, quadratic), incremental mapping (``reconstruct.py``'s
 ``plain_pycolmap``). cmapsfm: ``run`` with its defaults; its exit is 5 with one line, and the
-table gives each stage's time from the records it left.
+lines below the table say what the selection played and weighed, and what was built.
 Target: exit 5 in at most plain pycolmap's wall time.
 """
 
@@ -81,9 +81,9 @@ def main() -> None:
         state = atomic.read_json(ws.models().state_file)
         print(f"{'cmapsfm':<10}{seconds:>8.0f}{seconds / plain_s:>7.2f}  {outcome}")
         rounds = json.loads(ws.selection_file("rounds.json").read_text())
-        print(f"  select-colormap {selection.get('seconds', 0):.0f} s, "
-              f"{sum(len(t['rounds']) for t in rounds)} rounds: {selection.get('verdict', '')}")
-        print(f"  pairs: {state.get('pairs', '')}")
+        print(f"  select-colormap {selection.get('seconds', 0):.0f} s, race rounds "
+              f"{sum(len(t['rounds']) for t in rounds)}, weighed: {selection.get('evidence')}")
+        print(f"  built: {'pairs ' + str(state['pairs']) if 'pairs' in state else 'nothing'}")
 
 
 if __name__ == "__main__":

@@ -57,7 +57,7 @@ def main() -> None:
         plain_s, plain = plain_pycolmap(images.resolve(), out, plain_opts)
         print(f"{label:<26}{'plain':<10}{plain_s:>8.0f}{1:>7.2f}"
               f"{plain['registered']:>7}/{count:<4}{len(plain['models']):>8}"
-              f"{plain['points3D']:>8}", flush=True)
+              f"{plain['points3D']:>8}  {_stages_text(plain['stages'])}", flush=True)
         ws = Workspace.create(scratch / "ws", images)
         start = time.perf_counter()
         result = run(ws, PipelineOptions(reconstruct=reconstruct_opts))
@@ -67,14 +67,19 @@ def main() -> None:
                   "select": {"seconds": result.selection.seconds, "cpu_seconds": None},
                   **(r.spent or r.stages),
                   "page": {"seconds": result.page.seconds, "cpu_seconds": None}}
-        shown = ", ".join(f"{k} {v['seconds']:.0f}" + (f"/{v['cpu_seconds']:.0f}"
-                                                      if v.get("cpu_seconds") else "")
-                          for k, v in stages.items())
+        shown = _stages_text(stages)
         repaired = [a.method for a in r.repair if a.kept]
         print(f"{'':<26}{'cmapsfm':<10}{seconds:>8.0f}{seconds / plain_s:>7.2f}"
               f"{r.registered_images:>7}/{count:<4}{len(r.models):>8}{r.points3D:>8}  "
               f"{shown}; variant {r.variant}"
               + (f"; repaired by {', '.join(repaired)}" if repaired else ""), flush=True)
+
+
+def _stages_text(stages: dict) -> str:
+    """``features 13/25, matching 15/28``: each stage's wall (and CPU) seconds."""
+    return ", ".join(f"{k} {v['seconds']:.0f}" + (f"/{v['cpu_seconds']:.0f}"
+                                                if v.get("cpu_seconds") else "")
+                     for k, v in stages.items())
 
 
 if __name__ == "__main__":

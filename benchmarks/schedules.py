@@ -82,30 +82,7 @@ def main() -> None:
             seen.update((n, c, size) for n in pair for c in remaining)
             return {c: table[pair][c] for c in remaining}
 
-        d = SelectOptions()
-        coarse_rounds = d.min_pairs if len(pairs) >= d.min_pairs else 0
-        race = partial(run_race, min_pairs=d.min_pairs, max_rounds=d.max_rounds,
-                       z=d.confidence)
-        schedules = {
-            "paper": run_tournament,
-            "race, each pair at random, no tolerance": race,
-            "race, all at full size": partial(race, run=d.run_length, tolerance=d.tolerance),
-            "race, coarse rounds may drop original": partial(
-                race, run=d.run_length, tolerance=d.tolerance, coarse_rounds=coarse_rounds),
-            "race, runs of 2": partial(race, run=2, tolerance=d.tolerance,
-                                       coarse_rounds=coarse_rounds,
-                                       full_size_only=["original"]),
-            "race, tolerance 0.05": partial(race, run=d.run_length, tolerance=0.05,
-                                            coarse_rounds=coarse_rounds,
-                                            full_size_only=["original"]),
-            "race, no evidence floor": partial(race, run=d.run_length, tolerance=d.tolerance,
-                                               coarse_rounds=coarse_rounds,
-                                               full_size_only=["original"], floor=0),
-            "race (the default)": partial(race, run=d.run_length, tolerance=d.tolerance,
-                                          coarse_rounds=coarse_rounds,
-                                          full_size_only=["original"],
-                                          floor=d.evidence_floor),
-        }
+        schedules = _schedules(len(pairs))
         for label, schedule in schedules.items():
             rhos, found, places, work, extractions = [], 0, [], [], []
             for seed in range(args.seeds):
@@ -127,6 +104,39 @@ def main() -> None:
                   f"{f'{statistics.median(places):g} (ref {ref_place})':>16}"
                   f"{statistics.mean(work):>13.0f}{statistics.mean(extractions):>13.0f}",
                   flush=True)
+
+
+def _schedules(pairs: int) -> dict:
+    """The schedules compared, by label: the paper's, the race's variants, the default."""
+    d = SelectOptions()
+    coarse_rounds = d.min_pairs if pairs >= d.min_pairs else 0
+    race = partial(run_race, min_pairs=d.min_pairs, max_rounds=d.max_rounds,
+                   z=d.confidence)
+    schedules = {
+        "paper": run_tournament,
+        "race, each pair at random, no tolerance": race,
+        "race, all at full size": partial(race, run=d.run_length, tolerance=d.tolerance),
+        "race, coarse rounds may drop original": partial(
+            race, run=d.run_length, tolerance=d.tolerance, coarse_rounds=coarse_rounds),
+        "race, runs of 2": partial(race, run=2, tolerance=d.tolerance,
+                                   coarse_rounds=coarse_rounds,
+                                   full_size_only=["original"]),
+        "race, tolerance 0.05": partial(race, run=d.run_length, tolerance=0.05,
+                                        coarse_rounds=coarse_rounds,
+                                        full_size_only=["original"]),
+        "race, no evidence floor": partial(race, run=d.run_length, tolerance=d.tolerance,
+                                           coarse_rounds=coarse_rounds,
+                                           full_size_only=["original"], floor=0),
+        "race, at most 16 rounds": partial(race, run=d.run_length, tolerance=d.tolerance,
+                                           coarse_rounds=coarse_rounds,
+                                           full_size_only=["original"],
+                                           floor=d.evidence_floor, max_rounds=16),
+        "race (the default)": partial(race, run=d.run_length, tolerance=d.tolerance,
+                                      coarse_rounds=coarse_rounds,
+                                      full_size_only=["original"],
+                                      floor=d.evidence_floor),
+    }
+    return schedules
 
 
 if __name__ == "__main__":

@@ -4,7 +4,8 @@
         [--datasets samples subvo crops70 crops12 crops200] [--schedule race paper]
 
 ``cropsN`` is N frames of 1500x1500 cut from fountain-P11 (``bench_inputs.fountain_crops``),
-the issue's frame size. Each run starts from an empty workspace (no reused pairs). The stage
+the issue's frame size; ``diveN`` the first N of every 3rd frame of subvo_full (a real
+underwater sequence, 1280x720). Each run starts from an empty workspace (no reused pairs). The stage
 columns are CPU seconds summed over the worker processes; "wall" is the elapsed time of the
 whole selection. Target: wall <= 60 s for 70 frames of 1500x1500 on 2 cores, and at most
 1.2x from 12 to 200 frames. (Not named select.py: that would shadow the standard library's
@@ -18,7 +19,8 @@ import os
 import tempfile
 from pathlib import Path
 
-from bench_inputs import fountain_crops
+from bench_inputs import DATASETS as SHARED
+from bench_inputs import every_nth, first_images, fountain_crops
 
 from cmapsfm.core.executor import LocalExecutor
 from cmapsfm.core.options import SelectOptions
@@ -28,6 +30,7 @@ from cmapsfm.select.selection import select_colormap
 ROOT = Path(__file__).resolve().parents[1]
 DATASETS = {"samples": ROOT / "data/samples/images",
             "subvo": ROOT.parent / "shared/datasets/subvo_pool/images"}
+DIVE = SHARED / "subvo_full" / "images"
 
 
 def main() -> None:
@@ -35,7 +38,7 @@ def main() -> None:
     parser.add_argument("--max-size", type=int, nargs="+", default=[1024])
     parser.add_argument("--jobs", type=int, default=0)
     parser.add_argument("--datasets", nargs="+", default=list(DATASETS),
-                        help="samples, subvo, or cropsN (N frames of 1500x1500)")
+                        help="samples, subvo, cropsN (N frames of 1500x1500) or diveN")
     parser.add_argument("--schedule", nargs="+", default=["race"], choices=["race", "paper"])
     args = parser.parse_args()
     print(f"{os.cpu_count()} CPUs; stage columns are CPU seconds summed over workers")
@@ -45,6 +48,9 @@ def main() -> None:
         for name in args.datasets:
             if name.startswith("crops"):
                 images = fountain_crops(int(name[5:]), Path(scratch) / name)
+            elif name.startswith("dive"):
+                images = first_images(every_nth(DIVE, 3, Path(scratch) / "every3"),
+                                      int(name[4:]), Path(scratch) / name)
             elif name in DATASETS and DATASETS[name].is_dir():
                 images = DATASETS[name]
             else:

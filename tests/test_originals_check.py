@@ -111,7 +111,7 @@ def test_auto_builds_the_runner_up_where_the_chosen_originals_give_no_model(tmp_
 
 @pytest.mark.slow
 def test_auto_tries_the_originals_before_mapping_repairs_on_the_variant(half_dark, tmp_path):
-    """With ``--repair auto`` the first repairs (merge, bridge, global, loops) are tried on the
+    """With ``--repair auto`` the first repairs (merge, bridge, global) are tried on the
     variant before the originals are built: the originals' whole model makes the later repairs
     needless."""
     ws = Workspace.create(tmp_path / "ws", half_dark)
@@ -120,10 +120,11 @@ def test_auto_tries_the_originals_before_mapping_repairs_on_the_variant(half_dar
         reconstruct=ReconstructOptions(max_image_size=640, repair="auto"), enhance=AS_THEY_ARE))
     assert result.variant == "original" and result.report.whole
     checked = json.loads(ws.checked_models("ocean").report_json.read_text())
-    assert [a["method"] for a in checked["repair"]] == ["merge", "bridge", "global", "loops"]
-    assert checked["repairs_waiting"] == ["window", "pooled", "relaxed", "restart"]
-    assert "(repairs not tried: window, pooled, relaxed, restart)" in result.report.checked
-    assert "Not tried yet: window, pooled, relaxed, restart." in \
+    assert [a["method"] for a in checked["repair"]] == ["merge", "bridge", "global"]
+    assert checked["repairs_waiting"] == ["window", "loops", "pooled", "relaxed", "restart"]
+    assert "(repairs not tried: window, loops, pooled, relaxed, restart)" in \
+        result.report.checked
+    assert "Not tried yet: window, loops, pooled, relaxed, restart." in \
         ws.checked_models("ocean").report_md.read_text()
     # Without the measurement that now decides, a rerun goes through the check again: each
     # build resumes where it is (the originals in place, 'ocean' in checked/), none maps again.
@@ -155,7 +156,7 @@ def test_auto_spends_the_mapping_repairs_on_both_when_neither_joins(tmp_path):
     for report in (result.report.to_dict(), theirs):
         assert len(report["models"]) == 2
         assert [a["method"] for a in report["repair"]] == [
-            "merge", "bridge", "global", "loops", "window", "pooled", "relaxed", "restart"]
+            "merge", "bridge", "global", "window", "loops", "pooled", "relaxed", "restart"]
         assert report["repairs_waiting"] == []
         assert "mapping" not in report["stages"] and "repair" in report["stages"]
     assert "repairs not tried" not in result.report.checked
@@ -196,33 +197,58 @@ def test_a_build_without_a_usable_model_is_not_mapped_again(tmp_path, caplog):
     assert "mapping: started" not in log and third == second
 
 
-@pytest.mark.slow
-def test_frames_that_share_nothing_are_a_fast_no_without_a_second_build(tmp_path):
-    """Ten frames of unrelated texture: the race finds no pair any candidate links and stops
-    after --min-pairs rounds; the winner makes no model; and since every candidate was
-    measured already, no other variant is built to check."""
+def _unrelated_frames(folder, count=10):
+    """``count`` frames, each its own blurred noise: chance matches only."""
     import cv2
 
-    from cmapsfm.core.errors import TooFewMatchesError
-    from cmapsfm.core.options import SelectOptions
-
-    images = tmp_path / "images"
-    images.mkdir()
+    folder.mkdir()
     rng = np.random.default_rng(5)
-    for k in range(10):  # each its own texture: chance matches only
+    for k in range(count):
         noise = cv2.GaussianBlur(rng.uniform(0, 255, (240, 320)).astype(np.float32), (0, 0), 2)
         grey = cv2.normalize(noise, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
-        write_image(images / f"f{k:02d}.png", np.dstack([grey] * 3))
-    ws = Workspace.create(tmp_path / "ws", images)
+        write_image(folder / f"f{k:02d}.png", np.dstack([grey] * 3))
+    return folder
+
+
+def test_frames_that_share_nothing_are_a_no_before_any_build(tmp_path):
+    """Ten frames of unrelated texture: the race's first pairs link under no candidate,
+    every pair of the originals and the enhanced images is weighed and none links, so the
+    selection records a no that run and reconstruct raise, in numbers, with nothing built and
+    no enhanced image written."""
+    from cmapsfm.core.errors import TooFewMatchesError
+    from cmapsfm.core.options import SelectOptions
+    from cmapsfm.pipeline import run
+
+    ws = Workspace.create(tmp_path / "ws", _unrelated_frames(tmp_path / "images"))
     opts = PipelineOptions(select=SelectOptions(candidates="original,enhanced,bone",
                                                 max_size=320, min_pairs=4, max_rounds=9),
                            reconstruct=ReconstructOptions(max_image_size=320))
+    for stage in (run, reconstruct):  # reconstruct then gives the same no, still unbuilt
+        with pytest.raises(TooFewMatchesError, match="No model is possible: no variant links "
+                           r"more than 1 of 10 images \(a model needs 5; fewer than 3 linked "
+                           r"at 320 px is a no\): 0 of the 45 pairs"):
+            stage(ws, opts)
+        assert not ws.database_path.exists() and ws.checked_variants() == []
+        assert not ws.enhanced_dir.exists() or not any(ws.enhanced_dir.iterdir())
+    selection = atomic.read_json(ws.selection_file("ranking.json"))
+    assert selection["no_evidence"] and selection["evidence"]["possible"] is False
+    rounds = json.loads(ws.selection_file("rounds.json").read_text())[0]["rounds"]
+    assert len(rounds) < 4  # stopped before --min-pairs
+
+
+@pytest.mark.slow
+def test_a_winner_without_evidence_that_makes_no_model_is_not_checked_by_a_second_build(
+        tmp_path):
+    """When the race measured every candidate and found no pair that links (the weighing
+    found a model possible, the pairs it played did not), the winner's build that makes no
+    model is the answer: the runner-up is not built to say so again."""
+    from cmapsfm.core.errors import TooFewMatchesError
+    from cmapsfm.sfm.stage import reconstruct as build
+
+    ws = Workspace.create(tmp_path / "ws", _unrelated_frames(tmp_path / "images"))
     with pytest.raises(TooFewMatchesError, match="not built to check") as failed:
-        reconstruct(ws, opts)
+        build(ws, ReconstructOptions(max_image_size=320), winner="original",
+              runner_up="enhanced", evidence=False)
     assert "too few matches" in str(failed.value) and "built to check, gave" not in \
         str(failed.value)
-    selection = atomic.read_json(ws.selection_file("ranking.json"))
-    assert selection["no_evidence"] and selection["verdict"].startswith("No evidence")
-    rounds = json.loads(ws.selection_file("rounds.json").read_text())[0]["rounds"]
-    assert len(rounds) == 4  # --min-pairs, not --max-rounds
-    assert ws.checked_variants() == []
+    assert ws.database_path.exists() and ws.checked_variants() == []

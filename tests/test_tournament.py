@@ -296,6 +296,29 @@ def test_a_race_without_evidence_stops_after_min_pairs_and_says_why():
     assert not strong.no_evidence and len(strong.rounds) > 8
 
 
+def test_a_race_whose_first_run_links_nowhere_asks_once_whether_a_model_is_possible():
+    means = {"original": 12.0, "enhanced": 9.0, "bone": 6.0}  # open water: chance inliers
+    asked = []
+
+    def probe(answer):
+        return lambda: asked.append(answer) or answer
+
+    no = run_race(LONG, list(means), table(means, 0.3), min_pairs=8, run=3, probe=probe(False))
+    assert asked == [False] and len(no.rounds) == 3 and no.no_evidence
+    # A model is possible: the race goes on, to --min-pairs rounds without evidence.
+    yes = run_race(LONG, list(means), table(means, 0.3), min_pairs=8, run=3, probe=probe(True))
+    assert asked == [False, True] and len(yes.rounds) == 8 and yes.no_evidence
+    # A first run that links is evidence: the question is never asked.
+    linked = {"original": 300.0, "enhanced": 320.0, "bone": 200.0}
+    race = run_race(LONG, list(linked), table(linked, 0.3), min_pairs=8, run=3,
+                    probe=probe(False))
+    assert asked == [False, True] and not race.no_evidence and len(race.rounds) > 3
+    # A pair no candidate verifies a single match on: asked at once.
+    blank = run_race(LONG, list(means), lambda pair, rest: {c: PairScore(9, 0) for c in rest},
+                     min_pairs=8, run=3, probe=probe(False))
+    assert asked == [False, True, False] and len(blank.rounds) == 1 and blank.no_evidence
+
+
 def test_a_race_with_a_clear_winner_is_no_tie():
     means = {"original": 700.0, "bone": 1000.0, "jet": 950.0}
     t = run_race(LONG, list(means), table(means, 0.005), min_pairs=8, max_rounds=24,

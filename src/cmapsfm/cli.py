@@ -370,14 +370,11 @@ def select_cmd(ctx: Context, images: Path | None, workspace: Path) -> None:
     total every round (the paper's Algorithm 1). Writes WS/selection/ (rounds.txt,
     rounds.json, ranking.json, tournament.png); 'reconstruct' takes the winner.
     """
-    from .select.selection import select_colormap
+    from .pipeline import select
 
-    opts = ctx.opts("select")
     ws = ctx.workspace(images, workspace)
     with ctx.executor(ws) as executor:
-        result = select_colormap(ws, opts, enhance_opts=ctx.opts("enhance"),
-                                 feature_opts=ctx.opts("features"),
-                                 on_error=ctx.opts("input").on_error, executor=executor)
+        result = select(ws, ctx.pipeline_options(), executor=executor)
     top = ", ".join(f"{r['name']} ({r['score']})" for r in result.ranking[:5])
     ctx.emit(result.summary(),
              f"winner: {result.winner}\n{result.verdict}\nranking: {top}, ...\n"
@@ -457,7 +454,7 @@ def reconstruct_cmd(ctx: Context, images: Path | None, workspace: Path) -> None:
 @images_argument(required=True)
 @workspace_option
 def run_cmd(ctx: Context, images: Path, workspace: Path) -> None:
-    """The whole pipeline: enhance, select-colormap, reconstruct (and dense). A rerun resumes.
+    """The whole pipeline: select-colormap, enhance, reconstruct (and dense). A rerun resumes.
 
     IMAGES is a folder of images, or a video file: its keyframes are extracted first (see
     'cmapsfm frames'). Options of each stage come from the config file's tables ([frames],

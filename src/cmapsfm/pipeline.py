@@ -3,8 +3,9 @@
 ``reconstruct`` hands the tournament's part to :mod:`cmapsfm.sfm.stage` (which knows nothing
 of tournaments): ``--variant auto``'s winner, selecting first when there is none, and its
 runner-up; the ``topN`` candidates of ``best-per-image``; the verdict, into the report.
-``run`` is ``frames`` (for a video), ``enhance``, ``select-colormap``, ``reconstruct`` and,
-when asked, ``dense``, then the HTML report.
+``run`` is ``frames`` (for a video), ``select-colormap`` (it makes its own enhanced images, so
+a set nothing links is a no before any is written), ``enhance``, ``reconstruct`` and, when
+asked, ``dense``, then the HTML report.
 """
 
 from __future__ import annotations
@@ -13,12 +14,13 @@ import logging
 from dataclasses import dataclass
 from typing import Literal
 
-from .core.errors import OptionsError
+from .core.errors import OptionsError, TooFewMatchesError
 from .core.executor import Executor, using
 from .core.options import EnhanceOptions, FeatureOptions, PipelineOptions, SelectOptions
 from .core.workspace import Workspace
 from .dense.stage import DenseResult, dense
 from .image.batch import BatchResult
+from .image.imageio import scan_images
 from .image.stages import enhance
 from .image.variants import NO_COLORMAP, PER_IMAGE, check_variant
 from .page import PageResult, report_page
@@ -32,9 +34,10 @@ from .select.selection import (
 from .sfm import stage as sfm_stage
 from .sfm.reconstruct import ReconstructResult, image_names
 from .sfm.report import save_report
+from .sfm.usable import min_model_size
 from .video.stage import FramesResult, extract_frames
 
-__all__ = ["PipelineOptions", "RunResult", "expand_variants", "reconstruct", "run"]
+__all__ = ["PipelineOptions", "RunResult", "expand_variants", "reconstruct", "run", "select"]
 
 log = logging.getLogger(__name__)
 
@@ -89,11 +92,9 @@ def reconstruct(ws: Workspace, opts: PipelineOptions | None = None, *,
             winner = read_winner(ws)
             if winner is None:
                 log.info("no colormap selected yet: running select-colormap first")
-                winner = select_colormap(ws, opts.select, enhance_opts=opts.enhance,
-                                         feature_opts=opts.features, on_error=on_error,
-                                         executor=pool).winner
+                winner = select(ws, opts, executor=pool).winner
             runner_up = _runner_up(ws)
-            evidence = not read_selection(ws).get("no_evidence", False)
+            evidence = not _no_model_possible(ws).get("no_evidence", False)
         candidates: list[str] = []
         if r.variant == PER_IMAGE:
             candidates = expand_variants(ws, r.per_image_candidates, select_opts=opts.select,
@@ -108,6 +109,28 @@ def reconstruct(ws: Workspace, opts: PipelineOptions | None = None, *,
         if r.variant == "auto":
             _note_selection(ws, result)
     return result
+
+
+def select(ws: Workspace, opts: PipelineOptions | None = None, *,
+           executor: Executor | None = None) -> SelectionResult:
+    """``select-colormap`` told what a usable model needs, so that a set whose first pairs
+    link under no candidate is weighed at once and, when nothing can make a model, recorded
+    as a no that ``reconstruct`` raises before any build."""
+    opts = opts or PipelineOptions()
+    needed = min_model_size(opts.reconstruct.min_model_size, len(scan_images(ws.source).names))
+    return select_colormap(ws, opts.select, enhance_opts=opts.enhance,
+                           feature_opts=opts.features, on_error=opts.input.on_error,
+                           model_size=needed, executor=executor)
+
+
+def _no_model_possible(ws: Workspace) -> dict:
+    """The selection's record; a :class:`TooFewMatchesError` when it weighed the set and
+    found no model possible."""
+    record = read_selection(ws)
+    if record.get("evidence", {}).get("possible") is False:
+        raise TooFewMatchesError(f"too few matches, nothing built. {record['verdict']}",
+                                 ws.source)
+    return record
 
 
 def _note_selection(ws: Workspace, result: ReconstructResult) -> None:
@@ -157,9 +180,10 @@ class RunResult:
 def run(ws: Workspace, opts: PipelineOptions | None = None, *,
         start: Literal["enhance", "reconstruct"] = "enhance", executor: Executor | None = None,
         verbose: bool = False) -> RunResult:
-    """``frames`` (a workspace made for a video), ``enhance``, ``select-colormap`` (for
-    ``--variant auto``), ``reconstruct``, ``dense`` (with ``opts.reconstruct.dense``) and the
-    report page; a rerun resumes where the last one stopped.
+    """``frames`` (a workspace made for a video), ``select-colormap`` (for
+    ``--variant auto``), ``enhance``, ``reconstruct``, ``dense`` (with
+    ``opts.reconstruct.dense``) and the report page; a rerun resumes where the last one
+    stopped.
 
     Parameters
     ----------
@@ -187,16 +211,15 @@ def run(ws: Workspace, opts: PipelineOptions | None = None, *,
             frames = extract_frames(ws, opts.frames, executor=pool)
             log.info("%s", frames.message())
         if start == "enhance":
+            if opts.reconstruct.variant == "auto":  # the race makes its own enhanced images
+                selection = select(ws, opts, executor=pool)
+                log.info("selected: %s (%s). %s", selection.winner, selection.cost(),
+                         selection.verdict)
+                _no_model_possible(ws)
             enhanced = enhance(ws, opts.enhance, on_error=on_error, executor=pool)
             log.info("enhanced %d images: %d written, %d already done, %d failed, in %.1f s",
                      enhanced.images, enhanced.written, enhanced.skipped, enhanced.failed,
                      enhanced.seconds)
-            if opts.reconstruct.variant == "auto":
-                selection = select_colormap(ws, opts.select, enhance_opts=opts.enhance,
-                                            feature_opts=opts.features, on_error=on_error,
-                                            executor=pool)
-                log.info("selected: %s (%s). %s", selection.winner, selection.cost(),
-                         selection.verdict)
         reconstruction = reconstruct(ws, opts, executor=pool, verbose=verbose)
         if opts.reconstruct.dense:
             dense_result = dense(ws, opts.dense, on_error=on_error, executor=pool,

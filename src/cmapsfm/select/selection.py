@@ -28,6 +28,7 @@ from ..image.colormaps import COLORMAPS, check_name
 from ..image.imageio import read_image, scan_images, sequence_order
 from ..image.sift import resize_long_side
 from ..image.variants import NO_COLORMAP, variant_gray
+from .evidence import Evidence, Question
 from .plot import draw_tournament
 from .scorer import PairScorer, Timing
 from .tournament import Round, Tournament, agreement, run_race, run_tournament
@@ -63,13 +64,15 @@ class SelectionResult:
     failures: dict[str, str] = field(default_factory=dict)
     #: What the earlier run that scored every pair took, when this one only reused it.
     reused_seconds: float | None = None
+    #: Whether any model is possible, when a race asked (see ``model_size``).
+    evidence: Evidence | None = None
 
     def cost(self) -> str:
         """``23 rounds in 61.0 s``, or ``reused: 23 rounds from an earlier run, 61 s``."""
         rounds = sum(len(t.rounds) for t in self.tournaments)
         if self.reused_seconds is not None:
             return f"reused: {rounds} rounds from an earlier run, {self.reused_seconds:.0f} s"
-        return f"{rounds} rounds in {self.seconds:.1f} s"
+        return f"{rounds} round{'s' * (rounds != 1)} in {self.seconds:.1f} s"
 
     def summary(self) -> dict:
         """The ``--json`` object."""
@@ -86,6 +89,7 @@ class SelectionResult:
 def select_colormap(ws: Workspace, opts: SelectOptions | None = None, *,
                     enhance_opts: EnhanceOptions | None = None,
                     feature_opts: FeatureOptions | None = None, on_error: str = "fail",
+                    model_size: int | None = None,
                     executor: Executor | None = None) -> SelectionResult:
     """Run ``opts.repeats`` tournaments on ``ws.source``; write ``ws.selection_dir``:
     ``rounds.txt`` (appended round by round), ``rounds.json``, ``ranking.json`` and
@@ -101,6 +105,10 @@ def select_colormap(ws: Workspace, opts: SelectOptions | None = None, *,
     on_error : {"fail", "skip"}
         An image that does not decode stops the selection, or is left out (listed in
         ``result.failures``).
+    model_size : int, optional
+        Images a usable model needs. With it, a race whose first run of pairs links under no
+        candidate asks whether any model is possible (:func:`.evidence.weigh`), and stops
+        with ``result.evidence`` (and ``ranking.json``'s ``evidence``) saying no when none is.
     executor : Executor, optional
         Candidate evaluations run on it; a local pool of one worker per core by default.
 
@@ -125,12 +133,12 @@ def select_colormap(ws: Workspace, opts: SelectOptions | None = None, *,
                            f"({len(candidates)})")
     with using(executor) as pool:
         return _select(ws, opts, enhance_opts, feature_opts or FeatureOptions(), candidates,
-                       on_error, pool, start)
+                       on_error, model_size, pool, start)
 
 
 def _select(ws: Workspace, opts: SelectOptions, enhance_opts: EnhanceOptions,
-            density: FeatureOptions, candidates: list[str], on_error: str, executor: Executor,
-            start: float) -> SelectionResult:
+            density: FeatureOptions, candidates: list[str], on_error: str,
+            model_size: int | None, executor: Executor, start: float) -> SelectionResult:
     readable, failures = readable_images(ws, on_error=on_error, executor=executor)
     if len(readable) < 2:
         raise InputError(f"need at least 2 images to compare colormaps, found {len(readable)}",
@@ -158,8 +166,11 @@ def _select(ws: Workspace, opts: SelectOptions, enhance_opts: EnhanceOptions,
     with PairScorer(ws, opts, enhance_opts, executor, density) as scorer:
         hardest = _hardest_pairs(ws, scorer, names) if opts.pairs == "hard" else None
         prefer = tie_order(ws.input_path(names[0]), candidates, enhance_opts)
+        question = Question(coarse or scorer, names, candidates, model_size or 0)
         with progress.bar("select-colormap", rounds_total) as advance:
             for r in range(opts.repeats):
+                if question.no:
+                    break
                 seed = opts.seed + r
 
                 def record(rnd: Round, seed: int = seed) -> None:
@@ -175,7 +186,8 @@ def _select(ws: Workspace, opts: SelectOptions, enhance_opts: EnhanceOptions,
                         coarse=coarse.evaluate if coarse else None,
                         coarse_rounds=opts.min_pairs, run=opts.run_length,
                         floor=opts.evidence_floor, full_size_only=["original"],
-                        hardest_first=hardest, prefer=prefer, on_round=record))
+                        hardest_first=hardest, prefer=prefer, on_round=record,
+                        probe=question if model_size else None))
                 else:
                     tournaments.append(run_tournament(
                         names, candidates, scorer.evaluate, seed=seed, drop=opts.drop,
@@ -185,29 +197,39 @@ def _select(ws: Workspace, opts: SelectOptions, enhance_opts: EnhanceOptions,
 
     ranking = _overall_ranking(tournaments)
     winner, seconds = ranking[0]["name"], time.perf_counter() - start
-    verdict = verdict_against_no_colormap(tournaments, winner, opts.score, opts.evidence_floor)
+    verdict = verdict_against_no_colormap(tournaments, winner, opts.score, opts.evidence_floor,
+                                          question.no)
     written.append(f"\nwinner: {winner}\n{verdict}\n")
     atomic.write_text(rounds_txt, "".join(written))
-    atomic.write_text(ws.selection_file("rounds.json"),
-                      json.dumps([t.to_dict() for t in tournaments], indent=1) + "\n")
     record = {"winner": winner, "verdict": verdict, "score": opts.score, "ranking": ranking,
               "images": len(names), "seconds": round(seconds, 3), "timing": timing.to_dict(),
               "options": to_dict(opts), "enhance": to_dict(enhance_opts),
               "no_evidence": all(t.no_evidence for t in tournaments)}
+    if question.answer is not None:
+        record["evidence"] = question.answer.to_dict()
+    reused = _write_records(ws, tournaments, record)
+    return SelectionResult(ranking_path=ws.selection_file("ranking.json"), winner=winner,
+                           ranking=ranking, tournaments=tournaments, verdict=verdict,
+                           seconds=seconds, timing=timing, failures=failures,
+                           reused_seconds=reused, evidence=question.answer)
+
+
+def _write_records(ws: Workspace, tournaments: list[Tournament], record: dict) -> float | None:
+    """``rounds.json``, ``tournament.png`` and ``ranking.json`` (``record``, with the earlier
+    run's cost when every pair came from its ledger: returned then, else ``None``)."""
+    atomic.write_text(ws.selection_file("rounds.json"),
+                      json.dumps([t.to_dict() for t in tournaments], indent=1) + "\n")
     if len(tournaments) > 1:
         record["repeats"] = agreement(tournaments)
     earlier = read_selection(ws)
-    reused = timing.pairs_scored == 0 and timing.extractions == 0 and \
+    timing = record["timing"]
+    reused = timing["pairs_scored"] == 0 and timing["extractions"] == 0 and \
         earlier.get("options") == record["options"] and "seconds" in earlier
     if reused:  # every pair came from the ledger: keep what the work really cost
         record["seconds"], record["timing"] = earlier["seconds"], earlier["timing"]
-    ranking_path = ws.selection_file("ranking.json")
-    draw_tournament(tournaments, ranking, ws.selection_file("tournament.png"))
-    atomic.write_text(ranking_path, json.dumps(record, indent=1) + "\n")
-    return SelectionResult(ranking_path=ranking_path, winner=winner, ranking=ranking,
-                           tournaments=tournaments, verdict=verdict, seconds=seconds,
-                           timing=timing, failures=failures,
-                           reused_seconds=earlier["seconds"] if reused else None)
+    draw_tournament(tournaments, record["ranking"], ws.selection_file("tournament.png"))
+    atomic.write_text(ws.selection_file("ranking.json"), json.dumps(record, indent=1) + "\n")
+    return earlier["seconds"] if reused else None
 
 
 def _hardest_pairs(ws: Workspace, scorer: PairScorer, names: list[str]) -> list[int]:
@@ -318,11 +340,16 @@ def tie_order(image: Path, candidates: list[str],
 
 
 def verdict_against_no_colormap(tournaments: list[Tournament], winner: str, score: str,
-                                floor: int = 30) -> str:
+                                floor: int = 30, no_model: Evidence | None = None) -> str:
     """One plain sentence: does the winner beat using no colormap, and by how much; for a
-    tie, who was tied and why the winner was taken."""
+    tie, who was tied and why the winner was taken; for ``no_model``, why none is possible."""
     what = "ratio-test matches" if score == "matches" else "verified inlier matches"
     tie = tournaments[0].tie if len(tournaments) == 1 else []
+    if no_model is not None:
+        played = len(tournaments[0].rounds)
+        return (f"No model is possible: {no_model.sentence()}; and no candidate of "
+                f"{len(tournaments[0].candidates)} verifies {floor} on the {played} "
+                f"consecutive pair{'s' * (played != 1)} the race played.")
     if all(t.no_evidence for t in tournaments):
         return (f"No evidence: no candidate verified {floor} inliers on any of the "
                 f"{len(tournaments[0].rounds)} pairs played, so the race stopped; {winner} had "

@@ -300,7 +300,7 @@ def run_race(names: Sequence[str], candidates: Sequence[str],
              coarse: Callable[[tuple[str, str], list[str]], dict[str, PairScore]] | None = None,
              coarse_rounds: int = 0, full_size_only: Sequence[str] = (), run: int = 1,
              floor: int = 30, hardest_first: Sequence[int] | None = None,
-             prefer: Sequence[str] = (),
+             prefer: Sequence[str] = (), probe: Callable[[], bool] | None = None,
              on_round: Callable[[Round], None] | None = None) -> Tournament:
     """Race ``candidates`` over pairs of ``names`` (see the module docstring).
 
@@ -321,8 +321,8 @@ def run_race(names: Sequence[str], candidates: Sequence[str],
         A candidate is dropped only when, over at least ``min_pairs`` pairs, its mean per-pair
         log-ratio to the leader plus ``z`` standard errors is below zero.
     max_rounds : int
-        At most this many rounds (a pair is never played twice by the same scorer); fewer
-        when no candidate reaches ``floor`` on any of the first ``min_pairs`` rounds.
+        At most this many rounds (a pair never twice by one scorer); fewer when no candidate
+        reaches ``floor`` on any of the first ``min_pairs`` rounds.
     tolerance : float
         The race stops when every survivor is, with the same confidence, within this
         log-ratio of the leader (0: never); at the end, survivors whose mean is within it
@@ -330,10 +330,12 @@ def run_race(names: Sequence[str], candidates: Sequence[str],
     full_size_only : sequence of str
         Judged on the full-size rounds alone: the coarse rounds never drop them (a lower
         resolution can favour contrast-stretched variants over the originals).
-    floor : int
-        The pairs that count between two candidates: where one has at least this (0: all).
-    prefer : sequence of str
-        How a tie is broken: the first of these among the tied wins (then the leader).
+    floor, prefer : int, sequence of str
+        The pairs that count between two candidates: where one has at least ``floor`` (0:
+        all); a tie goes to the first of ``prefer`` among the tied (then the leader).
+    probe : callable, optional
+        ``() -> bool``: is a model possible at all? Asked once, when :meth:`_Race.nothing_links`;
+        a no stops the race there, with :attr:`Tournament.no_evidence`.
     run, hardest_first, on_round
         See :class:`PairSchedule`; ``on_round`` is called with each :class:`Round`.
 
@@ -345,12 +347,7 @@ def run_race(names: Sequence[str], candidates: Sequence[str],
         log-ratio to the winner.
     """
     candidates = _checked(candidates, keep, score)
-    if floor < 0:
-        raise OptionsError(f"floor must be >= 0, not {floor}")
-    if min_pairs < 2 or max_rounds < min_pairs:
-        raise OptionsError(f"need 2 <= min_pairs ({min_pairs}) <= max_rounds ({max_rounds})")
-    if tolerance < 0:
-        raise OptionsError(f"tolerance must be >= 0, not {tolerance}")
+    _check_race(floor, min_pairs, max_rounds, tolerance)
     schedule = PairSchedule(names, np.random.default_rng(seed), hardest_first, run)
     pairs = len(names) - 1
     coarse_rounds = min(coarse_rounds, pairs) if coarse is not None else 0
@@ -370,9 +367,21 @@ def run_race(names: Sequence[str], candidates: Sequence[str],
         result.rounds.append(rnd)
         if on_round is not None:
             on_round(rnd)
+        if probe is not None and race.nothing_links(scores, len(result.rounds), run):
+            race.no_evidence = not probe()
+            probe = None  # asked once
     result.ranking, result.tie = race.ranking(prefer)
     result.no_evidence = race.no_evidence
     return result
+
+
+def _check_race(floor: int, min_pairs: int, max_rounds: int, tolerance: float) -> None:
+    if floor < 0:
+        raise OptionsError(f"floor must be >= 0, not {floor}")
+    if min_pairs < 2 or max_rounds < min_pairs:
+        raise OptionsError(f"need 2 <= min_pairs ({min_pairs}) <= max_rounds ({max_rounds})")
+    if tolerance < 0:
+        raise OptionsError(f"tolerance must be >= 0, not {tolerance}")
 
 
 class _Race:
@@ -394,6 +403,12 @@ class _Race:
         # and the race has no evidence to drop anybody with; it stops.
         self.linked_rounds = 0
         self.no_evidence = False
+
+    def nothing_links(self, scores: dict[str, PairScore], played: int, run: int) -> bool:
+        """Whether to ask if a model is possible at all: no candidate reached the floor on
+        the first run of pairs, or on this round none verified a single match."""
+        return self.floor > 0 and self.linked_rounds == 0 and (
+            played == min(run, self.min_pairs) or max(s.inliers for s in scores.values()) == 0)
 
     @property
     def stopped(self) -> bool:

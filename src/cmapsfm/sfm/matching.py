@@ -5,9 +5,11 @@ Which pairs: :mod:`.pairing` (``--matcher auto``), from pycolmap's own pair gene
 then go to the executor's workers with the features they need;
 each worker runs COLMAP's matcher and verifier on a private temporary database (one thread) and
 returns the matches and two-view geometries, which this process writes into the database, so
-only one process ever writes it. Batches are cut from the pair list alone, so a run gives the
-same matches however many workers it has, locally or on Dask. A pair counts as done once its
-two-view geometry is stored: a rerun after an interruption only matches what is missing.
+only one process ever writes it (pairs among at most :data:`MAX_TILE` images are one such
+batch, run in this process with all its threads). Batches are cut from the pair list alone,
+so a run gives the same matches however many workers it has, locally or on Dask. A pair
+counts as done once its two-view geometry is stored: a rerun after an interruption only
+matches what is missing.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import time
 from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Iterator
 
 import numpy as np
 
@@ -111,13 +114,11 @@ def match_database(database: Path, opts: ReconstructOptions,
     with progress.bar("matching", len(todo)) as advance, using(executor) as pool, \
             pycolmap.Database.open(str(database)) as db, \
             tempfile.TemporaryDirectory(prefix="cmapsfm-match-") as scratch:
-        payloads = _Payloads(db)
-        outcomes = pool.map(MatchBatch(opts, scratch),
-                            (payloads.of(b) for b in batches(todo)))
+        done_here = len({i for pair in todo for i in pair}) <= MAX_TILE
+        outcomes = _batch_results(pool, opts, scratch, _Payloads(db), todo, done_here)
         with contextlib.closing(outcomes):  # the workers end before scratch is removed
-            for outcome in outcomes:
-                results, (cpu, peak) = outcome.get()
-                workers_cost.add(0.0 if pool.in_process else cpu, peak)
+            for results, (cpu, peak) in outcomes:
+                workers_cost.add(0.0 if pool.in_process or done_here else cpu, peak)
                 for a, b, matches, geometry in results:
                     if db.exists_matches(a, b):  # left by a run killed before the geometry
                         db.delete_matches(a, b)
@@ -127,6 +128,22 @@ def match_database(database: Path, opts: ReconstructOptions,
     matched, verified, inliers = pair_counts(database)
     return MatchingResult(pairs_matched=matched, pairs_verified=verified,
                           inlier_matches=inliers, seconds=time.perf_counter() - start)
+
+
+def _batch_results(pool: Executor, opts: ReconstructOptions, scratch: str,
+                   payloads: "_Payloads", todo: list[tuple[int, int]], here: bool) -> Iterator:
+    """Each batch's ``(results, (cpu s, peak MB))``. With ``here`` (pairs among at most
+    :data:`MAX_TILE` images) one batch is matched in this process with the executor's threads,
+    which share each image's index: on Lund's 406 pairs 29.3 s, against 33.6 s as three
+    tiles and 42.2 s as ten on 2 workers, the same matches (``benchmarks/match_batches.py``)."""
+    if here:
+        if todo:
+            yield MatchBatch(opts, scratch, pool.threads)(payloads.of(todo))
+        return
+    outcomes = pool.map(MatchBatch(opts, scratch), (payloads.of(b) for b in batches(todo)))
+    with contextlib.closing(outcomes):
+        for outcome in outcomes:
+            yield outcome.get()
 
 
 def batches(pairs: list[tuple[int, int]], tile: int = 0) -> list[list[tuple[int, int]]]:
@@ -208,8 +225,9 @@ class MatchBatch:
     descriptors)``; ``([(id1, id2, matches, two_view_geometry), ...], (cpu s, peak MB))`` out.
     """
 
-    def __init__(self, opts: ReconstructOptions, scratch: str | None = None) -> None:
-        self.opts, self.scratch = opts, scratch
+    def __init__(self, opts: ReconstructOptions, scratch: str | None = None,
+                 threads: int = 1) -> None:
+        self.opts, self.scratch, self.threads = opts, scratch, threads
 
     def __call__(self, item: tuple[dict, list]) -> tuple[list, tuple[float, float]]:
         cpu_start = time.process_time()
@@ -229,7 +247,7 @@ class MatchBatch:
                         pycolmap.FeatureExtractorType.SIFT, descriptors))
             pair_list.write_text("".join(f"{images[a][0]} {images[b][0]}\n" for a, b in pairs),
                                  encoding="utf-8")
-            matching, verification = matching_options(self.opts, threads=1)
+            matching, verification = matching_options(self.opts, threads=self.threads)
             pairing = pycolmap.ImportedPairingOptions()
             pairing.match_list_path = str(pair_list)
             pycolmap.match_image_pairs(database, matching_options=matching,

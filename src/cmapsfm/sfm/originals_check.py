@@ -3,7 +3,7 @@ weighed against the originals (or, when the tournament chose the originals, its 
 
 The better of the two (:func:`measurements.beats_originals`) is kept in place, the other in
 ``checked/<name>/``. With ``--repair auto`` the first repairs (:data:`repair.FIRST`: merge,
-bridge, global, loops) are tried on each build before the other is built or any later repair
+bridge, global) are tried on each build before the other is built or any later repair
 runs: the later repairs go to the better of the two, continuing its models, and to the other
 only when that one stays broken.
 """

@@ -87,6 +87,7 @@ from scipy.spatial import cKDTree
 
 from ..core.colmap import pycolmap
 from ..core.executor import Executor
+from ..core.graph import component_sizes
 from ..core.options import ReconstructOptions
 from ..core.workspace import ModelPaths
 from .clusters import map_clusters
@@ -100,14 +101,7 @@ from .retrieval import similar_pairs
 from .rotations import untrusted
 from .tracks import unscaled
 from .usable import min_model_size
-from .viewgraph import (
-    capture_breaks,
-    capture_order,
-    component_sizes,
-    model_of,
-    part_of,
-    read_links,
-)
+from .viewgraph import capture_breaks, capture_order, model_of, part_of, read_links
 
 log = logging.getLogger(__name__)
 
@@ -172,9 +166,10 @@ def hopeless(database: Path, names: list[str], opts: ReconstructOptions) -> str 
 AUTO = ("merge", "bridge", "window", "global", "loops", "pooled", "relaxed", "restart")
 #: The repairs tried on a variant before the originals check builds a second one: ``merge``
 #: maps nothing, ``bridge`` maps the breaks' neighbourhoods, ``global`` maps every image in
-#: one pass, and ``loops`` matches a few pairs per image outside the model and registers
-#: those images, where a second build extracts, matches and maps them all.
-FIRST = ("merge", "bridge", "global", "loops")
+#: one pass. ``loops`` matches and maps every image again, which costs more than a second
+#: build where that build's ``merge`` joins: 24 frames of subvo_pool with a skipped stretch,
+#: 274 s with it here against plain pycolmap's 68 s (2.8x before it was).
+FIRST = ("merge", "bridge", "global")
 
 
 def methods_of(spec: str) -> list[str]:

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from collections import Counter
 
-from .viewgraph import parts
+from ..core.graph import parts
 
 #: Images are linked when they share at least this many points that a third image sees too.
 MIN_SCALE_POINTS = 5

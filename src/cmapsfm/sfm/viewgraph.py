@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.colmap import pycolmap
+from ..core.graph import Forest, parts
 from ..image.imageio import sequence_order
 
 #: How many of the weakest links a report names.
@@ -61,51 +62,14 @@ def read_links(database: Path) -> tuple[list[str], dict[tuple[str, str], int]]:
     return list(names.values()), links
 
 
-class _Forest:
-    """Union-find over image names."""
-
-    def __init__(self, names: list[str]) -> None:
-        self.parent = {n: n for n in names}
-
-    def find(self, n: str) -> str:
-        while self.parent[n] != n:
-            self.parent[n] = self.parent[self.parent[n]]
-            n = self.parent[n]
-        return n
-
-    def join(self, a: str, b: str) -> bool:
-        """Join the parts of ``a`` and ``b``; whether they were apart."""
-        ra, rb = self.find(a), self.find(b)
-        self.parent[ra] = rb
-        return ra != rb
-
-
 def maximum_spanning_tree(names: list[str], links: dict[tuple[str, str], int]
                           ) -> tuple[list[tuple[str, str, int]], int]:
     """Kruskal on descending inliers: the tree's (or forest's) edges and its component count."""
-    forest = _Forest(names)
+    forest = Forest(names)
     edges = [(a, b, count) for (a, b), count in sorted(links.items(),
                                                        key=lambda kv: (-kv[1], kv[0]))
              if forest.join(a, b)]
     return edges, len(names) - len(edges)
-
-
-def parts(names: list[str], links: dict[tuple[str, str], int]) -> list[list[str]]:
-    """The connected parts of the graph ``links`` draws on ``names`` (a link between names
-    not in ``names`` is ignored), largest first, each in ``names``' order."""
-    forest = _Forest(names)
-    for a, b in links:
-        if a in forest.parent and b in forest.parent:
-            forest.join(a, b)
-    out: dict[str, list[str]] = {}
-    for n in names:
-        out.setdefault(forest.find(n), []).append(n)
-    return sorted(out.values(), key=len, reverse=True)
-
-
-def component_sizes(names: list[str], links: dict[tuple[str, str], int]) -> list[int]:
-    """The images in each connected part of the match graph, largest first."""
-    return [len(part) for part in parts(names, links)]
 
 
 def part_of(names: list[str], links: dict[tuple[str, str], int], image: str) -> set[str]:
