@@ -19,6 +19,21 @@ def images_of(name: str) -> Path:
     return ROOT / "data/samples/images" if name == "samples" else DATASETS / name / "images"
 
 
+def dive_count(name: str) -> int | None:
+    """N for ``diveN``: the first N of every 3rd frame of subvo_full (a diver's video at a
+    third of its rate, 1280 x 720), see :func:`sequence_of`; else ``None``."""
+    return int(name[4:]) if name.startswith("dive") and name[4:].isdigit() else None
+
+
+def sequence_of(name: str, scratch: Path) -> Path:
+    """:func:`images_of`, or for ``diveN`` every 3rd frame of subvo_full linked under
+    ``scratch`` (the caller takes the first N)."""
+    full = images_of("subvo_full")
+    if dive_count(name) is not None and full.is_dir():
+        return every_nth(full, 3, scratch / "every3")
+    return images_of(name)
+
+
 def first_images(folder: Path, count: int, into: Path, gap: int = 0) -> Path:
     """The first ``count`` images (natural order) of ``folder``, linked into ``into``; with
     ``gap``, the ``gap`` images after the first half are left out (and ``count`` taken from
@@ -48,12 +63,14 @@ def each_dataset(names: list[str], max_images: int, gap: int = 0
     skipped."""
     with tempfile.TemporaryDirectory() as tmp:
         for name in names:
-            source = images_of(name)
+            scratch = Path(tmp) / name
+            scratch.mkdir()
+            source = sequence_of(name, scratch)
             if not source.is_dir():
                 print(f"{name}: not found, skipped")
                 continue
-            scratch = Path(tmp) / name
-            yield name, first_images(source, max_images, scratch / "images", gap), scratch
+            count = min(max_images, dive_count(name) or max_images)
+            yield name, first_images(source, count, scratch / "images", gap), scratch
 
 
 def fountain_crops(count: int, into: Path, size: int = 1500) -> Path:

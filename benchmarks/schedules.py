@@ -13,8 +13,9 @@ the selection could have. Each schedule then runs with ``--seeds`` seeds against
 against the reference, how often its winner is the reference's winner (or within 2% of its
 total), where it ranks ``original``, the candidate-pair evaluations it needed, and the
 feature extractions those need (each image once per candidate and size: what costs most).
-The race rows vary the settings the real race uses (coarse rounds, runs of pairs, the
-tolerance, the evidence floor); ``race`` is the default. ``--gap N`` leaves N images out after
+The race rows vary the settings the real race uses (coarse rounds and their confidence, the
+early cut, runs of pairs, the tolerance, the evidence floor); ``race`` is the default. A
+full-size extraction costs about four coarse ones. ``--gap N`` leaves N images out after
 the first half (``bench_inputs.first_images``): one consecutive pair then shows views that do
 not overlap, as where a diver's camera skipped a stretch.
 """
@@ -27,7 +28,7 @@ from dataclasses import replace
 from functools import partial
 from pathlib import Path
 
-from bench_inputs import each_dataset, first_images, images_of
+from bench_inputs import dive_count, each_dataset, first_images, sequence_of
 from scipy.stats import spearmanr
 
 from cmapsfm.core.options import EnhanceOptions, FeatureOptions, SelectOptions
@@ -50,13 +51,15 @@ def main() -> None:
                         help="keep the workspaces here: a second run reuses their scores")
     args = parser.parse_args()
     candidates = parse_candidates("all")
-    print(f"{'dataset':<22}{'schedule':<42}{'rho':>6}{'winner found':>14}"
-          f"{'original place':>16}{'evaluations':>13}{'extractions':>13}", flush=True)
+    print(f"{'dataset':<22}{'schedule':<44}{'rho':>6}{'winner found':>14}"
+          f"{'original place':>16}{'evaluations':>13}{'full-size':>11}{'coarse':>8}",
+          flush=True)
     for name, folder, scratch in each_dataset(args.datasets, args.max_images, args.gap):
         if args.keep is not None:  # a fixed folder, so the scores' ledger matches next time
             scratch = args.keep / name
             if not (scratch / "images").is_dir():
-                first_images(images_of(name), args.max_images, scratch / "images", args.gap)
+                first_images(sequence_of(name, scratch), min(args.max_images, dive_count(
+                    name) or args.max_images), scratch / "images", args.gap)
             folder = scratch / "images"
         ws = Workspace.create(scratch / "ws", folder)
         names = sequence_order(scan_images(folder).names, None)
@@ -84,26 +87,27 @@ def main() -> None:
 
         schedules = _schedules(len(pairs))
         for label, schedule in schedules.items():
-            rhos, found, places, work, extractions = [], 0, [], [], []
+            rhos, found, places, work, full, coarse = [], 0, [], [], [], []
             for seed in range(args.seeds):
                 log: list[int] = []
                 seen: set = set()
-                full = partial(evaluate, cells, "full", log=log, seen=seen)
+                at_full = partial(evaluate, cells, "full", log=log, seen=seen)
                 kw = {"coarse": partial(evaluate, coarse_cells, "coarse", log=log, seen=seen)} \
                     if "coarse_rounds" in getattr(schedule, "keywords", {}) else {}
-                t = schedule(names, candidates, full, seed=seed, **kw)
+                t = schedule(names, candidates, at_full, seed=seed, **kw)
                 ranked = [s.name for s in t.ranking]
                 rhos.append(spearmanr([ranked.index(c) for c in candidates],
                                       [ref_order.index(c) for c in candidates]).statistic)
                 found += t.winner in good
                 places.append(ranked.index("original") + 1)
                 work.append(sum(log))
-                extractions.append(len(seen))
-            print(f"{name + f' ({len(names)})':<22}{label:<42}{statistics.mean(rhos):>6.2f}"
+                full.append(sum(size == "full" for _, _, size in seen))
+                coarse.append(len(seen) - full[-1])
+            print(f"{name + f' ({len(names)})':<22}{label:<44}{statistics.mean(rhos):>6.2f}"
                   f"{f'{found}/{args.seeds}':>14}"
                   f"{f'{statistics.median(places):g} (ref {ref_place})':>16}"
-                  f"{statistics.mean(work):>13.0f}{statistics.mean(extractions):>13.0f}",
-                  flush=True)
+                  f"{statistics.mean(work):>13.0f}{statistics.mean(full):>11.0f}"
+                  f"{statistics.mean(coarse):>8.0f}", flush=True)
 
 
 def _schedules(pairs: int) -> dict:
@@ -112,31 +116,25 @@ def _schedules(pairs: int) -> dict:
     coarse_rounds = d.min_pairs if pairs >= d.min_pairs else 0
     race = partial(run_race, min_pairs=d.min_pairs, max_rounds=d.max_rounds,
                    z=d.confidence)
-    schedules = {
+    default = partial(race, run=d.run_length, tolerance=d.tolerance,
+                      coarse_rounds=coarse_rounds, coarse_z=d.coarse_confidence,
+                      far_behind=d.far_behind, full_size_only=["original"],
+                      floor=d.evidence_floor)
+    return {
         "paper": run_tournament,
         "race, each pair at random, no tolerance": race,
         "race, all at full size": partial(race, run=d.run_length, tolerance=d.tolerance),
-        "race, coarse rounds may drop original": partial(
-            race, run=d.run_length, tolerance=d.tolerance, coarse_rounds=coarse_rounds),
-        "race, runs of 2": partial(race, run=2, tolerance=d.tolerance,
-                                   coarse_rounds=coarse_rounds,
-                                   full_size_only=["original"]),
-        "race, tolerance 0.05": partial(race, run=d.run_length, tolerance=0.05,
-                                        coarse_rounds=coarse_rounds,
-                                        full_size_only=["original"]),
-        "race, no evidence floor": partial(race, run=d.run_length, tolerance=d.tolerance,
-                                           coarse_rounds=coarse_rounds,
-                                           full_size_only=["original"], floor=0),
-        "race, at most 16 rounds": partial(race, run=d.run_length, tolerance=d.tolerance,
-                                           coarse_rounds=coarse_rounds,
-                                           full_size_only=["original"],
-                                           floor=d.evidence_floor, max_rounds=16),
-        "race (the default)": partial(race, run=d.run_length, tolerance=d.tolerance,
-                                      coarse_rounds=coarse_rounds,
-                                      full_size_only=["original"],
-                                      floor=d.evidence_floor),
+        "race, coarse rounds may drop original": partial(default, full_size_only=[]),
+        "race, runs of 2": partial(default, run=2),
+        "race, tolerance 0.05": partial(default, tolerance=0.05),
+        "race, no evidence floor": partial(default, floor=0),
+        "race, at most 16 rounds": partial(default, max_rounds=16),
+        "race, coarse drops at z 2.5, no early cut": partial(default, coarse_z=None,
+                                                             far_behind=0.0),
+        "race, no early cut": partial(default, far_behind=0.0),
+        "race, drops at z 2.0": partial(default, z=2.0),
+        "race (the default)": default,
     }
-    return schedules
 
 
 if __name__ == "__main__":

@@ -19,8 +19,7 @@ import os
 import tempfile
 from pathlib import Path
 
-from bench_inputs import DATASETS as SHARED
-from bench_inputs import every_nth, first_images, fountain_crops
+from bench_inputs import dive_count, first_images, fountain_crops, sequence_of
 
 from cmapsfm.core.executor import LocalExecutor
 from cmapsfm.core.options import SelectOptions
@@ -30,7 +29,6 @@ from cmapsfm.select.selection import select_colormap
 ROOT = Path(__file__).resolve().parents[1]
 DATASETS = {"samples": ROOT / "data/samples/images",
             "subvo": ROOT.parent / "shared/datasets/subvo_pool/images"}
-DIVE = SHARED / "subvo_full" / "images"
 
 
 def main() -> None:
@@ -48,9 +46,9 @@ def main() -> None:
         for name in args.datasets:
             if name.startswith("crops"):
                 images = fountain_crops(int(name[5:]), Path(scratch) / name)
-            elif name.startswith("dive"):
-                images = first_images(every_nth(DIVE, 3, Path(scratch) / "every3"),
-                                      int(name[4:]), Path(scratch) / name)
+            elif dive_count(name):
+                images = first_images(sequence_of(name, Path(scratch) / name), dive_count(name),
+                                      Path(scratch) / name / "images")
             elif name in DATASETS and DATASETS[name].is_dir():
                 images = DATASETS[name]
             else:

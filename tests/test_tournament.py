@@ -334,11 +334,66 @@ def test_a_tie_is_broken_towards_the_fewest_gray_levels_changed():
     assert order.index("bone") < order.index("jet")  # bone keeps the gray ramp, jet folds it
 
 
-def test_a_noisy_close_second_is_not_declared_within_tolerance_on_few_pairs():
-    means = {"a": 1000.0, "b": 990.0}
-    t = run_race(LONG, list(means), table(means, 0.3, seed=3), min_pairs=8, max_rounds=24,
-                 tolerance=0.02)
-    assert len(t.rounds) == 24  # 30% noise per pair: 24 pairs cannot bound the gap to 2%
+def test_the_race_stops_at_the_first_round_every_survivor_is_within_tolerance():
+    means = {"a": 1000.0, "b": 990.0, "c": 960.0}
+
+    def means_behind(rnd_index, t):  # each survivor's mean log-ratio to the leader then
+        rounds = t.rounds[:rnd_index]
+        alive = [c for c in rounds[-1].scores if c not in rounds[-1].dropped]
+        lead = max(alive, key=lambda c: rounds[-1].totals[c])
+        return [np.mean([np.log1p(r.scores[c].inliers) - np.log1p(r.scores[lead].inliers)
+                         for r in rounds]) for c in alive if c != lead]
+
+    stops = []
+    for seed in range(10):
+        t = run_race(LONG, list(means), table(means, 0.1, seed=seed), min_pairs=8,
+                     max_rounds=24, tolerance=0.02)
+        stops.append(len(t.rounds))
+        for k in range(8, len(t.rounds)):  # went on while a survivor's mean was outside
+            assert min(means_behind(k, t)) <= -0.02
+        if len(t.rounds) < 24 and len(t.rounds[-1].scores) - len(t.rounds[-1].dropped) > 1:
+            assert min(means_behind(len(t.rounds), t)) > -0.02 and len(t.tie) >= 2
+    assert min(stops) < 24 and max(stops) > 8  # some stop early, not all at the first chance
+
+
+def test_a_candidate_far_behind_is_dropped_after_the_first_run_of_pairs():
+    means = {"original": 1000.0, "good": 1100.0, "folded": 450.0, "close": 1000.0}
+    early = run_race(LONG, list(means), table(means, 0.1), min_pairs=8, max_rounds=24,
+                     run=3, far_behind=0.3)
+    fell = {s.name: s.eliminated_in for s in early.ranking}
+    assert fell["folded"] == 3  # half the inliers on 3 pairs of 3: out after the first run
+    assert fell["close"] is None or fell["close"] >= 8  # 10% behind waits for min_pairs
+    late = run_race(LONG, list(means), table(means, 0.1), min_pairs=8, max_rounds=24, run=3)
+    assert {s.name: s.eliminated_in for s in late.ranking}["folded"] == 8
+
+
+def test_the_coarse_rounds_last_until_min_pairs_of_them_linked():
+    means = {"a": 300.0, "b": 280.0, "c": 30.0}
+    blank = {LONG[i] for i in range(0, 40, 2)}  # every 2nd pair: no candidate reaches 30
+
+    def coarse(pair, remaining):
+        coarse.calls.append(pair)
+        weak = pair[0] in blank
+        return {c: PairScore(20, 10 if weak else round(means[c])) for c in remaining}
+
+    coarse.calls = []
+    full = table(means, 0.0)
+    t = run_race(LONG, list(means), full, coarse=coarse, coarse_rounds=6, min_pairs=6,
+                 max_rounds=30, run=1)
+    linked = [p for p in coarse.calls if p[0] not in blank]
+    assert len(linked) == 6 and len(coarse.calls) > 6  # the blank pairs did not count
+    assert sum(r.coarse for r in t.rounds) == len(coarse.calls)
+    assert [r.coarse for r in t.rounds] == sorted((r.coarse for r in t.rounds), reverse=True)
+
+
+def test_the_coarse_rounds_drop_at_their_own_confidence():
+    means = {"original": 1000.0, "a": 1000.0, "b": 950.0}
+    strict, loose = ({s.name: s.eliminated_in for s in run_race(
+        LONG, list(means), table(means, 0.1), coarse=table(means, 0.1, seed=1),
+        coarse_rounds=8, min_pairs=8, max_rounds=24, full_size_only=["original"],
+        coarse_z=z).ranking} for z in (2.5, 1.0))
+    assert loose["b"] is not None and loose["b"] <= 8  # 5% behind: out in the coarse rounds
+    assert strict["b"] is None or strict["b"] > loose["b"]
 
 
 def test_pairs_drawn_in_runs_share_images_and_still_cover_every_pair_once_a_cycle():

@@ -154,17 +154,25 @@ class SelectOptions:
                                  "their totals over the same pairs.")
     confidence: float = option(2.5, "race: standard errors by which a candidate's mean "
                                     "log-ratio to the leader must stay below zero to drop it.")
-    tolerance: float = option(0.02, "race: stop when every survivor is, with that confidence, "
-                                    "within this mean log-ratio (about this fraction of "
-                                    "inliers) of the leader; 0: never stop early.")
+    coarse_confidence: float = option(
+        1.5, "race: standard errors a drop needs in the coarse rounds, which only filter (the "
+        "originals are never dropped there).")
+    far_behind: float = option(
+        0.3, "race: from the first run of pairs on, a candidate whose mean log-ratio to the "
+        "leader is, with confidence, below minus this (0.3: about 26% fewer inliers) is dropped "
+        "before --min-pairs; 0: never.")
+    tolerance: float = option(0.02, "race: a tie, and the race stops, when over at least "
+                                    "--min-pairs pairs every survivor's mean log-ratio to the "
+                                    "leader is within this (about this fraction of inliers); "
+                                    "0: never.")
     evidence_floor: int = option(
         30, "race: a pair counts between two candidates only if one of them verifies at least "
         "this many inliers on it (COLMAP's mapper needs 30 to register an image); fewer are "
         "the chance matches of views that do not overlap. 0: every pair counts.")
-    coarse_size: int = option(512, "race: long side the first --min-pairs rounds are scored at, "
-                                   "when there are that many pairs; the rounds after them "
-                                   "may replay those pairs at --max-size (0: every round at "
-                                   "--max-size).")
+    coarse_size: int = option(512, "race: long side the first rounds are scored at, until "
+                                   "--min-pairs of them link (when there are that many pairs); "
+                                   "the rounds after them may replay those pairs at "
+                                   "--max-size (0: every round at --max-size).")
     run_length: int = option(3, "race: pairs are drawn in runs of this many consecutive pairs, "
                                 "which share images and so features (1: each pair at random).")
     repeats: int = option(1, "Tournaments to run, with seeds seed, seed+1, ...; reports agreement.")
@@ -191,6 +199,8 @@ class SelectOptions:
                "select.min_pairs must be >= 2 and <= select.max_rounds")
         _check(self.confidence >= 0, "select.confidence must be >= 0")
         _check(self.tolerance >= 0, "select.tolerance must be >= 0")
+        _check(self.coarse_confidence >= 0, "select.coarse_confidence must be >= 0")
+        _check(self.far_behind >= 0, "select.far_behind must be >= 0")
         _check(self.evidence_floor >= 0, "select.evidence_floor must be >= 0")
         _check(self.run_length >= 1, "select.run_length must be >= 1")
         _check(self.coarse_size == 0 or self.coarse_size >= 64,

@@ -19,15 +19,21 @@ All remaining candidates are scored on every pair, so their totals always cover 
 :func:`run_race` is the racing schedule: no candidate is dropped on a handful of pairs. All
 survivors are scored on the same growing set of pairs; one is dropped only when, over at least
 ``min_pairs`` pairs, its per-pair log-ratio to the leader is below zero with confidence (its
-mean plus ``z`` standard errors is still negative). The race stops early when every survivor
-is, with the same confidence, within ``tolerance`` of the leader: more pairs would only order
-candidates that are equally good. A pair on which neither of two candidates verifies
-``floor`` inliers (COLMAP's mapper needs 30 to register an image) is no evidence between them:
-their counts there are the few chance matches of views that do not overlap, whose log-ratios
-(0 against 19 inliers is 3 nats) would swamp the real differences of a few percent. Early
-rounds may be scored at a lower resolution (``coarse``), where a per-pair ratio between
-candidates is still a fair comparison; the full-size rounds may then replay those pairs. Pairs
-come in runs of consecutive pairs (``run``), which share images and so features.
+mean plus ``z`` standard errors is still negative), or, from the first ``run`` of pairs on,
+when it trails by more than ``far_behind`` with that confidence (a colormap that folds the gray
+ramp loses half its inliers on every pair). The race stops at a tie: when, over at least
+``min_pairs`` pairs, every survivor's mean is within ``tolerance`` of the leader's; bounding
+a gap of 2% with confidence would take hundreds of pairs at the few tens of percent real pairs
+vary by, so more rounds would only order candidates that are equally good by noise. A pair on
+which neither of two candidates verifies ``floor`` inliers (COLMAP's mapper needs 30 to register
+an image) is no evidence between them: their counts there are the few chance matches of views
+that do not overlap, whose log-ratios (0 against 19 inliers is 3 nats) would swamp the real
+differences of a few percent. Early rounds may be scored at a lower resolution (``coarse``),
+where a per-pair ratio between candidates is still a fair comparison, until ``coarse_rounds``
+of them were evidence (a pair below the floor for everyone tells nothing), with drops at a
+lower confidence (``coarse_z``: they only filter, and the full-size rounds may then replay
+those pairs). Pairs come in runs of consecutive pairs (``run``), which share images and so
+features.
 """
 
 from __future__ import annotations
@@ -298,8 +304,9 @@ def run_race(names: Sequence[str], candidates: Sequence[str],
              seed: int = 0, keep: int = 1, score: str = "inliers", min_pairs: int = 8,
              max_rounds: int = 24, z: float = 2.5, tolerance: float = 0.0,
              coarse: Callable[[tuple[str, str], list[str]], dict[str, PairScore]] | None = None,
-             coarse_rounds: int = 0, full_size_only: Sequence[str] = (), run: int = 1,
-             floor: int = 30, hardest_first: Sequence[int] | None = None,
+             coarse_rounds: int = 0, coarse_z: float | None = None, far_behind: float = 0.0,
+             full_size_only: Sequence[str] = (), run: int = 1, floor: int = 30,
+             hardest_first: Sequence[int] | None = None,
              prefer: Sequence[str] = (), probe: Callable[[], bool] | None = None,
              on_round: Callable[[Round], None] | None = None) -> Tournament:
     """Race ``candidates`` over pairs of ``names`` (see the module docstring).
@@ -312,7 +319,10 @@ def run_race(names: Sequence[str], candidates: Sequence[str],
         The variants raced (at least ``keep + 1``).
     evaluate, coarse : callable
         ``(pair, remaining) -> {candidate: PairScore}`` at full size, and at the coarse size
-        for the first ``coarse_rounds`` rounds (at most one per pair).
+        for the first rounds, until ``coarse_rounds`` of them reached ``floor`` for some
+        candidate (at most one round per pair).
+    coarse_z : float, optional
+        The confidence a drop needs in the coarse rounds (``z`` when not given).
     keep : int
         The race ends when this many remain.
     score : str
@@ -320,13 +330,16 @@ def run_race(names: Sequence[str], candidates: Sequence[str],
     min_pairs, z : int, float
         A candidate is dropped only when, over at least ``min_pairs`` pairs, its mean per-pair
         log-ratio to the leader plus ``z`` standard errors is below zero.
+    far_behind : float
+        Also dropped, over at least ``run`` pairs (and 3), when that sum is below
+        ``-far_behind`` (0: never).
     max_rounds : int
         At most this many rounds (a pair never twice by one scorer); fewer when no candidate
         reaches ``floor`` on any of the first ``min_pairs`` rounds.
     tolerance : float
-        The race stops when every survivor is, with the same confidence, within this
-        log-ratio of the leader (0: never); at the end, survivors whose mean is within it
-        over at least ``min_pairs`` pairs are a tie (:attr:`Tournament.tie`).
+        A tie: every survivor's mean log-ratio to the leader is within this over at least
+        ``min_pairs`` pairs, after a full-size round; the race stops there (0: never). At the
+        end, the survivors so close to the leader are a tie too (:attr:`Tournament.tie`).
     full_size_only : sequence of str
         Judged on the full-size rounds alone: the coarse rounds never drop them (a lower
         resolution can favour contrast-stretched variants over the originals).
@@ -350,14 +363,17 @@ def run_race(names: Sequence[str], candidates: Sequence[str],
     _check_race(floor, min_pairs, max_rounds, tolerance)
     schedule = PairSchedule(names, np.random.default_rng(seed), hardest_first, run)
     pairs = len(names) - 1
-    coarse_rounds = min(coarse_rounds, pairs) if coarse is not None else 0
     race = _Race(candidates, score, keep, min_pairs, z, tolerance, floor, set(full_size_only),
-                 coarse_rounds)
+                 coarse_z, far_behind if far_behind > 0 else None, max(run, 3))
     result = Tournament(seed=seed, score=score, candidates=candidates)
-    rounds = min(max_rounds, coarse_rounds + pairs)
     played: dict[bool, set[tuple[str, str]]] = {True: set(), False: set()}
-    while len(race.remaining) > keep and len(result.rounds) < rounds and not race.stopped:
-        is_coarse = len(result.rounds) < coarse_rounds
+    coarse_rounds = coarse_rounds if coarse is not None else 0
+    while len(race.remaining) > keep and not race.stopped:
+        # Coarse until coarse_rounds of them linked, leaving min_pairs rounds for full size.
+        is_coarse = race.linked_rounds < coarse_rounds and not played[False] \
+            and len(played[True]) < min(pairs, max_rounds - min_pairs)
+        if not is_coarse and (len(result.rounds) >= max_rounds or len(played[False]) >= pairs):
+            break
         pair = schedule.next()
         while pair in played[is_coarse]:
             pair = schedule.next()
@@ -389,10 +405,12 @@ class _Race:
 
     def __init__(self, candidates: list[str], score: str, keep: int, min_pairs: int, z: float,
                  tolerance: float, floor: int, full_size_only: set[str],
-                 coarse_rounds: int) -> None:
+                 coarse_z: float | None, far_behind: float | None, early_pairs: int) -> None:
         self.score, self.keep, self.min_pairs, self.z = score, keep, min_pairs, z
         self.tolerance, self.floor, self.full_size_only = tolerance, floor, full_size_only
-        self.coarse_rounds = coarse_rounds
+        self.coarse_z = z if coarse_z is None else coarse_z
+        self.far_behind, self.early_pairs = far_behind, early_pairs
+        self.coarse_rounds = 0  # played so far
         self.order = {c: i for i, c in enumerate(candidates)}
         self.values: dict[str, list[int]] = {c: [] for c in candidates}
         self.full_values: dict[str, list[int]] = {c: [] for c in candidates}
@@ -427,9 +445,19 @@ class _Race:
         pick = self.full_values if c in self.full_size_only else self.values
         return _log_ratios(pick[c], pick[leader], self.floor)
 
+    def behind(self, ratios: np.ndarray, z: float) -> float | None:
+        """The mean log-ratio to the leader when it is behind with confidence ``z``: over
+        ``min_pairs`` pairs, or by more than ``far_behind`` from ``early_pairs`` on."""
+        out = _confidently_behind(ratios, self.min_pairs, z)
+        if out is None and self.far_behind is not None and len(ratios) >= self.early_pairs:
+            mean, error = _mean_and_error(ratios, z)
+            out = mean if mean + error < -self.far_behind else None
+        return out
+
     def play(self, index: int, pair: tuple[str, str], scores: dict[str, PairScore],
              is_coarse: bool) -> Round:
         """Add one round's scores; drop who is confidently behind the leader."""
+        self.coarse_rounds += is_coarse
         for c in self.remaining:
             self.values[c].append(scores[c].get(self.score))
             if not is_coarse:
@@ -443,13 +471,13 @@ class _Race:
         totals = self.totals(self.remaining)
         leader = self.leader(totals)
         evidence = {c: self.evidence(c, leader) for c in self.remaining}
-        behind = {c: _confidently_behind(evidence[c], self.min_pairs, self.z)
-                  for c in self.remaining if c != leader}
+        z = self.coarse_z if is_coarse else self.z
+        behind = {c: self.behind(evidence[c], z) for c in self.remaining if c != leader}
         dropped = sorted((c for c, out in behind.items() if out is not None),
                          key=lambda c: (behind[c], -self.order[c]))
         dropped = dropped[:len(self.remaining) - self.keep]
-        self.close = self.tolerance > 0 and all(
-            _confidently_within(evidence[c], self.min_pairs, self.z, self.tolerance)
+        self.close = self.tolerance > 0 and not is_coarse and all(
+            len(evidence[c]) >= self.min_pairs and float(evidence[c].mean()) > -self.tolerance
             for c in self.remaining if c != leader and c not in dropped)
         self.eliminated += [Standing(c, totals[c], len(self.values[c]), index) for c in dropped]
         self.remaining = [c for c in self.remaining if c not in dropped]
@@ -510,16 +538,6 @@ def _confidently_behind(ratios: np.ndarray, min_pairs: int, z: float) -> float |
         return None
     mean, error = _mean_and_error(ratios, z)
     return mean if mean + error < 0 else None
-
-
-def _confidently_within(ratios: np.ndarray, min_pairs: int, z: float,
-                        tolerance: float) -> bool:
-    """Whether the mean per-pair log-ratio to the leader is above ``-tolerance`` with
-    confidence ``z``, over at least ``min_pairs`` pairs."""
-    if len(ratios) < min_pairs:
-        return False
-    mean, error = _mean_and_error(ratios, z)
-    return mean - error > -tolerance
 
 
 def _mean_and_error(ratios: np.ndarray, z: float) -> tuple[float, float]:
