@@ -13,11 +13,12 @@ the selection could have. Each schedule then runs with ``--seeds`` seeds against
 against the reference, how often its winner is the reference's winner (or within 2% of its
 total), where it ranks ``original``, the candidate-pair evaluations it needed, and the
 feature extractions those need (each image once per candidate and size: what costs most).
-The race rows vary the settings the real race uses (coarse rounds and their confidence, the
+The race rows vary the settings the real race uses (coarse rounds, their confidence and margin, the
 early cut, runs of pairs, the tolerance, the evidence floor); ``race`` is the default. A
-full-size extraction costs about four coarse ones. ``--gap N`` leaves N images out after
-the first half (``bench_inputs.first_images``): one consecutive pair then shows views that do
-not overlap, as where a diver's camera skipped a stretch.
+full-size extraction costs about four coarse ones: "cost" is full-size + coarse / 4.
+``--gap N`` leaves N images out after the first half (``bench_inputs.first_images``): one
+consecutive pair then shows views that do not overlap, as where a diver's camera skipped a
+stretch.
 """
 
 from __future__ import annotations
@@ -85,7 +86,7 @@ def main() -> None:
             seen.update((n, c, size) for n in pair for c in remaining)
             return {c: table[pair][c] for c in remaining}
 
-        schedules = _schedules(len(pairs))
+        schedules = _schedules()
         for label, schedule in schedules.items():
             rhos, found, places, work, full, coarse = [], 0, [], [], [], []
             for seed in range(args.seeds):
@@ -107,19 +108,20 @@ def main() -> None:
                   f"{f'{found}/{args.seeds}':>14}"
                   f"{f'{statistics.median(places):g} (ref {ref_place})':>16}"
                   f"{statistics.mean(work):>13.0f}{statistics.mean(full):>11.0f}"
-                  f"{statistics.mean(coarse):>8.0f}", flush=True)
+                  f"{statistics.mean(coarse):>8.0f}"
+                  f"{statistics.mean(full) + statistics.mean(coarse) / 4:>7.0f}", flush=True)
 
 
-def _schedules(pairs: int) -> dict:
-    """The schedules compared, by label: the paper's, the race's variants, the default."""
+def _schedules() -> dict:
+    """The schedules compared, by label: the paper's, the race's variants, the default (as
+    ``select.selection`` calls it)."""
     d = SelectOptions()
-    coarse_rounds = d.min_pairs if pairs >= d.min_pairs else 0
     race = partial(run_race, min_pairs=d.min_pairs, max_rounds=d.max_rounds,
                    z=d.confidence)
     default = partial(race, run=d.run_length, tolerance=d.tolerance,
-                      coarse_rounds=coarse_rounds, coarse_z=d.coarse_confidence,
-                      far_behind=d.far_behind, full_size_only=["original"],
-                      floor=d.evidence_floor)
+                      coarse_rounds=d.coarse_rounds, coarse_z=d.coarse_confidence,
+                      coarse_margin=d.coarse_margin, far_behind=d.far_behind,
+                      full_size_only=["original"], floor=d.evidence_floor)
     return {
         "paper": run_tournament,
         "race, each pair at random, no tolerance": race,
@@ -133,6 +135,9 @@ def _schedules(pairs: int) -> dict:
                                                              far_behind=0.0),
         "race, no early cut": partial(default, far_behind=0.0),
         "race, drops at z 2.0": partial(default, z=2.0),
+        "race, coarse until 12 rounds linked": partial(default, coarse_rounds=12),
+        "race, coarse drops with no margin": partial(default, coarse_margin=0.0),
+        "race, coarse margin 0.08": partial(default, coarse_margin=0.08),
         "race (the default)": default,
     }
 

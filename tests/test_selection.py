@@ -199,7 +199,8 @@ def test_the_race_on_real_frames_scores_its_first_rounds_coarse(tmp_path):
         shutil.copy2(src, images / src.name)
     ws = Workspace.create(tmp_path / "ws", images)
     opts = SelectOptions(schedule="race", max_size=480, coarse_size=240, min_pairs=3,
-                         max_rounds=7, candidates="original,enhanced,bone,turbo")  # 7 >= 2 x 3
+                         coarse_rounds=3, max_rounds=7,
+                         candidates="original,enhanced,bone,turbo")  # 7 >= 2 x 3
     result = select_colormap(ws, opts, **RUN)
     rounds = result.tournaments[0].rounds
     assert len({r.pair for r in rounds}) == len(rounds) <= 7

@@ -396,6 +396,25 @@ def test_the_coarse_rounds_drop_at_their_own_confidence():
     assert strict["b"] is None or strict["b"] > loose["b"]
 
 
+def test_the_coarse_rounds_keep_a_candidate_within_their_margin_for_the_full_size_rounds():
+    # "best" trails by 4% at the coarse size and leads by 5% at full size, as pink on a real
+    # dive (benchmarks/schedules.py); "weak" is 20% behind at both.
+    coarse_means = {"original": 1000.0, "best": 960.0, "other": 1000.0, "weak": 800.0}
+    full_means = {"original": 1000.0, "best": 1050.0, "other": 1000.0, "weak": 800.0}
+
+    def race(margin: float):
+        return run_race(LONG, list(full_means), table(full_means, 0.02),
+                        coarse=table(coarse_means, 0.02, seed=1), coarse_rounds=8, min_pairs=8,
+                        max_rounds=24, full_size_only=["original"], coarse_z=1.5,
+                        coarse_margin=margin)
+
+    strict, kept = race(0.0), race(0.05)
+    out = {c: r.coarse for r in strict.rounds for c in r.dropped}
+    assert out["best"] is True and strict.winner != "best"  # dropped on 512 px evidence
+    assert kept.winner == "best"
+    assert {c: r.coarse for r in kept.rounds for c in r.dropped}["weak"] is True
+
+
 def test_pairs_drawn_in_runs_share_images_and_still_cover_every_pair_once_a_cycle():
     names = [f"f{i:02d}.jpg" for i in range(31)]  # 30 pairs
 

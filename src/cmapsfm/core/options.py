@@ -157,6 +157,10 @@ class SelectOptions:
     coarse_confidence: float = option(
         1.5, "race: standard errors a drop needs in the coarse rounds, which only filter (the "
         "originals are never dropped there).")
+    coarse_margin: float = option(
+        0.05, "race: a coarse round drops only a candidate whose mean log-ratio to the leader "
+        "is, with --coarse-confidence, below minus this (0.05: about 5% fewer inliers): the "
+        "best at full size can trail by a few percent at --coarse-size.")
     far_behind: float = option(
         0.3, "race: from the first run of pairs on, a candidate whose mean log-ratio to the "
         "leader is, with confidence, below minus this (0.3: about 26% fewer inliers) is dropped "
@@ -170,9 +174,13 @@ class SelectOptions:
         "this many inliers on it (COLMAP's mapper needs 30 to register an image); fewer are "
         "the chance matches of views that do not overlap. 0: every pair counts.")
     coarse_size: int = option(512, "race: long side the first rounds are scored at, until "
-                                   "--min-pairs of them link (when there are that many pairs); "
-                                   "the rounds after them may replay those pairs at "
-                                   "--max-size (0: every round at --max-size).")
+                                   "--coarse-rounds of them link; the rounds after them may "
+                                   "replay those pairs at --max-size (0: every round at "
+                                   "--max-size).")
+    coarse_rounds: int = option(
+        8, "race: rounds that must link at --coarse-size before the rest are played at "
+        "--max-size; at most --max-rounds minus --min-pairs are coarse, so the full-size "
+        "rounds can still judge the originals.")
     run_length: int = option(3, "race: pairs are drawn in runs of this many consecutive pairs, "
                                 "which share images and so features (1: each pair at random).")
     repeats: int = option(1, "Tournaments to run, with seeds seed, seed+1, ...; reports agreement.")
@@ -200,9 +208,11 @@ class SelectOptions:
         _check(self.confidence >= 0, "select.confidence must be >= 0")
         _check(self.tolerance >= 0, "select.tolerance must be >= 0")
         _check(self.coarse_confidence >= 0, "select.coarse_confidence must be >= 0")
+        _check(self.coarse_margin >= 0, "select.coarse_margin must be >= 0")
         _check(self.far_behind >= 0, "select.far_behind must be >= 0")
         _check(self.evidence_floor >= 0, "select.evidence_floor must be >= 0")
         _check(self.run_length >= 1, "select.run_length must be >= 1")
+        _check(self.coarse_rounds >= 0, "select.coarse_rounds must be >= 0")
         _check(self.coarse_size == 0 or self.coarse_size >= 64,
                "select.coarse_size must be 0 or >= 64")
         _check(self.keep >= 1, "select.keep must be >= 1")

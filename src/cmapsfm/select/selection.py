@@ -184,7 +184,8 @@ def _select(ws: Workspace, opts: SelectOptions, enhance_opts: EnhanceOptions,
                         score=opts.score, min_pairs=opts.min_pairs, max_rounds=opts.max_rounds,
                         z=opts.confidence, tolerance=opts.tolerance,
                         coarse=coarse.evaluate if coarse else None,
-                        coarse_rounds=opts.min_pairs, coarse_z=opts.coarse_confidence,
+                        coarse_rounds=opts.coarse_rounds, coarse_z=opts.coarse_confidence,
+                        coarse_margin=opts.coarse_margin,
                         far_behind=opts.far_behind, run=opts.run_length,
                         floor=opts.evidence_floor, full_size_only=["original"],
                         hardest_first=hardest, prefer=prefer, on_round=record,
@@ -400,7 +401,9 @@ def verdict_against_no_colormap(tournaments: list[Tournament], winner: str, scor
 def _header(opts: SelectOptions, candidates: list[str], names: list[str]) -> str:
     schedule = (f"race (min pairs {opts.min_pairs}, max rounds {opts.max_rounds}, confidence "
                 f"{opts.confidence}, tolerance {opts.tolerance}, coarse size "
-                f"{opts.coarse_size}, runs of {opts.run_length}, evidence floor "
+                f"{opts.coarse_size} until {opts.coarse_rounds} rounds link, confidence "
+                f"{opts.coarse_confidence}, margin {opts.coarse_margin}, far behind "
+                f"{opts.far_behind}, runs of {opts.run_length}, evidence floor "
                 f"{opts.evidence_floor})"
                 if opts.schedule == "race" else f"paper (drop {opts.drop})")
     return (f"cmapsfm select-colormap: {len(names)} images, {len(candidates)} candidates, "

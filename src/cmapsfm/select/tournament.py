@@ -304,45 +304,36 @@ def run_race(names: Sequence[str], candidates: Sequence[str],
              seed: int = 0, keep: int = 1, score: str = "inliers", min_pairs: int = 8,
              max_rounds: int = 24, z: float = 2.5, tolerance: float = 0.0,
              coarse: Callable[[tuple[str, str], list[str]], dict[str, PairScore]] | None = None,
-             coarse_rounds: int = 0, coarse_z: float | None = None, far_behind: float = 0.0,
-             full_size_only: Sequence[str] = (), run: int = 1, floor: int = 30,
-             hardest_first: Sequence[int] | None = None,
+             coarse_rounds: int = 0, coarse_z: float | None = None, coarse_margin: float = 0.0,
+             far_behind: float = 0.0, full_size_only: Sequence[str] = (), run: int = 1,
+             floor: int = 30, hardest_first: Sequence[int] | None = None,
              prefer: Sequence[str] = (), probe: Callable[[], bool] | None = None,
              on_round: Callable[[Round], None] | None = None) -> Tournament:
     """Race ``candidates`` over pairs of ``names`` (see the module docstring).
 
     Parameters
     ----------
-    names : sequence of str
-        The images in sequence order; round ``k`` plays a pair of consecutive ones.
-    candidates : sequence of str
-        The variants raced (at least ``keep + 1``).
+    names, candidates : sequence of str
+        The images in sequence order (round ``k`` plays two consecutive ones); the variants
+        raced (at least ``keep + 1``). The race ends when ``keep`` remain.
     evaluate, coarse : callable
         ``(pair, remaining) -> {candidate: PairScore}`` at full size, and at the coarse size
-        for the first rounds, until ``coarse_rounds`` of them reached ``floor`` for some
-        candidate (at most one round per pair).
-    coarse_z : float, optional
-        The confidence a drop needs in the coarse rounds (``z`` when not given).
-    keep : int
-        The race ends when this many remain.
-    score : str
-        One of :data:`SCORES`: what the totals rank by.
+        (once a pair) until ``coarse_rounds`` rounds reached ``floor`` for some candidate.
     min_pairs, z : int, float
         A candidate is dropped only when, over at least ``min_pairs`` pairs, its mean per-pair
-        log-ratio to the leader plus ``z`` standard errors is below zero.
-    far_behind : float
-        Also dropped, over at least ``run`` pairs (and 3), when that sum is below
-        ``-far_behind`` (0: never).
-    max_rounds : int
-        At most this many rounds (a pair never twice by one scorer); fewer when no candidate
-        reaches ``floor`` on any of the first ``min_pairs`` rounds.
+        log-ratio to the leader plus ``z`` standard errors is below zero; in a coarse round,
+        plus ``coarse_z`` (``z`` when not given) below ``-coarse_margin`` (the best at full
+        size may trail by a few percent at the coarse size); from ``run`` pairs (and 3) on,
+        when that sum is below ``-far_behind`` (0: never).
+    max_rounds, score : int, str
+        At most this many rounds; what the totals rank by (one of :data:`SCORES`).
     tolerance : float
         A tie: every survivor's mean log-ratio to the leader is within this over at least
         ``min_pairs`` pairs, after a full-size round; the race stops there (0: never). At the
         end, the survivors so close to the leader are a tie too (:attr:`Tournament.tie`).
     full_size_only : sequence of str
-        Judged on the full-size rounds alone: the coarse rounds never drop them (a lower
-        resolution can favour contrast-stretched variants over the originals).
+        Judged on the full-size rounds alone, never dropped in a coarse one (a lower
+        resolution can favour the contrast-stretched variants over the originals).
     floor, prefer : int, sequence of str
         The pairs that count between two candidates: where one has at least ``floor`` (0:
         all); a tie goes to the first of ``prefer`` among the tied (then the leader).
@@ -355,16 +346,15 @@ def run_race(names: Sequence[str], candidates: Sequence[str],
     Returns
     -------
     Tournament
-        Survivors by their totals over the full-size pairs they all played (a tie's winner
-        first, equal totals: the one listed first), the eliminated by their mean per-pair
-        log-ratio to the winner.
+        Survivors by full-size totals (a tie's winner first; equal totals: the one listed
+        first), then the eliminated by their mean per-pair log-ratio to the winner.
     """
     candidates = _checked(candidates, keep, score)
     _check_race(floor, min_pairs, max_rounds, tolerance)
     schedule = PairSchedule(names, np.random.default_rng(seed), hardest_first, run)
     pairs = len(names) - 1
     race = _Race(candidates, score, keep, min_pairs, z, tolerance, floor, set(full_size_only),
-                 coarse_z, far_behind if far_behind > 0 else None, max(run, 3))
+                 coarse_z, coarse_margin, far_behind if far_behind > 0 else None, max(run, 3))
     result = Tournament(seed=seed, score=score, candidates=candidates)
     played: dict[bool, set[tuple[str, str]]] = {True: set(), False: set()}
     coarse_rounds = coarse_rounds if coarse is not None else 0
@@ -405,10 +395,12 @@ class _Race:
 
     def __init__(self, candidates: list[str], score: str, keep: int, min_pairs: int, z: float,
                  tolerance: float, floor: int, full_size_only: set[str],
-                 coarse_z: float | None, far_behind: float | None, early_pairs: int) -> None:
+                 coarse_z: float | None, coarse_margin: float, far_behind: float | None,
+                 early_pairs: int) -> None:
         self.score, self.keep, self.min_pairs, self.z = score, keep, min_pairs, z
         self.tolerance, self.floor, self.full_size_only = tolerance, floor, full_size_only
         self.coarse_z = z if coarse_z is None else coarse_z
+        self.coarse_margin = coarse_margin
         self.far_behind, self.early_pairs = far_behind, early_pairs
         self.coarse_rounds = 0  # played so far
         self.order = {c: i for i, c in enumerate(candidates)}
@@ -445,10 +437,11 @@ class _Race:
         pick = self.full_values if c in self.full_size_only else self.values
         return _log_ratios(pick[c], pick[leader], self.floor)
 
-    def behind(self, ratios: np.ndarray, z: float) -> float | None:
-        """The mean log-ratio to the leader when it is behind with confidence ``z``: over
-        ``min_pairs`` pairs, or by more than ``far_behind`` from ``early_pairs`` on."""
-        out = _confidently_behind(ratios, self.min_pairs, z)
+    def behind(self, ratios: np.ndarray, z: float, margin: float = 0.0) -> float | None:
+        """The mean log-ratio to the leader when it is behind by more than ``margin`` with
+        confidence ``z`` over ``min_pairs`` pairs, or by more than ``far_behind`` from
+        ``early_pairs`` on."""
+        out = _confidently_behind(ratios, self.min_pairs, z, margin)
         if out is None and self.far_behind is not None and len(ratios) >= self.early_pairs:
             mean, error = _mean_and_error(ratios, z)
             out = mean if mean + error < -self.far_behind else None
@@ -472,7 +465,8 @@ class _Race:
         leader = self.leader(totals)
         evidence = {c: self.evidence(c, leader) for c in self.remaining}
         z = self.coarse_z if is_coarse else self.z
-        behind = {c: self.behind(evidence[c], z) for c in self.remaining if c != leader}
+        margin = self.coarse_margin if is_coarse else 0.0
+        behind = {c: self.behind(evidence[c], z, margin) for c in self.remaining if c != leader}
         dropped = sorted((c for c, out in behind.items() if out is not None),
                          key=lambda c: (behind[c], -self.order[c]))
         dropped = dropped[:len(self.remaining) - self.keep]
@@ -531,13 +525,14 @@ def _log_ratios(own: Sequence[int], leader: Sequence[int], floor: int) -> np.nda
     return np.log1p(a[kept]) - np.log1p(b[kept])
 
 
-def _confidently_behind(ratios: np.ndarray, min_pairs: int, z: float) -> float | None:
-    """The mean of the per-pair log-ratios to the leader when it is below zero with
+def _confidently_behind(ratios: np.ndarray, min_pairs: int, z: float,
+                        margin: float = 0.0) -> float | None:
+    """The mean of the per-pair log-ratios to the leader when it is below ``-margin`` with
     confidence ``z``, else ``None``. Never on fewer than ``min_pairs`` pairs."""
     if len(ratios) < min_pairs:
         return None
     mean, error = _mean_and_error(ratios, z)
-    return mean if mean + error < 0 else None
+    return mean if mean + error < -margin else None
 
 
 def _mean_and_error(ratios: np.ndarray, z: float) -> tuple[float, float]:
