@@ -32,8 +32,9 @@ differences of a few percent. Early rounds may be scored at a lower resolution (
 where a per-pair ratio between candidates is still a fair comparison, until ``coarse_rounds``
 of them were evidence (a pair below the floor for everyone tells nothing), with drops at a
 lower confidence (``coarse_z``: they only filter, and the full-size rounds may then replay
-those pairs). Pairs come in runs of consecutive pairs (``run``), which share images and so
-features.
+those pairs) but only beyond ``coarse_margin`` (the best at full size may trail by a few
+percent at the coarse size). Pairs come in runs of consecutive pairs (``run``), which share
+images and so features.
 """
 
 from __future__ import annotations
