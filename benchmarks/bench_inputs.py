@@ -55,16 +55,20 @@ def every_nth(folder: Path, step: int, into: Path) -> Path:
     return into
 
 
-def each_dataset(names: list[str], max_images: int, gap: int = 0
+def each_dataset(names: list[str], max_images: int, gap: int = 0, into: Path | None = None
                  ) -> Iterator[tuple[str, Path, Path]]:
     """``(name, images, scratch)`` for each dataset found: its first ``max_images`` images
     (with a ``gap`` in the middle, see :func:`first_images`) linked into ``images``, and a
-    temporary folder of its own for workspaces. A dataset that is not there is reported and
-    skipped."""
+    folder of its own for workspaces: temporary, or ``into / name``, kept, whose images are
+    taken as they are when linked there before (so the workspaces' ledgers match next time).
+    A dataset that is not there is reported and skipped."""
     with tempfile.TemporaryDirectory() as tmp:
         for name in names:
-            scratch = Path(tmp) / name
-            scratch.mkdir()
+            scratch = (into or Path(tmp)) / name
+            if into is not None and (scratch / "images").is_dir():
+                yield name, scratch / "images", scratch
+                continue
+            scratch.mkdir(parents=True, exist_ok=True)
             source = sequence_of(name, scratch)
             if not source.is_dir():
                 print(f"{name}: not found, skipped")

@@ -29,7 +29,7 @@ from dataclasses import replace
 from functools import partial
 from pathlib import Path
 
-from bench_inputs import dive_count, each_dataset, first_images, sequence_of
+from bench_inputs import each_dataset
 from scipy.stats import spearmanr
 
 from cmapsfm.core.options import EnhanceOptions, FeatureOptions, SelectOptions
@@ -55,13 +55,8 @@ def main() -> None:
     print(f"{'dataset':<22}{'schedule':<44}{'rho':>6}{'winner found':>14}"
           f"{'original place':>16}{'evaluations':>13}{'full-size':>11}{'coarse':>8}",
           flush=True)
-    for name, folder, scratch in each_dataset(args.datasets, args.max_images, args.gap):
-        if args.keep is not None:  # a fixed folder, so the scores' ledger matches next time
-            scratch = args.keep / name
-            if not (scratch / "images").is_dir():
-                first_images(sequence_of(name, scratch), min(args.max_images, dive_count(
-                    name) or args.max_images), scratch / "images", args.gap)
-            folder = scratch / "images"
+    for name, folder, scratch in each_dataset(args.datasets, args.max_images, args.gap,
+                                              into=args.keep):
         ws = Workspace.create(scratch / "ws", folder)
         names = sequence_order(scan_images(folder).names, None)
         opts = SelectOptions(max_size=args.select_size)

@@ -438,15 +438,18 @@ class _Race:
         pick = self.full_values if c in self.full_size_only else self.values
         return _log_ratios(pick[c], pick[leader], self.floor)
 
-    def behind(self, ratios: np.ndarray, z: float, margin: float = 0.0) -> float | None:
+    def behind(self, ratios: np.ndarray, z: float, margin: float) -> float | None:
         """The mean log-ratio to the leader when it is behind by more than ``margin`` with
         confidence ``z`` over ``min_pairs`` pairs, or by more than ``far_behind`` from
         ``early_pairs`` on."""
         out = _confidently_behind(ratios, self.min_pairs, z, margin)
-        if out is None and self.far_behind is not None and len(ratios) >= self.early_pairs:
-            mean, error = _mean_and_error(ratios, z)
-            out = mean if mean + error < -self.far_behind else None
+        if out is None and self.far_behind is not None:
+            out = _confidently_behind(ratios, self.early_pairs, z, self.far_behind)
         return out
+
+    def within(self, ratios: np.ndarray) -> bool:
+        """Tied with the leader: a mean log-ratio within ``tolerance`` over ``min_pairs``."""
+        return len(ratios) >= self.min_pairs and float(ratios.mean()) > -self.tolerance
 
     def play(self, index: int, pair: tuple[str, str], scores: dict[str, PairScore],
              is_coarse: bool) -> Round:
@@ -472,8 +475,7 @@ class _Race:
                          key=lambda c: (behind[c], -self.order[c]))
         dropped = dropped[:len(self.remaining) - self.keep]
         self.close = self.tolerance > 0 and not is_coarse and all(
-            len(evidence[c]) >= self.min_pairs and float(evidence[c].mean()) > -self.tolerance
-            for c in self.remaining if c != leader and c not in dropped)
+            self.within(evidence[c]) for c in self.remaining if c != leader and c not in dropped)
         self.eliminated += [Standing(c, totals[c], len(self.values[c]), index) for c in dropped]
         self.remaining = [c for c in self.remaining if c not in dropped]
         return Round(index=index, pair=pair, scores={c: scores[c] for c in totals},
@@ -484,10 +486,8 @@ class _Race:
         least ``min_pairs`` pairs), the leader first; only it when the race ended decided."""
         if self.tolerance <= 0 or len(self.remaining) <= self.keep:
             return [leader]
-        within = [c for c in self.remaining if c != leader
-                  and len(ratios := self.evidence(c, leader)) >= self.min_pairs
-                  and float(ratios.mean()) > -self.tolerance]
-        return [leader] + within
+        return [leader] + [c for c in self.remaining
+                           if c != leader and self.within(self.evidence(c, leader))]
 
     def ranking(self, prefer: Sequence[str]) -> tuple[list[Standing], list[str]]:
         """Survivors by total (a tie's winner by ``prefer`` first), then the eliminated by
@@ -527,7 +527,7 @@ def _log_ratios(own: Sequence[int], leader: Sequence[int], floor: int) -> np.nda
 
 
 def _confidently_behind(ratios: np.ndarray, min_pairs: int, z: float,
-                        margin: float = 0.0) -> float | None:
+                        margin: float) -> float | None:
     """The mean of the per-pair log-ratios to the leader when it is below ``-margin`` with
     confidence ``z``, else ``None``. Never on fewer than ``min_pairs`` pairs."""
     if len(ratios) < min_pairs:

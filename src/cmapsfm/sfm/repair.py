@@ -167,8 +167,8 @@ AUTO = ("merge", "bridge", "window", "global", "loops", "pooled", "relaxed", "re
 #: The repairs tried on a variant before the originals check builds a second one: ``merge``
 #: maps nothing, ``bridge`` maps the breaks' neighbourhoods, ``global`` maps every image in
 #: one pass. ``loops`` matches and maps every image again, which costs more than a second
-#: build where that build's ``merge`` joins: 24 frames of subvo_pool with a skipped stretch,
-#: 274 s with it here against plain pycolmap's 68 s (2.8x before it was).
+#: build where that build's ``merge`` joins: 24 frames of subvo_pool with a skipped stretch
+#: took 274 s with it among these and 216 s without, for the same model.
 FIRST = ("merge", "bridge", "global")
 
 
