@@ -53,9 +53,12 @@ def _stage_clock():
     return lap
 
 
-def plain_pycolmap(images: Path, out: Path, opts: ReconstructOptions) -> tuple[float, dict]:
+def plain_pycolmap(images: Path, out: Path, opts: ReconstructOptions,
+                   loop_tree: Path | None = None) -> tuple[float, dict]:
     """Plain pycolmap on ``images``: ``(seconds, {"registered", "points3D", "models",
-    "pairs", "stages"})``, the stages' wall and CPU seconds as ``{"features": {...}, ...}``."""
+    "pairs", "stages"})``, the stages' wall and CPU seconds as ``{"features": {...}, ...}``.
+    ``loop_tree``: with sequential matching, COLMAP's loop detection by this vocabulary
+    tree as well. The database is left in ``out``."""
     threads = resolve_jobs(0)
     n = len(list(images.iterdir()))
     start = time.perf_counter()
@@ -84,10 +87,14 @@ def plain_pycolmap(images: Path, out: Path, opts: ReconstructOptions) -> tuple[f
     if opts.matcher == "sequential":  # only when asked: the baseline is exhaustive
         pairing = pycolmap.SequentialPairingOptions()
         pairing.overlap = opts.sequential_overlap
+        if loop_tree is not None:
+            pairing.loop_detection = True
+            pairing.vocab_tree_path = str(loop_tree)
         pycolmap.match_sequential(db, pairing_options=pairing, **common)
-        with pycolmap.Database.open(str(db)) as opened:
-            pairs = len({tuple(sorted(p)) for p in
-                         pycolmap.SequentialPairGenerator(pairing, opened).all_pairs()})
+        with pycolmap.Database.open(str(db)) as opened:  # loop pairs: those with a row
+            pairs = pairs_tried(db) if loop_tree else len(
+                {tuple(sorted(p)) for p in
+                 pycolmap.SequentialPairGenerator(pairing, opened).all_pairs()})
     else:
         pycolmap.match_exhaustive(db, **common)
         pairs = n * (n - 1) // 2

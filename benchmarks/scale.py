@@ -55,8 +55,9 @@ def plain(images: Path, out: Path) -> dict:
             "models": len(r["models"]), "points": r["points3D"]}
 
 
-def cmapsfm(images: Path, out: Path) -> dict:
-    """``run`` with its defaults; seconds per stage as the run records them."""
+def cmapsfm(images: Path, out: Path, opts=None) -> dict:
+    """``run`` with its defaults (or ``opts``, a ``PipelineOptions``); seconds per stage as
+    the run records them."""
     from reconstruct import pairs_tried
 
     from cmapsfm.core.workspace import Workspace
@@ -64,7 +65,7 @@ def cmapsfm(images: Path, out: Path) -> dict:
     from cmapsfm.sfm.report import load_report
 
     ws = Workspace.create(out / "ws", images)
-    result = run(ws, PipelineOptions())
+    result = run(ws, opts or PipelineOptions())
     r = result.reconstruction.report
     stages = {"enhance": {"seconds": result.enhanced.seconds},
               "race": {"seconds": result.selection.seconds}}
@@ -103,19 +104,27 @@ def _tree(pid: int) -> list:
 
 
 def measure(pipeline: str, images: Path, out: Path) -> dict:
-    """One pipeline on ``images`` in a child process, with its process tree's peak memory
-    and CPU time: each process's own CPU seconds as last sampled (workers included, whether
-    they ended before the run or not), summed."""
+    """One pipeline on ``images`` in a child process (:func:`measure_command`)."""
+    return measure_command([sys.executable, __file__, "--one", pipeline, str(images),
+                            str(out)])
+
+
+def measure_command(command: list[str], limit: float | None = None) -> dict:
+    """Run ``command`` (which prints its row as its last JSON line) with its process tree's
+    peak memory and CPU time: each process's own CPU seconds as last sampled (workers
+    included, whether they ended before the run or not), summed. Past ``limit`` seconds the
+    tree is killed and the row says ``unfinished``."""
     import psutil
 
-    child = subprocess.Popen([sys.executable, __file__, "--one", pipeline, str(images),
-                              str(out)], stdout=subprocess.PIPE, text=True)
-    peak, cpu = [0.0], {}
+    child = subprocess.Popen(command, stdout=subprocess.PIPE, text=True)
+    peak, cpu, start = [0.0], {}, time.perf_counter()
+    killed = [False]
 
     def sample() -> None:
         while child.poll() is None:
             rss = 0
-            for p in _tree(child.pid):
+            tree = _tree(child.pid)
+            for p in tree:
                 try:
                     with p.oneshot():
                         rss += p.memory_info().rss
@@ -124,12 +133,22 @@ def measure(pipeline: str, images: Path, out: Path) -> dict:
                 except psutil.NoSuchProcess:
                     pass
             peak[0] = max(peak[0], rss / 2**20)
+            if limit and time.perf_counter() - start > limit and not killed[0]:
+                killed[0] = True
+                for p in reversed(tree):
+                    try:
+                        p.kill()
+                    except psutil.NoSuchProcess:
+                        pass
             time.sleep(0.5)
 
     sampler = threading.Thread(target=sample, daemon=True)
     sampler.start()
     stdout, _ = child.communicate()
     sampler.join()
+    if killed[0]:
+        return {"unfinished": round(time.perf_counter() - start), "peak_mb": peak[0],
+                "cpu": sum(cpu.values())}
     if child.returncode != 0:
         return {"failed": child.returncode, "peak_mb": peak[0]}
     row = json.loads(stdout.strip().splitlines()[-1])

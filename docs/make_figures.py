@@ -35,6 +35,7 @@ WINGS = {
     "select": (-0.1, 2.0, "the tournament"),
     "video": (2.8, 1.95, "keyframes of a video"),
     "sfm": (1.35, 1.9, "one variant's sparse model"),
+    "simulate": (2.55, 0.7, "a reef survey and its truth"),
     "image": (0.75, 0.85, "pixels, variants, SIFT, batch stages"),
     "core": (0.75, -0.2, "the ground floor every wing stands on"),
 }
@@ -45,7 +46,8 @@ DATA = {("pipeline", "select"): "winner, ranking", ("pipeline", "sfm"): "variant
         ("select", "image"): "features of each candidate", ("dense", "sfm"): "sparse/0, report",
         ("compare", "pipeline"): "topN", ("image", "core"): "paths, options, executor",
         ("cli", "pipeline"): "options", ("cli", "compare"): "options",
-        ("pipeline", "video"): "frames/", ("video", "image"): "writes keyframes"}
+        ("pipeline", "video"): "frames/", ("video", "image"): "writes keyframes",
+        ("simulate", "image"): "writes frames"}
 
 
 def _modules(wing: str) -> list[str]:

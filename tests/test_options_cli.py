@@ -38,7 +38,7 @@ EXPECTED = {("frames",): ("frames",),
             ("run",): ("reconstruct", "features", "input", "executor"),
             ("dense",): ("dense", "input", "executor"), ("export",): ("export",),
             ("scale",): ("scale", "executor"), ("ortho",): ("ortho",),
-            ("report",): ("report",),
+            ("report",): ("report",), ("simulate",): ("simulate", "executor"),
             ("compare",): ("compare", "reconstruct", "features", "input", "executor")}
 
 

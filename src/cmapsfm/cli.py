@@ -579,6 +579,29 @@ def compare_cmd(ctx: Context, images: Path | None, workspace: Path) -> None:
     _exit_if_failed(len(result.failures))
 
 
+@command(main, "simulate", "simulate", "executor")
+def simulate_cmd(ctx: Context) -> None:
+    """Render a survey of a synthetic reef plot, with the truth of everything it shows.
+
+    A seafloor (rubble, coral heads, steep faces; --wreck), textured from --textures photos,
+    flown by a GoPro-like camera (--path, --altitude, overlaps, --speed, --fps) through
+    --water by the revised underwater image formation model. Writes OUT/images/ (or
+    OUT/video.mp4) and OUT/truth/: sparse/ (the true cameras, COLMAP text), surface.ply,
+    height.tif, albedo.png (+ .pgw), markers.csv, survey.json. 'compare --gt OUT/truth' reads
+    it. A rerun with the same options renders only the frames not yet written.
+    """
+    from .core.executor import make_executor
+    from .simulate.stage import simulate
+
+    opts = ctx.opts("simulate")
+    if not opts.output:
+        raise errors.OptionsError("simulate needs -o/--output: the folder to write")
+    with make_executor(ctx.opts("executor")) as executor:
+        executor.require_paths(Path(opts.output).resolve().parent)
+        result = simulate(opts.output, opts, executor=executor)
+    ctx.emit(result.summary(), result.message())
+
+
 @command(main, "report", "report")
 @workspace_option
 @click.option("--open", "open_page", is_flag=True, help="Open the page in the web browser.")

@@ -515,6 +515,78 @@ class ReportOptions:
         _check(self.max_points >= 1000, "report.max_points must be >= 1000")
 
 
+@dataclass(frozen=True)
+class SimulateOptions:
+    """Options of ``simulate``: a survey of a synthetic reef plot, rendered with its truth."""
+
+    output: str = option("", "Folder to write: images/ (or video.mp4) and truth/; required.",
+                         short="-o")
+    frames: int = option(400, "Frames to render; the plot is sized so the path takes this "
+                              "many (with --plot: at most this many; 0: all the path needs).")
+    textures: str = option(
+        "", "Folder of real photos the seafloor's albedo is cut from (crops, recoloured to "
+        "neutral); empty: band-limited noise, which SIFT does not find as it finds a reef.")
+    path: Literal["lawnmower", "transect", "spiral"] = option(
+        "lawnmower", "lawnmower: strips with side overlap, joined by short legs; transect: "
+        "one straight line; spiral: outwards from the plot's centre.")
+    water: Literal["clear", "coastal", "turbid"] = option(
+        "clear", "Water type of the image formation model (Akkaynak & Treibitz 2018): "
+        "per-channel attenuation of the direct signal and backscatter, clear to turbid.")
+    water_scale: float = option(1.0, "Multiplies the water's coefficients (0: no water, as "
+                                     "in air; 2: twice as murky).")
+    depth: float = option(10.0, "Metres below the surface: the ambient light is filtered "
+                                "over this much water before it reaches the floor.")
+    light: float = option(0.0, "A light on the camera (its strength: 1 lights a floor 1 m "
+                               "away as daylight at the surface would); 0: ambient light "
+                               "only.")
+    altitude: float = option(1.5, "Metres above the floor (its level over the metre around; "
+                                  "higher over what stands tall).")
+    plot: float = option(0.0, "Side of the square plot in metres; 0: sized by --frames.")
+    forward_overlap: float = option(0.8, "Share of a frame's footprint the next one sees.")
+    side_overlap: float = option(0.6, "Share of a strip's footprint the next strip sees.")
+    speed: float = option(0.3, "Metres per second along the path.")
+    fps: float = option(0.0, "Frames per second (each frame speed/fps metres after the last); "
+                             "0: stills spaced by --forward-overlap.")
+    exposure: float = option(0.008, "Exposure in seconds: motion blur along the camera's own "
+                                    "motion; 0: none.")
+    noise: float = option(2.0, "Sensor noise: standard deviation at mid-grey, in 8-bit "
+                               "levels (shot noise grows with the signal).")
+    width: int = option(1280, "Frame width in pixels.")
+    height: int = option(720, "Frame height in pixels.")
+    fov: float = option(86.0, "Horizontal field of view in degrees, distortion aside (a "
+                              "GoPro-like wide lens behind a flat port).")
+    markers: bool = option(False, "Lay ArUco markers (4X4_50) on the floor at known places "
+                                  "(truth/markers.csv); the floor is flattened under each.")
+    marker_size: float = option(0.15, "Side of each marker's black square, in metres.")
+    wreck: bool = option(False, "A wreck-like block on the plot: a hull with steep sides.")
+    video: bool = option(False, "Write video.mp4 instead of images/ (named by 'cmapsfm "
+                                "frames' in truth/).")
+    jpeg_quality: int = option(90, "Quality of the JPEG frames (1-100).")
+    seed: int = option(0, "Seed of the floor, the texture, the path's wobble and the noise.")
+
+    def __post_init__(self) -> None:
+        _check(self.frames >= 0, "simulate.frames must be >= 0")
+        _check(self.frames >= 2 or self.plot > 0,
+               "simulate needs --frames of at least 2, or --plot")
+        _check(self.water_scale >= 0, "simulate.water_scale must be >= 0")
+        _check(self.depth >= 0, "simulate.depth must be >= 0")
+        _check(self.light >= 0, "simulate.light must be >= 0")
+        _check(0.2 <= self.altitude <= 50, "simulate.altitude must be in 0.2..50 (metres)")
+        _check(self.plot == 0 or 0.5 <= self.plot <= 500, "simulate.plot must be 0 or in "
+                                                            "0.5..500 (metres)")
+        _check(0 <= self.forward_overlap < 1, "simulate.forward_overlap must be in [0, 1)")
+        _check(0 <= self.side_overlap < 1, "simulate.side_overlap must be in [0, 1)")
+        _check(self.speed > 0, "simulate.speed must be > 0")
+        _check(self.fps >= 0, "simulate.fps must be >= 0")
+        _check(0 <= self.exposure <= 1, "simulate.exposure must be in 0..1 (seconds)")
+        _check(self.noise >= 0, "simulate.noise must be >= 0")
+        _check(64 <= self.width <= 8192 and 64 <= self.height <= 8192,
+               "simulate.width and simulate.height must be in 64..8192")
+        _check(20 <= self.fov <= 150, "simulate.fov must be in 20..150 (degrees)")
+        _check(self.marker_size > 0, "simulate.marker_size must be > 0")
+        _check(1 <= self.jpeg_quality <= 100, "simulate.jpeg_quality must be in 1..100")
+
+
 #: The config-file table of each stage.
 @dataclass(frozen=True)
 class PipelineOptions:
@@ -539,7 +611,7 @@ STAGES: dict[str, type] = {"input": InputOptions, "frames": FramesOptions,
                            "reconstruct": ReconstructOptions, "dense": DenseOptions,
                            "compare": CompareOptions, "export": ExportOptions,
                            "scale": ScaleOptions, "ortho": OrthoOptions,
-                           "report": ReportOptions,
+                           "report": ReportOptions, "simulate": SimulateOptions,
                            "executor": ExecutorOptions}
 
 

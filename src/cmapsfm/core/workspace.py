@@ -235,6 +235,16 @@ class Workspace(_Layout):
             raise WorkspaceError(f"workspace is not writable: {err.strerror}", self.root) from None
 
     # -- layout --------------------------------------------------------------------------------
+    @staticmethod
+    def frame_name(stem: str, index: int, seconds: float, suffix: str) -> str:
+        """A video frame's name: ``<stem>_<index>_<HH-MM-SS.mmm>.<suffix>``, which sorts in
+        capture order and says when."""
+        ms = round(seconds * 1000)
+        hours, rest = divmod(ms, 3_600_000)
+        minutes, rest = divmod(rest, 60_000)
+        return (f"{stem}_{index:07d}_{hours:02d}-{minutes:02d}-"
+                f"{rest // 1000:02d}.{rest % 1000:03d}.{suffix}")
+
     def input_path(self, name: str) -> Path:
         """An input image (read only, ever)."""
         return self.source / name
@@ -678,6 +688,97 @@ class DensePaths(_Layout):
     @property
     def state_file(self) -> Path:
         return self._out("state.json")
+
+
+class SimulationPaths(_Layout):
+    """The folder ``cmapsfm simulate`` writes: a survey's frames and the truth of everything.
+
+    ``images/`` (or ``video.mp4``) and ``truth/``: ``sparse/`` (the true cameras, a COLMAP
+    text model), ``surface.ply`` and ``height.tif`` (the true surface), ``albedo.png`` with
+    its world file (the floor's colour seen from above), ``markers.csv`` and ``survey.json``
+    (how it was made). The texture photos are inputs: nothing below them is written.
+    """
+
+    MANIFEST = "survey.json"
+
+    def __init__(self, root: str | Path, textures: Path | None = None) -> None:
+        super().__init__(Path(root).resolve(), (textures,) if textures else ())
+
+    @classmethod
+    def truth_model(cls, truth: Path) -> Path | None:
+        """The true cameras' model inside a ``truth/`` folder, or ``None`` if it is not one."""
+        model = truth / "sparse"
+        return model if (truth / cls.MANIFEST).is_file() and model.is_dir() else None
+
+    def check_output(self) -> None:
+        """Refuse an output folder that holds anything but an earlier simulation's files."""
+        if not self.root.exists():
+            return
+        if not self.root.is_dir():
+            raise WorkspaceError("output exists and is not a folder", self.root)
+        known = {"images", "video.mp4", "truth", "frames-to-encode"}
+        strangers = sorted(p.name for p in self.root.iterdir()
+                           if p.name not in known and not p.name.startswith(".tmp-"))
+        if strangers and not self.manifest.exists():
+            raise WorkspaceError(f"output folder holds other files ({', '.join(strangers[:3])}"
+                                 f"{', ...' if len(strangers) > 3 else ''}); simulate into an "
+                                 "empty or new folder", self.root)
+
+    @property
+    def images_dir(self) -> Path:
+        return self._out("images")
+
+    def image_path(self, name: str) -> Path:
+        return self._out("images", name)
+
+    @property
+    def video(self) -> Path:
+        return self._out("video.mp4")
+
+    @property
+    def scratch_dir(self) -> Path:
+        """A video's frames, rendered and waiting to be encoded (kept across a kill)."""
+        return self._out("frames-to-encode")
+
+    def scratch_path(self, name: str) -> Path:
+        return self._out("frames-to-encode", name)
+
+    @property
+    def truth_dir(self) -> Path:
+        return self._out("truth")
+
+    @property
+    def manifest(self) -> Path:
+        """What was simulated, and how (the recipe a rerun compares)."""
+        return self._out("truth", self.MANIFEST)
+
+    @property
+    def sparse_dir(self) -> Path:
+        return self._out("truth", "sparse")
+
+    def sparse_file(self, name: str) -> Path:
+        return self._out("truth", "sparse", name)
+
+    @property
+    def surface(self) -> Path:
+        return self._out("truth", "surface.ply")
+
+    @property
+    def height(self) -> Path:
+        return self._out("truth", "height.tif")
+
+    @property
+    def albedo(self) -> Path:
+        return self._out("truth", "albedo.png")
+
+    @property
+    def albedo_world(self) -> Path:
+        """The albedo's world file (six lines: pixel size, rotation, upper-left centre)."""
+        return self._out("truth", "albedo.pgw")
+
+    @property
+    def markers(self) -> Path:
+        return self._out("truth", "markers.csv")
 
 
 class Ledger:

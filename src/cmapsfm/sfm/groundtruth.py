@@ -1,6 +1,7 @@
 """Ground-truth cameras and the accuracy of a model against them.
 
-Formats (``--gt PATH``): a COLMAP model folder (binary or text), a folder of Strecha ``.camera``
+Formats (``--gt PATH``): a COLMAP model folder (binary or text), the ``truth/`` folder of
+``cmapsfm simulate`` (its ``sparse/`` model), a folder of Strecha ``.camera``
 files (``<image>.camera``: K, distortion, R camera-to-world, centre C, size), or a Middlebury
 ``*_par.txt`` (``name k11..k33 r11..r33 t1 t2 t3`` with P = K[R|t], world to camera).
 The model is aligned to the truth by a similarity transform fitted to the camera centres
@@ -17,6 +18,7 @@ import numpy as np
 
 from ..core.colmap import pycolmap
 from ..core.errors import InputError
+from ..core.workspace import SimulationPaths
 
 
 @dataclass(frozen=True)
@@ -32,12 +34,15 @@ def load_ground_truth(path: str | Path) -> dict[str, Pose]:
     path = Path(path)
     if path.is_file() and path.name.endswith("_par.txt"):
         return _middlebury(path)
+    simulated = SimulationPaths.truth_model(path) if path.is_dir() else None
+    if simulated is not None:
+        return _colmap(simulated)
     if path.is_dir() and any(path.glob("*.camera")):
         return _strecha(path)
     if path.is_dir() and ((path / "images.bin").exists() or (path / "images.txt").exists()):
         return _colmap(path)
-    raise InputError("not a ground truth: expected a COLMAP model folder, a folder of .camera "
-                     "files or a Middlebury *_par.txt", path)
+    raise InputError("not a ground truth: expected a COLMAP model folder, a simulation's "
+                     "truth/ folder, a folder of .camera files or a Middlebury *_par.txt", path)
 
 
 def _strecha(folder: Path) -> dict[str, Pose]:

@@ -58,11 +58,7 @@ class FramesResult:
 
 def frame_name(decision: Decision, stem: str, suffix: str) -> str:
     """``<stem>_<index>_<HH-MM-SS.mmm>.<suffix>``: sorts in capture order, and says when."""
-    ms = round(decision.frame.seconds * 1000)
-    hours, rest = divmod(ms, 3_600_000)
-    minutes, rest = divmod(rest, 60_000)
-    return (f"{stem}_{decision.frame.index:07d}_{hours:02d}-{minutes:02d}-"
-            f"{rest // 1000:02d}.{rest % 1000:03d}.{suffix}")
+    return Workspace.frame_name(stem, decision.frame.index, decision.frame.seconds, suffix)
 
 
 def _recipe(video: Path, opts: FramesOptions) -> dict:
