@@ -137,6 +137,7 @@ def _run_mapper(kind: str, plot: Path, out: Path) -> dict:
     stages["mapping"] = mapping
     best = max(models.values(), key=lambda m: m.num_reg_images()) if models else None
     if best is not None:
+        (out / "best").mkdir()
         best.write(str(out / "best"))
     return {"stages": stages, "pairs": shared["pairs"],
             "registered": best.num_reg_images() if best else 0, "models": len(models),
@@ -224,6 +225,7 @@ def main() -> None:
         return
     rows = ([json.loads(line) for line in args.rows.read_text().splitlines() if line.strip()]
             if args.rows.exists() else [])
+    rows = [r for r in rows if "failed" not in r]  # a failed row is tried again
     done = {(r["frames"], r["water"], r["pipeline"], r["size"], r["camera_model"])
             for r in rows}
     size = f"{args.width}x{args.height}"

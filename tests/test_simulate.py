@@ -180,9 +180,11 @@ def test_the_command_writes_a_video_that_frames_names_as_the_truth_does(tmp_path
 
 
 @pytest.mark.slow
-def test_run_on_a_simulated_plot_registers_every_frame_where_the_truth_has_it(tmp_path):
+def test_run_on_a_simulated_plot_registers_every_frame_and_delivers_to_the_truth(tmp_path):
     from cmapsfm.core.options import ReconstructOptions
     from cmapsfm.core.workspace import Workspace
+    from cmapsfm.dense.accuracy import survey_accuracy
+    from cmapsfm.dense.ortho import ortho
     from cmapsfm.pipeline import PipelineOptions, run
     from cmapsfm.sfm.groundtruth import accuracy, load_ground_truth
 
@@ -191,11 +193,20 @@ def test_run_on_a_simulated_plot_registers_every_frame_where_the_truth_has_it(tm
                                   textures=str(SAMPLES), seed=5))
     ws = Workspace.create(tmp_path / "ws", out / "images")
     # the wide lens needs COLMAP's OPENCV model: SIMPLE_RADIAL's one coefficient bends it
-    result = run(ws, PipelineOptions(reconstruct=ReconstructOptions(camera_model="OPENCV")))
+    result = run(ws, PipelineOptions(reconstruct=ReconstructOptions(camera_model="OPENCV",
+                                                                    dense=True)))
     report = result.reconstruction.report
     assert report.registered_images == 24 and len(report.models) == 1
     model = pycolmap.Reconstruction(str(result.reconstruction.model_dir))
-    scores = accuracy(model, load_ground_truth(out / "truth"))
-    assert scores["evaluated_images"] == 24
-    assert scores["centre_error_median_fraction"] < 0.001
-    assert scores["rotation_error_median_deg"] < 0.2
+    cameras = accuracy(model, load_ground_truth(out / "truth"))
+    assert cameras["evaluated_images"] == 24
+    assert cameras["centre_error_median_fraction"] < 0.001
+    assert cameras["rotation_error_median_deg"] < 0.2
+    ortho(ws)
+    delivered = survey_accuracy(ws, out / "truth")
+    # the targets for a plot: completeness >= 80% at 5 GSD, height RMSE <= 3 GSD,
+    # the orthomosaic within 2 GSD
+    assert delivered["cloud"]["completeness_5gsd"] >= 0.8
+    assert delivered["cloud"]["accuracy_5gsd"] >= 0.9
+    assert delivered["height"]["rmse_gsd"] <= 3.0 and delivered["height"]["coverage"] > 0.8
+    assert delivered["ortho"]["median_shift_gsd"] <= 2.0

@@ -12,7 +12,7 @@ import io
 import json
 import logging
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from .core import atomic, progress
@@ -27,6 +27,7 @@ from .core.options import (
     SelectOptions,
 )
 from .core.workspace import Workspace
+from .dense.accuracy import survey_accuracy
 from .image.variants import PER_IMAGE
 from .page import compare_page
 from .pipeline import expand_variants
@@ -52,6 +53,7 @@ class CompareResult:
     markdown_path: Path
     csv_path: Path
     seconds: float
+    deliverables: dict = field(default_factory=dict)
 
     @property
     def failures(self) -> dict[str, str]:
@@ -59,7 +61,8 @@ class CompareResult:
         return {k: v for row in self.rows for k, v in row.get("unreadable", {}).items()}
 
     def summary(self) -> dict:
-        return {"verdict": self.verdict, "rows": self.rows, "seconds": round(self.seconds, 3)}
+        return {"verdict": self.verdict, "rows": self.rows, "seconds": round(self.seconds, 3),
+                **({"deliverables": self.deliverables} if self.deliverables else {})}
 
 
 @progress.logged("compare")
@@ -105,18 +108,47 @@ def compare(ws: Workspace, opts: CompareOptions | None = None, *,
                 for variant, density, label in settings]
     verdict = best_variant_sentence(rows, reconstruct_opts.originals_margin)
     columns = list(COLUMNS) + (list(GT_COLUMNS) if truth is not None else [])
-    atomic.write_text(ws.compare_md, verdict + "\n\n" + _markdown(rows, columns))
+    deliverables = survey_accuracy(ws, Path(opts.gt)) if opts.gt else {}
+    atomic.write_text(ws.compare_md, verdict + "\n\n" + _markdown(rows, columns)
+                      + _deliverables_markdown(deliverables))
     atomic.write_text(ws.compare_csv, _csv(rows, columns))
     seconds = time.perf_counter() - start
     atomic.write_text(ws.compare_json, json.dumps(
         {"verdict": verdict, "rows": rows, "ground_truth": opts.gt or None,
-         "seconds": round(seconds, 3)}, indent=1) + "\n")
+         "deliverables": deliverables or None, "seconds": round(seconds, 3)}, indent=1)
+        + "\n")
     compare_page(ws, rows, verdict, stages.report)
     if all("failed" in row for row in rows):
         raise TooFewMatchesError("no variant could be reconstructed:\n" + "\n".join(
             f"  {row['variant']}: {row['failed']}" for row in rows), ws.source)
     return CompareResult(rows=rows, verdict=verdict, markdown_path=ws.compare_md,
-                         csv_path=ws.compare_csv, seconds=seconds)
+                         csv_path=ws.compare_csv, seconds=seconds, deliverables=deliverables)
+
+
+def _deliverables_markdown(scores: dict) -> str:
+    """The main build's cloud, height map and orthomosaic against a simulation's truth."""
+    if not scores:
+        return ""
+    lines = [f"\nDeliverables of the main build against the simulation's truth (1 GSD = "
+             f"{scores['gsd_m'] * 1000:.2f} mm, after the similarity onto the true cameras):\n"]
+    cloud, height, plan = (scores.get(k) for k in ("cloud", "height", "ortho"))
+    if cloud:
+        lines.append(f"- dense cloud ({cloud['points']:,} points): accuracy "
+                     f"{cloud['accuracy_2gsd']:.1%} / {cloud['accuracy_5gsd']:.1%} and "
+                     f"completeness {cloud['completeness_2gsd']:.1%} / "
+                     f"{cloud['completeness_5gsd']:.1%} at 2 / 5 GSD")
+    if height and height["rmse_gsd"] is not None:
+        lines.append(f"- height map: RMSE {height['rmse_gsd']:.2f} GSD, median "
+                     f"{height['median_gsd']:+.2f} GSD, over {height['coverage']:.1%} of "
+                     "the plot")
+    if plan and plan["median_shift_gsd"] is not None:
+        lines.append(f"- orthomosaic: geolocation {plan['median_shift_gsd']:.2f} GSD "
+                     f"(median over {plan['tiles']} tiles, at most "
+                     f"{plan['max_shift_gsd']:.2f})")
+    if len(lines) == 1:
+        lines.append("- no dense cloud or site plan yet: run 'cmapsfm dense' and "
+                     "'cmapsfm ortho'")
+    return "\n".join(lines) + "\n"
 
 
 def _compare_one(ws: Workspace, variant: str, label: str, opts: ReconstructOptions,

@@ -491,7 +491,8 @@ class CompareOptions:
         "(the selection's best N colormaps).")
     gt: str = option(
         "", "Ground-truth cameras: a COLMAP model folder, a folder of Strecha .camera files, "
-        "or a Middlebury *_par.txt.")
+        "a Middlebury *_par.txt, or a simulation's truth/ (then the dense cloud, height map "
+        "and orthomosaic of the main build are measured too).")
     densities: str = option(
         "", "Comma-separated --min-features values: each variant is reconstructed at each "
         "(e.g. 0,2000); empty: at --min-features only.")

@@ -31,11 +31,12 @@ class Seafloor:
 
     def height_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Bilinear height at world ``(x, y)`` (clamped to the grid)."""
-        cols = ((np.asarray(x) - self.x0) / self.cell).astype(np.float32)
-        rows = ((np.asarray(y) - self.y0) / self.cell).astype(np.float32)
-        return cv2.remap(self.heights, cols.reshape(-1, 1), rows.reshape(-1, 1),
-                         cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(
-                             np.shape(x))
+        from scipy.ndimage import map_coordinates
+
+        cols = (np.asarray(x, np.float64) - self.x0) / self.cell
+        rows = (np.asarray(y, np.float64) - self.y0) / self.cell
+        return map_coordinates(self.heights, [rows.ravel(), cols.ravel()], order=1,
+                               mode="nearest").reshape(np.shape(x))
 
     def mesh(self) -> tuple[np.ndarray, np.ndarray]:
         """The surface as triangles: ``(vertices (V, 3) float32, faces (F, 3) int32)``, two
