@@ -47,7 +47,7 @@ DATA = {("pipeline", "select"): "winner, ranking", ("pipeline", "sfm"): "variant
         ("compare", "pipeline"): "topN", ("image", "core"): "paths, options, executor",
         ("cli", "pipeline"): "options", ("cli", "compare"): "options",
         ("pipeline", "video"): "frames/", ("video", "image"): "writes keyframes",
-        ("simulate", "image"): "writes frames"}
+        ("simulate", "image"): "writes frames", ("dense", "simulate"): "the truth's files"}
 
 
 def _modules(wing: str) -> list[str]:

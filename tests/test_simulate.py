@@ -210,3 +210,29 @@ def test_run_on_a_simulated_plot_registers_every_frame_and_delivers_to_the_truth
     assert delivered["cloud"]["accuracy_5gsd"] >= 0.9
     assert delivered["height"]["rmse_gsd"] <= 3.0 and delivered["height"]["coverage"] > 0.8
     assert delivered["ortho"]["median_shift_gsd"] <= 2.0
+
+
+@pytest.mark.parametrize("kind", ["transect", "spiral"])
+def test_transects_and_spirals_keep_their_spacing_and_shape(kind):
+    from cmapsfm.simulate.seafloor import make_seafloor
+
+    camera = gopro(640, 360, 86.0)
+    step, strip = flight.spacings(camera, 1.5, 0.8, 0.6, 0.3, 0.0)
+    side = flight.plot_for(kind, 60, step, strip)
+    floor = make_seafloor((-side, -side, side, side), 0.02, 1)
+    poses = flight.fly(kind, side, step, strip, 1.5, 0.3, floor, np.random.default_rng(1), 60)
+    assert len(poses) == 60
+    centres = np.array([p.C for p in poses])
+    gaps = np.linalg.norm(np.diff(centres[:, :2], axis=0), axis=1)
+    assert np.median(gaps) == pytest.approx(step, rel=0.1)
+    clearance = centres[:, 2] - floor.height_at(centres[:, 0], centres[:, 1])
+    assert clearance.min() > 0.6 * 1.5 * 0.9  # over coral heads the diver rises
+    times = [p.time for p in poses]
+    assert times[-1] == pytest.approx(59 * step / 0.3)
+    looks_down = [p.R[2] @ [0, 0, -1] for p in poses]  # the optical axis, in the world
+    assert min(looks_down) > np.cos(np.radians(10))
+    radius = np.linalg.norm(centres[:, :2], axis=1)
+    if kind == "spiral":  # outwards from the centre
+        assert radius[0] < 0.1 and radius[-1] > 0.8 * side / 2
+    else:
+        assert np.ptp(centres[:, 1]) < 0.3 and np.ptp(centres[:, 0]) > 0.9 * side

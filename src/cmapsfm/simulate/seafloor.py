@@ -94,7 +94,7 @@ def _ledges(h: np.ndarray, x: np.ndarray, y: np.ndarray, rng: np.random.Generato
         through = rng.uniform([x.min(), y.min()], [x.max(), y.max()])
         distance = (x - through[0]) * normal[0] + (y - through[1]) * normal[1]
         step, width = rng.uniform(0.15, 0.35), rng.uniform(0.03, 0.05)
-        h += step / (1 + np.exp(-distance / width))
+        h += step * 0.5 * (1 + np.tanh(distance / (2 * width)))  # a logistic step
 
 
 def _coral_heads(h: np.ndarray, x0: float, y0: float, cell: float,

@@ -86,12 +86,16 @@ def simulate(output: str | Path, opts: SimulateOptions | None = None, *,
     recipe = {k: v for k, v in to_dict(opts).items() if k != "output"}
     survey = atomic.read_json(paths.manifest) if paths.manifest.exists() else {}
     if survey.get("recipe") != recipe or survey.get("cmapsfm") != __version__:
+        if survey:
+            log.info("simulate: other options than the simulation in %s was made with: it is "
+                     "made again", paths.root)
         _clear(paths)
         with progress.step("simulate: plan and truth"):
             survey = _write_truth(paths, _plan(opts, textures), opts, recipe)
     names = [f["name"] for f in survey["frames"]]
     todo = [k for k, name in enumerate(names) if not _frame_path(paths, survey, name).exists()]
-    with using(executor) as pool, progress.bar("simulate: frames", len(names)) as advance:
+    with using(executor) as pool, progress.step("simulate: frames"), \
+            progress.bar("simulate: frames", len(names)) as advance:
         advance(len(names) - len(todo))
         chunks = [tuple(todo[i:i + CHUNK]) for i in range(0, len(todo), CHUNK)]
         for outcome in pool.map(_render_task, [(str(paths.root), str(textures or ""), c)
