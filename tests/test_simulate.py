@@ -236,3 +236,19 @@ def test_transects_and_spirals_keep_their_spacing_and_shape(kind):
         assert radius[0] < 0.1 and radius[-1] > 0.8 * side / 2
     else:
         assert np.ptp(centres[:, 1]) < 0.3 and np.ptp(centres[:, 0]) > 0.9 * side
+
+
+def test_the_floor_has_its_scales_and_a_wreck_when_asked():
+    from cmapsfm.simulate.seafloor import make_seafloor
+
+    extent = (-4.0, -4.0, 4.0, 4.0)
+    plain = make_seafloor(extent, 0.02, 7)
+    wrecked = make_seafloor(extent, 0.02, 7, wreck=True)
+    centre = wrecked.height_at(np.array([0.0]), np.array([0.0]))[0]
+    assert centre - plain.height_at(np.array([0.0]), np.array([0.0]))[0] > 0.3
+    assert wrecked.heights.max() > 0.75  # the hull stands 0.8 m
+    slope = np.degrees(np.arctan(np.hypot(*np.gradient(plain.heights, 0.02))))
+    assert np.percentile(slope, 99.5) > 55  # ledges' and coral heads' steep faces
+    assert np.median(slope) < 30  # a floor, mostly
+    rubble = plain.heights - cv2.GaussianBlur(plain.heights, (0, 0), 5)
+    assert 0.003 < rubble.std() < 0.05  # centimetres of rubble

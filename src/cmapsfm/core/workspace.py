@@ -711,7 +711,9 @@ class SimulationPaths(_Layout):
         return model if (truth / cls.MANIFEST).is_file() and model.is_dir() else None
 
     def check_output(self) -> None:
-        """Refuse an output folder that holds anything but an earlier simulation's files."""
+        """Refuse an output folder that overlaps the textures, or holds anything but an
+        earlier simulation's files."""
+        self._out()
         if not self.root.exists():
             return
         if not self.root.is_dir():

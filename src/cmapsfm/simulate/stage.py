@@ -14,7 +14,6 @@ import numpy as np
 
 from .. import __version__
 from ..core import atomic, progress
-from ..core.errors import InputError
 from ..core.executor import Executor, using
 from ..core.options import SimulateOptions, to_dict
 from ..core.workspace import SimulationPaths, Workspace
@@ -82,16 +81,15 @@ def simulate(output: str | Path, opts: SimulateOptions | None = None, *,
         scan_images(textures)  # a missing or empty folder is named now
     paths = SimulationPaths(output, textures)
     paths.check_output()
-    paths.truth_dir  # the output may not overlap the textures
     recipe = {k: v for k, v in to_dict(opts).items() if k != "output"}
-    survey = atomic.read_json(paths.manifest) if paths.manifest.exists() else {}
+    survey = atomic.read_json(paths.manifest)
     if survey.get("recipe") != recipe or survey.get("cmapsfm") != __version__:
         if survey:
             log.info("simulate: other options than the simulation in %s was made with: it is "
                      "made again", paths.root)
         _clear(paths)
         with progress.step("simulate: plan and truth"):
-            survey = _write_truth(paths, _plan(opts, textures), opts, recipe)
+            survey = _write_truth(paths, make_plan(opts, textures), opts, recipe)
     names = [f["name"] for f in survey["frames"]]
     todo = [k for k, name in enumerate(names) if not _frame_path(paths, survey, name).exists()]
     with using(executor) as pool, progress.step("simulate: frames"), \
@@ -105,14 +103,6 @@ def simulate(output: str | Path, opts: SimulateOptions | None = None, *,
         _encode_video(paths, survey)
     return SimulateResult(paths.root, len(names), len(todo), time.perf_counter() - start,
                           survey)
-
-
-def _plan(opts: SimulateOptions, textures: Path | None) -> Plan:
-    try:
-        return make_plan(opts, textures)
-    except MemoryError:
-        raise InputError("the plot's floor and albedo do not fit in memory: a smaller plot "
-                         "or fewer frames") from None
 
 
 def _clear(paths: SimulationPaths) -> None:
