@@ -4,7 +4,7 @@ frames, clear and murky, each reconstructed by four pipelines against the truth.
     python benchmarks/reef_plot.py [--frames 250 500 1000 2000] [--water clear turbid]
         [--pipelines cmapsfm plain global hierarchical] [--rows reef_rows.jsonl]
         [--work DIR] [--textures DIR] [--limit 7200] [--width 1280 --height 720]
-        [--camera-model SIMPLE_RADIAL]
+        [--camera-model SIMPLE_RADIAL] [--table]
 
 - ``cmapsfm``: ``run`` with its defaults (``--camera-model`` aside).
 - ``plain``: plain pycolmap: cameras grouped as cmapsfm groups them, SIFT with COLMAP's
@@ -143,6 +143,7 @@ def _run_mapper(kind: str, plot: Path, out: Path) -> dict:
             "registered": best.num_reg_images() if best else 0, "models": len(models),
             "points": best.num_points3D() if best else 0,
             "shared_seconds": sum(v["seconds"] for v in stages.values() if v is not mapping),
+            "shared_cpu": sum(v["cpu_seconds"] for v in stages.values() if v is not mapping),
             **_accuracy(out / "best" if best else None, plot)}
 
 
@@ -166,7 +167,7 @@ def _one(pipeline: str, plot: Path, out: Path, camera_model: str) -> None:
     else:
         row = _run_mapper(pipeline, plot, out)
     row.update(wall=time.perf_counter() - start + row.pop("shared_seconds", 0.0),
-               cpu=time.process_time() - cpu)
+               cpu=time.process_time() - cpu, shared_cpu=row.pop("shared_cpu", 0.0))
     (out / "row.json").write_text(json.dumps(row, default=str))
     print(json.dumps(row, default=str))
 
@@ -218,6 +219,8 @@ def main() -> None:
     parser.add_argument("--width", type=int, default=1280)
     parser.add_argument("--height", type=int, default=720)
     parser.add_argument("--camera-model", default="SIMPLE_RADIAL")
+    parser.add_argument("--table", action="store_true",
+                        help="only print the table of the rows file's rows")
     parser.add_argument("--one", nargs=4, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.one:
@@ -229,7 +232,7 @@ def main() -> None:
     done = {(r["frames"], r["water"], r["pipeline"], r["size"], r["camera_model"])
             for r in rows}
     size = f"{args.width}x{args.height}"
-    for frames in args.frames:
+    for frames in [] if args.table else args.frames:
         for water in args.water:
             plot = _plot(args.work.resolve(), frames, water, args)
             for pipeline in args.pipelines:
@@ -244,6 +247,8 @@ def main() -> None:
                             args.camera_model], args.limit)}
                 if "unfinished" in row:
                     row["stood_at"] = (out / "stage.txt").read_text()
+                if "cpu" in row:  # plain's features and matching, for global and hierarchical
+                    row["cpu"] += row.pop("shared_cpu", 0.0)
                 rows.append(row)
                 with args.rows.open("a") as f:
                     f.write(json.dumps(row, default=str) + "\n")
@@ -251,7 +256,8 @@ def main() -> None:
                     {k: row.get(k) for k in ("wall", "registered", "models", "points",
                                              "centre_error_of_diagonal", "peak_mb")},
                     default=str), flush=True)
-    table([r for r in rows if r["size"] == size and r["camera_model"] == args.camera_model])
+    table(sorted((r for r in rows if r["size"] == size and r["camera_model"] == args.camera_model),
+                 key=lambda r: (r["frames"], r["water"], PIPELINES.index(r["pipeline"]))))
 
 
 if __name__ == "__main__":
