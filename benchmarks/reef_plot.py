@@ -228,7 +228,9 @@ def main() -> None:
         return
     rows = ([json.loads(line) for line in args.rows.read_text().splitlines() if line.strip()]
             if args.rows.exists() else [])
-    rows = [r for r in rows if "failed" not in r]  # a failed row is tried again
+    # a failed row is tried again, and so is one stopped at a shorter limit than this one
+    rows = [r for r in rows if "failed" not in r
+            and r.get("unfinished", args.limit) >= args.limit]
     done = {(r["frames"], r["water"], r["pipeline"], r["size"], r["camera_model"])
             for r in rows}
     size = f"{args.width}x{args.height}"
