@@ -167,6 +167,12 @@ def test_the_command_writes_a_video_that_frames_names_as_the_truth_does(tmp_path
     capture = cv2.VideoCapture(str(out / "video.mp4"))
     assert int(capture.get(cv2.CAP_PROP_FRAME_COUNT)) == 12
     capture.release()
+    encoded = (out / "video.mp4").stat().st_mtime_ns
+    again = subprocess.run(cmapsfm + ["simulate", "-o", str(out), "--frames", "12", "--video",
+                                      "--textures", str(SAMPLES), "--json", "-j", "1"],
+                           capture_output=True, text=True, env=env)
+    assert json.loads(again.stdout)["rendered"] == 0
+    assert (out / "video.mp4").stat().st_mtime_ns == encoded
     done = subprocess.run(cmapsfm + ["frames", str(out / "video.mp4"), "-w", str(ws),
                                      "--min-motion", "0"], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr

@@ -85,13 +85,15 @@ def simulate(output: str | Path, opts: SimulateOptions | None = None, *,
     survey = atomic.read_json(paths.manifest)
     if survey.get("recipe") != recipe or survey.get("cmapsfm") != __version__:
         if survey:
-            log.info("simulate: other options than the simulation in %s was made with: it is "
-                     "made again", paths.root)
+            log.info("simulate: %s was made with other options; making it again",
+                     paths.root)
         _clear(paths)
         with progress.step("simulate: plan and truth"):
             survey = _write_truth(paths, make_plan(opts, textures), opts, recipe)
     names = [f["name"] for f in survey["frames"]]
-    todo = [k for k, name in enumerate(names) if not _frame_path(paths, survey, name).exists()]
+    encoded = survey["video"] and paths.video.exists()  # its frames are gone, and done
+    todo = [] if encoded else [k for k, name in enumerate(names)
+                               if not _frame_path(paths, survey, name).exists()]
     with using(executor) as pool, progress.step("simulate: frames"), \
             progress.bar("simulate: frames", len(names)) as advance:
         advance(len(names) - len(todo))
@@ -99,7 +101,7 @@ def simulate(output: str | Path, opts: SimulateOptions | None = None, *,
         for outcome in pool.map(_render_task, [(str(paths.root), str(textures or ""), c)
                                                for c in chunks]):
             advance(len(outcome.get()))
-    if survey["video"] and not paths.video.exists():
+    if survey["video"] and not encoded:
         _encode_video(paths, survey)
     return SimulateResult(paths.root, len(names), len(todo), time.perf_counter() - start,
                           survey)
