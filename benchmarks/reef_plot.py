@@ -193,10 +193,13 @@ def table(rows: list[dict]) -> None:
               f"{r.get('rotation_error_deg', '')} | {ratio} |")
     sizes = sorted({r["frames"] for r in rows})
     if len(sizes) > 1:
-        print("\n| water | pipeline | whole-run growth exponent " + " | ".join(
-            f"{a} -> {b}" for a, b in zip(sizes, sizes[1:])) + " |")
+        print("\n| water | pipeline | " + " | ".join(
+            f"growth exponent {a} -> {b}" for a, b in zip(sizes, sizes[1:])) + " |")
+        print("|---|---|" + "---:|" * (len(sizes) - 1))
         for water in sorted({r["water"] for r in rows}):
             for pipeline in PIPELINES:
+                if sum((f, water, pipeline) in by for f in sizes) < 2:
+                    continue
                 cells = []
                 for a, b in zip(sizes, sizes[1:]):
                     ra, rb = by.get((a, water, pipeline)), by.get((b, water, pipeline))
