@@ -693,22 +693,12 @@ class DensePaths(_Layout):
 class SimulationPaths(_Layout):
     """The folder ``cmapsfm simulate`` writes: a survey's frames and the truth of everything.
 
-    ``images/`` (or ``video.mp4``) and ``truth/``: ``sparse/`` (the true cameras, a COLMAP
-    text model), ``surface.ply`` and ``height.tif`` (the true surface), ``albedo.png`` with
-    its world file (the floor's colour seen from above), ``markers.csv`` and ``survey.json``
-    (how it was made). The texture photos are inputs: nothing below them is written.
+    ``images/`` (or ``video.mp4``) and ``truth/`` (:class:`TruthPaths`). The texture photos
+    are inputs: nothing below them is written.
     """
-
-    MANIFEST = "survey.json"
 
     def __init__(self, root: str | Path, textures: Path | None = None) -> None:
         super().__init__(Path(root).resolve(), (textures,) if textures else ())
-
-    @classmethod
-    def truth_model(cls, truth: Path) -> Path | None:
-        """The true cameras' model inside a ``truth/`` folder, or ``None`` if it is not one."""
-        model = truth / "sparse"
-        return model if (truth / cls.MANIFEST).is_file() and model.is_dir() else None
 
     def check_output(self) -> None:
         """Refuse an output folder that overlaps the textures, or holds anything but an
@@ -721,7 +711,7 @@ class SimulationPaths(_Layout):
         known = {"images", "video.mp4", "truth", "frames-to-encode"}
         strangers = sorted(p.name for p in self.root.iterdir()
                            if p.name not in known and not p.name.startswith(".tmp-"))
-        if strangers and not self.manifest.exists():
+        if strangers and not self.truth.manifest.exists():
             raise WorkspaceError(f"output folder holds other files ({', '.join(strangers[:3])}"
                                  f"{', ...' if len(strangers) > 3 else ''}); simulate into an "
                                  "empty or new folder", self.root)
@@ -746,41 +736,56 @@ class SimulationPaths(_Layout):
         return self._out("frames-to-encode", name)
 
     @property
-    def truth_dir(self) -> Path:
-        return self._out("truth")
+    def truth(self) -> "TruthPaths":
+        return TruthPaths(self._out("truth"), self.inputs)
+
+
+class TruthPaths(_Layout):
+    """A simulation's ``truth/``, wherever it has been put since: ``sparse/`` (the true
+    cameras, a COLMAP text model), ``surface.ply`` and ``height.tif`` (the true surface),
+    ``albedo.png`` with its world file (the floor's colour seen from above), ``markers.csv``
+    and ``survey.json`` (how it was made, written last)."""
+
+    def __init__(self, root: str | Path, inputs: tuple[Path, ...] = ()) -> None:
+        super().__init__(Path(root), inputs)
+
+    @property
+    def is_truth(self) -> bool:
+        """Whether the folder is a simulation's finished truth."""
+        return self.manifest.is_file() and self.sparse_dir.is_dir()
 
     @property
     def manifest(self) -> Path:
         """What was simulated, and how (the recipe a rerun compares)."""
-        return self._out("truth", self.MANIFEST)
+        return self._out("survey.json")
 
     @property
     def sparse_dir(self) -> Path:
-        return self._out("truth", "sparse")
+        return self._out("sparse")
 
     def sparse_file(self, name: str) -> Path:
-        return self._out("truth", "sparse", name)
+        return self._out("sparse", name)
 
     @property
     def surface(self) -> Path:
-        return self._out("truth", "surface.ply")
+        return self._out("surface.ply")
 
     @property
     def height(self) -> Path:
-        return self._out("truth", "height.tif")
+        return self._out("height.tif")
 
     @property
     def albedo(self) -> Path:
-        return self._out("truth", "albedo.png")
+        return self._out("albedo.png")
 
     @property
     def albedo_world(self) -> Path:
         """The albedo's world file (six lines: pixel size, rotation, upper-left centre)."""
-        return self._out("truth", "albedo.pgw")
+        return self._out("albedo.pgw")
 
     @property
     def markers(self) -> Path:
-        return self._out("truth", "markers.csv")
+        return self._out("markers.csv")
 
 
 class Ledger:

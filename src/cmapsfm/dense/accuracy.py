@@ -22,12 +22,12 @@ import cv2
 import numpy as np
 
 from ..core import atomic, ply
-from ..core.workspace import SimulationPaths, Workspace
+from ..core.workspace import TruthPaths, Workspace
 from ..image.imageio import read_image
 from ..sfm.groundtruth import load_ground_truth, model_poses, similarity
 from ..sfm.mapping import read_models
 from ..simulate.seafloor import Seafloor
-from ..simulate.truth import read_height
+from ..simulate.truth import read_albedo, read_height
 
 #: Distances (in GSD) the cloud is scored at.
 TAUS = (2, 5)
@@ -43,13 +43,13 @@ def survey_accuracy(ws: Workspace, truth: Path) -> dict:
     """The cloud, height map and orthomosaic of ``ws``'s model 0 against ``truth`` (a
     simulation's ``truth/``); ``{}`` when it is not one or the model has under 3 of its
     cameras. Sections whose output is missing are left out."""
-    truth = Path(truth)
-    if SimulationPaths.truth_model(truth) is None:
+    truth = TruthPaths(truth)
+    if not truth.is_truth:
         return {}
     models = read_models(ws.models())
     if not models:
         return {}
-    est, true = model_poses(models[0]), load_ground_truth(truth)
+    est, true = model_poses(models[0]), load_ground_truth(truth.root)
     names = sorted(set(est) & set(true))
     if len(names) < 3:
         return {}
@@ -59,8 +59,8 @@ def survey_accuracy(ws: Workspace, truth: Path) -> dict:
     def to_truth(points: np.ndarray) -> np.ndarray:
         return s * points @ rot.T + t
 
-    survey = atomic.read_json(truth / SimulationPaths.MANIFEST)
-    floor = read_height(truth / "height.tif")
+    survey = atomic.read_json(truth.manifest)
+    floor = read_height(truth.height)
     gsd = float(survey["gsd_m"])
     out: dict = {"gsd_m": gsd, "scale": s}
     if ws.dense_paths.fused.exists():
@@ -94,9 +94,8 @@ def cloud_scores(cloud: np.ndarray, floor: Seafloor, plot: list[float], gsd: flo
     import open3d as o3d
     from scipy.spatial import cKDTree
 
-    vertices, faces = floor.mesh()
-    scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(o3d.core.Tensor(vertices), o3d.core.Tensor(faces.astype(np.uint32)))
+    scene = floor.raycasting_scene()
+    vertices, _ = floor.mesh()
     near = cloud[_inside(cloud, plot)] if len(cloud) else cloud
     to_surface = scene.compute_distance(o3d.core.Tensor(near.astype(np.float32))).numpy() \
         if len(near) else np.zeros(0)
@@ -146,29 +145,33 @@ def height_error(points: np.ndarray, where: np.ndarray, floor: Seafloor, plot: l
     p = points[filled]
     error = p[:, 2] - floor.height_at(p[:, 0], p[:, 1]) if len(p) else np.zeros(0)
     plot_cells = _inside(where, plot)
+    rmse = float(np.sqrt(np.mean(error ** 2))) if len(p) else None
     return {"cells": int(filled.sum()),
             "coverage": round(float(filled.sum() / max(plot_cells.sum(), 1)), 4),
-            "rmse_m": float(np.sqrt(np.mean(error ** 2))) if len(p) else None,
-            "rmse_gsd": round(float(np.sqrt(np.mean(error ** 2))) / gsd, 3) if len(p) else None,
+            "rmse_m": rmse, "rmse_gsd": round(rmse / gsd, 3) if len(p) else None,
             "median_gsd": round(float(np.median(error)) / gsd, 3) if len(p) else None,
             "median_abs_gsd": round(float(np.median(np.abs(error))) / gsd, 3)
             if len(p) else None}
 
 
-def geolocation_error(points: np.ndarray, colour: np.ndarray, truth: Path, floor: Seafloor,
-                      plot: list[float], gsd: float, cell_m: float) -> dict:
+def geolocation_error(points: np.ndarray, colour: np.ndarray, truth: TruthPaths,
+                      floor: Seafloor, plot: list[float], gsd: float, cell_m: float) -> dict:
     """The orthomosaic against the true albedo sampled where its cells lie: the median
     shift (in GSD) over its tiles that are filled and textured enough to correlate."""
-    albedo = _gray(read_image(truth / "albedo.png"))
-    world = [float(v) for v in (truth / "albedo.pgw").read_text().split()]
-    texel, x0, top = world[0], world[4], world[5]
+    albedo, texel, x0, y0 = read_albedo(truth)
+    albedo = _gray(albedo)
+    tx = ty = texel
     if texel < cell_m:  # the albedo averaged down to the plan's cells first, not aliased
-        factor = texel / cell_m
-        albedo = cv2.resize(albedo, None, fx=factor, fy=factor, interpolation=cv2.INTER_AREA)
-        x0, top, texel = x0 - texel / 2 + cell_m / 2, top + texel / 2 - cell_m / 2, cell_m
+        rows, cols = albedo.shape
+        albedo = cv2.resize(albedo, (max(1, round(cols * texel / cell_m)),
+                                     max(1, round(rows * texel / cell_m))),
+                            interpolation=cv2.INTER_AREA)
+        # the texels as resized: whole pixels over the same extent, a little off cell_m
+        tx, ty = texel * cols / albedo.shape[1], texel * rows / albedo.shape[0]
+        x0, y0 = x0 - texel / 2 + tx / 2, y0 - texel / 2 + ty / 2
     filled = np.isfinite(points[..., 2])
-    map_x = np.where(filled, (points[..., 0] - x0) / texel, -1).astype(np.float32)
-    map_y = np.where(filled, (top - points[..., 1]) / texel, -1).astype(np.float32)
+    map_x = np.where(filled, (points[..., 0] - x0) / tx, -1).astype(np.float32)
+    map_y = np.where(filled, (points[..., 1] - y0) / ty, -1).astype(np.float32)
     expected = cv2.remap(albedo, map_x, map_y, cv2.INTER_LINEAR, borderValue=0)
     seen = _gray(colour)
     usable = filled & _inside(points, plot)

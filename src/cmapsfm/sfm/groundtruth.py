@@ -18,7 +18,7 @@ import numpy as np
 
 from ..core.colmap import pycolmap
 from ..core.errors import InputError
-from ..core.workspace import SimulationPaths
+from ..core.workspace import TruthPaths
 
 
 @dataclass(frozen=True)
@@ -34,9 +34,8 @@ def load_ground_truth(path: str | Path) -> dict[str, Pose]:
     path = Path(path)
     if path.is_file() and path.name.endswith("_par.txt"):
         return _middlebury(path)
-    simulated = SimulationPaths.truth_model(path) if path.is_dir() else None
-    if simulated is not None:
-        return _colmap(simulated)
+    if path.is_dir() and TruthPaths(path).is_truth:
+        return _colmap(TruthPaths(path).sparse_dir)
     if path.is_dir() and any(path.glob("*.camera")):
         return _strecha(path)
     if path.is_dir() and ((path / "images.bin").exists() or (path / "images.txt").exists()):

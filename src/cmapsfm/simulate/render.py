@@ -28,10 +28,7 @@ class Renderer:
                  water: Water, depth: float, light: float) -> None:
         import open3d as o3d
 
-        vertices, faces = floor.mesh()
-        self._scene = o3d.t.geometry.RaycastingScene()
-        self._scene.add_triangles(o3d.core.Tensor(vertices),
-                                  o3d.core.Tensor(faces.astype(np.uint32)))
+        self._scene = floor.raycasting_scene()
         self._o3d = o3d
         self.floor, self.camera, self.water, self.light = floor, camera, water, light
         self.ambient = water.ambient(depth)

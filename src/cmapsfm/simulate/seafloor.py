@@ -52,6 +52,15 @@ class Seafloor:
         faces = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
         return vertices, faces
 
+    def raycasting_scene(self):
+        """The surface in an Open3D ray-casting scene (rays cast, distances to it)."""
+        import open3d as o3d
+
+        vertices, faces = self.mesh()
+        scene = o3d.t.geometry.RaycastingScene()
+        scene.add_triangles(o3d.core.Tensor(vertices), o3d.core.Tensor(faces.astype(np.uint32)))
+        return scene
+
 
 def noise(shape: tuple[int, int], cells: float, rng: np.random.Generator) -> np.ndarray:
     """Smooth noise of unit standard deviation whose features are about ``cells`` grid cells

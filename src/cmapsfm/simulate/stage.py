@@ -16,7 +16,7 @@ from .. import __version__
 from ..core import atomic, progress
 from ..core.executor import Executor, using
 from ..core.options import SimulateOptions, to_dict
-from ..core.workspace import SimulationPaths, Workspace
+from ..core.workspace import SimulationPaths, TruthPaths, Workspace
 from ..image.imageio import read_image, scan_images
 from .plan import DICTIONARY, Plan, make_plan
 from .truth import write_albedo, write_cameras, write_height, write_markers, write_surface
@@ -82,7 +82,7 @@ def simulate(output: str | Path, opts: SimulateOptions | None = None, *,
     paths = SimulationPaths(output, textures)
     paths.check_output()
     recipe = {k: v for k, v in to_dict(opts).items() if k != "output"}
-    survey = atomic.read_json(paths.manifest)
+    survey = atomic.read_json(paths.truth.manifest)
     if survey.get("recipe") != recipe or survey.get("cmapsfm") != __version__:
         if survey:
             log.info("simulate: %s was made with other options; making it again",
@@ -109,7 +109,7 @@ def simulate(output: str | Path, opts: SimulateOptions | None = None, *,
 
 def _clear(paths: SimulationPaths) -> None:
     """Remove an earlier simulation's outputs (check_output made sure they are)."""
-    for folder in (paths.images_dir, paths.truth_dir, paths.scratch_dir):
+    for folder in (paths.images_dir, paths.truth.root, paths.scratch_dir):
         if folder.is_dir():
             shutil.rmtree(folder)
     paths.video.unlink(missing_ok=True)
@@ -127,11 +127,12 @@ def _write_truth(paths: SimulationPaths, plan: Plan, opts: SimulateOptions,
                  recipe: dict) -> dict:
     """Every truth file, then ``survey.json`` last: its presence means the truth is whole."""
     names = _names(plan, opts)
-    write_cameras(paths, plan.camera, names, plan.poses)
-    write_surface(paths.surface, plan.floor)
-    write_height(paths.height, plan.floor)
-    write_albedo(paths, plan.albedo, plan.floor, plan.texel)
-    write_markers(paths.markers, plan.boards, DICTIONARY)
+    truth = paths.truth
+    write_cameras(truth, plan.camera, names, plan.poses)
+    write_surface(truth.surface, plan.floor)
+    write_height(truth.height, plan.floor)
+    write_albedo(truth, plan.albedo, plan.floor, plan.texel)
+    write_markers(truth.markers, plan.boards, DICTIONARY)
     across, along = plan.camera.footprint(opts.altitude)
     water = WATERS[opts.water].scaled(opts.water_scale)
     survey = {
@@ -150,7 +151,7 @@ def _write_truth(paths: SimulationPaths, plan: Plan, opts: SimulateOptions,
     survey["frames"] = [{"name": n, "time": p.time, "R": p.R.ravel().tolist(),
                          "C": p.C.tolist(), "velocity": p.velocity.tolist()}
                         for n, p in zip(names, plan.poses)]
-    atomic.write_json(paths.manifest, survey)
+    atomic.write_json(truth.manifest, survey)
     return survey
 
 
@@ -167,7 +168,8 @@ def _render_task(item: tuple[str, str, tuple[int, ...]]) -> list[int]:
 
     root, textures, indices = item
     paths = SimulationPaths(root, Path(textures) if textures else None)
-    survey, renderer = _renderer(str(paths.manifest), paths.manifest.stat().st_mtime_ns)
+    truth = paths.truth
+    survey, renderer = _renderer(str(truth.root), truth.manifest.stat().st_mtime_ns)
     opts = survey["recipe"]
     fx, width = survey["camera"]["params"][0], survey["camera"]["width"]
     exif = None if survey["video"] else piexif.dump({
@@ -186,24 +188,24 @@ def _render_task(item: tuple[str, str, tuple[int, ...]]) -> list[int]:
 
 
 @functools.lru_cache(maxsize=1)
-def _renderer(manifest: str, mtime_ns: int):
-    """The survey and its renderer, made once per worker from the truth files."""
+def _renderer(truth_dir: str, mtime_ns: int):
+    """The survey and its renderer, made once per worker from the truth files (the
+    manifest's time tells a new simulation in the same folder)."""
     from .camera import Camera
     from .render import Renderer
-    from .truth import read_height
+    from .truth import read_albedo, read_height
     from .water import Water
 
-    survey = atomic.read_json(Path(manifest))
-    truth = Path(manifest).parent
-    floor = read_height(truth / "height.tif")
-    albedo = np.ascontiguousarray(read_image(truth / "albedo.png")[::-1])
+    truth = TruthPaths(truth_dir)
+    survey = atomic.read_json(truth.manifest)
+    floor = read_height(truth.height)
+    albedo, texel, _, _ = read_albedo(truth)
     cam = survey["camera"]
     camera = Camera(cam["width"], cam["height"], *cam["params"])
     w = survey["water_model"]
     water = Water(tuple(w["attenuation"]), tuple(w["backscatter"]), tuple(w["veil"]))
     opts = survey["recipe"]
-    return survey, Renderer(floor, albedo, survey["albedo_texel_m"], camera, water,
-                            opts["depth"], opts["light"])
+    return survey, Renderer(floor, albedo, texel, camera, water, opts["depth"], opts["light"])
 
 
 def _encode_video(paths: SimulationPaths, survey: dict) -> None:

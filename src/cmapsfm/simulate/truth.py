@@ -11,14 +11,14 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..core import atomic
-from ..core.workspace import SimulationPaths
-from ..image.imageio import write_image
+from ..core.workspace import TruthPaths
+from ..image.imageio import read_image, write_image
 from .camera import Camera
 from .paths import Pose
 from .seafloor import Board, Seafloor
 
 
-def write_cameras(paths: SimulationPaths, camera: Camera, names: list[str],
+def write_cameras(paths: TruthPaths, camera: Camera, names: list[str],
                   poses: list[Pose]) -> None:
     """``truth/sparse/``: one OPENCV camera, every frame's pose, no points."""
     params = " ".join(_num(v) for v in camera.params)
@@ -85,7 +85,7 @@ def read_height(path: Path) -> Seafloor:
                     float(t.f) - (heights.shape[0] - 0.5) * cell, cell)
 
 
-def write_albedo(paths: SimulationPaths, albedo: np.ndarray, floor: Seafloor,
+def write_albedo(paths: TruthPaths, albedo: np.ndarray, floor: Seafloor,
                  texel: float) -> None:
     """``albedo.png`` north up, and its world file (pixel size, rotation, upper-left pixel's
     centre)."""
@@ -94,6 +94,14 @@ def write_albedo(paths: SimulationPaths, albedo: np.ndarray, floor: Seafloor,
     top = y_min + (albedo.shape[0] - 1) * texel
     atomic.write_text(paths.albedo_world,
                       "".join(_num(v) + "\n" for v in (texel, 0, 0, -texel, x_min, top)))
+
+
+def read_albedo(paths: TruthPaths) -> tuple[np.ndarray, float, float, float]:
+    """The albedo :func:`write_albedo` wrote: ``(rows, cols, 3)`` uint8 with row 0 south (as
+    the floor's heights), its texel in metres, and the south-west texel's centre ``x0, y0``."""
+    albedo = np.ascontiguousarray(read_image(paths.albedo)[::-1])
+    texel, _, _, _, x0, top = (float(v) for v in paths.albedo_world.read_text().split())
+    return albedo, texel, x0, top - (albedo.shape[0] - 1) * texel
 
 
 def write_markers(path: Path, boards: list[Board], dictionary: str) -> None:
