@@ -300,3 +300,57 @@ def test_ctrl_c_to_the_process_group_is_one_clean_line_and_no_worker_traceback(t
     assert proc.returncode == errors.INTERRUPTED, err
     assert err.strip() == "cmapsfm: interrupted; rerun the same command to resume", err
     assert not alive, [p.pid for p in alive]
+
+
+def test_sigkill_to_the_main_process_alone_leaves_no_worker_behind(tmp_path):
+    """The main process SIGKILLed alone (the OOM killer picks one process): it cannot stop its
+    pool, so the workers, the forkserver and its resource tracker must end by themselves."""
+    import psutil
+
+    images = tmp_path / "images"
+    images.mkdir()
+    frames = sorted(SAMPLES.glob("*.jpg"))
+    for k in range(48):
+        shutil.copy2(frames[k % len(frames)], images / f"f{k:03d}.jpg")
+    proc = subprocess.Popen(cli("enhance", images, "-w", tmp_path / "ws", "-j", "2", "-q"),
+                            stderr=subprocess.DEVNULL, env=ENV)
+    main = psutil.Process(proc.pid)
+    for _ in range(600):
+        helpers = [c for c in main.children(recursive=True) if c.status() != "zombie"]
+        if len(helpers) >= 4:  # the resource tracker, the forkserver and its two workers
+            break
+        time.sleep(0.05)
+    else:
+        proc.kill()
+        pytest.fail("no workers started")
+    proc.kill()
+    try:
+        assert proc.wait(timeout=30) == -signal.SIGKILL  # the kill landed
+        _, alive = psutil.wait_procs(helpers, timeout=20)
+    finally:
+        for helper in helpers:
+            if helper.is_running() and helper.status() != "zombie":
+                helper.kill()
+    assert not alive, [(p.pid, p.cmdline()[-1][:60]) for p in alive]
+
+
+def test_sigterm_while_pycolmap_loads_ends_the_process_without_a_crash_trace():
+    """pycolmap installs glog's crash handler as it loads; SIGTERM in that window once hung a
+    worker in the handler (it is not async-signal safe) and so the run that stopped it. Sweep
+    the signal over the import: every process ends by SIGTERM, at once, with no crash trace."""
+    code = "import cmapsfm.core.colmap\nimport time\ntime.sleep(60)"
+    start = time.monotonic()
+    subprocess.run([sys.executable, "-c", code.split("\n")[0]], env=ENV, check=True)
+    load = time.monotonic() - start
+    for k in range(40):
+        proc = subprocess.Popen([sys.executable, "-c", code], stderr=subprocess.PIPE,
+                                text=True, env=ENV)
+        time.sleep(load * 1.2 * k / 40)
+        proc.send_signal(signal.SIGTERM)
+        try:
+            _, err = proc.communicate(timeout=15)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            pytest.fail(f"hung after SIGTERM {load * 1.2 * k / 40:.3f} s into its start")
+        assert proc.returncode == -signal.SIGTERM, err
+        assert "SIGTERM" not in err, err

@@ -13,14 +13,21 @@ from typing import Iterator
 
 import cmapsfm  # noqa: F401  (imports zlib and cv2 first)
 
+# pycolmap installs glog's failure handler, which prints a stack trace on SIGTERM too, and can
+# deadlock doing so (it is not async-signal safe: a worker stopped while importing hung in it).
+# A batch scheduler ending a job or a pool stopping a worker is not a crash: SIGTERM is held
+# back while pycolmap loads, then given back its handler (crash signals keep glog's traces) and
+# delivered. Only the main thread may set handlers.
+_main_thread = threading.current_thread() is threading.main_thread()
+if _main_thread:
+    _mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTERM})
 _on_sigterm = signal.getsignal(signal.SIGTERM)
 import pycolmap  # noqa: E402
 
-# pycolmap installs glog's failure handler, which prints a stack trace on SIGTERM too. A batch
-# scheduler ending a job or Dask stopping a worker is not a crash: give SIGTERM back its handler
-# (crash signals keep glog's traces). Only the main thread may set handlers.
-if _on_sigterm is not None and threading.current_thread() is threading.main_thread():
-    signal.signal(signal.SIGTERM, _on_sigterm)
+if _main_thread:
+    if _on_sigterm is not None:
+        signal.signal(signal.SIGTERM, _on_sigterm)
+    signal.pthread_sigmask(signal.SIG_SETMASK, _mask)
 
 __all__ = ["pycolmap", "quiet_logs", "logs_to", "link_latest_log", "native_stderr_muted"]
 

@@ -20,6 +20,7 @@ import multiprocessing
 import os
 import signal
 import threading
+import time
 from abc import ABC, abstractmethod
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -27,7 +28,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator
 
 from .. import __version__
-from .errors import ClusterError, CmapsfmError, Terminated
+from .errors import TERMINATED, ClusterError, CmapsfmError, Terminated
 from .options import ExecutorOptions
 
 log = logging.getLogger(__name__)
@@ -140,7 +141,7 @@ class LocalExecutor(Executor):
         if self._pool is None:
             self._pool = cf.ProcessPoolExecutor(
                 self.workers, mp_context=multiprocessing.get_context("forkserver"),
-                initializer=_start_worker)
+                initializer=_start_worker, initargs=(os.getpid(),))
         pool = self._pool
         finished = False
         try:
@@ -174,15 +175,51 @@ class LocalExecutor(Executor):
         workers = list((getattr(pool, "_processes", None) or {}).values())
         for worker in workers:
             worker.terminate()
+        for worker in workers:  # one that cannot take SIGTERM now (mid-import) takes SIGKILL
+            worker.join(STOP_GRACE_S)
+            if worker.is_alive():
+                worker.kill()
         # then let the pool's own thread see them gone and release its queues and locks
         pool.shutdown(wait=True, cancel_futures=True)
 
 
-def _start_worker() -> None:
+#: Seconds a stopped worker has to end on SIGTERM before it is killed.
+STOP_GRACE_S = 5.0
+#: How often a local worker checks that the process that started it is still there.
+ORPHAN_CHECK_S = 1.0
+
+
+def _start_worker(driver: int) -> None:
     """A local worker leaves Ctrl-C to the main process, which stops it (a terminal sends
-    SIGINT to the whole process group: each worker would print its own traceback)."""
+    SIGINT to the whole process group: each worker would print its own traceback), and ends
+    itself when the driver is gone: a SIGKILLed driver cannot stop its pool."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    from . import colmap  # noqa: F401  (pycolmap loads before any thread: see there)
+
     limit_threads()
+    threading.Thread(target=_exit_when_gone, args=(driver,), daemon=True,
+                     name="cmapsfm-orphan-check").start()
+
+
+def _exit_when_gone(pid: int) -> None:
+    while _alive(pid):
+        time.sleep(ORPHAN_CHECK_S)
+    os._exit(TERMINATED)
+
+
+def _alive(pid: int) -> bool:
+    """Whether process ``pid`` runs (a zombie, dead but not yet reaped, does not)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except FileNotFoundError:
+        return False
+    except OSError:  # pragma: no cover - no procfs: existence is all that can be asked
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return False
+        return True
+    return stat.rpartition(")")[2].split()[0] != "Z"
 
 
 #: Items larger than this go to the workers by ``scatter``, not inside the task graph.
