@@ -277,7 +277,7 @@ CASES = [
     Case("spaces_and_non_ascii_names", odd_names, ("enhance", "{images}", "-w", "{ws}"),
          errors.OK, check=same_names_and_shapes),
     Case("names_differ_by_case", case_twins, ("enhance", "{images}", "-w", "{ws}"),
-         errors.BAD_INPUT, "two images differ only by case"),
+         errors.OK, check=same_names_and_shapes),  # two images where the workspace keeps both
     Case("symlink_loops", symlink_loop, ("enhance", "{images}", "-w", "{ws}"),
          errors.BAD_INPUT, "self.jpg: broken or looping symbolic link"),
     Case("unreadable_file", unreadable, ("enhance", "{images}", "-w", "{ws}"),

@@ -131,7 +131,7 @@ class Context:
         else:
             from .image.imageio import scan_images
 
-            scan_images(images)
+            scan_images(images, case_twins=True)  # told apart or not where the workspace is
         return Workspace.create(workspace, images).lock()
 
     def executor(self, ws):

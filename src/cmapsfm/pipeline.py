@@ -19,8 +19,7 @@ from .core.executor import Executor, using
 from .core.options import EnhanceOptions, FeatureOptions, PipelineOptions, SelectOptions
 from .core.workspace import Workspace
 from .dense.stage import DenseResult, dense
-from .image.batch import BatchResult
-from .image.imageio import scan_images
+from .image.batch import BatchResult, scan_inputs
 from .image.stages import enhance
 from .image.variants import NO_COLORMAP, PER_IMAGE, check_variant
 from .page import PageResult, report_page
@@ -117,7 +116,7 @@ def select(ws: Workspace, opts: PipelineOptions | None = None, *,
     link under no candidate is weighed at once and, when nothing can make a model, recorded
     as a no that ``reconstruct`` raises before any build."""
     opts = opts or PipelineOptions()
-    needed = min_model_size(opts.reconstruct.min_model_size, len(scan_images(ws.source).names))
+    needed = min_model_size(opts.reconstruct.min_model_size, len(scan_inputs(ws).names))
     return select_colormap(ws, opts.select, enhance_opts=opts.enhance,
                            feature_opts=opts.features, on_error=opts.input.on_error,
                            model_size=needed, executor=executor)

@@ -27,6 +27,7 @@ against every writer but the one that extracts them (:attr:`Workspace.frames_dir
 from __future__ import annotations
 
 import fcntl
+import functools
 import json
 import os
 import shutil
@@ -233,6 +234,17 @@ class Workspace(_Layout):
             probe.unlink()
         except OSError as err:
             raise WorkspaceError(f"workspace is not writable: {err.strerror}", self.root) from None
+
+    @functools.cached_property
+    def case_sensitive(self) -> bool:
+        """Whether the workspace's file system tells ``a.jpg`` from ``A.jpg`` (not so on
+        macOS's and Windows' defaults, nor on FAT and exFAT disks)."""
+        probe = self._out(".case-probe")
+        probe.write_bytes(b"")
+        try:
+            return not self._out(".CASE-PROBE").exists()
+        finally:
+            probe.unlink()
 
     # -- layout --------------------------------------------------------------------------------
     @staticmethod

@@ -18,7 +18,7 @@ from ..core import progress
 from ..core.errors import CmapsfmError, InputError
 from ..core.executor import Executor, using
 from ..core.workspace import Workspace
-from .imageio import read_image, scan_images
+from .imageio import ImageScan, read_image, scan_images
 
 log = logging.getLogger(__name__)
 
@@ -33,6 +33,12 @@ class ImageTask(Protocol):
 
     def __call__(self, name: str, src: Path, dst: Path) -> None: ...
 
+
+
+def scan_inputs(ws: Workspace) -> ImageScan:
+    """The input images of ``ws``; names that differ only by case are two images wherever the
+    workspace keeps them apart."""
+    return scan_images(ws.source, case_twins=ws.case_sensitive)
 
 @dataclass
 class BatchResult:
@@ -69,7 +75,7 @@ def run_batch(ws: Workspace, *, stage: str, task: ImageTask, output_dir: Path | 
     start = time.perf_counter()
     if output_dir is not None:  # what a killed run was writing: never a finished output
         ws.clear_partial(output_dir)
-    scan = scan_images(ws.source)
+    scan = scan_inputs(ws)
     result = BatchResult(output_dir=output_dir, images=len(scan.names) + len(scan.rejected),
                          names=list(scan.names))
     for name, why in scan.rejected:

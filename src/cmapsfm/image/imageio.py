@@ -45,18 +45,22 @@ class ImageScan:
     rejected: list[tuple[str, str]] = field(default_factory=list)
 
 
-def scan_images(folder: str | Path) -> ImageScan:
+def scan_images(folder: str | Path, *, case_twins: bool = False) -> ImageScan:
     """List the images below ``folder`` as sorted POSIX paths relative to it (COLMAP's names).
 
     Hidden files and folders are skipped; other non-image files are ignored. Files with an image
     suffix that cannot be used (unsupported format, broken or looping symlink) are listed in
-    ``rejected``. Folder symlinks are followed once (loops are cut).
+    ``rejected``. Folder symlinks are followed once (loops are cut). Names are kept exactly as
+    the file system gives them (no Unicode normalisation, spaces and quotes included).
+
+    ``case_twins``: whether two names that differ only by case may both be listed; say so only
+    where the outputs made per image keep them apart (``Workspace.case_sensitive``).
 
     Raises
     ------
     InputError
-        ``folder`` is missing or not a folder, holds no usable images, or holds two images whose
-        names differ only by case (they would collide on many file systems).
+        ``folder`` is missing or not a folder, holds no usable images, or, unless
+        ``case_twins``, holds two images whose names differ only by case.
     """
     folder = Path(folder)
     if not folder.exists():
@@ -103,11 +107,12 @@ def scan_images(folder: str | Path) -> ImageScan:
     walk(folder, "")
     scan.names.sort()
     lower: dict[str, str] = {}
-    for name in scan.names:
+    for name in [] if case_twins else scan.names:
         other = lower.setdefault(name.lower(), name)
         if other != name:
             raise InputError(
-                f"two images differ only by case ({other} and {name}); rename one", folder / name)
+                f"two images differ only by case ({other} and {name}), and the workspace's file "
+                "system does not tell them apart; rename one", folder / name)
     if not scan.names:
         why = f"; {len(scan.rejected)} file(s) rejected, first: {scan.rejected[0][0]}: " \
               f"{scan.rejected[0][1]}" if scan.rejected else ""

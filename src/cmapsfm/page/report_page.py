@@ -12,7 +12,7 @@ from ..core.errors import WorkspaceError
 from ..core.executor import Executor
 from ..core.options import ReportOptions
 from ..core.workspace import Workspace
-from ..image.imageio import scan_images
+from ..image.batch import scan_inputs
 from ..select.selection import read_selection
 from ..sfm.mapping import read_models
 from ..sfm.report import load_report
@@ -46,7 +46,7 @@ def load_sources(ws: Workspace, opts: ReportOptions) -> Sources:
         raise WorkspaceError("nothing to report yet: run 'cmapsfm run', 'select-colormap' or "
                              "'reconstruct' first", ws.root)
     names, links = read_links(ws.database_path) if ws.database_path.exists() else \
-        (scan_images(ws.source).names, {})
+        (scan_inputs(ws).names, {})
     return Sources(ws=ws, opts=opts, enhance_opts=ws.saved_options("enhance"), report=report,
                    selection=selection, names=names, links=links, models=models)
 

@@ -23,9 +23,9 @@ from ..core.errors import InputError, OptionsError
 from ..core.executor import Executor, using
 from ..core.options import EnhanceOptions, FeatureOptions, SelectOptions, to_dict
 from ..core.workspace import Workspace
-from ..image.batch import readable_images
+from ..image.batch import readable_images, scan_inputs
 from ..image.colormaps import COLORMAPS, check_name
-from ..image.imageio import read_image, scan_images, sequence_order
+from ..image.imageio import read_image, sequence_order
 from ..image.sift import resize_long_side
 from ..image.variants import NO_COLORMAP, variant_gray
 from .evidence import Evidence, Question
@@ -144,7 +144,7 @@ def _select(ws: Workspace, opts: SelectOptions, enhance_opts: EnhanceOptions,
         raise InputError(f"need at least 2 images to compare colormaps, found {len(readable)}",
                          ws.source)
     good = set(readable)
-    names = [n for n in sequence_order(scan_images(ws.source).names, opts.order) if n in good]
+    names = [n for n in sequence_order(scan_inputs(ws).names, opts.order) if n in good]
     ws.save_options("enhance", enhance_opts)
     ws.save_options("select", opts)
 

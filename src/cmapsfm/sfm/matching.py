@@ -191,7 +191,7 @@ def walk_order(pairs: list[tuple[int, int]]) -> list[int]:
 
 
 class _Payloads:
-    """A batch's pairs with each image's name, camera, keypoints and descriptors (recently
+    """A batch's pairs with each image's camera, keypoints and descriptors (recently
     used images are kept, so consecutive batches read the database less)."""
 
     def __init__(self, db, keep: int = 4 * MAX_TILE) -> None:
@@ -210,7 +210,7 @@ class _Payloads:
             self._cache.move_to_end(image_id)
             return self._cache[image_id]
         image = self._images[image_id]
-        data = (image.name, self._cameras[image.camera_id], self.db.read_keypoints(image_id),
+        data = (self._cameras[image.camera_id], self.db.read_keypoints(image_id),
                 np.asarray(self.db.read_descriptors(image_id).data))
         self._cache[image_id] = data
         if len(self._cache) > self.keep:
@@ -221,7 +221,7 @@ class _Payloads:
 class MatchBatch:
     """Worker side: COLMAP's matcher and verifier on one batch, in a temporary database.
 
-    ``(images, pairs)`` in, where ``images`` maps image ids to ``(name, camera, keypoints,
+    ``(images, pairs)`` in, where ``images`` maps image ids to ``(camera, keypoints,
     descriptors)``; ``([(id1, id2, matches, two_view_geometry), ...], (cpu s, peak MB))`` out.
     """
 
@@ -237,16 +237,18 @@ class MatchBatch:
         with tempfile.TemporaryDirectory(prefix="batch-", dir=here) as tmp:
             database, pair_list = Path(tmp) / "batch.db", Path(tmp) / "pairs.txt"
             with pycolmap.Database.open(str(database)) as db:
-                for image_id, (name, camera, keypoints, descriptors) in images.items():
+                for image_id, (camera, keypoints, descriptors) in images.items():
                     if not db.exists_camera(camera.camera_id):
                         db.write_camera(camera, use_camera_id=True)
-                    db.write_image(pycolmap.Image(name=name, camera_id=camera.camera_id,
+                    # named by id: COLMAP's pair list splits lines at spaces, and a user's
+                    # file name may hold any character; the results are read back by id
+                    db.write_image(pycolmap.Image(name=str(image_id),
+                                                  camera_id=camera.camera_id,
                                                   image_id=image_id), use_image_id=True)
                     db.write_keypoints(image_id, keypoints)
                     db.write_descriptors(image_id, pycolmap.FeatureDescriptors(
                         pycolmap.FeatureExtractorType.SIFT, descriptors))
-            pair_list.write_text("".join(f"{images[a][0]} {images[b][0]}\n" for a, b in pairs),
-                                 encoding="utf-8")
+            pair_list.write_text("".join(f"{a} {b}\n" for a, b in pairs), encoding="utf-8")
             matching, verification = matching_options(self.opts, threads=self.threads)
             pairing = pycolmap.ImportedPairingOptions()
             pairing.match_list_path = str(pair_list)

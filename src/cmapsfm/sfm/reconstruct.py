@@ -25,8 +25,7 @@ from ..core.executor import Executor, using
 from ..core.options import EnhanceOptions, FeatureOptions, ReconstructOptions, to_dict
 from ..core.state import StageState
 from ..core.workspace import ModelPaths, Workspace
-from ..image.batch import readable_images
-from ..image.imageio import scan_images
+from ..image.batch import readable_images, scan_inputs
 from ..image.variants import PER_IMAGE, check_variant
 from . import measurements, usable
 from .features import extract_variant_features, features_of, features_recipe, import_cameras
@@ -60,7 +59,7 @@ class ReconstructResult:
 
 def image_names(ws: Workspace) -> list[str]:
     """The input images; fewer than 2 cannot be reconstructed."""
-    names = scan_images(ws.source).names
+    names = scan_inputs(ws).names
     if len(names) < 2:
         raise InputError(f"need at least 2 images to reconstruct, found {len(names)}", ws.source)
     return names

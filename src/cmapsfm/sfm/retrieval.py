@@ -11,7 +11,6 @@ squared, so a survey's loop closures (the diver back over the bow) cost as much 
 from __future__ import annotations
 
 import logging
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -113,12 +112,10 @@ def similar_pairs(database: Path, per_image: int, *, tree: Path, user_tree: bool
     pairing.num_images = per_image + 1  # an image finds itself first
     pairing.max_num_features = MAX_FEATURES
     pairing.num_threads = threads
-    with tempfile.TemporaryDirectory(prefix="cmapsfm-retrieval-") as scratch, \
-            pycolmap.Database.open(str(database)) as db:
-        if queries is not None:  # COLMAP queries only the images its match list names
-            pairing.match_list_path = str(Path(scratch) / "queries.txt")
-            Path(pairing.match_list_path).write_text("".join(f"{q}\n" for q in queries))
-        found = pycolmap.VocabTreePairGenerator(pairing, db).all_pairs() if queries != [] \
-            else []
+    with pycolmap.Database.open(str(database)) as db:
+        ids = {im.name: im.image_id for im in db.read_all_images()}
+        query_ids = [] if queries is None else [ids[q] for q in queries]  # [] queries all
+        found = pycolmap.VocabTreePairGenerator(pairing, db, query_ids).all_pairs() \
+            if queries != [] else []
     pairs = sorted({(min(a, b), max(a, b)) for a, b in found if a != b})
     return Retrieval(pairs, tree, not user_tree, time.perf_counter() - start)
