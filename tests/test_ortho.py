@@ -10,8 +10,10 @@ import pytest
 from click.testing import CliRunner
 
 from cmapsfm.cli import main
+from cmapsfm.core.geotiff import world_file
+from cmapsfm.core.ply import read_cloud
 from cmapsfm.core.workspace import Workspace
-from cmapsfm.dense.ortho import rasterize, scale_bar_length, world_file
+from cmapsfm.dense.ortho import rasterize, scale_bar_length
 from cmapsfm.image.imageio import read_image
 from cmapsfm.sfm.frame import Frame
 from cmapsfm.sfm.scale import detect_markers, marker_dictionary
@@ -113,6 +115,92 @@ def test_the_height_map_holds_the_box_top_and_the_floor(plan):
     assert 0.1 < record["coverage"] <= 1.0
     page = ws.report_html.read_text()
     assert 'id="site-plan"' in page and "orthomosaic" in page
+
+
+@pytest.mark.slow
+def test_the_geotiffs_hold_the_plan_where_a_gis_reads_it(plan):
+    """Read back by tifffile (no GDAL: an independent reader of the tags) and by rasterio: a
+    Cloud-Optimized layout, the transform of the world files, float heights, the alpha band."""
+    import rasterio
+    import tifffile
+
+    ws, summary = plan
+    record = json.loads(ws.ortho_file("ortho.json").read_text())
+    heights_tif, mosaic_tif = ws.ortho_file("height.tif"), ws.ortho_file("orthomosaic.tif")
+    assert summary["geotiffs"] == [str(mosaic_tif), str(heights_tif)]
+    (left, top), gsd = record["upper_left"], record["gsd"]
+    with tifffile.TiffFile(heights_tif) as tif:
+        page = tif.pages[0]
+        heights = page.asarray()
+        scale = page.tags["ModelPixelScaleTag"].value
+        tie = page.tags["ModelTiepointTag"].value
+        assert page.is_tiled and len(tif.pages) > 1  # tiles, and overviews after the image
+        assert page.tags["GDAL_NODATA"].value.strip("\x00 ") == "nan"
+    assert heights.dtype == np.float32 and heights.shape == tuple(record["size"][::-1])
+    assert scale[:2] == pytest.approx((gsd, gsd))
+    assert tie[3:5] == pytest.approx((left, top))  # the north-west pixel's corner
+    world = [float(v) for v in ws.ortho_file("height.pgw").read_text().split()]
+    assert world[4:] == pytest.approx([left + gsd / 2, top - gsd / 2])  # its centre
+
+    up = np.array(record["axes"]["up"])
+    floor_col, floor_row = _to_cell(record, np.array([1.5, 0.3, 0.0]))
+    top_col, top_row = _to_cell(record, np.array([-0.5, 1.6, 0.8]))
+    rise = heights[int(top_row), int(top_col)] - heights[int(floor_row), int(floor_col)]
+    assert rise == pytest.approx(0.8 * (up @ [0, 0, 1]), abs=0.01)
+
+    with rasterio.open(mosaic_tif) as src:
+        assert src.tags(ns="IMAGE_STRUCTURE")["LAYOUT"] == "COG" and src.overviews(1)
+        assert src.count == 4 and src.colorinterp[3].name == "alpha"
+        wkt = src.crs.to_wkt()  # a local CRS; the model was never scaled, and it says so
+        assert not src.crs.is_epsg_code and "Easting" in wkt and "unscaled model units" in wkt
+        assert src.tags()["units"] == "model units"
+        assert src.transform.a == pytest.approx(gsd) and src.transform.f == pytest.approx(top)
+        rgba = np.moveaxis(src.read(), 0, -1)
+    png = read_image(ws.ortho_file("orthomosaic.png"))
+    assert np.array_equal(rgba, png)
+    assert np.array_equal(np.isnan(heights), png[..., 3] == 0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("fmt", ["las", "laz"])
+def test_the_las_cloud_lies_over_the_geotiffs(plan, fmt):
+    """``export --format las|laz``: read back by laspy, every dense point in its colour, in the
+    plan's frame, so that each cell's highest point is the height map's value there."""
+    import laspy
+    import rasterio
+
+    ws, _ = plan
+    done = CliRunner().invoke(main, ["export", "-w", str(ws.root), "--format", fmt, "--json"])
+    assert done.exit_code == 0, done.stderr
+    summary = json.loads(done.stdout)
+    path = ws.export_file(f"cloud.{fmt}")
+    assert summary["paths"] == [str(path)] and summary["cloud"] == "dense"
+    cloud = laspy.read(str(path))
+    assert cloud.header.version.minor == 4 and cloud.header.point_format.id == 7
+    assert (fmt == "laz") == cloud.header.are_points_compressed
+    wkt = [v.string for v in cloud.header.vlrs
+           if isinstance(v, laspy.vlrs.known.WktCoordinateSystemVlr)]
+    assert cloud.header.global_encoding.wkt and "unscaled model units" in wkt[0]
+    xyz, rgb = read_cloud(ws.dense_paths.fused)
+    assert len(cloud.points) == summary["points"] == len(xyz)
+    assert np.array_equal(np.column_stack([cloud.red, cloud.green, cloud.blue]),
+                          rgb.astype(np.uint16) * 257)
+    record = json.loads(ws.ortho_file("ortho.json").read_text())
+    axes = np.column_stack([record["axes"][k] for k in ("x", "y", "up")])
+    plan_xyz = np.column_stack([cloud.x, cloud.y, cloud.z])
+    assert np.abs(plan_xyz - xyz @ axes).max() <= cloud.header.scales.max()
+
+    with rasterio.open(ws.ortho_file("height.tif")) as src:
+        heights, t = src.read(1), src.transform
+    col = np.floor((plan_xyz[:, 0] - t.c) / t.a).astype(int)
+    row = np.floor((t.f - plan_xyz[:, 1]) / t.a).astype(int)
+    inside = (col >= 0) & (col < heights.shape[1]) & (row >= 0) & (row < heights.shape[0])
+    top = np.full(heights.shape, -np.inf)
+    np.maximum.at(top, (row[inside], col[inside]), plan_xyz[inside, 2])
+    raw = np.isfinite(top)  # cells with points of their own (the rest were filled)
+    assert raw.mean() > 0.3
+    agree = np.abs(heights[raw] - top[raw]) < 1e-4  # float32 of the same highest point
+    assert agree.mean() > 0.99, agree.mean()  # a point on a cell's edge may fall either side
 
 
 def test_rasterize_keeps_the_highest_point_of_each_cell():

@@ -539,11 +539,12 @@ def scale_cmd(ctx: Context, workspace: Path) -> None:
 @command(main, "ortho", "ortho")
 @workspace_option
 def ortho_cmd(ctx: Context, workspace: Path) -> None:
-    """A site plan from above: an orthomosaic and a height map, with world files.
+    """A site plan from above: an orthomosaic and a height map, as GeoTIFFs.
 
     Looks down the model's up (the plane the cameras move over, or the floor), from the
-    dense cloud when there is one. Writes WS/ortho/ (orthomosaic.png, height.png, their .pgw
-    world files, preview.png with a scale bar, ortho.json) and the page's site plan.
+    dense cloud when there is one. Writes WS/ortho/: orthomosaic.tif and height.tif
+    (Cloud-Optimized GeoTIFFs for QGIS, ArcGIS, GDAL), orthomosaic.png and height.png with
+    .pgw world files and preview.png with a scale bar (the page's), ortho.json.
     """
     from .dense.ortho import ortho
     from .page import report_page

@@ -378,11 +378,12 @@ class DenseOptions:
 class ExportOptions:
     """Options of ``export``: the main sparse model in a layout other tools read."""
 
-    format: Literal["colmap", "nerfstudio", "ply", "obj", "glb"] = option(
+    format: Literal["colmap", "nerfstudio", "ply", "obj", "glb", "las", "laz"] = option(
         "colmap", "colmap: undistorted original images + sparse/0 (COLMAP's GUI, 3D Gaussian "
         "Splatting, nerfstudio's colmap data); nerfstudio: the same plus transforms.json; ply: "
         "the sparse points in their colours and the camera centres; obj, glb: the textured "
-        "mesh of 'dense --texture'.")
+        "mesh of 'dense --texture'; las, laz: the dense cloud (else the sparse points) in "
+        "colour, in the site plan's frame (over ortho's GeoTIFFs).")
     max_image_size: int = option(0, "Long side of the undistorted images; 0: full size.")
 
     def __post_init__(self) -> None:

@@ -80,6 +80,16 @@ def read_vertices(path: str | Path) -> np.ndarray:
     return np.fromfile(path, dtype=_binary_dtype(fmt, props), count=count, offset=offset)
 
 
+def read_cloud(path: str | Path, grey: int = 160) -> tuple[np.ndarray, np.ndarray]:
+    """A point cloud's ``(xyz, rgb)``: (N, 3) float64 and (N, 3) uint8, ``grey`` where the file
+    has no colours."""
+    v = read_vertices(path)
+    xyz = np.stack([v["x"], v["y"], v["z"]], axis=1).astype(np.float64)
+    if {"red", "green", "blue"} <= set(v.dtype.names):
+        return xyz, np.stack([v["red"], v["green"], v["blue"]], axis=1).astype(np.uint8)
+    return xyz, np.full((len(v), 3), grey, np.uint8)
+
+
 def _binary_dtype(fmt: str, props: list[tuple[str, str]]) -> np.dtype:
     """A binary PLY's vertex record, in the file's byte order."""
     endian = "<" if fmt == "binary_little_endian" else ">"

@@ -7,7 +7,7 @@ distances (GSD, the survey's nominal pixel on the floor):
 - the dense cloud's **accuracy** (the share of its points within tau of the true surface) and
   **completeness** (the share of the true surface over the plot within tau of a point), as
   ETH3D and DTU report them, at tau = 2 and 5 GSD;
-- the **height map**'s error: each filled cell of ``ortho/height.png`` as a point, its height
+- the **height map**'s error: each filled cell of ``ortho/height.tif`` as a point, its height
   against the true surface's under it (RMSE, median), over the plot;
 - the **orthomosaic**'s geolocation error: the true albedo sampled where the orthomosaic says
   each cell lies, against the orthomosaic, tile by tile (phase correlation on local contrast,
@@ -23,7 +23,6 @@ import numpy as np
 
 from ..core import atomic, ply
 from ..core.workspace import TruthPaths, Workspace
-from ..image.imageio import read_image
 from ..sfm.groundtruth import load_ground_truth, model_poses, similarity
 from ..sfm.mapping import read_models
 from ..simulate.seafloor import Seafloor
@@ -116,24 +115,27 @@ def cloud_scores(cloud: np.ndarray, floor: Seafloor, plot: list[float], gsd: flo
 def _plan_points(ws: Workspace) -> tuple[np.ndarray, np.ndarray, np.ndarray, float] | None:
     """The site plan's filled cells as model points ``(H, W, 3)`` (NaN where empty), every
     cell at the plan's median height (the same shape), its colours ``(H, W, 3)`` uint8 and
-    its cell size; ``None`` without a plan."""
+    its cell size; ``None`` without a plan. Read from the GeoTIFFs, as a GIS reads them: their
+    own transform places each cell."""
+    import rasterio
+
     info_path = ws.ortho_file("ortho.json")
     if not info_path.exists():
         return None
     info = atomic.read_json(info_path)
-    levels = read_image(ws.ortho_file("height.png")).astype(np.float64)
-    mosaic = read_image(ws.ortho_file("orthomosaic.png"))
-    lo, hi = info["height_range"]
-    height = np.where(levels > 0, lo + (levels - 1) / 65534 * (hi - lo), np.nan)
-    rows, cols = levels.shape
-    gsd, (left, top) = info["gsd"], info["upper_left"]
-    x = left + (np.arange(cols) + 0.5) * gsd
-    y = top - (np.arange(rows) + 0.5) * gsd
+    with rasterio.open(ws.ortho_file("height.tif")) as src:
+        height = src.read(1).astype(np.float64)
+        t = src.transform
+    with rasterio.open(ws.ortho_file("orthomosaic.tif")) as src:
+        mosaic = np.moveaxis(src.read([1, 2, 3]), 0, -1)
+    rows, cols = height.shape
+    gsd = float(t.a)
+    x = t.c + (np.arange(cols) + 0.5) * gsd
+    y = t.f - (np.arange(rows) + 0.5) * gsd
     axes = {k: np.asarray(v) for k, v in info["axes"].items()}
     plane = x[None, :, None] * axes["x"] + y[:, None, None] * axes["y"]
     level = np.nanmedian(height) if np.isfinite(height).any() else 0.0
-    return (plane + height[..., None] * axes["up"], plane + level * axes["up"],
-            mosaic[..., :3], gsd)
+    return plane + height[..., None] * axes["up"], plane + level * axes["up"], mosaic, gsd
 
 
 def height_error(points: np.ndarray, where: np.ndarray, floor: Seafloor, plot: list[float],

@@ -8,11 +8,13 @@ the dense cloud when there is one, else the sparse model's points; empty cells w
 cells of a filled one take the nearest filled cell's colour and height, the rest
 stay empty (transparent, height 0 = no data).
 
-Writes ``WS/ortho/``: ``orthomosaic.png`` (RGBA), ``height.png`` (16-bit, 1..65535 spanning
-the heights ``ortho.json`` gives, 0 = no data), a world file beside each (``.pgw``: pixel size
-and the upper-left pixel's centre in plan coordinates), ``preview.png`` (hillshade tinted by
-height, with a scale bar) and ``ortho.json`` (the frame's axes in model coordinates, the ground
-sampling distance, the units: metres once ``cmapsfm scale`` has run).
+Writes ``WS/ortho/``: for GIS tools, ``orthomosaic.tif`` (RGB with an alpha band) and
+``height.tif`` (float32 heights, NaN = no data), Cloud-Optimized GeoTIFFs in the plan's local
+engineering CRS (:mod:`cmapsfm.core.geotiff`); for the page, ``orthomosaic.png`` (RGBA) and
+``height.png`` (16-bit, 1..65535 spanning the heights ``ortho.json`` gives, 0 = no data) with a
+world file beside each (``.pgw``), and ``preview.png`` (hillshade tinted by height, with a scale
+bar); and ``ortho.json`` (the frame's axes in model coordinates, the ground sampling distance,
+the units: metres once ``cmapsfm scale`` has run).
 """
 
 from __future__ import annotations
@@ -25,11 +27,13 @@ import numpy as np
 
 from ..core import atomic, ply, progress
 from ..core.errors import WorkspaceError
+from ..core.geotiff import world_file, write_geotiff
 from ..core.options import OrthoOptions
 from ..core.workspace import Workspace
 from ..image.imageio import write_image
-from ..sfm.frame import Frame, camera_axes, frame_of, points_of
+from ..sfm.frame import Frame, plan_frame, points_of
 from ..sfm.mapping import read_models
+from ..sfm.scale import units as model_units
 
 #: Percentiles of the plan's extent: stray points far out do not make an empty plan.
 EXTENT_PERCENTILES = (0.5, 99.5)
@@ -41,6 +45,7 @@ SUN_AZIMUTH, SUN_ALTITUDE = 315.0, 45.0
 class OrthoResult:
     orthomosaic: Path
     height_map: Path
+    geotiffs: tuple[Path, Path]
     preview: Path
     gsd: float
     units: str
@@ -53,6 +58,7 @@ class OrthoResult:
 
     def summary(self) -> dict:
         return {"orthomosaic": str(self.orthomosaic), "height_map": str(self.height_map),
+                "geotiffs": [str(p) for p in self.geotiffs],
                 "preview": str(self.preview), "gsd": self.gsd, "units": self.units,
                 "size": [self.width, self.height], "points": self.points,
                 "source": self.source, "coverage": round(self.coverage, 4),
@@ -191,12 +197,6 @@ def preview(heights: np.ndarray, filled: np.ndarray, gsd: float, units: str) -> 
     return image
 
 
-def world_file(gsd: float, corner: tuple[float, float]) -> str:
-    """An ESRI world file: pixel size, no rotation, the upper-left pixel's centre."""
-    return "\n".join(f"{v:.10g}" for v in (gsd, 0.0, 0.0, -gsd, corner[0] + gsd / 2,
-                                          corner[1] - gsd / 2)) + "\n"
-
-
 @progress.logged("ortho")
 def ortho(ws: Workspace, opts: OrthoOptions | None = None) -> OrthoResult:
     """The ``ortho`` stage: the site plan of model 0 (see the module docstring).
@@ -221,27 +221,27 @@ def ortho(ws: Workspace, opts: OrthoOptions | None = None) -> OrthoResult:
         if not fused.exists():
             raise WorkspaceError("no dense cloud: run 'cmapsfm dense' first, or --source "
                                  "sparse", fused)
-        table = ply.read_vertices(fused)
-        xyz = np.column_stack([table[c] for c in "xyz"]).astype(np.float64)
-        rgb = np.column_stack([table[c] for c in ("red", "green", "blue")]).astype(np.uint8) \
-            if "red" in table.dtype.names else np.full((len(xyz), 3), 160, np.uint8)
+        xyz, rgb = ply.read_cloud(fused)
     else:
         xyz, rgb = sparse, sparse_rgb
     if not len(xyz):
         raise WorkspaceError(f"the {source} cloud has no points to make a plan of")
-    centres, _, ups = camera_axes(rec)
-    frame = frame_of(sparse, centres, ups)
+    frame = plan_frame(rec)
     gsd = opts.gsd or implied_gsd(rec)
     colour, heights, filled, corner, gsd = rasterize(xyz, rgb, frame, gsd, opts.max_size)
     colour, heights, filled = fill_holes(colour, heights, filled, opts.fill)
-    scaled = atomic.read_json(ws.scale_report)
-    units = "m" if scaled and not scaled.get("pending") else "model units"
+    units = model_units(ws)
     lo, hi = (float(np.nanmin(heights)), float(np.nanmax(heights))) if filled.any() \
         else (0.0, 0.0)
     levels = np.where(filled, 1 + np.round((np.nan_to_num(heights, nan=lo) - lo)
                                            / max(hi - lo, 1e-12) * 65534), 0).astype(np.uint16)
-    write_image(ws.ortho_file("orthomosaic.png"),
-                np.dstack([colour, np.where(filled, 255, 0).astype(np.uint8)]))
+    rgba = np.dstack([colour, np.where(filled, 255, 0).astype(np.uint8)])
+    tag = {"source": f"cmapsfm ortho, {source} cloud"}
+    write_geotiff(ws.ortho_file("orthomosaic.tif"), rgba, cell=gsd, corner=corner, units=units,
+                  alpha=True, tags=tag)
+    write_geotiff(ws.ortho_file("height.tif"), heights, cell=gsd, corner=corner, units=units,
+                  nodata=float("nan"), tags=tag)
+    write_image(ws.ortho_file("orthomosaic.png"), rgba)
     write_image(ws.ortho_file("height.png"), levels)
     for name in ("orthomosaic.pgw", "height.pgw"):
         atomic.write_text(ws.ortho_file(name), world_file(gsd, corner))
@@ -255,5 +255,6 @@ def ortho(ws: Workspace, opts: OrthoOptions | None = None) -> OrthoResult:
                  "up": frame.up.tolist()},
         "coverage": float(filled.mean())})
     return OrthoResult(ws.ortho_file("orthomosaic.png"), ws.ortho_file("height.png"),
+                       (ws.ortho_file("orthomosaic.tif"), ws.ortho_file("height.tif")),
                        ws.ortho_file("preview.png"), gsd, units, w, h, len(xyz), source,
                        float(filled.mean()), time.perf_counter() - start)

@@ -13,7 +13,7 @@ import numpy as np
 from ..core import atomic
 from ..core.executor import Executor
 from ..core.options import EnhanceOptions, ReportOptions
-from ..core.ply import read_vertices, vertex_count
+from ..core.ply import read_cloud, vertex_count
 from ..core.workspace import Workspace
 from ..dense.stereo import read_colmap_array
 from ..image.imageio import read_image
@@ -53,9 +53,9 @@ class Sources:
         return self._scenes[k]
 
     def cloud(self, path: Path) -> tuple[np.ndarray, np.ndarray]:
-        """A PLY's points and colours (:func:`_cloud`), read once for every section."""
+        """A PLY's points and colours (grey where uncoloured), read once for every section."""
         if path not in self._clouds:
-            self._clouds[path] = _cloud(path)
+            self._clouds[path] = read_cloud(path, grey=90)
         return self._clouds[path]
 
     def map(self, fn: Callable[[Any], Any], items: list) -> list:
@@ -359,8 +359,8 @@ def site_plan(src: Sources) -> Section | None:
         f"{record['gsd']:.4g} {esc(record['units'])} from {record['points']:,} "
         f"{esc(record['source'])} points, {100 * record['coverage']:.0f}% covered; heights "
         f"{record['height_range'][0]:.3g} to {record['height_range'][1]:.3g}. "
-        "<code>ortho/orthomosaic.png</code> and <code>ortho/height.png</code> (16-bit) with "
-        "their world files open in QGIS."))
+        "<code>ortho/orthomosaic.tif</code> and <code>ortho/height.tif</code> (Cloud-Optimized "
+        "GeoTIFFs, heights in float) open in QGIS, ArcGIS and GDAL."))
 
 
 def cost(src: Sources) -> Section | None:
@@ -440,16 +440,6 @@ def _against_winner(ws: Workspace, winner: str | None) -> dict[str, tuple[int, s
 
 def _total_seconds(src: Sources) -> float:
     return sum(float(v.get("seconds") or 0) for v in _stages(src).values())
-
-
-def _cloud(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    v = read_vertices(path)
-    xyz = np.stack([v["x"], v["y"], v["z"]], axis=1).astype(float)
-    if {"red", "green", "blue"} <= set(v.dtype.names):
-        rgb = np.stack([v["red"], v["green"], v["blue"]], axis=1).astype(np.uint8)
-    else:
-        rgb = np.full((len(v), 3), 90, np.uint8)
-    return xyz, rgb
 
 
 def _originals_database(ws: Workspace) -> Path | None:

@@ -10,6 +10,8 @@
 - ``ply``: ``export/sparse.ply``, the sparse points in their colours (from the originals) and
   the camera centres (red, ``camera`` = 1), binary little-endian.
 - ``obj``, ``glb``: the textured mesh of ``dense --texture`` (Blender, MeshLab, Sketchfab).
+- ``las``, ``laz``: ``export/cloud.las`` or ``.laz``, the dense cloud (else the sparse points)
+  in the site plan's frame, over ``ortho``'s GeoTIFFs (:mod:`cmapsfm.sfm.las`).
 """
 
 from __future__ import annotations
@@ -27,7 +29,9 @@ from ..core.colmap import pycolmap
 from ..core.errors import WorkspaceError
 from ..core.options import ExportOptions
 from ..core.workspace import Workspace
+from .las import write_las
 from .mapping import read_models
+from .scale import units
 
 #: OpenCV camera axes (x right, y down, z forward) to OpenGL's (x right, y up, z back).
 _OPENCV_TO_OPENGL = np.diag([1.0, -1.0, -1.0, 1.0])
@@ -40,10 +44,12 @@ class ExportResult:
     images: int
     points: int
     seconds: float
+    #: The cloud written: the sparse model's (most formats) or the dense one (LAS/LAZ).
+    cloud: str = "sparse"
 
     def summary(self) -> dict:
         return {"format": self.format, "paths": [str(p) for p in self.paths],
-                "images": self.images, "points": self.points,
+                "images": self.images, "points": self.points, "cloud": self.cloud,
                 "seconds": round(self.seconds, 3)}
 
 
@@ -85,6 +91,13 @@ def export(ws: Workspace, opts: ExportOptions | None = None) -> ExportResult:
         path = write_ply(model, ws.export_file("sparse.ply"))
         return ExportResult("ply", [path], model.num_reg_images(), model.num_points3D(),
                             time.perf_counter() - start)
+    if opts.format in ("las", "laz"):
+        fused = ws.dense_paths.fused
+        path = ws.export_file(f"cloud.{opts.format}")
+        written, source = write_las(model, fused if fused.exists() else None, path,
+                                    units(ws))
+        return ExportResult(opts.format, [path], model.num_reg_images(), written,
+                            time.perf_counter() - start, source)
     images, sparse = undistort(ws, opts)
     paths = [images, sparse]
     if opts.format == "nerfstudio":

@@ -112,3 +112,10 @@ def points_of(rec) -> tuple[np.ndarray, np.ndarray]:
     ids = list(rec.points3D)
     return (np.array([rec.points3D[i].xyz for i in ids], float).reshape(-1, 3),
             np.array([rec.points3D[i].color for i in ids], np.uint8).reshape(-1, 3))
+
+
+def plan_frame(rec) -> Frame:
+    """The site plan's axes of a pycolmap ``Reconstruction``: :func:`frame_of` its points and
+    posed cameras (``ortho``'s rasters and ``export``'s LAS clouds share it, so they overlay)."""
+    centres, _, ups = camera_axes(rec)
+    return frame_of(points_of(rec)[0], centres, ups)

@@ -331,6 +331,12 @@ def scale(ws: Workspace, opts: ScaleOptions | None = None, *,
     return result
 
 
+def units(ws: Workspace) -> str:
+    """``"m"`` once ``scale`` has put the model in metres, else ``"model units"``."""
+    record = atomic.read_json(ws.scale_report)
+    return "m" if record and not record.get("pending") else "model units"
+
+
 def _parts(ws: Workspace) -> list[tuple[str, Path]]:
     """What a scale applies to, each with the file that says it exists."""
     d = ws.dense_paths

@@ -11,6 +11,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..core import atomic
+from ..core.geotiff import world_file, write_geotiff
 from ..core.workspace import TruthPaths
 from ..image.imageio import read_image, write_image
 from .camera import Camera
@@ -55,22 +56,12 @@ def write_surface(path: Path, floor: Seafloor) -> None:
 
 
 def write_height(path: Path, floor: Seafloor) -> None:
-    """The height field as a tiled, compressed float32 GeoTIFF, north up, in the plot's own
+    """The height field as a Cloud-Optimized float32 GeoTIFF, north up, in the plot's own
     metric frame (a local engineering CRS: no EPSG code applies)."""
-    import rasterio
-    from rasterio.transform import Affine
-
     x_min, _, _, y_max = floor.extent
-    heights = floor.heights[::-1]  # row 0 north
-    transform = Affine(floor.cell, 0.0, x_min - floor.cell / 2, 0.0, -floor.cell,
-                       y_max + floor.cell / 2)
-    profile = {"driver": "GTiff", "width": heights.shape[1], "height": heights.shape[0],
-               "count": 1, "dtype": "float32", "transform": transform, "nodata": np.nan,
-               "tiled": True, "blockxsize": 256, "blockysize": 256, "compress": "deflate"}
-    with atomic.atomic_path(path) as tmp:
-        with rasterio.open(tmp, "w", **profile) as out:
-            out.write(heights, 1)
-            out.update_tags(units="metre", what="height above the plot's mean floor")
+    write_geotiff(path, np.ascontiguousarray(floor.heights[::-1]), cell=floor.cell,  # row 0 north
+                  corner=(x_min - floor.cell / 2, y_max + floor.cell / 2), units="m",
+                  nodata=float("nan"), tags={"what": "height above the plot's mean floor"})
 
 
 def read_height(path: Path) -> Seafloor:
@@ -93,7 +84,7 @@ def write_albedo(paths: TruthPaths, albedo: np.ndarray, floor: Seafloor,
     x_min, y_min = floor.x0, floor.y0
     top = y_min + (albedo.shape[0] - 1) * texel
     atomic.write_text(paths.albedo_world,
-                      "".join(_num(v) + "\n" for v in (texel, 0, 0, -texel, x_min, top)))
+                      world_file(texel, (x_min - texel / 2, top + texel / 2)))
 
 
 def read_albedo(paths: TruthPaths) -> tuple[np.ndarray, float, float, float]:
