@@ -78,7 +78,7 @@ def read_json(path: str | Path) -> dict:
 def damaged(path: Path, why: object) -> WorkspaceError:
     """The error for a workspace record that cannot be trusted."""
     reason = getattr(why, "strerror", None) or str(why).splitlines()[0]
-    return WorkspaceError(f"workspace state damaged ({reason}); delete it to rebuild", path)
+    return WorkspaceError(f"workspace state damaged ({reason}); delete {path} to rebuild", path)
 
 
 def replace_dir(new: Path, final: Path) -> None:
