@@ -16,7 +16,7 @@ from cmapsfm.core.workspace import Workspace
 from cmapsfm.dense.ortho import rasterize, scale_bar_length
 from cmapsfm.image.imageio import read_image
 from cmapsfm.sfm.frame import Frame
-from cmapsfm.sfm.scale import detect_markers, marker_dictionary
+from cmapsfm.sfm.markers import detect_markers, marker_dictionary
 from cmapsfm.testing import Marker, make_scene
 
 FLOOR_MARKER = Marker(5, 1.2, 0.55, 0.5, on="floor")

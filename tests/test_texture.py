@@ -10,8 +10,9 @@ import pytest
 from click.testing import CliRunner
 
 from cmapsfm.cli import main
-from cmapsfm.core.meshes import scale_glb, scale_obj
+from cmapsfm.core.meshes import transform_glb, transform_obj
 from cmapsfm.core.options import DenseOptions
+from cmapsfm.core.similarity import Similarity
 from cmapsfm.core.workspace import Workspace
 from cmapsfm.dense.texture import render_textured, texture_mesh, textured_trimesh
 from cmapsfm.testing import make_scene, scene_mesh
@@ -122,20 +123,33 @@ def _glb_positions(path):
 def test_a_scale_moves_the_vertices_and_keeps_the_texture(textured, tmp_path):
     _, result, _ = textured
     before = _read_obj(result.obj)
-    scale_obj(result.obj, 2.5, tmp_path / "mesh.obj")
+    transform_obj(result.obj, Similarity(2.5), tmp_path / "mesh.obj")
     for name in ("mesh.mtl", *(p.name for p in result.obj.parent.glob("*.png"))):
         shutil.copy(result.obj.parent / name, tmp_path / name)
     after = _read_obj(tmp_path / "mesh.obj")
     assert np.allclose(after[0], 2.5 * before[0], rtol=1e-6)
     assert np.array_equal(after[1], before[1]) and np.allclose(after[2], before[2])
     assert np.array_equal(after[3], before[3])
-    scale_glb(result.glb, 2.5, tmp_path / "mesh.glb")
+    transform_glb(result.glb, Similarity(2.5), tmp_path / "mesh.glb")
     xyz, lo, hi = _glb_positions(result.glb)
     xyz2, lo2, hi2 = _glb_positions(tmp_path / "mesh.glb")
     assert np.allclose(xyz2, 2.5 * xyz, rtol=1e-6) and np.allclose(xyz2.min(0), lo2)
     assert np.allclose(lo2, 2.5 * lo) and np.allclose(hi2, 2.5 * hi)
     with pytest.raises(Exception, match="binary glTF"):
-        scale_glb(result.obj, 2.0, tmp_path / "bad.glb")
+        transform_glb(result.obj, Similarity(2.0), tmp_path / "bad.glb")
+    # a whole similarity, as control points give: turned, moved, its bounds made again
+    from scipy.spatial.transform import Rotation
+
+    move = Similarity(0.7, Rotation.from_euler("zyx", [30, -10, 5], degrees=True).as_matrix(),
+                      np.array([100.0, -20.0, 3.0]))
+    transform_glb(result.glb, move, tmp_path / "moved.glb")
+    xyz3, lo3, hi3 = _glb_positions(tmp_path / "moved.glb")
+    assert np.allclose(xyz3, move.points(xyz), atol=1e-4)
+    assert np.allclose(lo3, xyz3.min(0)) and np.allclose(hi3, xyz3.max(0))
+    transform_obj(result.obj, move, tmp_path / "moved.obj")
+    moved = (tmp_path / "moved.obj").read_text().splitlines()
+    assert np.allclose([[float(v) for v in ln.split()[1:4]] for ln in moved if ln[:2] == "v "],
+                       move.points(before[0]), atol=1e-9)
 
 
 def test_export_glb_and_obj_hand_on_the_textured_mesh(textured):

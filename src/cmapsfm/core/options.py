@@ -430,6 +430,11 @@ class ScaleOptions:
         "", "Two model points and the metres between them: IMG:X,Y IMG:X,Y METRES (pixels of "
         "the original images; each end is the model point observed nearest the pixel).",
         nargs=3)
+    gcp: str = option(
+        "", "Ground control points, a CSV with a header: id,x,y,z[,accuracy][,check] (id: a "
+        "marker id of --markers, or IMG:X,Y). The model is fitted onto them (scale, rotation "
+        "and translation); rows with check=1 are left out of the fit and their errors are the "
+        "survey's accuracy.")
 
     def __post_init__(self) -> None:
         name = self.markers.upper().removeprefix("DICT_")
@@ -437,8 +442,8 @@ class ScaleOptions:
                f"scale.markers must be one of {', '.join(MARKER_DICTIONARIES)}, not "
                f"{self.markers!r}")
         _check(self.marker_size >= 0, "scale.marker_size must be >= 0")
-        _check(not self.markers or self.marker_size > 0,
-               "scale.markers needs scale.marker_size (metres) > 0")
+        _check(not self.markers or self.marker_size > 0 or self.gcp,
+               "scale.markers needs scale.marker_size (metres) > 0, or scale.gcp")
         _check(len(self.distance.split()) in (0, 3),
                "scale.distance takes IMG:X,Y IMG:X,Y METRES")
 
@@ -560,6 +565,8 @@ class SimulateOptions:
     markers: bool = option(False, "Lay ArUco markers (4X4_50) on the floor at known places "
                                   "(truth/markers.csv); the floor is flattened under each.")
     marker_size: float = option(0.15, "Side of each marker's black square, in metres.")
+    marker_spacing: float = option(3.0, "Distance between neighbouring markers, in metres "
+                                   "(a grid over the plot, at most 7 x 7).")
     wreck: bool = option(False, "A wreck-like block on the plot: a hull with steep sides.")
     video: bool = option(False, "Write video.mp4 instead of images/ (named by 'cmapsfm "
                                 "frames' in truth/).")
@@ -586,6 +593,8 @@ class SimulateOptions:
                "simulate.width and simulate.height must be in 64..8192")
         _check(20 <= self.fov <= 150, "simulate.fov must be in 20..150 (degrees)")
         _check(self.marker_size > 0, "simulate.marker_size must be > 0")
+        _check(self.marker_spacing > 2 * self.marker_size,
+               "simulate.marker_spacing must exceed twice the marker size")
         _check(1 <= self.jpeg_quality <= 100, "simulate.jpeg_quality must be in 1..100")
 
 

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import WorkspaceError
+from .similarity import Similarity
 
 _TYPES = {"float": "f4", "float32": "f4", "double": "f8", "float64": "f8", "uchar": "u1",
           "uint8": "u1", "char": "i1", "int8": "i1", "ushort": "u2", "uint16": "u2",
@@ -96,9 +97,10 @@ def _binary_dtype(fmt: str, props: list[tuple[str, str]]) -> np.dtype:
     return np.dtype([(n, endian + t) for n, t in props])
 
 
-def scale_vertices(path: str | Path, factor: float, out: str | Path) -> int:
-    """Write ``path`` to ``out`` with every vertex's ``x, y, z`` times ``factor`` (normals,
-    colours, faces and the header unchanged); the vertices scaled.
+def transform_vertices(path: str | Path, move: Similarity, out: str | Path) -> int:
+    """Write ``path`` to ``out`` with every vertex's ``x, y, z`` moved by ``move`` and its
+    normal ``nx, ny, nz`` (if any) turned (colours, faces and the header unchanged); the
+    vertices moved.
 
     Raises
     ------
@@ -113,21 +115,26 @@ def scale_vertices(path: str | Path, factor: float, out: str | Path) -> int:
     names = [n for n, _ in props]
     if not {"x", "y", "z"} <= set(names):
         raise WorkspaceError("PLY vertices have no x, y, z", path)
+    normals = ("nx", "ny", "nz") if {"nx", "ny", "nz"} <= set(names) else None
     data = path.read_bytes()
     if fmt == "ascii":
         lines = data[offset:].decode("ascii").splitlines(keepends=True)
-        at = [names.index(c) for c in "xyz"]
-        for k in range(count):
-            values = lines[k].split()
-            for i in at:
-                values[i] = repr(float(values[i]) * factor)
-            lines[k] = " ".join(values) + "\n"
-        body = "".join(lines).encode("ascii")
+        table = np.array([ln.split() for ln in lines[:count]], dtype=object).reshape(count, -1)
+        for cols, fn in ((("x", "y", "z"), move.points), (normals, move.directions)):
+            if cols:
+                at = [names.index(c) for c in cols]
+                table[:, at] = [[repr(float(v)) for v in row]
+                                for row in fn(table[:, at].astype(float))]
+        body = "".join(" ".join(row) + "\n" for row in table).encode("ascii") \
+            + "".join(lines[count:]).encode("ascii")
     else:
         dtype = _binary_dtype(fmt, props)
         vertices = np.frombuffer(data, dtype, count, offset).copy()
-        for c in "xyz":
-            vertices[c] = vertices[c] * factor
+        for cols, fn in ((("x", "y", "z"), move.points), (normals, move.directions)):
+            if cols:
+                moved = fn(np.column_stack([vertices[c] for c in cols]))
+                for k, c in enumerate(cols):
+                    vertices[c] = moved[:, k]
         body = vertices.tobytes() + data[offset + count * dtype.itemsize:]
     with open(out, "wb") as f:
         f.write(data[:offset] + body)

@@ -31,8 +31,9 @@ from ..core.geotiff import world_file, write_geotiff
 from ..core.options import OrthoOptions
 from ..core.workspace import Workspace
 from ..image.imageio import write_image
-from ..sfm.frame import Frame, plan_frame, points_of
+from ..sfm.frame import Frame, points_of
 from ..sfm.mapping import read_models
+from ..sfm.scale import plan_axes
 from ..sfm.scale import units as model_units
 
 #: Percentiles of the plan's extent: stray points far out do not make an empty plan.
@@ -226,7 +227,7 @@ def ortho(ws: Workspace, opts: OrthoOptions | None = None) -> OrthoResult:
         xyz, rgb = sparse, sparse_rgb
     if not len(xyz):
         raise WorkspaceError(f"the {source} cloud has no points to make a plan of")
-    frame = plan_frame(rec)
+    frame = plan_axes(ws, rec)
     gsd = opts.gsd or implied_gsd(rec)
     colour, heights, filled, corner, gsd = rasterize(xyz, rgb, frame, gsd, opts.max_size)
     colour, heights, filled = fill_holes(colour, heights, filled, opts.fill)

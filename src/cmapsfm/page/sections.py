@@ -253,7 +253,25 @@ def true_scale(src: Sources) -> Section | None:
             (m, v["views"], ", ".join(f"{s:.4f}" for s in v["sides_m"]))
             for m, v in sorted(record["markers"].items(), key=lambda kv: int(kv[0]))],
             numeric_from=1))
+    if record.get("control"):
+        body.append(_control_points(record["control"]))
     return Section("scale", "True scale", "".join(body))
+
+
+def _control_points(control: dict) -> str:
+    """The fit onto the control points: the check points' RMSE, then every point's error."""
+    check = control.get("check_rmse_m")
+    lead = paragraph(
+        f"Fitted onto the control points: {1000 * control['control_rmse_m']:.1f} mm RMSE at "
+        "the control points; " + (
+            f"<b>{1000 * check['total']:.1f} mm at {check['points']} check point(s)</b> left "
+            f"out of the fit (x {1000 * check['x']:.1f}, y {1000 * check['y']:.1f}, z "
+            f"{1000 * check['z']:.1f} mm): the survey's accuracy." if check else
+            "no check points, so no independent accuracy (mark some with check=1)."))
+    rows = [(pid, p["use"], *([f"{1000 * e:.1f}" for e in p["error_m"]] if "error_m" in p
+                              else ["", "", ""])) for pid, p in control["points"].items()]
+    return lead + table(("point", "use", "x error (mm)", "y error (mm)", "z error (mm)"), rows,
+                        numeric_from=2)
 
 
 def weakest_link(src: Sources) -> Section | None:

@@ -1,7 +1,7 @@
 """The dense cloud (else the sparse points) as LAS or LAZ, in the site plan's frame.
 
-The points are given in the plan's axes (x east, y north, z up: :func:`cmapsfm.sfm.frame.
-plan_frame`), the frame of ``ortho``'s GeoTIFFs, so CloudCompare, QGIS, PDAL and Metashape lay
+The points are given in the plan's axes (x east, y north, z up: :func:`cmapsfm.sfm.scale.
+plan_axes`), the frame of ``ortho``'s GeoTIFFs, so CloudCompare, QGIS, PDAL and Metashape lay
 the cloud over the rasters. LAS 1.4, point format 7 (16-bit RGB), a local engineering CRS as a
 WKT record; coordinates at a resolution of a millionth of the cloud's extent. LAZ is compressed
 by lazrs.
@@ -17,19 +17,19 @@ import numpy as np
 from ..core import atomic
 from ..core.geotiff import local_crs
 from ..core.ply import read_cloud
-from .frame import plan_frame, points_of
+from .frame import Frame, points_of
 
 #: Coordinates are stored as integers of this share of the extent (LAS's scale).
 RESOLUTION = 1e-6
 
 
-def write_las(rec, dense: Path | None, path: Path, units: str) -> tuple[int, str]:
+def write_las(rec, dense: Path | None, path: Path, frame: Frame, units: str
+              ) -> tuple[int, str]:
     """Write ``dense`` (a PLY cloud; None: ``rec``'s sparse points) to ``path`` (``.las`` or
-    ``.laz``) in ``rec``'s plan frame; ``(points written, "dense" or "sparse")``."""
+    ``.laz``) in the axes of ``frame``; ``(points written, "dense" or "sparse")``."""
     import laspy
 
     xyz, rgb = read_cloud(dense) if dense is not None else points_of(rec)
-    frame = plan_frame(rec)
     plan = xyz @ np.column_stack([frame.right, frame.forward, frame.up])
     header = laspy.LasHeader(point_format=7, version="1.4")
     lo = plan.min(axis=0) if len(plan) else np.zeros(3)

@@ -64,7 +64,8 @@ def make_plan(opts: SimulateOptions, textures: Path | None) -> Plan:
     extent = (plot[0] - reach, plot[1] - reach, plot[2] + reach, plot[3] + reach)
     cell = max(FLOOR_CELL, max(extent[2] - extent[0], extent[3] - extent[1]) / FLOOR_POINTS)
     floor = make_seafloor(extent, cell, opts.seed, wreck=opts.wreck)
-    boards = lay_boards(floor, plot, opts.marker_size, rng) if opts.markers else []
+    boards = lay_boards(floor, plot, opts.marker_size, rng, opts.marker_spacing) \
+        if opts.markers else []
     poses = flight.fly(opts.path, side, step, strip, opts.altitude, opts.speed, floor, rng,
                        opts.frames)
     gsd = opts.altitude / camera.fx

@@ -1,0 +1,185 @@
+"""Ground control points: the model fitted onto surveyed coordinates, check points held out.
+
+``--gcp FILE`` is a CSV with a header row naming its columns: ``id, x, y, z`` and, optional,
+``accuracy`` (metres, the point's standard deviation: it weights the fit) and ``check`` (1, yes
+or true: a check point, left out of the fit). An ``id`` is a marker id of ``--markers`` (the
+marker's centre, the mean of its four triangulated corners) or ``IMG:X,Y`` (the model point
+observed nearest that pixel of an original image, as ``--distance`` finds it).
+
+The fit is the weighted similarity (Umeyama 1991) from the control points' model positions to
+their coordinates. A control point whose residual exceeds :data:`OUTLIER_FACTOR` times the
+others' median (and :data:`OUTLIER_FLOOR_M`) is named and left out, and the fit made again; one
+that the model does not see is named. The check points' errors, in the fitted frame, are the
+survey's accuracy as Metashape and OpenDroneMap report it (RMSE in x, y, z and in all).
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..core.errors import InputError
+from ..core.executor import Executor
+from .markers import marker_corners, nearest_point, parse_pixel
+
+#: A control point fits "far worse than the rest" beyond this many times their median residual.
+OUTLIER_FACTOR = 5.0
+#: ... and beyond this many metres (a fit to a few millimetres does not reject at 2 mm).
+OUTLIER_FLOOR_M = 0.01
+TRUE = {"1", "yes", "true", "y", "check"}
+
+
+@dataclass(frozen=True)
+class ControlPoint:
+    id: str
+    xyz: tuple[float, float, float]
+    accuracy: float = 0.0
+    check: bool = False
+
+
+def read_gcp(path: str | Path) -> list[ControlPoint]:
+    """The control points of a ``--gcp`` CSV (see the module docstring); an
+    :class:`InputError` naming the file and line for anything else."""
+    path = Path(path)
+    try:
+        rows = list(csv.reader(path.read_text(encoding="utf-8-sig").splitlines()))
+    except (OSError, UnicodeDecodeError) as err:
+        raise InputError(f"cannot read control points: {getattr(err, 'strerror', err)}",
+                         path) from None
+    rows = [r for r in rows if r and not r[0].lstrip().startswith("#")]
+    header = [c.strip().lower() for c in rows[0]] if rows else []
+    if not {"id", "x", "y", "z"} <= set(header):
+        raise InputError("control points need a header row with id, x, y, z (and optional "
+                         "accuracy, check)", path)
+    points, seen = [], set()
+    for line, row in enumerate(rows[1:], start=2):
+        cell = dict(zip(header, (c.strip() for c in row)))
+        try:
+            xyz = tuple(float(cell[c]) for c in "xyz")
+            accuracy = float(cell.get("accuracy") or 0.0)
+        except (KeyError, ValueError):
+            raise InputError(f"line {line}: x, y, z (and accuracy) must be numbers", path) \
+                from None
+        if not np.isfinite(xyz).all() or not accuracy >= 0 or not cell.get("id"):
+            raise InputError(f"line {line}: needs an id, finite x, y, z, accuracy >= 0", path)
+        if cell["id"] in seen:
+            raise InputError(f"line {line}: control point {cell['id']!r} listed twice", path)
+        seen.add(cell["id"])
+        points.append(ControlPoint(cell["id"], xyz, accuracy,
+                                   cell.get("check", "").lower() in TRUE))
+    if not points:
+        raise InputError("no control points in the file", path)
+    return points
+
+
+def locate(rec, images: Path, points: list[ControlPoint], markers: str,
+           executor: Executor | None = None) -> dict[str, np.ndarray]:
+    """Each control point's position in the model, for those the model sees."""
+    found: dict[str, np.ndarray] = {}
+    marker_ids = [p.id for p in points if p.id.isdigit()]
+    if marker_ids:
+        if not markers:
+            raise InputError(f"control point {marker_ids[0]} is a marker id: name the "
+                             "markers' dictionary with --markers")
+        corners = marker_corners(rec, images, markers, executor)
+        for pid in marker_ids:
+            c = corners.get(int(pid), {}).get("corners")
+            if c is not None and np.isfinite(c).all():
+                found[pid] = c.mean(axis=0)
+    for p in points:
+        if not p.id.isdigit():
+            name, x, y = parse_pixel(p.id, "--gcp")
+            try:
+                found[p.id] = np.asarray(rec.point3D(nearest_point(rec, name, x, y)[0]).xyz)
+            except InputError:
+                continue  # not seen: named in the result
+    return found
+
+
+def similarity(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = None
+               ) -> tuple[float, np.ndarray, np.ndarray]:
+    """``(s, R, t)`` minimising the weighted squared distances of ``s R src + t`` to ``dst``
+    (Umeyama's closed form, weighted); ``src`` and ``dst`` are (N, 3), N >= 3 not collinear."""
+    w = np.ones(len(src)) if weights is None else np.asarray(weights, float)
+    w = w / w.sum()
+    mu_s, mu_d = w @ src, w @ dst
+    a, b = src - mu_s, dst - mu_d
+    cov = (b * w[:, None]).T @ a
+    u, d, vt = np.linalg.svd(cov)
+    fix = np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))])
+    rotation = u @ fix @ vt
+    var = float(w @ (a ** 2).sum(axis=1))
+    if var <= 0 or d[1] <= 1e-12 * max(d[0], 1e-300):
+        raise ValueError("the points are collinear or coincide: no similarity fits them")
+    s = float(np.trace(np.diag(d) @ fix) / var)
+    return s, rotation, mu_d - s * rotation @ mu_s
+
+
+@dataclass
+class ControlFit:
+    scale: float
+    rotation: np.ndarray
+    translation: np.ndarray
+    points: dict[str, dict]
+    control_rmse_m: float
+    check_rmse_m: dict[str, float] | None
+
+    def summary(self) -> dict:
+        return {"points": self.points, "control_rmse_m": round(self.control_rmse_m, 5),
+                "check_rmse_m": self.check_rmse_m}
+
+
+def fit(points: list[ControlPoint], found: dict[str, np.ndarray], source: Path) -> ControlFit:
+    """Fit the model onto the control points it sees, reject those that fit far worse, and
+    measure the check points; see the module docstring."""
+    status = {p.id: ("check" if p.check else "control") if p.id in found else "not seen"
+              for p in points}
+    use = [p for p in points if status[p.id] == "control"]
+    while True:
+        if len(use) < 3:
+            raise InputError(f"{len(use)} control point(s) seen in the model, need 3 (not "
+                             f"seen: {_names(status, 'not seen')}; rejected: "
+                             f"{_names(status, 'rejected')})", source)
+        src = np.array([found[p.id] for p in use])
+        dst = np.array([p.xyz for p in use])
+        weights = np.array([1.0 / max(p.accuracy, 1e-3) ** 2 for p in use])
+        try:
+            s, rotation, t = similarity(src, dst, weights)
+        except ValueError as err:
+            raise InputError(f"control points: {err}", source) from None
+        residual = np.linalg.norm(s * src @ rotation.T + t - dst, axis=1)
+        median = float(np.median(residual))
+        worst = int(np.argmax(residual))
+        if len(use) > 3 and residual[worst] > max(OUTLIER_FACTOR * median, OUTLIER_FLOOR_M):
+            status[use[worst].id] = "rejected"
+            use = use[:worst] + use[worst + 1:]
+            continue
+        break
+    out: dict[str, dict] = {}
+    checks = []
+    for p in points:
+        record = {"use": status[p.id], "xyz": list(p.xyz)}
+        if p.id in found:
+            error = s * rotation @ found[p.id] + t - np.asarray(p.xyz)
+            record["error_m"] = [round(float(e), 5) for e in error]
+            if status[p.id] == "check":
+                checks.append(error)
+        out[p.id] = record
+    control = residual if len(residual) else np.zeros(1)
+    return ControlFit(s, rotation, t, out, float(np.sqrt(np.mean(control ** 2))),
+                      _rmse(np.array(checks)) if checks else None)
+
+
+def _rmse(errors: np.ndarray) -> dict[str, float]:
+    axes = np.sqrt(np.mean(errors ** 2, axis=0))
+    return {"x": round(float(axes[0]), 5), "y": round(float(axes[1]), 5),
+            "z": round(float(axes[2]), 5),
+            "total": round(float(np.sqrt(np.mean((errors ** 2).sum(axis=1)))), 5),
+            "points": len(errors)}
+
+
+def _names(status: dict[str, str], which: str) -> str:
+    return ", ".join(k for k, v in status.items() if v == which) or "none"
