@@ -17,6 +17,7 @@ import dataclasses
 import functools
 import json
 import logging
+import shutil
 import signal
 import sys
 import threading
@@ -235,6 +236,9 @@ def command(group: click.Group, name: str, *stages: str, exclude: tuple[str, ...
                 click.echo("cmapsfm: terminated; rerun the same command to resume", err=True)
                 sys.exit(errors.TERMINATED)
             except Exception as err:  # a bug: say so, show the traceback only with -v
+                if errors.disk_full(err):
+                    click.echo(f"cmapsfm: error: {_disk_full_message(err, params)}", err=True)
+                    sys.exit(errors.WORKSPACE)
                 if verbose:
                     traceback.print_exc()
                 click.echo(f"cmapsfm: internal error: {type(err).__name__}: {err} "
@@ -244,6 +248,17 @@ def command(group: click.Group, name: str, *stages: str, exclude: tuple[str, ...
         return wrapper
 
     return decorate
+
+
+def _disk_full_message(err: BaseException, params: dict) -> str:
+    """One line for a full disk: where, how much is left, and that a rerun resumes (every
+    output is written whole or not at all, so nothing half-written is left)."""
+    where = Path(getattr(err, "filename", None) or params.get("workspace") or
+                 params.get("output") or ".")
+    probe = next((p for p in (where, *where.parents) if p.exists()), Path("."))
+    free = shutil.disk_usage(probe).free / 1e6
+    return (f"{where}: no space left on the device ({free:.0f} MB free); free some and rerun "
+            "the same command to resume")
 
 
 def workspace_option(fn: Callable) -> Callable:

@@ -6,6 +6,7 @@ prints its one-line message and exits with that code. Anything else is a bug (``
 
 from __future__ import annotations
 
+import errno
 from pathlib import Path
 
 #: Exit codes: the documented contract (README, "Exit codes").
@@ -63,3 +64,18 @@ class ClusterError(CmapsfmError):
     """The Dask cluster cannot be reached, has no workers, or cannot run the tasks."""
 
     exit_code = CLUSTER
+
+
+#: A full disk or a spent quota, as the OS, SQLite and COLMAP word it.
+_DISK_FULL_ERRNOS = {errno.ENOSPC, errno.EDQUOT}
+_DISK_FULL_TEXT = ("no space left on device", "database or disk is full", "disk quota exceeded")
+
+
+def disk_full(err: BaseException) -> bool:
+    """Whether ``err`` (or what it was raised from) says the disk is full."""
+    while err is not None:
+        if getattr(err, "errno", None) in _DISK_FULL_ERRNOS or \
+                any(t in str(err).lower() for t in _DISK_FULL_TEXT):
+            return True
+        err = err.__cause__ or err.__context__
+    return False
