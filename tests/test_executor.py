@@ -259,10 +259,17 @@ class RealCluster:
 def real_cluster(tmp_path):
     """``dask scheduler`` and ``dask worker`` processes on loopback (the worker preloads
     cmapsfm.core.colmap, as docs/scale-out.md says)."""
+    cluster = _start_cluster(tmp_path / "cluster-logs")
+    try:
+        yield cluster
+    finally:
+        cluster.stop()
+
+
+def _start_cluster(logs: Path) -> RealCluster:
     dask = Path(sys.executable).with_name("dask")
     port = _free_port()
     address = f"tcp://127.0.0.1:{port}"
-    logs = tmp_path / "cluster-logs"
     logs.mkdir()
     procs = [subprocess.Popen([str(dask), "scheduler", "--host", "127.0.0.1", "--port",
                                str(port), "--no-dashboard"], start_new_session=True,
@@ -272,11 +279,7 @@ def real_cluster(tmp_path):
                                    "--preload", "cmapsfm.core.colmap"], start_new_session=True,
                                   stdout=open(logs / "worker.log", "w"),
                                   stderr=subprocess.STDOUT))
-    cluster = RealCluster(address, logs / "worker.log", procs)
-    try:
-        yield cluster
-    finally:
-        cluster.stop()
+    return RealCluster(address, logs / "worker.log", procs)
 
 
 def _cmapsfm(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
@@ -308,6 +311,117 @@ def test_run_through_a_real_scheduler_and_worker(real_cluster, tmp_path):
     real_cluster.stop()
     log = real_cluster.worker_log.read_text()
     assert "End worker" in log and "stack trace" not in log, log[-2000:]
+
+
+def _worker_processes(cluster: RealCluster) -> list:
+    """The Dask worker processes the ``dask worker`` command's nannies keep running."""
+    import psutil
+
+    return [c for c in psutil.Process(cluster.procs[1].pid).children(recursive=True)
+            if c.status() != "zombie" and "spawn" in " ".join(c.cmdline())]
+
+
+def _kill_one_worker(cluster: RealCluster, killed: list) -> None:
+    import psutil
+
+    worker = _worker_processes(cluster)[0]
+    worker.kill()
+    psutil.wait_procs([worker], timeout=10)
+    killed.append(worker.pid)
+
+
+def _reconstruct_acting_on(args: list[str], acts: dict[str, object], delay: float = 0.5
+                           ) -> tuple[subprocess.CompletedProcess, list[str]]:
+    """``cmapsfm reconstruct ARGS``; ``delay`` s after a stderr line holding a key of
+    ``acts`` (a stage starting), call its value once."""
+    import threading
+
+    proc = subprocess.Popen([sys.executable, "-m", "cmapsfm.cli", "reconstruct", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    lines, timers = [], []
+    for line in proc.stderr:
+        lines.append(line)
+        for key in [k for k in acts if k in line]:
+            timers.append(threading.Timer(delay, acts.pop(key)))
+            timers[-1].start()
+    out = proc.stdout.read()
+    proc.wait(timeout=600)
+    for t in timers:
+        t.join()
+    assert not acts, f"never saw {list(acts)}"
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out, "".join(lines)), lines
+
+
+FAULT_CONFIG = "[reconstruct]\nmax_features = 4096\nrepair = \"off\"\n"
+
+
+@pytest.fixture(scope="module")
+def plot40(tmp_path_factory):
+    """40 simulated frames of a reef plot: more images than one matching tile holds, so the
+    pairs are matched on the workers too."""
+    out = tmp_path_factory.mktemp("plot40") / "plot"
+    made = _cmapsfm("simulate", "-o", str(out), "--frames", "40", "--width", "480",
+                    "--height", "270", "--textures", str(SAMPLES), "--seed", "2", "-q")
+    assert made.returncode == 0, made.stderr
+    return out / "images"
+
+
+@pytest.mark.slow
+def test_workers_killed_during_extraction_and_matching_change_nothing(real_cluster, plot40,
+                                                                      tmp_path):
+    """A Dask worker SIGKILLed while features are extracted, another while pairs are matched:
+    their tasks run again elsewhere, and the database holds the features and matches of a run
+    without faults."""
+    config = tmp_path / "cmapsfm.toml"
+    config.write_text(FAULT_CONFIG)
+    common = ["--variant", "original", "-c", str(config), "--json"]
+    reference = _cmapsfm("reconstruct", str(plot40), "-w", str(tmp_path / "local"), *common)
+    assert reference.returncode == 0, reference.stderr
+    killed: list[int] = []
+    done, _ = _reconstruct_acting_on(
+        [str(plot40), "-w", str(tmp_path / "dask"), *common, "--executor", "dask",
+         "--scheduler", real_cluster.address],
+        {"features: started": lambda: _kill_one_worker(real_cluster, killed),
+         "matching: started": lambda: _kill_one_worker(real_cluster, killed)})
+    assert done.returncode == 0, done.stderr
+    assert len(killed) == 2 and len(set(killed)) == 2  # both kills landed, on two processes
+    a, b = (_database_content(tmp_path / w / "database.db") for w in ("local", "dask"))
+    assert a["keypoints"].keys() == b["keypoints"].keys()
+    for name in a["keypoints"]:
+        np.testing.assert_array_equal(a["keypoints"][name], b["keypoints"][name])
+    assert a["matches"] == b["matches"] and a["inliers"] == b["inliers"]
+    got, want = json.loads(done.stdout), json.loads(reference.stdout)
+    assert got["registered_images"] == want["registered_images"] == 40
+
+
+@pytest.mark.slow
+def test_a_lost_scheduler_is_one_line_and_the_rerun_keeps_what_was_finished(real_cluster,
+                                                                            plot40, tmp_path):
+    config = tmp_path / "cmapsfm.toml"
+    config.write_text(FAULT_CONFIG)
+    ws = tmp_path / "ws"
+    args = [str(plot40), "-w", str(ws), "--variant", "original", "-c", str(config)]
+    done, lines = _reconstruct_acting_on(
+        [*args, "--executor", "dask", "--scheduler", real_cluster.address],
+        {"matching: started": lambda: os.killpg(real_cluster.procs[0].pid, signal.SIGKILL)})
+    assert done.returncode == errors.CLUSTER, done.stderr
+    assert lines[-1].startswith(f"cmapsfm: error: {real_cluster.address}: lost the Dask "
+                                "scheduler; rerun the same command to resume")
+    assert not any("Traceback" in ln or "distributed" in ln for ln in lines), lines
+    features = _database_content(ws / "database.db")["keypoints"]
+    assert len(features) == 40
+    fresh = _start_cluster(tmp_path / "fresh-cluster")
+    try:
+        again = _cmapsfm("reconstruct", *args, "--json", "--executor", "dask", "--scheduler",
+                         fresh.address)
+    finally:
+        fresh.stop()
+    assert again.returncode == 0, again.stderr
+    assert "features: 40 of 40 images extracted before, 0 to extract" in again.stderr
+    after = _database_content(ws / "database.db")
+    for name, keypoints in features.items():
+        np.testing.assert_array_equal(after["keypoints"][name], keypoints)
+    assert json.loads(again.stdout)["registered_images"] == 40
 
 
 def summary_ranking(ws: Path) -> list:

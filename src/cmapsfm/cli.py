@@ -143,7 +143,13 @@ class Context:
         opts = self.opts("executor")
         ws.save_options("executor", opts)
         if opts.kind == "dask" and not self.verbose:
-            logging.getLogger("distributed").setLevel(logging.ERROR)
+            import distributed  # noqa: F401  (its import sets its loggers' levels: first)
+
+            # its reconnect attempts are logged as errors with tracebacks; the error this
+            # command ends with says what matters in one line
+            for name in ["distributed", *logging.root.manager.loggerDict]:
+                if name.startswith("distributed"):  # its config sets some children's levels
+                    logging.getLogger(name).setLevel(logging.CRITICAL)
         executor = make_executor(opts)
         try:
             executor.require_paths(ws.root, ws.source)

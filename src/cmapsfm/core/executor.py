@@ -304,7 +304,8 @@ class DaskExecutor(Executor):
                                scheduler) from None
         self.workers = sum(w["nthreads"] for w in
                            self.client.scheduler_info(n_workers=-1)["workers"].values())
-        log.info("dask: %d worker threads at %s", self.workers, self.client.scheduler.address)
+        self.address = self.client.scheduler.address
+        log.info("dask: %d worker threads at %s", self.workers, self.address)
 
     def require_paths(self, *paths: Path) -> None:
         wanted = [str(Path(p).resolve()) for p in paths]
@@ -324,19 +325,15 @@ class DaskExecutor(Executor):
 
     def map(self, fn: Callable[[Any], Any], items: Iterable[Any]) -> Iterator[Outcome]:
         import distributed
-        from dask.sizeof import sizeof
-
-        def submit(item):
-            if sizeof(item) > SCATTER_BYTES:  # e.g. a matching batch's features: sent to a
-                item = self.client.scatter([item], hash=False)[0]  # worker, not the scheduler
-            return self.client.submit(run_task, fn, item, pure=False, retries=self.retries)
 
         done = distributed.as_completed()
         submitted: set = set()  # what an interrupt must cancel
+        item_of: dict = {}  # a task's item, to submit again when its scattered input is lost
 
         def tracked(item):
-            future = submit(item)
+            future = self._submit(fn, item)
             submitted.add(future)
+            item_of[future.key] = item
             done.add(future)
             return future
 
@@ -350,19 +347,46 @@ class DaskExecutor(Executor):
         try:
             for future, i in _windowed(items, tracked, IN_FLIGHT_PER_WORKER * self.workers,
                                        next_done):
-                try:
-                    value, error = future.result()
-                except distributed.client.FutureCancelledError as err:
-                    raise ClusterError(f"a Dask task was cancelled: {err}") from None
-                except distributed.KilledWorker as err:
-                    raise ClusterError(f"Dask workers died {self.retries + 1} times running one "
-                                       f"task (out of memory?): {err}") from None
+                value, error = self._result(future, fn, item_of.pop(future.key))
                 yield Outcome(i, value, error)
                 future.release()
             finished = True
         finally:
             if not finished:
                 self.client.cancel(list(submitted))
+
+    def _submit(self, fn: Callable[[Any], Any], item: Any):
+        from dask.sizeof import sizeof
+
+        if sizeof(item) > SCATTER_BYTES:  # e.g. a matching batch's features: sent to a
+            item = self.client.scatter([item], hash=False)[0]  # worker, not the scheduler
+        return self.client.submit(run_task, fn, item, pure=False, retries=self.retries)
+
+    def _result(self, future, fn: Callable[[Any], Any], item: Any) -> tuple:
+        """A task's ``(value, error)``. Its input scattered to a worker that died is gone
+        with it (data scattered has no lineage to compute it again), and Dask cancels the
+        task: it is submitted again, ``retries`` times, before the run gives up."""
+        import distributed
+
+        for attempt in range(self.retries + 1):
+            try:
+                return future.result()
+            except distributed.client.FutureCancelledError as err:
+                why = getattr(err, "reason", None) or str(err).splitlines()[0]
+                if "connection-lost" in str(why):
+                    raise ClusterError("lost the Dask scheduler; rerun the same command to "
+                                       "resume (finished work is kept)", self.address) from None
+                if attempt == self.retries:
+                    raise ClusterError(f"a Dask task was cancelled {attempt + 1} times ({why}); "
+                                       "rerun the same command to resume (finished work is "
+                                       "kept)") from None
+                log.info("dask: a task's input was lost with its worker (%s); submitted again",
+                         why)
+                future = self._submit(fn, item)
+            except distributed.KilledWorker as err:
+                raise ClusterError(f"Dask workers died {self.retries + 1} times running one "
+                                   f"task (out of memory?): {err}") from None
+        raise AssertionError("unreachable")  # pragma: no cover
 
     def close(self) -> None:
         client, cluster = getattr(self, "client", None), self._cluster

@@ -10,6 +10,7 @@ coordinates, as COLMAP does when it downscales.
 from __future__ import annotations
 
 import dataclasses
+import logging
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,6 +26,8 @@ from ..core.options import EnhanceOptions, FeatureOptions, ReconstructOptions
 from ..image.enhance import pixel_signature
 from ..image.extract import VariantFeatures
 from ..image.variants import check_variant
+
+log = logging.getLogger(__name__)
 
 _CAMERA_MODES = {"auto": "AUTO", "single": "SINGLE", "per-folder": "PER_FOLDER",
                  "per-image": "PER_IMAGE"}
@@ -136,6 +139,9 @@ def extract_variant_features(database: Path, source: Path, variant: str,
     with pycolmap.Database.open(str(database)) as db:
         images = db.read_all_images()
         todo = [(im.image_id, im.name) for im in images if not db.exists_keypoints(im.image_id)]
+    if len(todo) < len(images):  # a rerun: say what is kept, so a resume can be checked
+        log.info("features: %d of %d images extracted before, %d to extract",
+                 len(images) - len(todo), len(images), len(todo))
     task = extraction_task(source, opts, enhance_opts, density)
     total = 0
     thresholds: dict[str, float] = {}

@@ -109,6 +109,9 @@ def match_database(database: Path, opts: ReconstructOptions,
     pairs = list(dict.fromkeys((min(a, b), max(a, b)) for a, b in pairs if a != b))  # once each
     done = tried_pairs(database)
     todo = [p for p in pairs if p not in done]
+    if len(todo) < len(pairs):
+        log.info("matching: %d of %d pairs matched before, %d to match", len(pairs) - len(todo),
+                 len(pairs), len(todo))
     # Local workers put their batch databases in one folder this process removes, so a
     # worker stopped mid-batch (SIGTERM ends them at once) leaves nothing in the temp dir.
     with progress.bar("matching", len(todo)) as advance, using(executor) as pool, \
