@@ -432,9 +432,9 @@ class ScaleOptions:
         nargs=3)
     gcp: str = option(
         "", "Ground control points, a CSV with a header: id,x,y,z[,accuracy][,check] (id: a "
-        "marker id of --markers, or IMG:X,Y). The model is fitted onto them (scale, rotation "
-        "and translation); rows with check=1 are left out of the fit and their errors are the "
-        "survey's accuracy.")
+        "marker id of --markers, or \"IMG:X,Y\" quoted). The model is fitted onto them "
+        "(scale, rotation and translation); rows with check=1 are left out of the fit and "
+        "their errors are the survey's accuracy.")
 
     def __post_init__(self) -> None:
         name = self.markers.upper().removeprefix("DICT_")

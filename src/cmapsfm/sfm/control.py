@@ -3,8 +3,9 @@
 ``--gcp FILE`` is a CSV with a header row naming its columns: ``id, x, y, z`` and, optional,
 ``accuracy`` (metres, the point's standard deviation: it weights the fit) and ``check`` (1, yes
 or true: a check point, left out of the fit). An ``id`` is a marker id of ``--markers`` (the
-marker's centre, the mean of its four triangulated corners) or ``IMG:X,Y`` (the model point
-observed nearest that pixel of an original image, as ``--distance`` finds it).
+marker's centre, the mean of its four triangulated corners) or ``"IMG:X,Y"``, quoted for its
+comma (the model point observed nearest that pixel of an original image, as ``--distance``
+finds it).
 
 The fit is the weighted similarity (Umeyama 1991) from the control points' model positions to
 their coordinates. A control point whose residual exceeds :data:`OUTLIER_FACTOR` times the
@@ -23,7 +24,7 @@ import numpy as np
 
 from ..core.errors import InputError
 from ..core.executor import Executor
-from .markers import marker_corners, nearest_point, parse_pixel
+from .markers import PIXEL, marker_corners, nearest_point, parse_pixel
 
 #: A control point fits "far worse than the rest" beyond this many times their median residual.
 OUTLIER_FACTOR = 5.0
@@ -65,6 +66,9 @@ def read_gcp(path: str | Path) -> list[ControlPoint]:
                 from None
         if not np.isfinite(xyz).all() or not accuracy >= 0 or not cell.get("id"):
             raise InputError(f"line {line}: needs an id, finite x, y, z, accuracy >= 0", path)
+        if not (cell["id"].isdigit() or PIXEL.match(cell["id"])):
+            raise InputError(f"line {line}: id {cell['id']!r} is neither a marker id nor "
+                             "IMG:X,Y (a pixel of an original image)", path)
         if cell["id"] in seen:
             raise InputError(f"line {line}: control point {cell['id']!r} listed twice", path)
         seen.add(cell["id"])
