@@ -63,8 +63,7 @@ def survey_accuracy(ws: Workspace, truth: Path) -> dict:
     gsd = float(survey["gsd_m"])
     out: dict = {"gsd_m": gsd, "scale": s}
     if ws.dense_paths.fused.exists():
-        table = ply.read_vertices(ws.dense_paths.fused)
-        cloud = to_truth(np.column_stack([table[c] for c in "xyz"]).astype(np.float64))
+        cloud = to_truth(ply.read_cloud(ws.dense_paths.fused)[0])
         out["cloud"] = cloud_scores(cloud, floor, survey["plot"], gsd)
     plan = _plan_points(ws)
     if plan is not None:

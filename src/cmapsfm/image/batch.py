@@ -34,11 +34,11 @@ class ImageTask(Protocol):
     def __call__(self, name: str, src: Path, dst: Path) -> None: ...
 
 
-
 def scan_inputs(ws: Workspace) -> ImageScan:
     """The input images of ``ws``; names that differ only by case are two images wherever the
     workspace keeps them apart."""
     return scan_images(ws.source, case_twins=ws.case_sensitive)
+
 
 @dataclass
 class BatchResult:

@@ -7,11 +7,12 @@ marker's centre, the mean of its four triangulated corners) or ``"IMG:X,Y"``, qu
 comma (the model point observed nearest that pixel of an original image, as ``--distance``
 finds it).
 
-The fit is the weighted similarity (Umeyama 1991) from the control points' model positions to
-their coordinates. A control point whose residual exceeds :data:`OUTLIER_FACTOR` times the
-others' median (and :data:`OUTLIER_FLOOR_M`) is named and left out, and the fit made again; one
-that the model does not see is named. The check points' errors, in the fitted frame, are the
-survey's accuracy as Metashape and OpenDroneMap report it (RMSE in x, y, z and in all).
+The fit is the weighted similarity (Umeyama 1991: :func:`cmapsfm.sfm.groundtruth.similarity`)
+from the control points' model positions to their coordinates. A control point whose residual
+exceeds :data:`OUTLIER_FACTOR` times the others' median (and :data:`OUTLIER_FLOOR_M`) is named
+and left out, and the fit made again; one that the model does not see is named. The check
+points' errors, in the fitted frame, are the survey's accuracy as Metashape and OpenDroneMap
+report it (RMSE in x, y, z and in all).
 """
 
 from __future__ import annotations
@@ -24,6 +25,8 @@ import numpy as np
 
 from ..core.errors import InputError
 from ..core.executor import Executor
+from ..core.similarity import Similarity
+from .groundtruth import similarity
 from .markers import PIXEL, marker_corners, nearest_point, parse_pixel
 
 #: A control point fits "far worse than the rest" beyond this many times their median residual.
@@ -103,30 +106,9 @@ def locate(rec, images: Path, points: list[ControlPoint], markers: str,
     return found
 
 
-def similarity(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = None
-               ) -> tuple[float, np.ndarray, np.ndarray]:
-    """``(s, R, t)`` minimising the weighted squared distances of ``s R src + t`` to ``dst``
-    (Umeyama's closed form, weighted); ``src`` and ``dst`` are (N, 3), N >= 3 not collinear."""
-    w = np.ones(len(src)) if weights is None else np.asarray(weights, float)
-    w = w / w.sum()
-    mu_s, mu_d = w @ src, w @ dst
-    a, b = src - mu_s, dst - mu_d
-    cov = (b * w[:, None]).T @ a
-    u, d, vt = np.linalg.svd(cov)
-    fix = np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))])
-    rotation = u @ fix @ vt
-    var = float(w @ (a ** 2).sum(axis=1))
-    if var <= 0 or d[1] <= 1e-12 * max(d[0], 1e-300):
-        raise ValueError("the points are collinear or coincide: no similarity fits them")
-    s = float(np.trace(np.diag(d) @ fix) / var)
-    return s, rotation, mu_d - s * rotation @ mu_s
-
-
 @dataclass
 class ControlFit:
-    scale: float
-    rotation: np.ndarray
-    translation: np.ndarray
+    move: Similarity
     points: dict[str, dict]
     control_rmse_m: float
     check_rmse_m: dict[str, float] | None
@@ -149,12 +131,13 @@ def fit(points: list[ControlPoint], found: dict[str, np.ndarray], source: Path) 
                              f"{_names(status, 'rejected')})", source)
         src = np.array([found[p.id] for p in use])
         dst = np.array([p.xyz for p in use])
+        spread = np.linalg.svd(src - src.mean(0), compute_uv=False)
+        if spread[1] <= 1e-12 * max(spread[0], 1e-300):
+            raise InputError("control points: the points are collinear or coincide: no "
+                             "similarity fits them", source)
         weights = np.array([1.0 / max(p.accuracy, 1e-3) ** 2 for p in use])
-        try:
-            s, rotation, t = similarity(src, dst, weights)
-        except ValueError as err:
-            raise InputError(f"control points: {err}", source) from None
-        residual = np.linalg.norm(s * src @ rotation.T + t - dst, axis=1)
+        move = Similarity(*similarity(src, dst, weights))
+        residual = np.linalg.norm(move.points(src) - dst, axis=1)
         median = float(np.median(residual))
         worst = int(np.argmax(residual))
         if len(use) > 3 and residual[worst] > max(OUTLIER_FACTOR * median, OUTLIER_FLOOR_M):
@@ -167,13 +150,13 @@ def fit(points: list[ControlPoint], found: dict[str, np.ndarray], source: Path) 
     for p in points:
         record = {"use": status[p.id], "xyz": list(p.xyz)}
         if p.id in found:
-            error = s * rotation @ found[p.id] + t - np.asarray(p.xyz)
+            error = move.points(found[p.id][None])[0] - np.asarray(p.xyz)
             record["error_m"] = [round(float(e), 5) for e in error]
             if status[p.id] == "check":
                 checks.append(error)
         out[p.id] = record
     control = residual if len(residual) else np.zeros(1)
-    return ControlFit(s, rotation, t, out, float(np.sqrt(np.mean(control ** 2))),
+    return ControlFit(move, out, float(np.sqrt(np.mean(control ** 2))),
                       _rmse(np.array(checks)) if checks else None)
 
 

@@ -97,15 +97,19 @@ def model_poses(model) -> dict[str, Pose]:
             for im in model.images.values() if im.has_pose}
 
 
-def similarity(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
-    """``(s, R, t)`` minimising ``|s R src + t - dst|`` (Umeyama 1991); points as rows."""
+def similarity(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = None
+               ) -> tuple[float, np.ndarray, np.ndarray]:
+    """``(s, R, t)`` minimising ``|s R src + t - dst|`` (Umeyama 1991), each point's squared
+    distance weighted by ``weights`` (default: all alike); points as rows."""
     if len(src) < 3:
         raise ValueError("a similarity needs at least 3 points")
-    ms, md = src.mean(0), dst.mean(0)
-    u, sig, vt = np.linalg.svd((dst - md).T @ (src - ms) / len(src))
+    w = np.full(len(src), 1.0 / len(src)) if weights is None \
+        else np.asarray(weights, float) / np.sum(weights)
+    ms, md = w @ src, w @ dst
+    u, sig, vt = np.linalg.svd(((dst - md) * w[:, None]).T @ (src - ms))
     d = np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))])
     rot = u @ d @ vt
-    scale = np.trace(np.diag(sig) @ d) / ((src - ms) ** 2).sum(1).mean()
+    scale = np.trace(np.diag(sig) @ d) / (w @ ((src - ms) ** 2).sum(1))
     return float(scale), rot, md - scale * rot @ ms
 
 

@@ -1,14 +1,14 @@
 """True scale: a monocular model's units made metres by markers of known size or a known length.
 
-``--markers DICT --marker-size S``: ArUco or AprilTag markers (OpenCV's ``cv2.aruco``) are
-found in the ORIGINAL image of every registered view; each corner seen in two or more views is
+``--markers DICT --marker-size S``: ArUco or AprilTag markers (OpenCV's ``cv2.aruco``) are found
+in the ORIGINAL image of every registered view; each corner seen in two or more views is
 triangulated through the model's cameras (linear least squares on the undistorted rays), and
-kept if it reprojects within :data:`MAX_REPROJECTION_PX` in every view. Each marker with its
-four corners gives four side lengths; the factor is ``S`` over their median, and the residual
-is their spread after scaling (standard deviation over ``S``), which says how far the scale can
-be trusted. ``--distance 'IMG:X,Y IMG:X,Y METRES'``: each end is the model's point whose
-observation in ``IMG`` lies nearest the pixel ``(X, Y)`` of the original image (within
-:data:`NEAREST_PX`), and the factor makes the two points ``METRES`` apart.
+kept if it reprojects within :data:`cmapsfm.sfm.markers.MAX_REPROJECTION_PX` in every view. Each
+marker with its four corners gives four side lengths; the factor is ``S`` over their median, and
+the residual is their spread after scaling (standard deviation over ``S``), which says how far
+the scale can be trusted. ``--distance 'IMG:X,Y IMG:X,Y METRES'``: each end is the model's point
+whose observation in ``IMG`` lies nearest the pixel ``(X, Y)`` of the original image (within
+:data:`cmapsfm.sfm.markers.NEAREST_PX`), and the factor makes the two points ``METRES`` apart.
 
 The factor scales every model in ``sparse/`` about the origin (a similarity: cameras, points
 and their colours kept), the dense workspace's undistorted model, fused cloud, mesh and
@@ -115,10 +115,8 @@ def measure(rec, images: Path, opts: ScaleOptions, executor: Executor | None = N
             elif point["use"] == "not seen":
                 log.warning("control point %s is not seen in the model", pid)
         used = sum(p["use"] == "control" for p in fitted.points.values())
-        return ScaleResult(fitted.scale, f"control points {Path(opts.gcp).name}", used,
-                           fitted.control_rmse_m, move=Similarity(
-                               fitted.scale, fitted.rotation, fitted.translation),
-                           control=fitted.summary())
+        return ScaleResult(fitted.move.scale, f"control points {Path(opts.gcp).name}", used,
+                           fitted.control_rmse_m, move=fitted.move, control=fitted.summary())
     if opts.distance:
         distance = parse_distance(opts.distance)
         a, b = (nearest_point(rec, *end)[0] for end in distance.ends)
