@@ -17,14 +17,18 @@ def digest_tree(folder: Path) -> dict[str, str]:
             for p in sorted(folder.rglob("*")) if p.is_file()}
 
 
+def copy_samples(dst: Path, count: int = 4) -> Path:
+    """The first ``count`` sample frames copied into the new folder ``dst``."""
+    dst.mkdir()
+    for src in sorted(SAMPLES.glob("*.jpg"))[:count]:
+        shutil.copy2(src, dst / src.name)
+    return dst
+
+
 @pytest.fixture
 def sample_images(tmp_path: Path) -> Path:
     """A private copy of the first 4 sample frames (fast end-to-end runs)."""
-    dst = tmp_path / "images"
-    dst.mkdir()
-    for src in sorted(SAMPLES.glob("*.jpg"))[:4]:
-        shutil.copy2(src, dst / src.name)
-    return dst
+    return copy_samples(tmp_path / "images")
 
 
 def dataset(name: str) -> Path:

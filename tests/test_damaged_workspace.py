@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import copy_samples
 
 from cmapsfm.core import errors
 
@@ -27,13 +28,9 @@ def _reconstruct(ws: Path) -> subprocess.CompletedProcess:
 
 @pytest.fixture(scope="module")
 def built(tmp_path_factory):
-    from conftest import SAMPLES
-
     root = tmp_path_factory.mktemp("damaged")
-    images = root / "images"
-    images.mkdir()
-    for src in sorted(SAMPLES.glob("*.jpg"))[:4]:
-        shutil.copy2(src, images / src.name)
+    # all 12 frames: on 4 of them COLMAP's mapper sometimes builds no model (then a smaller one)
+    images = copy_samples(root / "images", 12)
     ws = root / "ws"
     done = subprocess.run([sys.executable, "-m", "cmapsfm.cli", "reconstruct", str(images),
                            "-w", str(ws), "--variant", "original", "-q", "--json"],
@@ -73,5 +70,5 @@ def test_damage_is_named_in_one_line_and_doing_what_it_says_recovers(built, tmp_
     again = _reconstruct(ws)
     assert again.returncode == 0, again.stderr
     summary = json.loads(again.stdout)
-    assert summary["registered_images"] == reference["registered_images"] == 4
+    assert summary["registered_images"] == reference["registered_images"] == 12
     assert abs(summary["points3D"] - reference["points3D"]) <= 0.02 * reference["points3D"]

@@ -5,13 +5,12 @@ command resumes once space is freed, without redoing what was finished."""
 from __future__ import annotations
 
 import json
-import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
-from conftest import SAMPLES
+from conftest import SAMPLES, copy_samples
 
 from cmapsfm.core import errors
 
@@ -73,10 +72,7 @@ def test_enhance_stops_on_a_full_disk_and_resumes(small_disk, tmp_path):
 
 def test_reconstruct_stops_on_a_full_database_and_resumes(small_disk, tmp_path):
     disk, size = small_disk
-    images = tmp_path / "images"
-    images.mkdir()
-    for src in sorted(SAMPLES.glob("*.jpg"))[:4]:
-        shutil.copy2(src, images / src.name)
+    images = copy_samples(tmp_path / "images")
     size(6)
     full = _cli("reconstruct", images, "-w", disk / "ws", "--variant", "original", "-q")
     _one_line_disk_full(full)
