@@ -28,14 +28,15 @@ PACKAGE = Path(cmapsfm.__file__).resolve().parent
 #: Where each wing sits (column, row; higher rows import lower ones) and what it holds.
 WINGS = {
     "cli": (1.0, 5.2, "click commands made from the options"),
-    "compare": (2.35, 4.5, "one model per variant, one row each"),
+    "compare": (2.35, 4.9, "one model per variant, one row each"),
     "pipeline": (1.0, 3.8, "run(), auto, topN, the originals' guard"),
     "page": (-0.1, 3.1, "report.html, compare.html"),
-    "dense": (2.35, 3.25, "undistort, sweep / PatchMatch, fusion, mesh, texture"),
+    "survey": (2.8, 4.05, "the same site again: registration, change"),
+    "dense": (2.2, 3.05, "undistort, sweep / PatchMatch, fusion, mesh, texture"),
     "select": (-0.1, 2.0, "the tournament"),
-    "video": (2.8, 1.95, "keyframes of a video"),
+    "video": (2.95, 1.6, "keyframes of a video"),
     "sfm": (1.35, 1.9, "one variant's sparse model"),
-    "simulate": (2.55, 0.7, "a reef survey and its truth"),
+    "simulate": (2.6, 0.45, "a reef survey and its truth"),
     "image": (0.75, 0.85, "pixels, variants, SIFT, batch stages"),
     "core": (0.75, -0.2, "the ground floor every wing stands on"),
 }
@@ -47,7 +48,8 @@ DATA = {("pipeline", "select"): "winner, ranking", ("pipeline", "sfm"): "variant
         ("compare", "pipeline"): "topN", ("image", "core"): "paths, options, executor",
         ("cli", "pipeline"): "options", ("cli", "compare"): "options",
         ("pipeline", "video"): "frames/", ("video", "image"): "writes keyframes",
-        ("simulate", "image"): "writes frames", ("dense", "simulate"): "the truth's files"}
+        ("simulate", "image"): "writes frames", ("dense", "simulate"): "the truth's files",
+        ("survey", "dense"): "the plan's grid"}
 
 
 def _modules(wing: str) -> list[str]:

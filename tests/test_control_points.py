@@ -50,7 +50,8 @@ def surveyed(tmp_path_factory):
     rows.append("49,1.0,1.0,0.0,0.002,0")  # the dictionary has it; the plot does not
     gcp = root / "gcp.csv"
     gcp.write_text("\n".join(rows) + "\n")
-    done = _cli("scale", "-w", ws, "--gcp", gcp, "--markers", "4X4_50", "--json")
+    done = _cli("scale", "-w", ws, "--gcp", gcp, "--markers", "4X4_50", "--crs", "EPSG:32633",
+                "--json")
     return plot, ws, gcp, done, json.loads(made.stdout)["gsd_m"]
 
 
@@ -96,10 +97,19 @@ def test_the_site_plan_lies_in_the_control_points_frame(surveyed):
         rows, cols = np.nonzero(np.isfinite(heights))
         x, y = t.c + (cols + 0.5) * t.a, t.f - (rows + 0.5) * t.a
         true = np.array(list(truth.sample(zip(x, y))))[:, 0]
-        assert "unscaled" not in ours.crs.to_wkt()
+        assert ours.crs.to_epsg() == 32633  # the control points' CRS, as --crs named it
     inside = (np.abs(x) < 0.8) & (np.abs(y) < 0.8)
     assert inside.sum() > 10_000
     assert np.median(np.abs(heights[rows, cols] - true)[inside]) < 2 * gsd
+    exported = _cli("export", "-w", ws, "--format", "laz", "-q", "--json")
+    assert exported.returncode == 0, exported.stderr
+    import laspy
+    from rasterio.crs import CRS
+
+    with laspy.open(json.loads(exported.stdout)["paths"][0]) as cloud:
+        wkt = [v.string for v in cloud.header.vlrs
+               if isinstance(v, laspy.vlrs.known.WktCoordinateSystemVlr)]
+    assert len(wkt) == 1 and CRS.from_wkt(wkt[0]).to_epsg() == 32633
 
 
 def test_control_files_that_cannot_fit_are_one_line_naming_the_file(surveyed, tmp_path):
@@ -108,6 +118,9 @@ def test_control_files_that_cannot_fit_are_one_line_naming_the_file(surveyed, tm
     no_header.write_text("0,1,2,3\n")
     too_few = tmp_path / "too_few.csv"
     too_few.write_text("\n".join(gcp.read_text().splitlines()[:3]) + "\n49,0,0,0\n")
+    wrong = _cli("scale", "-w", ws, "--gcp", gcp, "--markers", "4X4_50", "--crs", "EPSG:1",
+                 "-q")
+    assert wrong.returncode == errors.USAGE and "EPSG:1" in wrong.stderr
     for path, message in ((no_header, "header row with id, x, y, z"),
                           (too_few, "2 control point(s) seen in the model, need 3")):
         refused = _cli("scale", "-w", ws, "--gcp", path, "--markers", "4X4_50", "-q")

@@ -38,13 +38,16 @@ EXPECTED = {("frames",): ("frames",),
             ("run",): ("reconstruct", "features", "input", "executor"),
             ("dense",): ("dense", "input", "executor"), ("export",): ("export",),
             ("scale",): ("scale", "executor"), ("ortho",): ("ortho",),
+            ("change",): ("change", "executor"),
             ("report",): ("report",), ("simulate",): ("simulate", "executor"),
             ("compare",): ("compare", "reconstruct", "features", "input", "executor")}
 
 
 #: Options that are valid only with others set too.
 COMPANIONS = {("reconstruct", "loop_detection"): {"matcher": "sequential", "vocab_tree": "t.bin"},
-              ("scale", "markers"): {"marker_size": 0.1}}
+              ("scale", "markers"): {"marker_size": 0.1},
+              ("simulate", "changes"): {"site": "a"}, ("simulate", "shift"): {"site": "a"},
+              ("scale", "crs"): {"gcp": "gcp.csv"}}
 
 
 def _other_value(cls: type, field: dataclasses.Field, companions: dict):

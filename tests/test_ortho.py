@@ -13,7 +13,7 @@ from cmapsfm.cli import main
 from cmapsfm.core.geotiff import world_file
 from cmapsfm.core.ply import read_cloud
 from cmapsfm.core.workspace import Workspace
-from cmapsfm.dense.ortho import rasterize, scale_bar_length
+from cmapsfm.dense.ortho import plan_grid, rasterize, scale_bar_length
 from cmapsfm.image.imageio import read_image
 from cmapsfm.sfm.frame import Frame
 from cmapsfm.sfm.markers import detect_markers, marker_dictionary
@@ -208,15 +208,22 @@ def test_rasterize_keeps_the_highest_point_of_each_cell():
                   up=np.array([0, 0, 1.0]))
     xyz = np.array([[0.5, 0.5, 0.0], [0.5, 0.5, 1.0], [1.0, 1.0, 0.5], [0.0, 0.0, 0.2]])
     rgb = np.array([[255, 0, 0], [0, 255, 0], [0, 0, 255], [9, 9, 9]], np.uint8)
-    colour, heights, filled, corner, gsd = rasterize(xyz, rgb, frame, 0.1, 1000)
-    col, row = int((0.5 - corner[0]) // gsd), int((corner[1] - 0.5) // gsd)
+    grid = plan_grid(xyz, frame, 0.1, 1000)
+    colour, heights, filled = rasterize(xyz, rgb, frame, grid)
+    (x0, y0), gsd = grid.corner, grid.cell
+    col, row = int((0.5 - x0) // gsd), int((y0 - 0.5) // gsd)
     assert heights[row, col] == pytest.approx(1.0) and tuple(colour[row, col]) == (0, 255, 0)
     assert filled.sum() == 3
-    assert rasterize(xyz, rgb, frame, 0.001, 100)[4] > 0.01  # coarsened to fit 100 cells
+    assert plan_grid(xyz, frame, 0.001, 100).cell > 0.01  # coarsened to fit 100 cells
+    # points outside the grid are left out, not wrapped onto its edge
+    outside = rasterize(xyz + [5.0, 0, 0], rgb, frame, grid)[2]
+    assert outside.sum() == 0
     with pytest.raises(ValueError):
-        rasterize(xyz[:, :2], rgb, frame, 0.1, 1000)
+        plan_grid(xyz[:, :2], frame, 0.1, 1000)
     with pytest.raises(ValueError):
-        rasterize(xyz, rgb, frame, 0.0, 1000)
+        plan_grid(xyz, frame, 0.0, 1000)
+    with pytest.raises(ValueError):
+        rasterize(xyz[:, :2], rgb, frame, grid)
     assert scale_bar_length(7.3) == 1.0 and scale_bar_length(230) == 20.0
     assert world_file(0.5, (10.0, 20.0)).split() == ["0.5", "0", "0", "-0.5", "10.25", "19.75"]
 

@@ -579,6 +579,40 @@ def ortho_cmd(ctx: Context, workspace: Path) -> None:
              f"{result.height_map}\npage: {page.path}")
 
 
+@command(main, "change", "change", "executor")
+@workspace_option
+def change_cmd(ctx: Context, workspace: Path) -> None:
+    """What changed since the first survey of a site: height gained and lost, and where.
+
+    Moves this survey (-w) into the first's frame (--to WS: by --markers both saw, the
+    control points both were fitted to, or the surveys' features), then compares their
+    clouds on the first's plan. Writes WS/change/: difference.tif (a GeoTIFF of the height
+    difference), difference.png and change.json (the volumes and where they are). Two
+    surveys of different sites end with exit 5.
+    """
+    from .core.errors import OptionsError
+    from .core.workspace import Workspace
+    from .page import report_page
+    from .survey.change import change
+
+    opts = ctx.opts("change")
+    if not opts.to:
+        raise OptionsError("change needs --to: the workspace of the first survey of the site")
+    ws = ctx.workspace(None, workspace)
+    with ctx.executor(ws) as executor:
+        result = change(ws, Workspace.open(opts.to), opts, executor=executor)
+        page = report_page(ws, ctx.opts("report"), executor=executor)
+    cubic = "m³" if result.units == "m" else "cubic model units"
+    reg = result.registration
+    ctx.emit(result.summary(), f"registered by {reg['method']} ({reg['used']} of "
+             f"{reg['candidates']}, {reg['rms_gsd']:.2f} ground pixels rms); compared "
+             f"{100 * result.first_compared:.0f}% of the first survey's plan and "
+             f"{100 * result.second_compared:.0f}% of this one's: {len(result.regions)} "
+             f"change(s) over {result.threshold:.3g} {result.units}, {result.gained:.4g} "
+             f"{cubic} gained, {result.lost:.4g} lost -> {result.difference}\npage: "
+             f"{page.path}")
+
+
 @command(main, "compare", "compare", "reconstruct", "features", "input", "executor",
          exclude=("reconstruct.dense",))
 @images_argument()

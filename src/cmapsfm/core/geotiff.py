@@ -2,8 +2,9 @@
 
 A plan's coordinates are the model's own, levelled (x east, y north, in metres once the model
 is scaled): no EPSG code applies, so the rasters carry a local engineering CRS that says so and
-names the unit. QGIS, ArcGIS and GDAL place them in that frame; control points in a projected
-CRS are what would give an EPSG code.
+names the unit. QGIS, ArcGIS and GDAL place them in that frame. Control points whose CRS the
+user names (``scale --gcp FILE --crs EPSG:N``) put the plan in that CRS's coordinates, and the
+rasters carry it.
 """
 
 from __future__ import annotations
@@ -28,9 +29,29 @@ def local_crs(units: str) -> str:
             'AXIS["Easting",EAST],AXIS["Northing",NORTH]]')
 
 
+def crs_wkt(units: str, crs: str = "") -> str:
+    """WKT of ``crs`` (an EPSG code such as ``EPSG:32633``, or WKT) when given, else of the
+    plan's local CRS in ``units``.
+
+    Raises
+    ------
+    ValueError
+        ``crs`` is not a CRS PROJ knows.
+    """
+    if not crs:
+        return local_crs(units)
+    from rasterio.crs import CRS
+    from rasterio.errors import CRSError
+
+    try:
+        return CRS.from_user_input(crs).to_wkt()
+    except CRSError as err:
+        raise ValueError(f"{crs!r} is not a coordinate reference system: {err}") from None
+
+
 def write_geotiff(path: Path, bands: np.ndarray, *, cell: float, corner: tuple[float, float],
                   units: str, nodata: float | None = None, alpha: bool = False,
-                  tags: dict[str, str] | None = None) -> None:
+                  tags: dict[str, str] | None = None, crs: str = "") -> None:
     """Write ``bands`` as a Cloud-Optimized GeoTIFF (tiled, deflate, with overviews), atomically.
 
     Parameters
@@ -41,6 +62,7 @@ def write_geotiff(path: Path, bands: np.ndarray, *, cell: float, corner: tuple[f
     units : "m", or anything else for an unscaled model's units
     nodata : the value of empty pixels (NaN for float heights); None when ``alpha`` says it
     alpha : the last of C bands is an alpha band (0 = no data), as for an RGBA orthomosaic
+    crs : the CRS the plan's coordinates are in (see :func:`crs_wkt`); empty: the local one
     """
     import rasterio
     from rasterio.crs import CRS
@@ -52,7 +74,7 @@ def write_geotiff(path: Path, bands: np.ndarray, *, cell: float, corner: tuple[f
         raise ValueError(f"need (H, W[, C]) bands and cell > 0, got {bands.shape}, {cell}")
     height, width, count = data.shape
     profile = {"driver": "COG", "width": width, "height": height, "count": count,
-               "dtype": data.dtype.name, "crs": CRS.from_wkt(local_crs(units)),
+               "dtype": data.dtype.name, "crs": CRS.from_wkt(crs_wkt(units, crs)),
                "transform": Affine(cell, 0.0, corner[0], 0.0, -cell, corner[1]),
                "nodata": nodata, "compress": "deflate", "blocksize": BLOCK,
                "overview_resampling": "average"}

@@ -435,17 +435,46 @@ class ScaleOptions:
         "marker id of --markers, or \"IMG:X,Y\" quoted). The model is fitted onto them "
         "(scale, rotation and translation); rows with check=1 are left out of the fit and "
         "their errors are the survey's accuracy.")
+    crs: str = option(
+        "", "With --gcp: the coordinate reference system the control points are in (an EPSG "
+        "code such as EPSG:32633, or WKT); the site plan's GeoTIFFs and the LAS/LAZ cloud "
+        "carry it. Empty: a local engineering CRS.")
 
     def __post_init__(self) -> None:
-        name = self.markers.upper().removeprefix("DICT_")
-        _check(not self.markers or name in MARKER_DICTIONARIES,
-               f"scale.markers must be one of {', '.join(MARKER_DICTIONARIES)}, not "
-               f"{self.markers!r}")
+        _check(not self.crs or bool(self.gcp), "scale.crs needs scale.gcp")
+        _check_dictionary("scale", self.markers)
         _check(self.marker_size >= 0, "scale.marker_size must be >= 0")
         _check(not self.markers or self.marker_size > 0 or self.gcp,
                "scale.markers needs scale.marker_size (metres) > 0, or scale.gcp")
         _check(len(self.distance.split()) in (0, 3),
                "scale.distance takes IMG:X,Y IMG:X,Y METRES")
+
+
+@dataclass(frozen=True)
+class ChangeOptions:
+    """Options of ``change``: a second survey of a site moved into the first's frame, and
+    the height gained and lost between them."""
+
+    to: str = option("", "Workspace of the first survey of the site; required. The second "
+                         "(-w) is moved into its frame, and only -w is written.")
+    markers: str = option(
+        "", "Register by the markers both surveys saw (their dictionary: 4X4_50, ...); "
+        "empty: by the control points both were fitted to, else by the surveys' features.")
+    threshold: float = option(
+        0.0, "Least height difference that counts as change (model units; metres after "
+        "'cmapsfm scale'); 0: three times the difference's spread on the plan.")
+    min_cells: int = option(100, "Fewest plan cells a change covers to be reported.")
+    gsd: float = option(0.0, "Cell size of the comparison, in the first survey's units; 0: "
+                             "twice what its images resolve at the scene.")
+    fill: int = option(2, "Empty cells within this many cells of a filled one are filled "
+                          "from their neighbours before the surveys are compared.")
+
+    def __post_init__(self) -> None:
+        _check_dictionary("change", self.markers)
+        _check(self.threshold >= 0, "change.threshold must be >= 0")
+        _check(self.min_cells >= 1, "change.min_cells must be >= 1")
+        _check(self.gsd >= 0, "change.gsd must be >= 0")
+        _check(0 <= self.fill <= 50, "change.fill must be in 0..50")
 
 
 @dataclass(frozen=True)
@@ -572,11 +601,22 @@ class SimulateOptions:
                                 "frames' in truth/).")
     jpeg_quality: int = option(90, "Quality of the JPEG frames (1-100).")
     seed: int = option(0, "Seed of the floor, the texture, the path's wobble and the noise.")
+    site: str = option(
+        "", "An earlier simulation's folder to survey again (a repeat survey): its floor, "
+        "albedo and markers, flown with this run's path, water, altitude and seed; --plot "
+        "defaults to the site's.")
+    changes: int = option(0, "With --site: coral heads changed since, in turn grown, added "
+                             "and removed, each by a known volume (truth/changes.csv).")
+    shift: float = option(0.0, "With --site: metres east the plot's centre moves from the "
+                               "site's (a repeat survey that covers part of the first).")
 
     def __post_init__(self) -> None:
         _check(self.frames >= 0, "simulate.frames must be >= 0")
-        _check(self.frames >= 2 or self.plot > 0,
-               "simulate needs --frames of at least 2, or --plot")
+        _check(self.changes >= 0, "simulate.changes must be >= 0")
+        _check(bool(self.site) or not (self.changes or self.shift),
+               "simulate.changes and simulate.shift need simulate.site")
+        _check(self.frames >= 2 or self.plot > 0 or bool(self.site),
+               "simulate needs --frames of at least 2, --plot or --site")
         _check(self.water_scale >= 0, "simulate.water_scale must be >= 0")
         _check(self.depth >= 0, "simulate.depth must be >= 0")
         _check(self.light >= 0, "simulate.light must be >= 0")
@@ -622,8 +662,15 @@ STAGES: dict[str, type] = {"input": InputOptions, "frames": FramesOptions,
                            "reconstruct": ReconstructOptions, "dense": DenseOptions,
                            "compare": CompareOptions, "export": ExportOptions,
                            "scale": ScaleOptions, "ortho": OrthoOptions,
+                           "change": ChangeOptions,
                            "report": ReportOptions, "simulate": SimulateOptions,
                            "executor": ExecutorOptions}
+
+
+def _check_dictionary(stage: str, markers: str) -> None:
+    name = markers.upper().removeprefix("DICT_")
+    _check(not markers or name in MARKER_DICTIONARIES,
+           f"{stage}.markers must be one of {', '.join(MARKER_DICTIONARIES)}, not {markers!r}")
 
 
 def _check(condition: bool, message: str) -> None:

@@ -111,7 +111,7 @@ class Workspace(_Layout):
     LOCK = ".lock"
     OUTPUTS = (".lock", "workspace.json", "options.toml", "frames", "enhanced", "colormapped",
                "selection", "database.db", "vocab_tree.bin", "clusters", "sparse", "fragments",
-               "dense", "ortho",
+               "dense", "ortho", "change",
                "export", "reports", "compare", "checked", "per-image", "logs", "state",
                ".write-test")
 
@@ -374,6 +374,20 @@ class Workspace(_Layout):
 
     def ortho_file(self, name: str) -> Path:
         return self._out("ortho", name)
+
+    def change_paths(self, first: "Workspace | None" = None) -> "ChangePaths":
+        """Where ``change`` writes this survey's difference from ``first``'s: the first
+        survey's workspace and images are inputs as this one's are, never written (``None``:
+        to read what an earlier ``change`` wrote).
+
+        Raises :class:`WorkspaceError` when ``first`` is this workspace.
+        """
+        if first is None:
+            return ChangePaths(self.root / "change", self.inputs)
+        if first.root == self.root:
+            raise WorkspaceError("a survey compared with itself: --to names another "
+                                 "survey's workspace", self.root)
+        return ChangePaths(self.root / "change", (*self.inputs, first.root, *first.inputs))
 
     @property
     def reports_dir(self) -> Path:
@@ -702,15 +716,37 @@ class DensePaths(_Layout):
         return self._out("state.json")
 
 
+class ChangePaths(_Layout):
+    """``WS/change/``: the height difference from the first survey (``difference.tif``, a
+    GeoTIFF in the first survey's plan frame; ``difference.png``, its picture for the page)
+    and ``change.json`` (the registration, the volumes and where they are)."""
+
+    def __init__(self, root: Path, inputs: tuple[Path, ...]) -> None:
+        super().__init__(root, inputs)
+
+    @property
+    def difference(self) -> Path:
+        return self._out("difference.tif")
+
+    @property
+    def picture(self) -> Path:
+        return self._out("difference.png")
+
+    @property
+    def report(self) -> Path:
+        return self._out("change.json")
+
+
 class SimulationPaths(_Layout):
     """The folder ``cmapsfm simulate`` writes: a survey's frames and the truth of everything.
 
     ``images/`` (or ``video.mp4``) and ``truth/`` (:class:`TruthPaths`). The texture photos
-    are inputs: nothing below them is written.
+    and the site a repeat survey flies again are inputs: nothing below them is written.
     """
 
-    def __init__(self, root: str | Path, textures: Path | None = None) -> None:
-        super().__init__(Path(root).resolve(), (textures,) if textures else ())
+    def __init__(self, root: str | Path, textures: Path | None = None,
+                 site: Path | None = None) -> None:
+        super().__init__(Path(root).resolve(), tuple(p for p in (textures, site) if p))
 
     def check_output(self) -> None:
         """Refuse an output folder that overlaps the textures, or holds anything but an
@@ -798,6 +834,11 @@ class TruthPaths(_Layout):
     @property
     def markers(self) -> Path:
         return self._out("markers.csv")
+
+    @property
+    def changes(self) -> Path:
+        """A repeat survey's changes since its site's survey (what grew, came and went)."""
+        return self._out("changes.csv")
 
 
 class Ledger:

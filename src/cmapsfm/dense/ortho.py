@@ -33,6 +33,7 @@ from ..core.workspace import Workspace
 from ..image.imageio import write_image
 from ..sfm.frame import Frame, points_of
 from ..sfm.mapping import read_models
+from ..sfm.scale import crs as plan_crs
 from ..sfm.scale import plan_axes
 from ..sfm.scale import units as model_units
 
@@ -86,42 +87,68 @@ def implied_gsd(rec) -> float:
     return float(np.median(per_view))
 
 
-def rasterize(xyz: np.ndarray, rgb: np.ndarray, frame: Frame, gsd: float, max_size: int
-              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[float, float], float]:
-    """The highest point's colour and height in each cell of a grid ``gsd`` wide.
+@dataclass(frozen=True)
+class Grid:
+    """A plan's cells: ``cell`` wide, the upper-left corner at plan ``(x, y)`` =
+    ``corner``, ``width`` x ``height`` cells."""
+
+    corner: tuple[float, float]
+    cell: float
+    width: int
+    height: int
+
+
+def plan_grid(xyz: np.ndarray, frame: Frame, gsd: float, max_size: int) -> Grid:
+    """The grid over ``xyz``'s plan extent (its :data:`EXTENT_PERCENTILES`, two cells
+    around), ``gsd`` wide cells coarsened so that no side exceeds ``max_size``.
+
+    Parameters
+    ----------
+    xyz : ndarray, (N, 3) float, model coordinates, N >= 1
+    frame : the plan's axes
+    gsd : float > 0, cell size in model units
+    max_size : int >= 16
+    """
+    if xyz.ndim != 2 or xyz.shape[1] != 3 or not len(xyz):
+        raise ValueError(f"need (N, 3) points with N >= 1, got {xyz.shape}")
+    if not gsd > 0 or max_size < 16:
+        raise ValueError(f"need gsd > 0 and max_size >= 16, got {gsd}, {max_size}")
+    plan = np.column_stack([xyz @ frame.right, xyz @ frame.forward])
+    lo = np.percentile(plan, EXTENT_PERCENTILES[0], axis=0)
+    hi = np.percentile(plan, EXTENT_PERCENTILES[1], axis=0)
+    gsd = max(gsd, float((hi - lo).max()) / (max_size - 4))
+    lo, hi = lo - 2 * gsd, hi + 2 * gsd
+    width, height = (np.ceil((hi - lo) / gsd).astype(int) + 1)
+    return Grid((float(lo[0]), float(hi[1])), gsd, int(width), int(height))
+
+
+def rasterize(xyz: np.ndarray, rgb: np.ndarray, frame: Frame, grid: Grid
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The highest point's colour and height in each cell of ``grid``.
 
     Parameters
     ----------
     xyz : ndarray, (N, 3) float, model coordinates
     rgb : ndarray, (N, 3) uint8
     frame : the plan's axes
-    gsd : float > 0, cell size in model units; coarsened so that no side exceeds ``max_size``
 
     Returns
     -------
-    colour (H, W, 3) uint8, height (H, W) float32 (NaN where empty), filled (H, W) bool,
-    the upper-left corner ``(x, y)`` in plan coordinates, and the cell size used.
+    colour (H, W, 3) uint8, height (H, W) float32 (NaN where empty), filled (H, W) bool.
     """
-    if xyz.ndim != 2 or xyz.shape[1] != 3 or len(xyz) != len(rgb) or not len(xyz):
-        raise ValueError(f"need (N, 3) points with N >= 1 and their colours, got {xyz.shape}")
-    if not gsd > 0 or max_size < 16:
-        raise ValueError(f"need gsd > 0 and max_size >= 16, got {gsd}, {max_size}")
+    if xyz.ndim != 2 or xyz.shape[1] != 3 or len(xyz) != len(rgb):
+        raise ValueError(f"need (N, 3) points and their colours, got {xyz.shape}, {rgb.shape}")
     x, y, h = xyz @ frame.right, xyz @ frame.forward, xyz @ frame.up
-    lo = np.percentile(np.column_stack([x, y]), EXTENT_PERCENTILES[0], axis=0)
-    hi = np.percentile(np.column_stack([x, y]), EXTENT_PERCENTILES[1], axis=0)
-    gsd = max(gsd, float((hi - lo).max()) / (max_size - 4))
-    lo, hi = lo - 2 * gsd, hi + 2 * gsd
-    width, height = (np.ceil((hi - lo) / gsd).astype(int) + 1)
-    col = np.floor((x - lo[0]) / gsd).astype(np.int64)
-    row = np.floor((hi[1] - y) / gsd).astype(np.int64)
-    inside = (col >= 0) & (col < width) & (row >= 0) & (row < height)
+    col = np.floor((x - grid.corner[0]) / grid.cell).astype(np.int64)
+    row = np.floor((grid.corner[1] - y) / grid.cell).astype(np.int64)
+    inside = (col >= 0) & (col < grid.width) & (row >= 0) & (row < grid.height)
     order = np.argsort(h[inside], kind="stable")  # the highest written last: it wins
     col, row = col[inside][order], row[inside][order]
-    colour = np.zeros((height, width, 3), np.uint8)
-    heights = np.full((height, width), np.nan, np.float32)
+    colour = np.zeros((grid.height, grid.width, 3), np.uint8)
+    heights = np.full((grid.height, grid.width), np.nan, np.float32)
     colour[row, col] = rgb[inside][order]
     heights[row, col] = h[inside][order]
-    return colour, heights, np.isfinite(heights), (float(lo[0]), float(hi[1])), gsd
+    return colour, heights, np.isfinite(heights)
 
 
 def fill_holes(colour: np.ndarray, heights: np.ndarray, filled: np.ndarray, cells: int
@@ -229,19 +256,20 @@ def ortho(ws: Workspace, opts: OrthoOptions | None = None) -> OrthoResult:
         raise WorkspaceError(f"the {source} cloud has no points to make a plan of")
     frame = plan_axes(ws, rec)
     gsd = opts.gsd or implied_gsd(rec)
-    colour, heights, filled, corner, gsd = rasterize(xyz, rgb, frame, gsd, opts.max_size)
-    colour, heights, filled = fill_holes(colour, heights, filled, opts.fill)
+    grid = plan_grid(xyz, frame, gsd, opts.max_size)
+    corner, gsd = grid.corner, grid.cell
+    colour, heights, filled = fill_holes(*rasterize(xyz, rgb, frame, grid), opts.fill)
     units = model_units(ws)
     lo, hi = (float(np.nanmin(heights)), float(np.nanmax(heights))) if filled.any() \
         else (0.0, 0.0)
     levels = np.where(filled, 1 + np.round((np.nan_to_num(heights, nan=lo) - lo)
                                            / max(hi - lo, 1e-12) * 65534), 0).astype(np.uint16)
     rgba = np.dstack([colour, np.where(filled, 255, 0).astype(np.uint8)])
-    tag = {"source": f"cmapsfm ortho, {source} cloud"}
+    tag, crs = {"source": f"cmapsfm ortho, {source} cloud"}, plan_crs(ws)
     write_geotiff(ws.ortho_file("orthomosaic.tif"), rgba, cell=gsd, corner=corner, units=units,
-                  alpha=True, tags=tag)
+                  alpha=True, tags=tag, crs=crs)
     write_geotiff(ws.ortho_file("height.tif"), heights, cell=gsd, corner=corner, units=units,
-                  nodata=float("nan"), tags=tag)
+                  nodata=float("nan"), tags=tag, crs=crs)
     write_image(ws.ortho_file("orthomosaic.png"), rgba)
     write_image(ws.ortho_file("height.png"), levels)
     for name in ("orthomosaic.pgw", "height.pgw"):

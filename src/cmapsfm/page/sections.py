@@ -381,6 +381,33 @@ def site_plan(src: Sources) -> Section | None:
         "GeoTIFFs, heights in float) open in QGIS, ArcGIS and GDAL."))
 
 
+def change_since(src: Sources) -> Section | None:
+    paths = src.ws.change_paths()
+    record = atomic.read_json(paths.report)
+    if not record or not paths.picture.exists():
+        return None
+    reg, unit = record["registration"], record["units"]
+    cubic = "m³" if unit == "m" else "cubic model units"
+    rows = [(r["kind"], f"{abs(r['volume']):.4g}", f"{r['area']:.3g}", f"{r['peak']:.3g}",
+             f"{r['plan_xy'][0]:.3f}, {r['plan_xy'][1]:.3f}") for r in record["regions"]]
+    shown = picture(image_panels.jpeg(resize_long_side(read_image(paths.picture), 1200)),
+                    "height difference", mime="image/jpeg",
+                    caption="red: gained, blue: lost, over the first survey's relief")
+    return Section("change", "Change since the first survey", shown + paragraph(
+        f"Against <code>{esc(reg['first'])}</code>, registered by {esc(reg['method'])} "
+        f"({reg['used']:,} of {reg['candidates']:,} correspondences, {reg['rms_gsd']:.2f} "
+        f"ground pixels rms). Compared: {100 * record['first_compared']:.0f}% of the first "
+        f"survey's plan and {100 * record['second_compared']:.0f}% of this one's; the rest is "
+        f"not covered by both. Level of detection {record['threshold']:.3g} {esc(unit)} (the "
+        f"difference's spread {record['spread']:.3g}); unchanged ground differs by "
+        f"{record['median_unchanged']:+.3g} in the median. Gained {record['gained']:.4g} "
+        f"{cubic}, lost {record['lost']:.4g}.") + (table(
+            ("change", f"volume ({cubic})", f"area ({esc(unit)}²)", "largest difference",
+             "plan x, y"), rows) if rows else paragraph("No change over the level.")) +
+        paragraph("<code>change/difference.tif</code> (a GeoTIFF in the first survey's plan "
+                  "frame) opens in QGIS beside its <code>ortho/height.tif</code>.", "note"))
+
+
 def cost(src: Sources) -> Section | None:
     stages = _stages(src)
     if not stages:
@@ -415,7 +442,8 @@ def next_steps(src: Sources) -> Section | None:
 
 
 SECTIONS = (verdict, enhancement, selection, view_graph, model, model_3d, true_scale,
-            weakest_link, repairs, dense, textured_mesh, site_plan, cost, next_steps)
+            weakest_link, repairs, dense, textured_mesh, site_plan, change_since, cost,
+            next_steps)
 
 
 # -- helpers -------------------------------------------------------------------------------------

@@ -31,7 +31,7 @@ from ..core.options import ExportOptions
 from ..core.workspace import Workspace
 from .las import write_las
 from .mapping import read_models
-from .scale import plan_axes, units
+from .scale import crs, plan_axes, units
 
 #: OpenCV camera axes (x right, y down, z forward) to OpenGL's (x right, y up, z back).
 _OPENCV_TO_OPENGL = np.diag([1.0, -1.0, -1.0, 1.0])
@@ -95,7 +95,7 @@ def export(ws: Workspace, opts: ExportOptions | None = None) -> ExportResult:
         fused = ws.dense_paths.fused
         path = ws.export_file(f"cloud.{opts.format}")
         written, source = write_las(model, fused if fused.exists() else None, path,
-                                    plan_axes(ws, model), units(ws))
+                                    plan_axes(ws, model), units(ws), crs(ws))
         return ExportResult(opts.format, [path], model.num_reg_images(), written,
                             time.perf_counter() - start, source)
     images, sparse = undistort(ws, opts)

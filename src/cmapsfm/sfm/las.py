@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core import atomic
-from ..core.geotiff import local_crs
+from ..core.geotiff import crs_wkt
 from ..core.ply import read_cloud
 from .frame import Frame, points_of
 
@@ -23,10 +23,11 @@ from .frame import Frame, points_of
 RESOLUTION = 1e-6
 
 
-def write_las(rec, dense: Path | None, path: Path, frame: Frame, units: str
+def write_las(rec, dense: Path | None, path: Path, frame: Frame, units: str, crs: str = ""
               ) -> tuple[int, str]:
     """Write ``dense`` (a PLY cloud; None: ``rec``'s sparse points) to ``path`` (``.las`` or
-    ``.laz``) in the axes of ``frame``; ``(points written, "dense" or "sparse")``."""
+    ``.laz``) in the axes of ``frame``, in ``crs`` (empty: the plan's local CRS); ``(points
+    written, "dense" or "sparse")``."""
     import laspy
 
     xyz, rgb = read_cloud(dense) if dense is not None else points_of(rec)
@@ -36,7 +37,7 @@ def write_las(rec, dense: Path | None, path: Path, frame: Frame, units: str
     extent = float(np.ptp(plan, axis=0).max()) if len(plan) else 1.0
     step = 10.0 ** math.floor(math.log10(max(extent, 1e-9) * RESOLUTION))
     header.offsets, header.scales = np.floor(lo / step) * step, np.full(3, step)
-    header.vlrs.append(laspy.vlrs.known.WktCoordinateSystemVlr(local_crs(units)))
+    header.vlrs.append(laspy.vlrs.known.WktCoordinateSystemVlr(crs_wkt(units, crs)))
     header.global_encoding.wkt = True
     header.generating_software = "cmapsfm"
     cloud = laspy.LasData(header)

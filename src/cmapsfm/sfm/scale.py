@@ -36,6 +36,7 @@ from ..core import atomic, meshes, ply, progress
 from ..core.colmap import pycolmap
 from ..core.errors import InputError, OptionsError, WorkspaceError
 from ..core.executor import Executor
+from ..core.geotiff import crs_wkt
 from ..core.options import ScaleOptions
 from ..core.similarity import Similarity
 from ..core.workspace import Workspace
@@ -169,10 +170,15 @@ def scale(ws: Workspace, opts: ScaleOptions | None = None, *,
     record = atomic.read_json(ws.scale_report)
     if record.get("pending"):  # a call killed while applying: its factor goes on first
         _apply(ws, record, models)
+    if opts.crs:
+        try:
+            crs_wkt("m", opts.crs)
+        except ValueError as err:
+            raise OptionsError(f"scale.crs: {err}") from None
     result = measure(models[0], ws.source, opts, executor)
     record = result.summary() | {
         "total_factor": result.factor * record.get("total_factor", 1.0),
-        "georeferenced": bool(opts.gcp),
+        "georeferenced": bool(opts.gcp), "crs": opts.crs,
         "pending": [part for part, path in _parts(ws) if path.exists()]}
     result.rescaled = [str(path.parent if part == "dense_model" else path)
                        for part, path in _parts(ws) if part in record["pending"]]
@@ -186,6 +192,14 @@ def units(ws: Workspace) -> str:
     """``"m"`` once ``scale`` has put the model in metres, else ``"model units"``."""
     record = atomic.read_json(ws.scale_report)
     return "m" if record and not record.get("pending") else "model units"
+
+
+def crs(ws: Workspace) -> str:
+    """The CRS ``--gcp --crs`` named for the control points' coordinates, once the model is
+    in them; empty: the plan's local CRS."""
+    record = atomic.read_json(ws.scale_report)
+    return record.get("crs", "") if record.get("georeferenced") and not record.get("pending") \
+        else ""
 
 
 def plan_axes(ws: Workspace, rec) -> Frame:

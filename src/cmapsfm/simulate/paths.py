@@ -83,10 +83,13 @@ def plot_for(kind: str, frames: int, step: float, strip: float) -> float:
 
 
 def fly(kind: str, plot: float, step: float, strip: float, altitude: float, speed: float,
-        floor: Seafloor, rng: np.random.Generator, frames: int = 0) -> list[Pose]:
-    """The poses along the path (the first ``frames`` of them when given): nadir camera,
-    image top towards the heading, capture times at ``speed``."""
+        floor: Seafloor, rng: np.random.Generator, frames: int = 0,
+        centre: tuple[float, float] = (0.0, 0.0)) -> list[Pose]:
+    """The poses along the path over a plot centred on ``centre`` (the first ``frames`` of
+    them when given): nadir camera, image top towards the heading, capture times at
+    ``speed``."""
     xy, heading = _resample(_polyline(kind, plot, strip), step)
+    xy = xy + np.asarray(centre, float)
     if frames:
         xy, heading = xy[:frames], heading[:frames]
     n = len(xy)

@@ -19,6 +19,7 @@ from ..core.options import SimulateOptions, to_dict
 from ..core.workspace import SimulationPaths, TruthPaths, Workspace
 from ..image.imageio import read_image, scan_images
 from .plan import DICTIONARY, Plan, make_plan
+from .revisit import site_digest, write_changes
 from .truth import write_albedo, write_cameras, write_height, write_markers, write_surface
 from .water import WATERS
 
@@ -79,9 +80,12 @@ def simulate(output: str | Path, opts: SimulateOptions | None = None, *,
     textures = Path(opts.textures).resolve() if opts.textures else None
     if textures is not None:
         scan_images(textures)  # a missing or empty folder is named now
-    paths = SimulationPaths(output, textures)
+    site = Path(opts.site).resolve() if opts.site else None
+    paths = SimulationPaths(output, textures, site)
     paths.check_output()
     recipe = {k: v for k, v in to_dict(opts).items() if k != "output"}
+    if site is not None:  # the same site made again is another site
+        recipe["site"] = {"folder": str(site), "made": site_digest(site)}
     survey = atomic.read_json(paths.truth.manifest)
     if survey.get("recipe") != recipe or survey.get("cmapsfm") != __version__:
         if survey:
@@ -133,6 +137,8 @@ def _write_truth(paths: SimulationPaths, plan: Plan, opts: SimulateOptions,
     write_height(truth.height, plan.floor)
     write_albedo(truth, plan.albedo, plan.floor, plan.texel)
     write_markers(truth.markers, plan.boards, DICTIONARY)
+    if plan.changes is not None:
+        write_changes(truth.changes, plan.changes)
     across, along = plan.camera.footprint(opts.altitude)
     water = WATERS[opts.water].scaled(opts.water_scale)
     survey = {
@@ -148,6 +154,12 @@ def _write_truth(paths: SimulationPaths, plan: Plan, opts: SimulateOptions,
         "water_model": {"attenuation": water.attenuation, "backscatter": water.backscatter,
                         "veil": water.veil, "ambient": water.ambient(opts.depth).tolist()},
     }
+    if plan.changes is not None:
+        survey["site"] = recipe["site"]["folder"]
+        survey["changes"] = {
+            "count": len(plan.changes),
+            "gained_m3": sum(c.volume for c in plan.changes if c.volume > 0),
+            "lost_m3": -sum(c.volume for c in plan.changes if c.volume < 0)}
     survey["frames"] = [{"name": n, "time": p.time, "R": p.R.ravel().tolist(),
                          "C": p.C.tolist(), "velocity": p.velocity.tolist()}
                         for n, p in zip(names, plan.poses)]

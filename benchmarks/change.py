@@ -1,0 +1,162 @@
+"""The same site again: ``cmapsfm change`` on simulated repeat surveys with known changes.
+
+    python benchmarks/change.py [--plot 3] [--water clear coastal turbid]
+        [--routes markers features] [--changes 3] [--seed 7] [--width 640 --height 360]
+        [--rows results/change.jsonl] [--work DIR] [--textures DIR] [--table]
+
+The first survey: a lawnmower over a ``--plot`` metre plot in clear water, with markers,
+reconstructed (``OPENCV``), made dense and scaled by its markers. Then, in each ``--water``, a
+second survey of the same site: a spiral with its own seed, ``--changes`` coral heads grown,
+added and removed; and a control: a lawnmower at another seed with nothing changed. Each is
+compared with the first by each of ``--routes``. A row per comparison:
+
+- registration: the median distance between a marker corner as the first survey's model put it
+  and as the registered second's did, in ground pixels (the target: at most 2);
+- volumes gained and lost against the truth's (the target: within 10%); the control's volume;
+- the median height difference of unchanged ground, in ground pixels (the target: within 1).
+
+Rows are appended to ``--rows``; ``--table`` prints the rows there.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _cli(*args) -> subprocess.CompletedProcess:
+    done = subprocess.run([sys.executable, "-m", "cmapsfm.cli", *map(str, args)],
+                          capture_output=True, text=True)
+    if done.returncode not in (0, 5):
+        raise SystemExit(f"cmapsfm {' '.join(map(str, args[:3]))}: {done.stderr[-2000:]}")
+    return done
+
+
+def _survey(work: Path, name: str, size: list, *simulate) -> tuple[Path, Path, float]:
+    """Simulate, reconstruct and densify a survey (each step skipped when done)."""
+    plot, ws = work / name, work / f"ws-{name}"
+    start = time.perf_counter()
+    _cli("simulate", "-o", plot, *size, "--frames", 0, "-q", *simulate)
+    if not (ws / "sparse" / "0" / "images.bin").exists():
+        _cli("reconstruct", plot / "images", "-w", ws, "--variant", "original",
+             "--camera-model", "OPENCV", "-q")
+    if not (ws / "dense" / "fused.ply").exists():
+        _cli("dense", "-w", ws, "-q")
+    return plot, ws, time.perf_counter() - start
+
+
+def _corners(plot: Path, ws: Path) -> dict[int, np.ndarray]:
+    from cmapsfm.core.colmap import pycolmap
+    from cmapsfm.sfm.markers import marker_corners
+
+    model = pycolmap.Reconstruction(str(ws / "sparse" / "0"))
+    found = marker_corners(model, plot / "images", "4X4_50")
+    return {m: f["corners"] for m, f in found.items() if np.isfinite(f["corners"]).all()}
+
+
+def _row(first, second, route: str, water: str, kind: str) -> dict:
+    from cmapsfm.core.similarity import Similarity
+    from cmapsfm.simulate.revisit import read_changes
+
+    (plot_a, ws_a, _), (plot_b, ws_b, built) = first, second
+    start = time.perf_counter()
+    done = _cli("change", "-w", ws_b, "--to", ws_a, "--json", "-q",
+                *(["--markers", "4X4_50"] if route == "markers" else []))
+    row = {"water": water, "kind": kind, "route": route,
+           "frames": len(list((plot_b / "images").iterdir())),
+           "built_s": round(built, 1), "change_s": round(time.perf_counter() - start, 1)}
+    if done.returncode:
+        return row | {"error": done.stderr.strip().splitlines()[-1]}
+    got = json.loads(done.stdout)
+    gsd = json.loads((plot_a / "truth" / "survey.json").read_text())["gsd_m"]
+    move = Similarity.from_record(got["registration"]["similarity"])
+    a, b = _corners(plot_a, ws_a), _corners(plot_b, ws_b)
+    shared = sorted(set(a) & set(b))
+    gaps = np.linalg.norm(np.concatenate([move.points(b[m]) - a[m] for m in shared]), axis=1) \
+        if shared else np.array([np.nan])
+    changes = read_changes(plot_b / "truth" / "changes.csv") \
+        if (plot_b / "truth" / "changes.csv").exists() else []
+    gained = sum(c.volume for c in changes if c.volume > 0)
+    lost = -sum(c.volume for c in changes if c.volume < 0)
+    return row | {
+        "registration_gsd": round(float(np.median(gaps)) / gsd, 3),
+        "corners": int(len(gaps)), "refined_deg": round(got["registration"]["refined"]
+                                                         ["degrees"], 3),
+        "gained": got["gained"], "lost": got["lost"], "true_gained": gained, "true_lost": lost,
+        "regions": len(got["regions"]), "unchanged_gsd": round(got["median_unchanged"] / gsd, 3),
+        "spread_gsd": round(got["spread"] / gsd, 3), "first_compared": got["first_compared"]}
+
+
+def table(rows: list[dict]) -> None:
+    print("| water | survey | route | frames | registration (GSD) | gained (m³, vs truth) | "
+          "lost (m³, vs truth) | changes found | unchanged median (GSD) | spread (GSD) |")
+    print("|---|---|---|---:|---:|---:|---:|---:|---:|---:|")
+    for r in rows:
+        if "error" in r:
+            print(f"| {r['water']} | {r['kind']} | {r['route']} | {r['frames']} | "
+                  f"{r['error']} | | | | | |")
+            continue
+
+        def vs(ours: float, true: float) -> str:
+            return f"{ours:.4f} ({100 * (ours / true - 1):+.1f}%)" if true else f"{ours:.4f}"
+
+        print(f"| {r['water']} | {r['kind']} | {r['route']} | {r['frames']} | "
+              f"{r['registration_gsd']:.2f} | {vs(r['gained'], r['true_gained'])} | "
+              f"{vs(r['lost'], r['true_lost'])} | {r['regions']} | {r['unchanged_gsd']:+.2f} | "
+              f"{r['spread_gsd']:.2f} |")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--plot", type=float, default=3.0)
+    parser.add_argument("--water", nargs="+", default=["clear", "coastal", "turbid"])
+    parser.add_argument("--routes", nargs="+", default=["markers", "features"])
+    parser.add_argument("--changes", type=int, default=3)
+    parser.add_argument("--seed", type=int, default=7, help="the site's seed")
+    parser.add_argument("--width", type=int, default=640)
+    parser.add_argument("--height", type=int, default=360)
+    parser.add_argument("--rows", type=Path, default=ROOT / "benchmarks" / "results" /
+                        "change.jsonl")
+    parser.add_argument("--work", type=Path, default=Path("change_work"))
+    parser.add_argument("--textures", type=Path, default=ROOT / "data" / "samples" / "images")
+    parser.add_argument("--table", action="store_true", help="print the rows in --rows")
+    args = parser.parse_args()
+    if args.table:
+        table([json.loads(line) for line in args.rows.read_text().splitlines() if line])
+        return
+    size = ["--width", args.width, "--height", args.height]
+    work = args.work
+    work.mkdir(parents=True, exist_ok=True)
+    first = _survey(work, "first", size, "--plot", args.plot, "--textures", args.textures,
+                    "--markers", "--seed", args.seed)
+    side = (first[0] / "truth" / "markers.csv").read_text().splitlines()[1].split(",")[4]
+    if not (first[1] / "reports" / "scale.json").exists():
+        _cli("scale", "-w", first[1], "--markers", "4X4_50", "--marker-size", side, "-q")
+    rows = []
+    for k, water in enumerate(args.water):
+        changed = _survey(work, f"changed-{water}", size, "--site", first[0], "--changes",
+                          args.changes, "--path", "spiral", "--water", water, "--seed",
+                          100 + k)
+        same = _survey(work, f"unchanged-{water}", size, "--site", first[0], "--water", water,
+                       "--seed", 200 + k)
+        for route in args.routes:
+            for kind, second in (("changed", changed), ("unchanged", same)):
+                row = _row(first, second, route, water, kind) | {"plot_m": args.plot,
+                                                                  "site_seed": args.seed}
+                rows.append(row)
+                with open(args.rows, "a", encoding="utf-8") as f:
+                    f.write(json.dumps(row) + "\n")
+                print(json.dumps(row), flush=True)
+    table(rows)
+
+
+if __name__ == "__main__":
+    main()
