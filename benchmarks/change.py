@@ -12,7 +12,8 @@ compared with the first by each of ``--routes``. A row per comparison:
 
 - registration: the median distance between a marker corner as the first survey's model put it
   and as the registered second's did, in ground pixels (the target: at most 2);
-- volumes gained and lost against the truth's (the target: within 10%); the control's volume;
+- volumes gained and lost against the truth's, over the changes whose centre lies on ground
+  both surveys cover (the target: within 10%); the control's volume;
 - the median height difference of unchanged ground, in ground pixels (the target: within 1).
 
 Rows are appended to ``--rows``; ``--table`` prints the rows there.
@@ -84,6 +85,7 @@ def _row(first, second, route: str, water: str, kind: str) -> dict:
         if shared else np.array([np.nan])
     changes = read_changes(plot_b / "truth" / "changes.csv") \
         if (plot_b / "truth" / "changes.csv").exists() else []
+    seen = _compared(changes, got, plot_a, ws_a)
     gained = sum(c.volume for c in changes if c.volume > 0)
     lost = -sum(c.volume for c in changes if c.volume < 0)
     return row | {
@@ -91,26 +93,62 @@ def _row(first, second, route: str, water: str, kind: str) -> dict:
         "corners": int(len(gaps)), "refined_deg": round(got["registration"]["refined"]
                                                          ["degrees"], 3),
         "gained": got["gained"], "lost": got["lost"], "true_gained": gained, "true_lost": lost,
+        "compared_gained": sum(c.volume for c in seen if c.volume > 0),
+        "compared_lost": -sum(c.volume for c in seen if c.volume < 0),
+        "changes_compared": f"{len(seen)} of {len(changes)}",
         "regions": len(got["regions"]), "unchanged_gsd": round(got["median_unchanged"] / gsd, 3),
         "spread_gsd": round(got["spread"] / gsd, 3), "first_compared": got["first_compared"]}
 
 
+def _compared(changes: list, got: dict, plot_a: Path, ws_a: Path) -> list:
+    """The changes whose centre lies on ground both surveys cover (the difference is set
+    there), found through the first survey's model: the world into it by its cameras, then
+    its plan's axes."""
+    import rasterio
+
+    from cmapsfm.core.colmap import pycolmap
+    from cmapsfm.core.similarity import Similarity
+    from cmapsfm.sfm.groundtruth import load_ground_truth, similarity
+
+    if not changes:
+        return []
+    model = pycolmap.Reconstruction(str(ws_a / "sparse" / "0"))
+    truth = load_ground_truth(plot_a / "truth")
+    ours = np.array([im.projection_center() for im in model.images.values()])
+    true = np.array([truth[im.name].C for im in model.images.values()])
+    scale, rotation, shift = similarity(true, ours)  # the world into the first's model
+    to_model = Similarity(scale, rotation, shift)
+    axes = np.array([got["axes"]["x"], got["axes"]["y"]])
+    with rasterio.open(got["difference"]) as tif:
+        out = []
+        for c in changes:
+            x, y = axes @ to_model.points(np.array([[c.x, c.y, 0.0]]))[0]
+            row, col = tif.index(x, y)
+            inside = 0 <= row < tif.height and 0 <= col < tif.width
+            if inside and np.isfinite(tif.read(1, window=((row, row + 1), (col, col + 1))))\
+                    .all():
+                out.append(c)
+    return out
+
+
 def table(rows: list[dict]) -> None:
-    print("| water | survey | route | frames | registration (GSD) | gained (m³, vs truth) | "
-          "lost (m³, vs truth) | changes found | unchanged median (GSD) | spread (GSD) |")
-    print("|---|---|---|---:|---:|---:|---:|---:|---:|---:|")
+    print("| water | survey | route | frames | plan compared | registration (GSD) | "
+          "gained (m³, vs truth compared) | lost (m³, vs truth compared) | changes compared | "
+          "areas found | unchanged median (GSD) | spread (GSD) |")
+    print("|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         if "error" in r:
             print(f"| {r['water']} | {r['kind']} | {r['route']} | {r['frames']} | "
-                  f"{r['error']} | | | | | |")
+                  f"{r['error']} | | | | | | | |")
             continue
 
         def vs(ours: float, true: float) -> str:
             return f"{ours:.4f} ({100 * (ours / true - 1):+.1f}%)" if true else f"{ours:.4f}"
 
         print(f"| {r['water']} | {r['kind']} | {r['route']} | {r['frames']} | "
-              f"{r['registration_gsd']:.2f} | {vs(r['gained'], r['true_gained'])} | "
-              f"{vs(r['lost'], r['true_lost'])} | {r['regions']} | {r['unchanged_gsd']:+.2f} | "
+              f"{100 * r['first_compared']:.0f}% | {r['registration_gsd']:.2f} | "
+              f"{vs(r['gained'], r['compared_gained'])} | {vs(r['lost'], r['compared_lost'])} "
+              f"| {r['changes_compared']} | {r['regions']} | {r['unchanged_gsd']:+.2f} | "
               f"{r['spread_gsd']:.2f} |")
 
 

@@ -1,11 +1,17 @@
 """A clip with nothing to reconstruct: how fast ``cmapsfm run`` says no, against plain
 pycolmap's whole run on the same frames, one run each, back to back.
 
-    python benchmarks/hopeless.py [--plain-overlap 10]
+    python benchmarks/hopeless.py [--clip tiles|turning|still] [--plain-overlap 10]
 
-The clip: 28 frames of 1280 x 720, each a different tile of one image of a different shared
-set (fountain-P11, Lund, SUBVO, templeRing, dinoSparseRing), interleaved so that no two frames
-share a view: every pair holds only chance matches. Plain pycolmap: SIFT, sequential matching
+The clips, 1280 x 720:
+- ``tiles`` (nothing links): 28 frames, each a different tile of one image of a different
+  shared set (fountain-P11, Lund, SUBVO, templeRing, dinoSparseRing), interleaved so that no
+  two frames share a view: every pair holds only chance matches;
+- ``turning`` (everything links, nothing has depth): 30 frames of a camera turning 40° on the
+  spot over a SUBVO frame (``cmapsfm.testing.turning_clip``);
+- ``still``: one SUBVO frame 30 times, each with its own noise.
+
+Plain pycolmap: SIFT, sequential matching
 (``--plain-overlap`` neighbours, quadratic), incremental mapping (``reconstruct.py``'s
 ``plain_pycolmap``). cmapsfm: ``run`` with its defaults; its exit is 5 with one line, and the
 lines below the table say what the selection played and weighed, and what was built.
@@ -31,6 +37,7 @@ from cmapsfm.core.options import ReconstructOptions
 from cmapsfm.core.workspace import Workspace
 from cmapsfm.image.imageio import read_image, write_image
 from cmapsfm.pipeline import run
+from cmapsfm.testing import still_clip, turning_clip
 
 #: (dataset, image, tiles across, tiles down): one image of each set, cut into tiles.
 SOURCES = (("strecha_fountain-P11", "0000.jpg", 3, 2), ("opensfm_lund", "01.jpg", 3, 2),
@@ -56,12 +63,23 @@ def unrelated_frames(into: Path) -> Path:
     return into
 
 
+def clip(kind: str, into: Path) -> Path:
+    if kind == "tiles":
+        return unrelated_frames(into)
+    frame = read_image(DATASETS / "subvo_full" / "images" / "frame_00_02_55.000.jpg")
+    if kind == "turning":
+        return turning_clip(frame, into, frames=30, width=1280, height=720, focal=900.0,
+                            yaw_deg=40.0)
+    return still_clip(frame, into, frames=30, width=1280, height=720)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--clip", choices=("tiles", "turning", "still"), default="tiles")
     parser.add_argument("--plain-overlap", type=int, default=10)
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        images = unrelated_frames(Path(tmp) / "images")
+        images = clip(args.clip, Path(tmp) / "images")
         count = len(list(images.iterdir()))
         (Path(tmp) / "plain").mkdir()
         plain_s, plain = plain_pycolmap(images, Path(tmp) / "plain", ReconstructOptions(

@@ -459,3 +459,40 @@ def weak_stretch_sequence(database: str | Path, views: int, keep: int, *,
                                    for k in range(middle - 2, middle + 2)], keep,
                  tracked=tracked)
     return truth, names
+
+
+def turning_clip(source: np.ndarray, folder: str | Path, *, frames: int = 12,
+                 width: int = 640, height: int = 480, focal: float = 450.0,
+                 yaw_deg: float = 16.0, seed: int = 0) -> Path:
+    """A camera turning on the spot over the photo ``source`` ((H, W, 3) uint8): frame ``k``
+    is the photo seen through a rotation (yaw across ``yaw_deg``, a little pitch) by a
+    ``focal`` pixel camera, with sensor noise; ``turn_KK.jpg`` in ``folder`` (made)."""
+    def k(f: float, w: int, h: int) -> np.ndarray:
+        return np.array([[f, 0, w / 2], [0, f, h / 2], [0, 0, 1.0]])
+
+    k_source = k(0.8 * focal * source.shape[1] / width, source.shape[1], source.shape[0])
+    rng = np.random.default_rng(seed)
+    out = Path(folder)
+    out.mkdir(parents=True)
+    for i in range(frames):
+        yaw = -yaw_deg / 2 + yaw_deg * i / max(frames - 1, 1)
+        turn = cv2.Rodrigues(np.radians([2 * np.sin(i / 2), yaw, 0]))[0]
+        view = cv2.warpPerspective(source, k(focal, width, height) @ turn @
+                                   np.linalg.inv(k_source), (width, height))
+        write_image(out / f"turn_{i:02d}.jpg",
+                    np.clip(view + rng.normal(0, 2, view.shape), 0, 255).astype(np.uint8))
+    return out
+
+
+def still_clip(source: np.ndarray, folder: str | Path, *, frames: int = 10,
+               width: int = 640, height: int = 480, seed: int = 1) -> Path:
+    """One view again and again: ``source`` at ``width`` x ``height``, each copy with its own
+    sensor noise; ``still_KK.jpg`` in ``folder`` (made)."""
+    view = cv2.resize(source, (width, height), interpolation=cv2.INTER_AREA)
+    rng = np.random.default_rng(seed)
+    out = Path(folder)
+    out.mkdir(parents=True)
+    for i in range(frames):
+        write_image(out / f"still_{i:02d}.jpg",
+                    np.clip(view + rng.normal(0, 3, view.shape), 0, 255).astype(np.uint8))
+    return out

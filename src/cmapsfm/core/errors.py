@@ -60,6 +60,11 @@ class TooFewMatchesError(CmapsfmError):
     exit_code = TOO_FEW_MATCHES
 
 
+class NoBaselineError(TooFewMatchesError):
+    """The images link, but only as a camera turning on the spot does: no features of the same
+    frames can give them depth."""
+
+
 class ClusterError(CmapsfmError):
     """The Dask cluster cannot be reached, has no workers, or cannot run the tasks."""
 

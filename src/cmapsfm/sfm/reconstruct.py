@@ -20,7 +20,7 @@ from typing import Sequence
 from ..core import atomic
 from ..core.colmap import link_latest_log, logs_to, pycolmap
 from ..core.cost import CostMeter
-from ..core.errors import InputError, OptionsError, TooFewMatchesError
+from ..core.errors import InputError, NoBaselineError, OptionsError, TooFewMatchesError
 from ..core.executor import Executor, using
 from ..core.options import EnhanceOptions, FeatureOptions, ReconstructOptions, to_dict
 from ..core.state import StageState
@@ -33,7 +33,7 @@ from .mapping import map_sparse, mapper_for, read_models, write_models
 from .matching import pair_counts
 from .pairing import match_pairs
 from .per_image import choose_per_image, copy_features
-from .repair import FIRST, hopeless, is_whole, methods_of, repair
+from .repair import FIRST, hopeless, is_whole, methods_of, no_baseline, repair
 from .report import Attempt, Report, build_report, save_report
 
 log = logging.getLogger(__name__)
@@ -311,6 +311,10 @@ def _map_and_repair(b: _Build, pairs_verified: int, methods: list[str],
             state.note("hopeless", impossible)
             raise TooFewMatchesError(f"too few matches: not mapped, since {impossible}",
                                      b.ws.source)
+        flat = no_baseline(paths.database_path, names, b.opts)
+        if flat:
+            state.note("hopeless", flat)
+            raise NoBaselineError(f"no depth: not mapped, since {flat}", b.ws.source)
         with b.costs.stage("mapping"):
             models = map_sparse(paths, b.ws.source, b.opts, b.pool.threads, len(names),
                                 b.pool).models

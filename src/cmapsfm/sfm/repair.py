@@ -96,6 +96,7 @@ from .mapping import run_mapper
 from .matching import match_database, tried_pairs, user_vocab_tree
 from .merge import merge_clusters, merge_models
 from .pairing import transitive_pairs
+from .panorama import turning
 from .report import Attempt
 from .retrieval import similar_pairs
 from .rotations import untrusted
@@ -161,6 +162,26 @@ def hopeless(database: Path, names: list[str], opts: ReconstructOptions) -> str 
                 "matched: no repair can join images that share no verified match")
     return None
 
+
+def no_baseline(database: Path, names: list[str], opts: ReconstructOptions) -> str | None:
+    """Why the verified pairs hold no depth to map, or ``None`` if they might: nearly every
+    pair is the camera turning on the spot or not moving (:mod:`.panorama`), and the pairs
+    with a baseline join fewer images than a usable model needs. Other features of the same
+    frames would only find the same homographies."""
+    size = min_model_size(opts.min_model_size, len(names))
+    turn = turning(database, names)
+    if turn is None or turn.largest >= size or turn.rotations < TURNING_SHARE * turn.pairs:
+        return None
+    return (f"{turn.rotations} of {turn.pairs} verified pairs are the camera turning alone "
+            f"or not moving (at a focal length of {turn.focal:.0f} px each pair's homography "
+            f"is a rotation): the pairs with a baseline join at most {turn.largest} of "
+            f"{len(names)} images, fewer than a usable model needs ({size}); a panorama or a "
+            "still view holds no depth to triangulate")
+
+
+#: Least share of the verified pairs that are rotations for a set to be called a panorama:
+#: an image that only turned from one of a survey's is registered through the survey's points.
+TURNING_SHARE = 0.9
 
 #: ``--repair auto``'s repairs, in the order it tries them.
 AUTO = ("merge", "bridge", "window", "global", "loops", "pooled", "relaxed", "restart")

@@ -1,0 +1,86 @@
+"""Frames that link but hold no depth: a camera that only turns, and one view again and again.
+Every pair verifies with thousands of matches, so no "nothing links" stop fires; the mapper
+would fit points at any depth to them and call it a model. The build must say no before
+mapping, in numbers, and not build the originals to check."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import cv2
+import numpy as np
+import pytest
+from conftest import SAMPLES
+
+from cmapsfm.core import errors
+from cmapsfm.image.imageio import read_image
+from cmapsfm.sfm.panorama import ROTATION_RESIDUAL, rotation_residuals
+from cmapsfm.testing import still_clip, turning_clip
+
+WIDTH, HEIGHT, FOCAL = 640, 360, 450.0
+
+
+def _cli(*args) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "cmapsfm.cli", *map(str, args)],
+                          capture_output=True, text=True, timeout=900)
+
+
+def _k(focal: float, width: int, height: int) -> np.ndarray:
+    return np.array([[focal, 0, width / 2], [0, focal, height / 2], [0, 0, 1.0]])
+
+
+def _turning_clip(folder):
+    """12 frames of a camera turning 16 degrees on the spot over a sample frame."""
+    return turning_clip(read_image(sorted(SAMPLES.glob("*.jpg"))[0]), folder,
+                        width=WIDTH, height=HEIGHT, focal=FOCAL)
+
+
+def _still_clip(folder):
+    """One sample frame, 10 times over, each with its own sensor noise."""
+    return still_clip(read_image(sorted(SAMPLES.glob("*.jpg"))[3]), folder, width=WIDTH,
+                      height=HEIGHT)
+
+
+def test_a_turning_camera_s_homographies_are_rotations_and_a_moving_one_s_are_not():
+    rng = np.random.default_rng(2)
+    k = np.tile([[500.0, 320, 180]], (20, 1))
+    K = _k(500, 640, 360)
+    turns = [cv2.Rodrigues(rng.normal(0, 0.2, 3))[0] for _ in range(20)]
+    pure = np.array([K @ r @ np.linalg.inv(K) for r in turns])
+    assert (rotation_residuals(pure, k, k, 1.0) < 1e-9).all()
+    assert (rotation_residuals(pure, k, k, 1.5) > ROTATION_RESIDUAL).mean() > 0.5  # wrong focal
+    # a nadir camera moving a fifth of its altitude over flat ground
+    normal = np.array([0, 0, 1.0])
+    moved = np.array([K @ (r + np.outer(rng.normal(0, 1, 3) * [0.2, 0.2, 0.05], normal))
+                      @ np.linalg.inv(K) for r in turns])
+    for factor in (0.25, 0.5, 1.0, 2.0, 4.0):
+        assert (rotation_residuals(moved, k, k, factor) > ROTATION_RESIDUAL).all()
+    broken = np.full((1, 3, 3), np.nan)
+    assert rotation_residuals(broken, k[:1], k[:1], 1.0)[0] == np.inf
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("clip", [_turning_clip, _still_clip])
+def test_frames_without_depth_are_a_no_before_mapping(tmp_path, clip):
+    frames = clip(tmp_path / "clip")
+    done = _cli("reconstruct", frames, "-w", tmp_path / "ws", "--variant", "enhanced")
+    assert done.returncode == errors.TOO_FEW_MATCHES, done.stderr
+    last = done.stderr.strip().splitlines()[-1]
+    assert last.startswith(f"cmapsfm: error: {frames}: no depth: not mapped")
+    assert "verified pairs are the camera turning alone or not moving" in last
+    assert "mapping: started" not in done.stderr and "(original)" not in done.stderr
+    assert not (tmp_path / "ws" / "sparse" / "0").exists()
+    if clip is _turning_clip:  # the focal length the rotations imply is the clip's
+        focal = float(last.split("at a focal length of ")[1].split(" px")[0])
+        assert focal == pytest.approx(FOCAL, rel=0.05)
+
+
+@pytest.mark.slow
+def test_run_does_not_build_the_originals_to_check_a_turning_camera(tmp_path):
+    frames = _turning_clip(tmp_path / "clip")
+    done = _cli("run", frames, "-w", tmp_path / "ws")
+    assert done.returncode == errors.TOO_FEW_MATCHES, done.stderr
+    last = done.stderr.strip().splitlines()[-1]
+    assert "camera turning alone" in last and "not built to check" in last
+    assert "building the originals to check" not in done.stderr
