@@ -215,10 +215,12 @@ def test_killed_reconstruct_resumes_to_the_same_model(rendered, tmp_path, point,
     for key in ("images", "registered_images", "features_per_image"):
         assert got[key] == reference[key], key
     # COLMAP seeds RANSAC once per verifier thread, not per pair: pairs verified after the
-    # resume draw other samples than in one run, so a few inliers (measured: 1 in 6,986) and
-    # the points triangulated from them may differ.
+    # resume draw other samples than in one run, so a few inliers and the points triangulated
+    # from them may differ (measured: 1 in 6,986; on a loaded 2-core CI machine 62 in 7,978,
+    # a re-verified pair settling on another geometry). Losing a pair's matches would cost
+    # more: 45 pairs hold about 2.2% of the inliers each.
     for key in ("inlier_matches", "points3D"):
-        assert abs(got[key] - reference[key]) <= 0.005 * reference[key], key
+        assert abs(got[key] - reference[key]) <= 0.015 * reference[key], key
     no_partial_files(ws)
 
 

@@ -74,6 +74,8 @@ def test_frames_without_depth_are_a_no_before_mapping(tmp_path, clip):
     if clip is _turning_clip:  # the focal length the rotations imply is the clip's
         focal = float(last.split("at a focal length of ")[1].split(" px")[0])
         assert focal == pytest.approx(FOCAL, rel=0.05)
+    else:  # no focal length is implied where nothing moves
+        assert "the views do not move" in last and "focal length of" not in last
 
 
 @pytest.mark.slow

@@ -38,6 +38,7 @@ class Turning:
     factor: float
     focal: float
     largest: int
+    still: bool  # the rotations hold at every focal length tried: the views do not move
 
 
 def turning(database: Path, names: list[str]) -> Turning | None:
@@ -61,14 +62,15 @@ def turning(database: Path, names: list[str]) -> Turning | None:
     if not pairs:
         return None
     H, ka, kb = np.array(stack), np.array(ka), np.array(kb)
-    best = min(((float(np.median(r)), f, r) for f, r in
-                ((f, rotation_residuals(H, ka, kb, f)) for f in FOCAL_FACTORS)),
-               key=lambda item: item[0])
-    _, factor, residual = best
-    moved = [p for p, r in zip(pairs, residual) if not r < ROTATION_RESIDUAL]
-    focal = float(np.median(ka[:, 0])) * factor
-    return Turning(len(pairs), len(pairs) - len(moved), float(factor), focal,
-                   max(component_sizes(names, moved), default=1))
+    residuals = [rotation_residuals(H, ka, kb, f) for f in FOCAL_FACTORS]
+    best = int(np.argmin([np.median(r) for r in residuals]))
+    moved = [p for p, r in zip(pairs, residuals[best]) if not r < ROTATION_RESIDUAL]
+    still = bool(np.median(residuals[0]) < ROTATION_RESIDUAL and
+                 np.median(residuals[-1]) < ROTATION_RESIDUAL)
+    factor = float(FOCAL_FACTORS[best])
+    return Turning(len(pairs), len(pairs) - len(moved), factor,
+                   float(np.median(ka[:, 0])) * factor,
+                   max(component_sizes(names, moved), default=1), still)
 
 
 def rotation_residuals(H: np.ndarray, ka: np.ndarray, kb: np.ndarray, factor: float

@@ -172,9 +172,11 @@ def no_baseline(database: Path, names: list[str], opts: ReconstructOptions) -> s
     turn = turning(database, names)
     if turn is None or turn.largest >= size or turn.rotations < TURNING_SHARE * turn.pairs:
         return None
+    how = ("each pair's homography is near the identity at any focal length: the views do "
+           "not move" if turn.still else
+           f"at a focal length of {turn.focal:.0f} px each pair's homography is a rotation")
     return (f"{turn.rotations} of {turn.pairs} verified pairs are the camera turning alone "
-            f"or not moving (at a focal length of {turn.focal:.0f} px each pair's homography "
-            f"is a rotation): the pairs with a baseline join at most {turn.largest} of "
+            f"or not moving ({how}): the pairs with a baseline join at most {turn.largest} of "
             f"{len(names)} images, fewer than a usable model needs ({size}); a panorama or a "
             "still view holds no depth to triangulate")
 

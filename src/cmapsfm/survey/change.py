@@ -21,6 +21,7 @@ picture: blue lost, red gained, over the first survey's hillshade) and ``change.
 
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,6 +40,8 @@ from ..sfm.frame import points_of
 from ..sfm.mapping import read_models
 from ..sfm.scale import crs, plan_axes, units
 from . import register
+
+log = logging.getLogger(__name__)
 
 #: Fewest of the first survey's plan cells the second must cover to be compared.
 MIN_OVERLAP = 0.05
@@ -99,8 +102,11 @@ def change(ws: Workspace, first: Workspace, opts: ChangeOptions | None = None, *
     rec_a, rec_b = _model(first), _model(ws)
     gsd_a = implied_gsd(rec_a)
     reg = _register(ws, rec_b, first, rec_a, opts, gsd_a, executor)
-    xyz_a, rgb_a = _cloud(first, rec_a)
-    xyz_b, rgb_b = _cloud(ws, rec_b)
+    (xyz_a, rgb_a, kind_a), (xyz_b, rgb_b, kind_b) = _cloud(first, rec_a), _cloud(ws, rec_b)
+    if kind_a != kind_b:
+        log.warning("change: the first survey's %s cloud against this one's %s cloud: their "
+                    "cells' highest points differ in kind ('cmapsfm dense' on the other)",
+                    kind_a, kind_b)
     reg = register.refine(reg, xyz_b, xyz_a, gsd_a)
     xyz_b = reg.move.points(xyz_b)
     frame = plan_axes(first, rec_a)
@@ -129,7 +135,8 @@ def change(ws: Workspace, first: Workspace, opts: ChangeOptions | None = None, *
                           first_compared, second_compared,
                           sum(r["volume"] for r in regions if r["volume"] > 0),
                           -sum(r["volume"] for r in regions if r["volume"] < 0), regions,
-                          {"size": [grid.width, grid.height], "upper_left": list(grid.corner),
+                          {"clouds": {"first": kind_a, "second": kind_b},
+                           "size": [grid.width, grid.height], "upper_left": list(grid.corner),
                            "axes": {"x": frame.right.tolist(), "y": frame.forward.tolist(),
                                     "up": frame.up.tolist()}})
     result.seconds = time.perf_counter() - start
@@ -153,15 +160,16 @@ def _register(ws: Workspace, rec_b, first: Workspace, rec_a, opts: ChangeOptions
         return register.by_markers(rec_b, ws.source, rec_a, first.source,
                                    opts.markers.upper().removeprefix("DICT_"), gsd, executor)
     fitted = [atomic.read_json(w.scale_report) for w in (first, ws)]
-    if all(f.get("georeferenced") and not f.get("pending") for f in fitted):
+    if all(f.get("georeferenced") and not f.get("pending") for f in fitted) and \
+            fitted[0].get("crs", "") == fitted[1].get("crs", ""):
         return register.identity(len(fitted[1].get("control", {}).get("points", {})))
     return register.by_features(rec_b, ws.database_path, rec_a, first.database_path, gsd)
 
 
-def _cloud(ws: Workspace, rec) -> tuple[np.ndarray, np.ndarray]:
-    """The dense cloud when there is one, else the sparse model's points."""
+def _cloud(ws: Workspace, rec) -> tuple[np.ndarray, np.ndarray, str]:
+    """The dense cloud when there is one, else the sparse model's points; and which."""
     fused = ws.dense_paths.fused
-    return ply.read_cloud(fused) if fused.exists() else points_of(rec)
+    return (*ply.read_cloud(fused), "dense") if fused.exists() else (*points_of(rec), "sparse")
 
 
 def _measure(difference: np.ndarray, both: np.ndarray, cell: float, opts: ChangeOptions
