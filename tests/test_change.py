@@ -66,13 +66,13 @@ def _change(ws, first_ws, *args) -> tuple[subprocess.CompletedProcess, dict | No
     return done, json.loads(done.stdout) if done.returncode == 0 else None
 
 
-def _first_to_world(plot, ws) -> Similarity:
-    """The first survey's model onto the simulated world, by its cameras."""
+def _world_to_first(plot, ws) -> Similarity:
+    """The simulated world into the first survey's model, by its cameras."""
     model = pycolmap.Reconstruction(str(ws / "sparse" / "0"))
     truth = load_ground_truth(plot / "truth")
     ours = np.array([im.projection_center() for im in model.images.values()])
     true = np.array([truth[im.name].C for im in model.images.values()])
-    return Similarity(*similarity(ours, true))
+    return Similarity(*similarity(true, ours))
 
 
 def _corners(plot, ws) -> dict[int, np.ndarray]:
@@ -121,7 +121,7 @@ def test_a_repeat_survey_lands_within_two_ground_pixels_and_finds_the_volumes(si
     # each change is found where it was made
     axes = got["axes"]
     plan = np.array([axes["x"], axes["y"]])
-    to_model = _inverse(_first_to_world(plot_a, ws_a))
+    to_model = _world_to_first(plot_a, ws_a)
     for c in changes:
         where = plan @ to_model.points(np.array([[c.x, c.y, 0.0]]))[0]  # heights drop out
         near = [r for r in got["regions"] if np.hypot(*(np.array(r["plan_xy"]) - where))
@@ -135,11 +135,6 @@ def test_a_repeat_survey_lands_within_two_ground_pixels_and_finds_the_volumes(si
     page = (ws_b / "reports" / "report.html").read_text(encoding="utf-8")
     assert 'id="change"' in page and "Change since the first survey" in page
     assert not (ws_a / "change").exists()  # the first survey is read, never written
-
-
-def _inverse(move: Similarity) -> Similarity:
-    rotation = move.rotation.T
-    return Similarity(1 / move.scale, rotation, -rotation @ move.translation / move.scale)
 
 
 @pytest.mark.slow

@@ -721,9 +721,6 @@ class ChangePaths(_Layout):
     GeoTIFF in the first survey's plan frame; ``difference.png``, its picture for the page)
     and ``change.json`` (the registration, the volumes and where they are)."""
 
-    def __init__(self, root: Path, inputs: tuple[Path, ...]) -> None:
-        super().__init__(root, inputs)
-
     @property
     def difference(self) -> Path:
         return self._out("difference.tif")

@@ -30,12 +30,11 @@ FOCAL_FACTORS = np.geomspace(0.25, 4.0, 81)
 
 @dataclass(frozen=True)
 class Turning:
-    """The pairs a turning camera explains: ``rotations`` of ``pairs``, at ``factor`` times
-    the cameras' focal lengths; ``largest``: images the other pairs join."""
+    """The pairs a turning camera explains: ``rotations`` of ``pairs``, at a focal length of
+    ``focal`` pixels (the median camera's); ``largest``: images the other pairs join."""
 
     pairs: int
     rotations: int
-    factor: float
     focal: float
     largest: int
     still: bool  # the rotations hold at every focal length tried: the views do not move
@@ -67,9 +66,8 @@ def turning(database: Path, names: list[str]) -> Turning | None:
     moved = [p for p, r in zip(pairs, residuals[best]) if not r < ROTATION_RESIDUAL]
     still = bool(np.median(residuals[0]) < ROTATION_RESIDUAL and
                  np.median(residuals[-1]) < ROTATION_RESIDUAL)
-    factor = float(FOCAL_FACTORS[best])
-    return Turning(len(pairs), len(pairs) - len(moved), factor,
-                   float(np.median(ka[:, 0])) * factor,
+    return Turning(len(pairs), len(pairs) - len(moved),
+                   float(np.median(ka[:, 0]) * FOCAL_FACTORS[best]),
                    max(component_sizes(names, moved), default=1), still)
 
 

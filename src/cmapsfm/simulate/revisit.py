@@ -13,7 +13,7 @@ import numpy as np
 from ..core import atomic
 from ..core.errors import InputError
 from ..core.workspace import TruthPaths
-from .seafloor import BOARD_MARGIN, Board, Seafloor, noise
+from .seafloor import BOARD_MARGIN, Board, Seafloor, domed
 from .truth import read_albedo, read_height, read_markers
 
 #: Coral heads stand this high (metres) over the floor an opening of :data:`HEAD_RADIUS_M`
@@ -102,7 +102,7 @@ def change_corals(floor: Seafloor, count: int, within: tuple[float, float, float
     for k in range(count):
         kind = KINDS[k % len(KINDS)]
         if kind == "add":
-            change = _add(h, relief, free, floor, rng)
+            change = _add(h, free, floor, rng)
         else:
             while heads and not free[heads[-1]].all():  # under an earlier change
                 heads.pop()
@@ -173,8 +173,8 @@ def _reshape(h: np.ndarray, relief: np.ndarray, mask: np.ndarray, kind: str
     return delta, mask & (np.abs(delta) > 0)
 
 
-def _add(h: np.ndarray, relief: np.ndarray, free: np.ndarray, floor: Seafloor,
-         rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray] | None:
+def _add(h: np.ndarray, free: np.ndarray, floor: Seafloor, rng: np.random.Generator
+         ) -> tuple[np.ndarray, np.ndarray] | None:
     """A lumpy dome 20-35 cm in radius on free floor, over what stands there."""
     cell = floor.cell
     radius = float(rng.uniform(0.2, 0.35))
@@ -188,12 +188,10 @@ def _add(h: np.ndarray, relief: np.ndarray, free: np.ndarray, floor: Seafloor,
     cr, cc = int(rows[pick]), int(cols[pick])
     yy, xx = np.mgrid[cr - r:cr + r + 1, cc - r:cc + r + 1]
     rho = np.hypot(yy - cr, xx - cc) * cell / radius
-    lumps = 1 + 0.2 * noise(rho.shape, max(2.0, 0.08 / cell), rng)
-    dome = radius * ADDED_SHAPE * np.sqrt(np.clip(1 - rho ** 2, 0, 1)) * lumps
     patch = h[cr - r:cr + r + 1, cc - r:cc + r + 1]
     delta = np.zeros_like(h)
-    delta[cr - r:cr + r + 1, cc - r:cc + r + 1] = np.maximum(
-        patch, float(np.median(patch)) + dome) - patch
+    delta[cr - r:cr + r + 1, cc - r:cc + r + 1] = \
+        domed(patch, rho, radius * ADDED_SHAPE, cell, rng) - patch
     return delta, delta > 0
 
 

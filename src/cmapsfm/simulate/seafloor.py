@@ -122,10 +122,17 @@ def _coral_heads(h: np.ndarray, x0: float, y0: float, cell: float,
             continue
         yy, xx = np.mgrid[r0:r1, c0:c1]
         rho = np.hypot(yy - cr, xx - cc) * cell / radius
-        lumps = 1 + 0.2 * noise((r1 - r0, c1 - c0), max(2.0, 0.08 / cell), rng)
-        dome = tall * np.sqrt(np.clip(1 - rho ** 2, 0, 1)) * lumps
-        base = float(np.median(h[r0:r1, c0:c1]))
-        h[r0:r1, c0:c1] = np.maximum(h[r0:r1, c0:c1], base + dome)
+        h[r0:r1, c0:c1] = domed(h[r0:r1, c0:c1], rho, tall, cell, rng)
+
+
+def domed(patch: np.ndarray, rho: np.ndarray, tall: float, cell: float,
+          rng: np.random.Generator) -> np.ndarray:
+    """``patch`` (heights on a grid ``cell`` metres apart) with a lumpy dome ``tall`` metres
+    over its median, ``rho`` each cell's distance from the dome's centre over its radius
+    (both of ``patch``'s shape); where the floor stands higher, the floor."""
+    lumps = 1 + 0.2 * noise(rho.shape, max(2.0, 0.08 / cell), rng)
+    dome = tall * np.sqrt(np.clip(1 - rho ** 2, 0, 1)) * lumps
+    return np.maximum(patch, float(np.median(patch)) + dome)
 
 
 def _wreck(h: np.ndarray, x: np.ndarray, y: np.ndarray, cx: float, cy: float,

@@ -32,7 +32,7 @@ from ..core import atomic, ply, progress
 from ..core.errors import TooFewMatchesError, WorkspaceError
 from ..core.executor import Executor
 from ..core.geotiff import write_geotiff
-from ..core.options import ChangeOptions
+from ..core.options import ChangeOptions, OrthoOptions
 from ..core.workspace import Workspace
 from ..dense.ortho import Grid, fill_holes, hillshade, implied_gsd, plan_grid, rasterize
 from ..image.imageio import write_image
@@ -66,11 +66,17 @@ class ChangeResult:
     median_unchanged: float
     first_compared: float
     second_compared: float
-    gained: float
-    lost: float
     regions: list[dict] = field(default_factory=list)
     plan: dict = field(default_factory=dict)  # the grid: size, upper_left, axes
     seconds: float = 0.0
+
+    @property
+    def gained(self) -> float:
+        return sum(r["volume"] for r in self.regions if r["volume"] > 0)
+
+    @property
+    def lost(self) -> float:
+        return -sum(r["volume"] for r in self.regions if r["volume"] < 0)
 
     def summary(self) -> dict:
         return {"difference": str(self.difference), "picture": str(self.picture),
@@ -110,7 +116,7 @@ def change(ws: Workspace, first: Workspace, opts: ChangeOptions | None = None, *
     reg = register.refine(reg, xyz_b, xyz_a, gsd_a)
     xyz_b = reg.move.points(xyz_b)
     frame = plan_axes(first, rec_a)
-    grid = plan_grid(xyz_a, frame, opts.gsd or 2 * gsd_a, 8000)
+    grid = plan_grid(xyz_a, frame, opts.gsd or 2 * gsd_a, OrthoOptions().max_size)
     _, height_a, filled_a = fill_holes(*rasterize(xyz_a, rgb_a, frame, grid), opts.fill)
     _, height_b, filled_b = fill_holes(*rasterize(xyz_b, rgb_b, frame, grid), opts.fill)
     both = filled_a & filled_b
@@ -132,9 +138,7 @@ def change(ws: Workspace, first: Workspace, opts: ChangeOptions | None = None, *
     result = ChangeResult(paths.difference, paths.picture, paths.report,
                           reg.summary(gsd_a) | {"first": str(first.root)}, unit, grid.cell,
                           measured["threshold"], measured["spread"], measured["median"],
-                          first_compared, second_compared,
-                          sum(r["volume"] for r in regions if r["volume"] > 0),
-                          -sum(r["volume"] for r in regions if r["volume"] < 0), regions,
+                          first_compared, second_compared, regions,
                           {"clouds": {"first": kind_a, "second": kind_b},
                            "size": [grid.width, grid.height], "upper_left": list(grid.corner),
                            "axes": {"x": frame.right.tolist(), "y": frame.forward.tolist(),
@@ -157,8 +161,8 @@ def _register(ws: Workspace, rec_b, first: Workspace, rec_a, opts: ChangeOptions
     """By markers when asked, else by the control points both were fitted to, else by the
     surveys' features."""
     if opts.markers:
-        return register.by_markers(rec_b, ws.source, rec_a, first.source,
-                                   opts.markers.upper().removeprefix("DICT_"), gsd, executor)
+        return register.by_markers(rec_b, ws.source, rec_a, first.source, opts.markers, gsd,
+                                   executor)
     fitted = [atomic.read_json(w.scale_report) for w in (first, ws)]
     if all(f.get("georeferenced") and not f.get("pending") for f in fitted) and \
             fitted[0].get("crs", "") == fitted[1].get("crs", ""):

@@ -18,7 +18,7 @@ have nothing in common to fit. The clouds then refine it (:func:`refine`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -174,9 +174,9 @@ def refine(reg: Registration, xyz_b: np.ndarray, xyz_a: np.ndarray, gsd: float
     move = Similarity(reg.move.scale, rotation @ reg.move.rotation,
                       rotation @ reg.move.translation + translation)
     angle = float(np.degrees(np.arccos(np.clip((np.trace(rotation) - 1) / 2, -1, 1))))
-    return Registration(move, reg.method, reg.candidates, reg.used, reg.rms, reg.markers,
-                        {"degrees": angle, "translation": translation.tolist(),
-                         "fitness": fitness})
+    return replace(reg, move=move, refined={"degrees": angle,
+                                            "translation": translation.tolist(),
+                                            "fitness": fitness})
 
 
 def point_descriptors(rec, database: Path) -> tuple[np.ndarray, np.ndarray]:
