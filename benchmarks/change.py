@@ -29,6 +29,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import results
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -56,7 +57,7 @@ def _survey(work: Path, name: str, size: list, *simulate) -> tuple[Path, Path, f
 
 def _corners(plot: Path, ws: Path) -> dict[int, np.ndarray]:
     from cmapsfm.core.colmap import pycolmap
-    from cmapsfm.sfm.markers import marker_corners
+    from cmapsfm.survey.markers import marker_corners
 
     model = pycolmap.Reconstruction(str(ws / "sparse" / "0"))
     found = marker_corners(model, plot / "images", "4X4_50")
@@ -108,7 +109,7 @@ def _compared(changes: list, got: dict, plot_a: Path, ws_a: Path) -> list:
 
     from cmapsfm.core.colmap import pycolmap
     from cmapsfm.core.similarity import Similarity
-    from cmapsfm.sfm.groundtruth import load_ground_truth, similarity
+    from cmapsfm.model.groundtruth import load_ground_truth, similarity
 
     if not changes:
         return []
@@ -161,14 +162,13 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=7, help="the site's seed")
     parser.add_argument("--width", type=int, default=640)
     parser.add_argument("--height", type=int, default=360)
-    parser.add_argument("--rows", type=Path, default=ROOT / "benchmarks" / "results" /
-                        "change.jsonl")
+    parser.add_argument("--rows", type=Path, default=results.path_of("change"))
     parser.add_argument("--work", type=Path, default=Path("change_work"))
     parser.add_argument("--textures", type=Path, default=ROOT / "data" / "samples" / "images")
     parser.add_argument("--table", action="store_true", help="print the rows in --rows")
     args = parser.parse_args()
     if args.table:
-        table([json.loads(line) for line in args.rows.read_text().splitlines() if line])
+        table(results.read(args.rows))
         return
     size = ["--width", args.width, "--height", args.height]
     work = args.work
@@ -189,9 +189,7 @@ def main() -> None:
             for kind, second in (("changed", changed), ("unchanged", same)):
                 row = _row(first, second, route, water, kind) | {"plot_m": args.plot,
                                                                   "site_seed": args.seed}
-                rows.append(row)
-                with open(args.rows, "a", encoding="utf-8") as f:
-                    f.write(json.dumps(row) + "\n")
+                rows.append(results.append(args.rows, row))
                 print(json.dumps(row), flush=True)
     table(rows)
 

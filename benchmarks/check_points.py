@@ -1,6 +1,7 @@
 """Does ``scale --gcp``'s check-point error say how far off the survey is?
 
     python benchmarks/check_points.py [--noise 0 0.002 0.005] [--work DIR]
+        [--rows results/check_points.jsonl]
 
 A simulated plot with 16 markers (24 frames of 640 x 360, GSD about 4 mm) is built once. Then,
 for each ``--noise`` (metres, one standard deviation per axis), a copy of its model is fitted
@@ -20,6 +21,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import results
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -37,6 +39,7 @@ def main() -> None:
     parser.add_argument("--noise", type=float, nargs="+", default=[0.0, 0.002, 0.005])
     parser.add_argument("--seeds", type=int, default=5, help="noise draws per level")
     parser.add_argument("--work", type=Path, default=Path("check_points_work"))
+    parser.add_argument("--rows", type=Path, default=results.path_of("check_points"))
     args = parser.parse_args()
     plot, built = args.work / "plot", args.work / "ws"
     if not (built / "sparse" / "0" / "images.bin").exists():
@@ -72,6 +75,10 @@ def main() -> None:
             r, t = (float(np.sqrt(np.mean(np.sum(e ** 2, axis=1)))) for e in (reported, true))
             print(f"| {1000 * sigma:.1f} | {draw} | {1000 * r:.2f} | {1000 * t:.2f} | "
                   f"{r / t:.2f} |", flush=True)
+            results.append(args.rows, {"noise_mm": 1000 * sigma, "draw": draw,
+                                       "reported_mm": round(1000 * r, 3),
+                                       "true_mm": round(1000 * t, 3), "ratio": round(r / t, 3),
+                                       "checks": len(checks), "gsd_mm": round(1000 * gsd, 3)})
     print(f"\nGSD {1000 * gsd:.2f} mm; {len(markers)} markers, a third of them check points.")
 
 

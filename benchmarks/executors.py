@@ -22,8 +22,8 @@ from cmapsfm.core.executor import DaskExecutor, LocalExecutor
 from cmapsfm.core.options import EnhanceOptions, ReconstructOptions
 from cmapsfm.core.workspace import Workspace
 from cmapsfm.image.stages import enhance
-from cmapsfm.sfm.features import extract_variant_features, import_cameras
-from cmapsfm.sfm.matching import match_database, pair_counts
+from cmapsfm.match.features import extract_variant_features, import_cameras
+from cmapsfm.match.matching import match_database, pair_counts
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -2,6 +2,7 @@
 pycolmap's whole run on the same frames, one run each, back to back.
 
     python benchmarks/hopeless.py [--clip tiles|turning|still] [--plain-overlap 10]
+        [--rows results/hopeless.jsonl]
 
 The clips, 1280 x 720:
 - ``tiles`` (nothing links): 28 frames, each a different tile of one image of a different
@@ -28,6 +29,7 @@ import time
 from pathlib import Path
 
 import cv2
+import results
 from bench_inputs import DATASETS
 from reconstruct import plain_pycolmap
 
@@ -77,6 +79,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--clip", choices=("tiles", "turning", "still"), default="tiles")
     parser.add_argument("--plain-overlap", type=int, default=10)
+    parser.add_argument("--rows", type=Path, default=results.path_of("hopeless"))
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         images = clip(args.clip, Path(tmp) / "images")
@@ -89,11 +92,12 @@ def main() -> None:
               f"registered, models {plain['models']}, {plain['points3D']} points", flush=True)
         ws = Workspace.create(Path(tmp) / "ws", images)
         start = time.perf_counter()
+        said_no = False
         try:
             run(ws)
             outcome = "a model (not expected)"
         except TooFewMatchesError as err:
-            outcome = f"exit 5: {err}"
+            outcome, said_no = f"exit 5: {err}", True
         seconds = time.perf_counter() - start
         selection = atomic.read_json(ws.selection_file("ranking.json"))
         state = atomic.read_json(ws.models().state_file)
@@ -102,6 +106,11 @@ def main() -> None:
         print(f"  select-colormap {selection.get('seconds', 0):.0f} s, race rounds "
               f"{sum(len(t['rounds']) for t in rounds)}, weighed: {selection.get('evidence')}")
         print(f"  built: {'pairs ' + str(state['pairs']) if 'pairs' in state else 'nothing'}")
+        results.append(args.rows, {
+            "clip": args.clip, "frames": count, "plain_s": round(plain_s, 1),
+            "plain_registered": plain["registered"], "plain_models": plain["models"],
+            "plain_points": plain["points3D"], "cmapsfm_s": round(seconds, 1),
+            "ratio": round(seconds / plain_s, 3), "said_no": said_no, "outcome": outcome})
 
 
 if __name__ == "__main__":

@@ -26,8 +26,8 @@ from turbid import _gt
 from cmapsfm.core.errors import TooFewMatchesError
 from cmapsfm.core.options import EnhanceOptions, ReconstructOptions
 from cmapsfm.core.workspace import Workspace
-from cmapsfm.sfm.groundtruth import accuracy, load_ground_truth
-from cmapsfm.sfm.mapping import read_models
+from cmapsfm.model.groundtruth import accuracy, load_ground_truth
+from cmapsfm.model.sparse import read_models
 from cmapsfm.sfm.reconstruct import build_model
 
 

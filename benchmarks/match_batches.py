@@ -23,8 +23,8 @@ from bench_inputs import images_of
 from cmapsfm.core.executor import LocalExecutor
 from cmapsfm.core.options import EnhanceOptions, ReconstructOptions
 from cmapsfm.image.imageio import scan_images, sequence_order
-from cmapsfm.sfm import matching
-from cmapsfm.sfm.features import extract_variant_features, import_cameras
+from cmapsfm.match import matching
+from cmapsfm.match.features import extract_variant_features, import_cameras
 
 
 def main() -> None:

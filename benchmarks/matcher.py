@@ -25,7 +25,7 @@ from bench_inputs import every_nth, fountain_crops, images_of
 
 from cmapsfm.core.options import EnhanceOptions, ReconstructOptions
 from cmapsfm.core.workspace import Workspace
-from cmapsfm.sfm.matching import tried_pairs
+from cmapsfm.match.matching import tried_pairs
 from cmapsfm.sfm.reconstruct import build_model
 
 

@@ -17,7 +17,7 @@ from bench_inputs import each_dataset
 from cmapsfm.core.errors import TooFewMatchesError
 from cmapsfm.core.options import EnhanceOptions, ReconstructOptions
 from cmapsfm.core.workspace import Workspace
-from cmapsfm.sfm.mapping import read_models
+from cmapsfm.model.sparse import read_models
 from cmapsfm.sfm.reconstruct import build_model
 from cmapsfm.sfm.usable import verdict
 

@@ -21,9 +21,9 @@ import numpy as np
 from bench_inputs import first_images, images_of
 
 from cmapsfm.core.workspace import Workspace
+from cmapsfm.model.sparse import read_models
 from cmapsfm.page import report_page
 from cmapsfm.pipeline import run
-from cmapsfm.sfm.mapping import read_models
 
 
 def write_cloud(path: Path, xyz: np.ndarray, rgb: np.ndarray) -> None:

@@ -23,8 +23,8 @@ from cmapsfm.core.colmap import pycolmap
 from cmapsfm.core.executor import resolve_jobs
 from cmapsfm.core.options import EnhanceOptions, ReconstructOptions
 from cmapsfm.core.workspace import Workspace
-from cmapsfm.sfm.features import camera_groups
-from cmapsfm.sfm.matching import verification_options
+from cmapsfm.match.features import camera_groups
+from cmapsfm.match.matching import verification_options
 from cmapsfm.sfm.reconstruct import build_model
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -2,7 +2,7 @@
 frames, clear and murky, each reconstructed by four pipelines against the truth.
 
     python benchmarks/reef_plot.py [--frames 250 500 1000 2000] [--water clear turbid]
-        [--pipelines cmapsfm plain global hierarchical] [--rows reef_rows.jsonl]
+        [--pipelines cmapsfm plain global hierarchical] [--rows results/reef_plot.jsonl]
         [--work DIR] [--textures DIR] [--limit 7200] [--width 1280 --height 720]
         [--camera-model SIMPLE_RADIAL] [--table]
 
@@ -33,6 +33,7 @@ import sys
 import time
 from pathlib import Path
 
+import results
 from bench_inputs import DATASETS
 from scale import measure_command
 
@@ -63,7 +64,7 @@ def _accuracy(model_dir: Path | None, plot: Path) -> dict:
     import numpy as np
 
     from cmapsfm.core.colmap import pycolmap
-    from cmapsfm.sfm.groundtruth import accuracy, load_ground_truth
+    from cmapsfm.model.groundtruth import accuracy, load_ground_truth
 
     if model_dir is None:
         return {}
@@ -214,7 +215,7 @@ def main() -> None:
     parser.add_argument("--frames", type=int, nargs="+", default=[250, 500, 1000, 2000])
     parser.add_argument("--water", nargs="+", default=["clear", "turbid"])
     parser.add_argument("--pipelines", nargs="+", choices=PIPELINES, default=list(PIPELINES))
-    parser.add_argument("--rows", type=Path, default=Path("reef_rows.jsonl"))
+    parser.add_argument("--rows", type=Path, default=results.path_of("reef_plot"))
     parser.add_argument("--work", type=Path, default=Path("reef_work"))
     parser.add_argument("--textures", type=Path,
                         default=DATASETS / "strecha_fountain-P11" / "images")
@@ -229,8 +230,7 @@ def main() -> None:
     if args.one:
         _one(args.one[0], Path(args.one[1]), Path(args.one[2]), args.one[3])
         return
-    rows = ([json.loads(line) for line in args.rows.read_text().splitlines() if line.strip()]
-            if args.rows.exists() else [])
+    rows = results.read(args.rows)
     # a failed row is tried again, and so is one stopped at a shorter limit than this one
     rows = [r for r in rows if "failed" not in r
             and r.get("unfinished", args.limit) >= args.limit]
@@ -254,9 +254,7 @@ def main() -> None:
                     row["stood_at"] = (out / "stage.txt").read_text()
                 if "cpu" in row:  # plain's features and matching, for global and hierarchical
                     row["cpu"] += row.pop("shared_cpu", 0.0)
-                rows.append(row)
-                with args.rows.open("a") as f:
-                    f.write(json.dumps(row, default=str) + "\n")
+                rows.append(results.append(args.rows, row))
                 print(f"{frames} frames, {water}, {pipeline}: " + json.dumps(
                     {k: row.get(k) for k in ("wall", "registered", "models", "points",
                                              "centre_error_of_diagonal", "peak_mb")},

@@ -26,7 +26,7 @@ def measure(views: int, keep: int) -> list[dict]:
     from cmapsfm.core.colmap import quiet_logs
     from cmapsfm.core.options import ReconstructOptions
     from cmapsfm.core.workspace import ModelPaths
-    from cmapsfm.sfm.groundtruth import accuracy, model_poses
+    from cmapsfm.model.groundtruth import accuracy, model_poses
     from cmapsfm.sfm.mapping import run_mapper
     from cmapsfm.sfm.repair import repair
     from cmapsfm.testing import weak_stretch_sequence

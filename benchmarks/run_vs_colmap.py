@@ -3,7 +3,7 @@ back to back on the same images.
 
     python benchmarks/run_vs_colmap.py [--datasets samples strecha_fountain-P11 ...]
                                        [--max-images 50] [--gap 0] [--overlap 0]
-                                       [--plain-overlap 0]
+                                       [--plain-overlap 0] [--rows results/run_vs_colmap.jsonl]
 
 Plain pycolmap: cameras grouped as cmapsfm groups them, SIFT on the original files, exhaustive
 matching, incremental mapping, at the same size (``reconstruct.py``'s ``plain_pycolmap``).
@@ -15,14 +15,17 @@ matcher; ``--matcher sequential --sequential-overlap K``) instead of exhaustivel
 gap splits the model as it does in ``benchmarks/repair.py``. ``--plain-overlap K`` has plain
 pycolmap alone match sequentially (K neighbours, quadratic), cmapsfm with its defaults: the
 baseline for a survey, where exhaustive matching is out of reach.
-Targets: <= 1.5x plain's wall time when nothing needs repair, <= 2x when a repair joins.
+Targets (issue 40): at most 1.3x plain's wall time on sets of 11 to 110 frames, 1.0x from 200
+frames up, never fewer registered images or points.
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
+import results
 from bench_inputs import each_dataset
 from reconstruct import plain_pycolmap
 
@@ -40,6 +43,7 @@ def main() -> None:
                         help="match sequentially with this many neighbours (0: exhaustive)")
     parser.add_argument("--plain-overlap", type=int, default=0,
                         help="plain pycolmap alone matches sequentially with this many")
+    parser.add_argument("--rows", type=Path, default=results.path_of("run_vs_colmap"))
     args = parser.parse_args()
     print(f"{'dataset':<26}{'pipeline':<10}{'wall s':>8}{'ratio':>7}{'registered':>12}"
           f"{'models':>8}{'points':>8}  stages (wall s / CPU s)", flush=True)
@@ -73,6 +77,14 @@ def main() -> None:
               f"{r.registered_images:>7}/{count:<4}{len(r.models):>8}{r.points3D:>8}  "
               f"{shown}; variant {r.variant}"
               + (f"; repaired by {', '.join(repaired)}" if repaired else ""), flush=True)
+        results.append(args.rows, {
+            "dataset": name, "frames": count, "gap": args.gap, "overlap": args.overlap,
+            "plain_overlap": args.plain_overlap, "plain_s": round(plain_s, 1),
+            "plain_registered": plain["registered"], "plain_models": len(plain["models"]),
+            "plain_points": plain["points3D"], "cmapsfm_s": round(seconds, 1),
+            "ratio": round(seconds / plain_s, 3), "registered": r.registered_images,
+            "models": len(r.models), "points": r.points3D, "variant": r.variant,
+            "repaired": repaired})
 
 
 def _stages_text(stages: dict) -> str:

@@ -61,8 +61,8 @@ def cmapsfm(images: Path, out: Path, opts=None) -> dict:
     from reconstruct import pairs_tried
 
     from cmapsfm.core.workspace import Workspace
+    from cmapsfm.model.report import load_report
     from cmapsfm.pipeline import PipelineOptions, run
-    from cmapsfm.sfm.report import load_report
 
     ws = Workspace.create(out / "ws", images)
     result = run(ws, opts or PipelineOptions())

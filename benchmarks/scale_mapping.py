@@ -32,7 +32,7 @@ def one(kind: str, views: int, cluster_size: int, workers: int, noise: float,
     from cmapsfm.core.executor import DaskExecutor
     from cmapsfm.core.options import ReconstructOptions
     from cmapsfm.core.workspace import ModelPaths
-    from cmapsfm.sfm.groundtruth import accuracy, model_poses
+    from cmapsfm.model.groundtruth import accuracy, model_poses
     from cmapsfm.sfm.mapping import run_mapper
     from cmapsfm.testing import synthetic_sequence
 

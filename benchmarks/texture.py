@@ -22,7 +22,7 @@ import numpy as np
 
 from cmapsfm.core.options import DenseOptions
 from cmapsfm.core.workspace import Workspace
-from cmapsfm.dense.texture import render_textured, texture_mesh
+from cmapsfm.survey.texture import render_textured, texture_mesh
 from cmapsfm.testing import make_scene, scene_mesh
 
 PAINTED, HELD_OUT = [-35, -20, -5, 15, 25, 35], 5.0

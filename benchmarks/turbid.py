@@ -34,9 +34,9 @@ from cmapsfm.core.errors import TooFewMatchesError
 from cmapsfm.core.options import CompareOptions, PipelineOptions, ReconstructOptions
 from cmapsfm.core.workspace import Workspace
 from cmapsfm.image.imageio import decode_image, encode_image, read_image, write_image
+from cmapsfm.model.groundtruth import accuracy, load_ground_truth
+from cmapsfm.model.sparse import read_models
 from cmapsfm.pipeline import reconstruct
-from cmapsfm.sfm.groundtruth import accuracy, load_ground_truth
-from cmapsfm.sfm.mapping import read_models
 
 
 @dataclass(frozen=True)

@@ -27,29 +27,32 @@ PACKAGE = Path(cmapsfm.__file__).resolve().parent
 
 #: Where each wing sits (column, row; higher rows import lower ones) and what it holds.
 WINGS = {
-    "cli": (1.0, 5.2, "click commands made from the options"),
-    "compare": (2.35, 4.9, "one model per variant, one row each"),
-    "pipeline": (1.0, 3.8, "run(), auto, topN, the originals' guard"),
-    "page": (-0.1, 3.1, "report.html, compare.html"),
-    "survey": (2.8, 4.05, "the same site again: registration, change"),
-    "dense": (2.2, 3.05, "undistort, sweep / PatchMatch, fusion, mesh, texture"),
-    "select": (-0.1, 2.0, "the tournament"),
-    "video": (2.95, 1.6, "keyframes of a video"),
-    "sfm": (1.35, 1.9, "one variant's sparse model"),
-    "simulate": (2.6, 0.45, "a reef survey and its truth"),
-    "image": (0.75, 0.85, "pixels, variants, SIFT, batch stages"),
-    "core": (0.75, -0.2, "the ground floor every wing stands on"),
+    "cli": (1.0, 7.0, "click commands made from the options"),
+    "compare": (2.5, 6.75, "one model per variant, one row each"),
+    "pipeline": (1.0, 6.0, "run(), auto, topN, the originals' guard"),
+    "page": (-0.6, 5.45, "report.html, compare.html"),
+    "survey": (2.75, 5.3, "what a survey delivers"),
+    "sfm": (0.95, 3.8, "mapping, rails, repairs"),
+    "dense": (3.4, 3.8, "undistort, sweep / PatchMatch, fusion, mesh"),
+    "model": (1.8, 2.6, "a finished model and its measures"),
+    "select": (-0.95, 3.3, "the tournament"),
+    "match": (0.95, 1.5, "features, pairs, matches"),
+    "video": (-0.95, 1.6, "keyframes of a video"),
+    "simulate": (2.35, 1.5, "a reef survey and its truth"),
+    "image": (0.95, 0.5, "pixels, variants, SIFT, batch stages"),
+    "core": (0.95, -0.85, "the ground floor every wing stands on"),
 }
 #: What flows along an import, for the arrows that exist.
 DATA = {("pipeline", "select"): "winner, ranking", ("pipeline", "sfm"): "variant, candidates",
         ("pipeline", "dense"): "options", ("pipeline", "page"): "the workspace",
-        ("sfm", "image"): "features of the variant",
-        ("select", "image"): "features of each candidate", ("dense", "sfm"): "sparse/0, report",
+        ("match", "image"): "features of the variant",
+        ("select", "image"): "features of each candidate", ("dense", "model"): "sparse/0, report",
+        ("sfm", "match"): "the database", ("model", "match"): "pair counts, links",
         ("compare", "pipeline"): "topN", ("image", "core"): "paths, options, executor",
         ("cli", "pipeline"): "options", ("cli", "compare"): "options",
         ("pipeline", "video"): "frames/", ("video", "image"): "writes keyframes",
-        ("simulate", "image"): "writes frames", ("dense", "simulate"): "the truth's files",
-        ("survey", "dense"): "the plan's grid"}
+        ("simulate", "image"): "writes frames", ("survey", "simulate"): "the truth's files",
+        ("survey", "dense"): "the mesh's steps", ("survey", "model"): "the models, their frame"}
 
 
 def _modules(wing: str) -> list[str]:
@@ -79,9 +82,9 @@ def _wing_imports() -> set[tuple[str, str]]:
 
 
 def architecture(path: Path) -> None:
-    fig, ax = plt.subplots(figsize=(12, 9))
-    ax.set_xlim(-0.8, 3.2)
-    ax.set_ylim(-0.7, 5.6)
+    fig, ax = plt.subplots(figsize=(13, 11))
+    ax.set_xlim(-1.5, 4.3)
+    ax.set_ylim(-1.5, 7.4)
     ax.axis("off")
     box = {}
     for wing, (x, y, what) in WINGS.items():
@@ -89,7 +92,7 @@ def architecture(path: Path) -> None:
         label = wing + "/" if (PACKAGE / wing).is_dir() else wing + ".py"
         text = f"{label}  ({len(mods)})\n{what}"
         if len(mods) > 1:
-            rows = [", ".join(mods[i:i + 4]) for i in range(0, len(mods), 4)]
+            rows = [", ".join(mods[i:i + 3]) for i in range(0, len(mods), 3)]
             text += "\n" + "\n".join(rows)
         box[wing] = ax.text(x, y, text, ha="center", va="center", fontsize=8.5,
                             family="monospace", zorder=3,

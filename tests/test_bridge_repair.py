@@ -6,7 +6,7 @@ from dataclasses import replace
 
 from cmapsfm.core.options import ReconstructOptions
 from cmapsfm.core.workspace import ModelPaths
-from cmapsfm.sfm.groundtruth import accuracy, model_poses
+from cmapsfm.model.groundtruth import accuracy, model_poses
 from cmapsfm.sfm.mapping import run_mapper
 from cmapsfm.sfm.repair import neighbourhoods, repair
 from cmapsfm.sfm.tracks import unscaled

@@ -17,7 +17,7 @@ from conftest import SAMPLES
 from cmapsfm.core import errors
 from cmapsfm.core.colmap import pycolmap
 from cmapsfm.core.similarity import Similarity
-from cmapsfm.sfm.groundtruth import load_ground_truth, similarity
+from cmapsfm.model.groundtruth import load_ground_truth, similarity
 from cmapsfm.simulate.revisit import read_changes
 
 SMALL = ("--width", 640, "--height", 360, "--frames", 0, "-q")
@@ -77,7 +77,7 @@ def _world_to_first(plot, ws) -> Similarity:
 
 def _corners(plot, ws) -> dict[int, np.ndarray]:
     """Each marker's corners as the survey's model triangulated them, where all four did."""
-    from cmapsfm.sfm.markers import marker_corners
+    from cmapsfm.survey.markers import marker_corners
 
     model = pycolmap.Reconstruction(str(ws / "sparse" / "0"))
     found = marker_corners(model, plot / "images", "4X4_50")

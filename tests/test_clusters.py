@@ -6,8 +6,8 @@ import pytest
 from cmapsfm.core.executor import DaskExecutor, LocalExecutor
 from cmapsfm.core.options import ReconstructOptions
 from cmapsfm.core.workspace import ModelPaths
+from cmapsfm.model.groundtruth import accuracy, model_poses
 from cmapsfm.sfm.clusters import bisect, partition
-from cmapsfm.sfm.groundtruth import accuracy, model_poses
 from cmapsfm.sfm.mapping import run_mapper
 from cmapsfm.testing import synthetic_sequence
 

@@ -14,7 +14,7 @@ from cmapsfm.core.options import (
     ReconstructOptions,
 )
 from cmapsfm.core.workspace import Workspace
-from cmapsfm.sfm.groundtruth import load_ground_truth, similarity
+from cmapsfm.model.groundtruth import load_ground_truth, similarity
 from cmapsfm.sfm.measurements import beats_originals
 
 

@@ -15,7 +15,7 @@ from conftest import SAMPLES
 
 from cmapsfm.core import errors
 from cmapsfm.core.colmap import pycolmap
-from cmapsfm.sfm.groundtruth import load_ground_truth
+from cmapsfm.model.groundtruth import load_ground_truth
 
 pytestmark = pytest.mark.slow
 

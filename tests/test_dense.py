@@ -20,6 +20,7 @@ from cmapsfm.dense.stereo import (
     read_colmap_array,
     write_colmap_array,
 )
+from cmapsfm.survey.texture import texture
 from cmapsfm.testing import cloud_scores, make_scene, surface_samples
 
 FAST = dict(max_image_size=320)
@@ -146,11 +147,12 @@ def test_quality_filters_with_the_neighbours_and_meshes(scene, tmp_path):
     # --texture reuses the maps and the mesh, and a rerun reuses the textured mesh.
     textured = DenseOptions(**FAST, quality="quality", texture=True, texture_size=512,
                             texture_faces=3000)
-    painted = dense(ws, textured)
-    assert painted.depth_maps_skipped == 6 and painted.textured["views"] == 6
-    assert painted.textured["faces"] <= 3000 * 1.05 and d.textured_obj.exists()
+    assert dense(ws, textured).depth_maps_skipped == 6
+    painted = texture(ws, textured)
+    assert painted.views == 6 and painted.faces <= 3000 * 1.05 and d.textured_obj.exists()
     stamp = d.textured_glb.stat().st_mtime_ns
-    assert dense(ws, textured).textured == painted.textured
+    assert dense(ws, textured).mesh_vertices == result.mesh_vertices
+    assert texture(ws, textured) == painted
     assert d.textured_glb.stat().st_mtime_ns == stamp
 
 

@@ -28,8 +28,8 @@ from cmapsfm.core.options import (
 )
 from cmapsfm.core.workspace import Workspace
 from cmapsfm.image.stages import enhance
+from cmapsfm.match.matching import batches, walk_order
 from cmapsfm.select.selection import select_colormap
-from cmapsfm.sfm.matching import batches, walk_order
 from cmapsfm.sfm.reconstruct import build_model
 
 SELECT = dict(candidates="original,enhanced,jet,bone,pink", max_size=512, max_features=2048,

@@ -7,7 +7,8 @@ from test_viewgraph import SEQUENTIAL, _centre_error, weak_link  # noqa: F401  (
 from cmapsfm.core.colmap import pycolmap
 from cmapsfm.core.options import EnhanceOptions, ReconstructOptions
 from cmapsfm.core.workspace import Workspace
-from cmapsfm.sfm.mapping import MIN_HELD_POINTS, _ordered_and_coloured, read_models
+from cmapsfm.model.sparse import read_models
+from cmapsfm.sfm.mapping import MIN_HELD_POINTS, _ordered_and_coloured
 from cmapsfm.sfm.merge import align, common_points, merge_models, registered
 from cmapsfm.sfm.reconstruct import build_model
 

@@ -13,10 +13,10 @@ from cmapsfm.cli import main
 from cmapsfm.core.geotiff import world_file
 from cmapsfm.core.ply import read_cloud
 from cmapsfm.core.workspace import Workspace
-from cmapsfm.dense.ortho import plan_grid, rasterize, scale_bar_length
 from cmapsfm.image.imageio import read_image
-from cmapsfm.sfm.frame import Frame
-from cmapsfm.sfm.markers import detect_markers, marker_dictionary
+from cmapsfm.model.frame import Frame
+from cmapsfm.survey.markers import detect_markers, marker_dictionary
+from cmapsfm.survey.ortho import plan_grid, rasterize, scale_bar_length
 from cmapsfm.testing import Marker, make_scene
 
 FLOOR_MARKER = Marker(5, 1.2, 0.55, 0.5, on="floor")

@@ -23,12 +23,12 @@ from cmapsfm.core.options import (
 from cmapsfm.core.ply import vertex_count
 from cmapsfm.core.workspace import Workspace
 from cmapsfm.image.imageio import read_image
+from cmapsfm.match.matching import verified_points
+from cmapsfm.model.frame import frame_of
 from cmapsfm.page import charts, image_panels, report_page
 from cmapsfm.page.html import table
 from cmapsfm.pipeline import PipelineOptions, run
 from cmapsfm.select.selection import select_colormap
-from cmapsfm.sfm.frame import frame_of
-from cmapsfm.sfm.matching import verified_points
 
 
 def test_a_survey_over_a_floor_is_seen_from_above():

@@ -10,8 +10,8 @@ from cmapsfm.core.colmap import pycolmap
 from cmapsfm.core.options import EnhanceOptions, FeatureOptions, ReconstructOptions
 from cmapsfm.core.workspace import Workspace
 from cmapsfm.image.imageio import read_image, write_image
-from cmapsfm.sfm.matching import tried_pairs
-from cmapsfm.sfm.pairing import (
+from cmapsfm.match.matching import tried_pairs
+from cmapsfm.match.pairing import (
     REACH_INLIERS,
     base_steps,
     loop_queries,
@@ -22,8 +22,8 @@ from cmapsfm.sfm.pairing import (
     weak_links,
     window_pairs,
 )
+from cmapsfm.match.viewgraph import read_links
 from cmapsfm.sfm.reconstruct import build_model
-from cmapsfm.sfm.viewgraph import read_links
 
 FIXED = FeatureOptions(min_features=0)
 

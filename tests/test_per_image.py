@@ -12,7 +12,7 @@ from cmapsfm.core.colmap import pycolmap
 from cmapsfm.core.executor import LocalExecutor
 from cmapsfm.core.options import EnhanceOptions, ReconstructOptions
 from cmapsfm.core.workspace import Workspace
-from cmapsfm.sfm.per_image import SWITCH_MARGIN, choose_per_image, decide
+from cmapsfm.match.per_image import SWITCH_MARGIN, choose_per_image, decide
 from cmapsfm.sfm.reconstruct import build_model
 
 

@@ -13,7 +13,7 @@ from cmapsfm.core.options import EnhanceOptions, FeatureOptions, ReconstructOpti
 from cmapsfm.core.workspace import Workspace
 from cmapsfm.image.imageio import read_image, write_image
 from cmapsfm.image.variants import variant_gray
-from cmapsfm.sfm.mapping import read_models
+from cmapsfm.model.sparse import read_models
 from cmapsfm.sfm.measurements import originals_do_better
 from cmapsfm.sfm.reconstruct import build_model, recipes
 
@@ -208,7 +208,7 @@ def test_auto_falls_back_only_on_a_measurement_made_alike(tmp_path, sample_image
 def test_auto_cameras_group_frames_without_exif_and_split_by_size_and_model(tmp_path):
     from PIL import Image
 
-    from cmapsfm.sfm.features import camera_groups, import_cameras
+    from cmapsfm.match.features import camera_groups, import_cameras
 
     src = tmp_path / "images"
     src.mkdir()

@@ -9,10 +9,10 @@ import pytest
 from cmapsfm.core.colmap import pycolmap
 from cmapsfm.core.options import EnhanceOptions, FeatureOptions, ReconstructOptions
 from cmapsfm.core.workspace import Workspace
-from cmapsfm.sfm.matching import tried_pairs
+from cmapsfm.match.matching import tried_pairs
+from cmapsfm.match.retrieval import BASE_WORDS, MAX_WORDS, similar_pairs, words_for
+from cmapsfm.match.viewgraph import read_links
 from cmapsfm.sfm.reconstruct import build_model
-from cmapsfm.sfm.retrieval import BASE_WORDS, MAX_WORDS, similar_pairs, words_for
-from cmapsfm.sfm.viewgraph import read_links
 from cmapsfm.testing import make_scene, two_unrelated_scenes
 
 FIXED = FeatureOptions(min_features=0)

@@ -13,8 +13,8 @@ from cmapsfm.cli import main
 from cmapsfm.core import ply
 from cmapsfm.core.colmap import pycolmap
 from cmapsfm.core.workspace import Workspace
-from cmapsfm.sfm.markers import detect_markers, marker_dictionary
-from cmapsfm.sfm.scale import parse_distance
+from cmapsfm.survey.markers import detect_markers, marker_dictionary
+from cmapsfm.survey.scale import parse_distance
 from cmapsfm.testing import Marker, make_scene
 
 SIDE = 0.35

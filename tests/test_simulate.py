@@ -189,10 +189,10 @@ def test_the_command_writes_a_video_that_frames_names_as_the_truth_does(tmp_path
 def test_run_on_a_simulated_plot_registers_every_frame_and_delivers_to_the_truth(tmp_path):
     from cmapsfm.core.options import ReconstructOptions
     from cmapsfm.core.workspace import Workspace
-    from cmapsfm.dense.accuracy import survey_accuracy
-    from cmapsfm.dense.ortho import ortho
+    from cmapsfm.model.groundtruth import accuracy, load_ground_truth
     from cmapsfm.pipeline import PipelineOptions, run
-    from cmapsfm.sfm.groundtruth import accuracy, load_ground_truth
+    from cmapsfm.survey.accuracy import survey_accuracy
+    from cmapsfm.survey.ortho import ortho
 
     out = tmp_path / "plot"
     simulate(out, SimulateOptions(output=str(out), frames=24, width=640, height=360,

@@ -12,10 +12,10 @@ from conftest import SAMPLES
 from cmapsfm.core.colmap import pycolmap
 from cmapsfm.core.options import OrthoOptions, SimulateOptions
 from cmapsfm.core.workspace import Workspace
-from cmapsfm.dense.accuracy import survey_accuracy
-from cmapsfm.dense.ortho import ortho
 from cmapsfm.simulate.stage import simulate
 from cmapsfm.simulate.truth import read_height
+from cmapsfm.survey.accuracy import survey_accuracy
+from cmapsfm.survey.ortho import ortho
 
 #: The model's frame: the truth scaled by 2.5, turned 30 degrees about a tilted axis, moved.
 SCALE, AXIS, SHIFT = 2.5, np.array([0.2, -0.3, 0.93]), np.array([4.0, -1.0, 7.0])

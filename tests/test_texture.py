@@ -14,7 +14,7 @@ from cmapsfm.core.meshes import transform_glb, transform_obj
 from cmapsfm.core.options import DenseOptions
 from cmapsfm.core.similarity import Similarity
 from cmapsfm.core.workspace import Workspace
-from cmapsfm.dense.texture import render_textured, texture_mesh, textured_trimesh
+from cmapsfm.survey.texture import render_textured, texture_mesh, textured_trimesh
 from cmapsfm.testing import make_scene, scene_mesh
 
 PAINTED = [-35, -20, -5, 15, 25, 35]

@@ -6,8 +6,8 @@ import pytest
 from cmapsfm.core.colmap import pycolmap
 from cmapsfm.core.options import EnhanceOptions, FeatureOptions, ReconstructOptions
 from cmapsfm.core.workspace import Workspace
+from cmapsfm.match.viewgraph import maximum_spanning_tree, read_links, view_graph_health
 from cmapsfm.sfm.reconstruct import build_model
-from cmapsfm.sfm.viewgraph import maximum_spanning_tree, read_links, view_graph_health
 
 #: COLMAP's fixed SIFT threshold: the engineered weak links below are weak at that density
 #: (adaptation finds more keypoints on these rendered views and strengthens them).
@@ -136,7 +136,7 @@ SEQUENTIAL = dict(max_image_size=640, matcher="sequential", sequential_overlap=1
 ])
 def test_a_weak_link_splits_and_the_repair_joins_it(weak_link, tmp_path, method, joined_by,
                                                     largest_error):
-    from cmapsfm.sfm.mapping import read_models
+    from cmapsfm.model.sparse import read_models
 
     images, views = weak_link
     ws = Workspace.create(tmp_path / "off", images)
@@ -208,7 +208,7 @@ def test_repairs_continue_from_the_models_built(weak_link, tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("method", ["global", "restart"])
 def test_global_and_restart_repairs_keep_only_a_sound_join(weak_link, tmp_path, method):
-    from cmapsfm.sfm.mapping import read_models
+    from cmapsfm.model.sparse import read_models
 
     images, views = weak_link
     ws = Workspace.create(tmp_path / "ws", images)
@@ -227,7 +227,7 @@ def test_global_and_restart_repairs_keep_only_a_sound_join(weak_link, tmp_path, 
 
 def _centre_error(model, views) -> float:
     """Largest camera-centre error after a similarity alignment, as a share of the extent."""
-    from cmapsfm.sfm.groundtruth import similarity
+    from cmapsfm.model.groundtruth import similarity
 
     est = {im.name: np.asarray(im.projection_center()) for im in model.images.values()}
     truth = {f"view{i:02d}.png": -v.R.T @ v.t for i, v in enumerate(views)}
@@ -241,7 +241,7 @@ def _centre_error(model, views) -> float:
 
 @pytest.mark.slow
 def test_relaxed_alone_joins_it_soundly_with_one_shared_camera(weak_link, tmp_path):
-    from cmapsfm.sfm.mapping import read_models
+    from cmapsfm.model.sparse import read_models
 
     images, views = weak_link
     ws = Workspace.create(tmp_path / "ws", images)
@@ -260,7 +260,7 @@ def test_a_join_that_bends_the_model_is_rolled_back(weak_link, tmp_path):
     pose: one side's cameras shrink out of shape. The repair rail sees it, the split models stay,
     the report says why. (With the one shared camera of --camera-mode auto the same join is
     kept, see the next test.)"""
-    from cmapsfm.sfm.mapping import read_models
+    from cmapsfm.model.sparse import read_models
 
     images, _ = weak_link
     ws = Workspace.create(tmp_path / "ws", images)
@@ -352,7 +352,7 @@ def test_pooled_repair_without_a_gain_is_rolled_back(weak_link, tmp_path):
 
 
 def test_transitive_pairs_reach_past_the_window_through_common_neighbours():
-    from cmapsfm.sfm.pairing import transitive_pairs
+    from cmapsfm.match.pairing import transitive_pairs
 
     links = {("a", "b"): 300, ("b", "c"): 50, ("b", "d"): 400, ("d", "e"): 900,
              ("a", "x"): 100, ("x", "c"): 200}

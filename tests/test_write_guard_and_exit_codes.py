@@ -24,7 +24,7 @@ from cmapsfm.core.errors import InputError, WorkspaceError
 from cmapsfm.core.ply import vertex_count
 from cmapsfm.core.workspace import Ledger, Workspace, write_guard
 from cmapsfm.image.imageio import write_image
-from cmapsfm.sfm.groundtruth import load_ground_truth
+from cmapsfm.model.groundtruth import load_ground_truth
 
 ENV = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
 FRAMES = sorted(SAMPLES.iterdir())

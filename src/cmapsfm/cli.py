@@ -496,23 +496,26 @@ def dense_cmd(ctx: Context, workspace: Path) -> None:
     """
     from .dense.stage import dense
     from .page import report_page
+    from .survey.texture import texture
 
     opts = ctx.opts("dense")
     ws = ctx.workspace(None, workspace)
     with ctx.executor(ws) as executor:
         result = dense(ws, opts, verbose=ctx.verbose, on_error=ctx.opts("input").on_error,
                        executor=executor)
+        textured = texture(ws, opts) if opts.texture and result.mesh_vertices else None
         page = report_page(ws, ctx.opts("report"), executor=executor)
+    summary = result.summary()
     text = (f"{result.dense_points} dense points from {result.depth_maps} depth maps "
             f"({result.depth_maps_skipped} already done) in {result.seconds:.1f} s -> "
             f"{result.fused_path}")
     if result.mesh_path is not None:
         text += f"\nmesh: {result.mesh_vertices} vertices -> {result.mesh_path}"
-    if result.textured is not None:
-        t = result.textured
-        text += (f"\ntextured mesh: {t['faces']} faces, {t['texture_size']} px texture from "
-                 f"{t['views']} views -> {t['obj']}, {t['glb']}")
-    ctx.emit(result.summary(), text + f"\npage: {page.path}")
+    if textured is not None:
+        summary["textured"] = textured.summary()
+        text += (f"\ntextured mesh: {textured.faces} faces, {textured.texture_size} px texture "
+                 f"from {textured.views} views -> {textured.obj}, {textured.glb}")
+    ctx.emit(summary, text + f"\npage: {page.path}")
     _exit_if_failed(len(result.failures))
 
 
@@ -525,7 +528,7 @@ def export_cmd(ctx: Context, workspace: Path) -> None:
     WS/export/sparse/0; nerfstudio adds WS/export/transforms.json; ply writes
     WS/export/sparse.ply (points and camera centres).
     """
-    from .sfm.export import export
+    from .survey.export import export
 
     result = export(ctx.workspace(None, workspace), ctx.opts("export"))
     what = (f"{result.points} points and {result.images} camera centres "
@@ -545,7 +548,7 @@ def scale_cmd(ctx: Context, workspace: Path) -> None:
     models, the dense model, cloud and mesh are scaled; WS/reports/scale.json says how.
     """
     from .page import report_page
-    from .sfm.scale import scale
+    from .survey.scale import scale
 
     ws = ctx.workspace(None, workspace)
     with ctx.executor(ws) as executor:
@@ -567,8 +570,8 @@ def ortho_cmd(ctx: Context, workspace: Path) -> None:
     (Cloud-Optimized GeoTIFFs for QGIS, ArcGIS, GDAL), orthomosaic.png and height.png with
     .pgw world files and preview.png with a scale bar (the page's), ortho.json.
     """
-    from .dense.ortho import ortho
     from .page import report_page
+    from .survey.ortho import ortho
 
     ws = ctx.workspace(None, workspace)
     result = ortho(ws, ctx.opts("ortho"))

@@ -27,14 +27,14 @@ from .core.options import (
     SelectOptions,
 )
 from .core.workspace import Workspace
-from .dense.accuracy import survey_accuracy
 from .image.variants import PER_IMAGE
+from .model.groundtruth import accuracy, load_ground_truth
+from .model.sparse import read_models
 from .page import compare_page
 from .pipeline import expand_variants
-from .sfm.groundtruth import accuracy, load_ground_truth
-from .sfm.mapping import read_models
 from .sfm.measurements import beats_originals
 from .sfm.reconstruct import build_model
+from .survey.accuracy import survey_accuracy
 
 log = logging.getLogger(__name__)
 

@@ -22,6 +22,7 @@ from .dense.stage import DenseResult, dense
 from .image.batch import BatchResult, scan_inputs
 from .image.stages import enhance
 from .image.variants import NO_COLORMAP, PER_IMAGE, check_variant
+from .model.report import save_report
 from .page import PageResult, report_page
 from .select.selection import (
     SelectionResult,
@@ -32,8 +33,8 @@ from .select.selection import (
 )
 from .sfm import stage as sfm_stage
 from .sfm.reconstruct import ReconstructResult, image_names
-from .sfm.report import save_report
 from .sfm.usable import min_model_size
+from .survey.texture import TextureResult, texture
 from .video.stage import FramesResult, extract_frames
 
 __all__ = ["PipelineOptions", "RunResult", "expand_variants", "reconstruct", "run", "select"]
@@ -158,6 +159,7 @@ class RunResult:
     dense: DenseResult | None
     page: PageResult
     frames: FramesResult | None = None
+    textured: TextureResult | None = None
 
     @property
     def failures(self) -> dict[str, str]:
@@ -204,7 +206,7 @@ def run(ws: Workspace, opts: PipelineOptions | None = None, *,
     """
     opts = opts or PipelineOptions()
     on_error = opts.input.on_error
-    enhanced = selection = dense_result = frames = None
+    enhanced = selection = dense_result = frames = textured = None
     with using(executor) as pool:
         if ws.video is not None and start == "enhance":
             frames = extract_frames(ws, opts.frames, executor=pool)
@@ -223,5 +225,8 @@ def run(ws: Workspace, opts: PipelineOptions | None = None, *,
         if opts.reconstruct.dense:
             dense_result = dense(ws, opts.dense, on_error=on_error, executor=pool,
                                  verbose=verbose)
+            if opts.dense.texture and dense_result.mesh_vertices:
+                textured = texture(ws, opts.dense)
         page = report_page(ws, opts.report, executor=pool)
-    return RunResult(enhanced, selection, reconstruction, dense_result, page, frames)
+    return RunResult(enhanced, selection, reconstruction, dense_result, page, frames,
+                     textured)

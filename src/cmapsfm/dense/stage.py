@@ -8,10 +8,9 @@
    then a geometric-consistency pass against the neighbours' maps. With a CUDA build of
    pycolmap, COLMAP's own PatchMatch runs instead.
 3. ``pycolmap.stereo_fusion`` fuses them into ``dense/fused.ply`` (colours from the originals);
-   ``--mesh`` adds ``pycolmap.poisson_meshing`` -> ``dense/mesh.ply``, and ``--texture`` the
-   textured mesh (:mod:`cmapsfm.dense.texture`) -> ``dense/textured/``.
-Finished depth maps are skipped on a rerun; fusion, mesh and texture rerun only when their inputs
-change.
+   ``--mesh`` (or ``--texture``, whose textured mesh :mod:`cmapsfm.survey.texture` paints
+   next) adds ``pycolmap.poisson_meshing`` -> ``dense/mesh.ply``.
+Finished depth maps are skipped on a rerun; fusion and mesh rerun only when their inputs change.
 """
 
 from __future__ import annotations
@@ -37,7 +36,7 @@ from ..core.workspace import DensePaths, ModelPaths, Workspace
 from ..image.batch import readable_images
 from ..image.colormaps import colmap_gray
 from ..image.imageio import read_image
-from ..sfm.report import save_report
+from ..model.report import save_report
 from .patchmatch import sweep_then_patchmatch
 from .stereo import (
     SourceView,
@@ -48,7 +47,6 @@ from .stereo import (
     read_colmap_array,
     write_colmap_array,
 )
-from .texture import texture_mesh
 
 log = logging.getLogger(__name__)
 
@@ -65,20 +63,17 @@ class DenseResult:
     seconds: float = 0.0
     #: Images without a depth map with ``on_error="skip"``, each with its one-line error.
     failures: dict[str, str] = field(default_factory=dict)
-    #: ``--texture``: the textured mesh's record (``dense/textured/texture.json``).
-    textured: dict | None = None
 
     def summary(self) -> dict:
         out = {"dense_points": self.dense_points, "depth_maps": self.depth_maps,
                "depth_maps_skipped": self.depth_maps_skipped, "seconds": round(self.seconds, 3)}
         if self.mesh_path is not None:
             out["mesh_vertices"] = self.mesh_vertices
-        if self.textured is not None:
-            out["textured"] = {k: self.textured[k] for k in ("obj", "glb", "faces",
-                                                              "texture_size", "views")}
         return out
 
 
+#: ``texture`` is :func:`cmapsfm.survey.texture.texture`'s, recorded in the same state so that
+#: a new mesh forgets it.
 STEPS = ("undistort", "depth", "fusion", "mesh", "texture")
 
 
@@ -130,7 +125,7 @@ def dense(ws: Workspace, opts: DenseOptions | None = None, *, verbose: bool = Fa
     ws.clear_partial(d.root)  # what a killed run was writing: never a finished output
     state = StageState.load(d.state_file, STEPS)
     costs = CostMeter(prefix="dense")
-    recipe_undistort = {"model": _stamp(ModelPaths.images_file(model_dir)),
+    recipe_undistort = {"model": stamp(ModelPaths.images_file(model_dir)),
                         "max_image_size": opts.max_image_size}
     with costs.stage("undistort"):
         if not state.current("undistort", recipe_undistort) or \
@@ -153,11 +148,13 @@ def dense(ws: Workspace, opts: DenseOptions | None = None, *, verbose: bool = Fa
             names, skipped = compute_depth_maps(ws, opts, workers, pool, on_error, failures)
     with costs.stage("fusion"):
         points = _fusion_step(d, names, opts, state)
-    vertices, textured = _mesh_steps(d, opts, state, costs)
+    vertices = 0
+    if opts.mesh or opts.texture:  # the textured mesh (cmapsfm.survey.texture) needs one
+        with costs.stage("mesh"):
+            vertices = _mesh_step(d, opts, state)
     link_latest_log(ws.colmap_log)
     result = DenseResult(fused_path=d.fused,
                          mesh_path=d.mesh if opts.mesh or opts.texture else None,
-                         textured=textured,
                          dense_points=points, mesh_vertices=vertices, depth_maps=len(names),
                          depth_maps_skipped=skipped,
                          stages={k: vars(v) for k, v in costs.stages.items()},
@@ -184,24 +181,10 @@ def _fusion_step(d: DensePaths, names: list[str], opts: DenseOptions, state: Sta
     return points
 
 
-def _mesh_steps(d: DensePaths, opts: DenseOptions, state: StageState,
-                costs: CostMeter) -> tuple[int, dict | None]:
-    """The mesh (``--mesh``, or ``--texture``) and the textured mesh: the mesh's vertices and
-    the textured mesh's record."""
-    vertices, textured = 0, None
-    if opts.mesh or opts.texture:
-        with costs.stage("mesh"):
-            vertices = _mesh_step(d, opts, state)
-    if opts.texture and vertices:
-        with costs.stage("texture"):
-            textured = _texture_step(d, opts, state)
-    return vertices, textured
-
-
 def _mesh_step(d: DensePaths, opts: DenseOptions, state: StageState) -> int:
     """Poisson-mesh the fused cloud (unless done for this cloud and settings); the number of
     vertices (an empty mesh is a warning, not a failure: the cloud stands)."""
-    recipe = {"fused": _stamp(d.fused), "depth": opts.mesh_depth, "trim": opts.mesh_trim}
+    recipe = {"fused": stamp(d.fused), "depth": opts.mesh_depth, "trim": opts.mesh_trim}
     if not state.current("mesh", recipe) or not d.mesh.exists():
         _mesh(d, opts)
         state.record("mesh", recipe)
@@ -209,18 +192,6 @@ def _mesh_step(d: DensePaths, opts: DenseOptions, state: StageState) -> int:
     if vertices == 0:
         log.warning("Poisson meshing gave an empty mesh (try --mesh-depth 8 or --mesh-trim 0)")
     return vertices
-
-
-def _texture_step(d: DensePaths, opts: DenseOptions, state: StageState) -> dict:
-    """Simplify, unwrap and paint the mesh (unless done for this mesh and settings); what
-    :func:`.texture.texture_mesh` recorded."""
-    recipe = {"mesh": _stamp(d.mesh), "cameras": _stamp(ModelPaths.images_file(d.sparse)),
-              "faces": opts.texture_faces, "size": opts.texture_size}
-    if not state.current("texture", recipe) or not d.texture_report.exists() or \
-            not d.textured_glb.exists():
-        texture_mesh(d, opts)
-        state.record("texture", recipe)
-    return atomic.read_json(d.texture_report)
 
 
 def _undistort(ws: Workspace, model_dir: Path, opts: DenseOptions) -> None:
@@ -397,7 +368,7 @@ _MODELS: dict[tuple[str, str], object] = {}
 
 def _model(path: Path):
     """The undistorted model, read once per worker (again if undistortion ran again)."""
-    key = (str(path), _stamp(ModelPaths.images_file(path)))
+    key = (str(path), stamp(ModelPaths.images_file(path)))
     if key not in _MODELS:
         _MODELS[key] = pycolmap.Reconstruction(str(path))
     return _MODELS[key]
@@ -498,7 +469,8 @@ def _mesh(d: DensePaths, opts: DenseOptions) -> None:
 
 
 # -- small helpers ---------------------------------------------------------------------------------
-def _stamp(path: Path) -> str:
+def stamp(path: Path) -> str:
+    """A file's size and modification time: what a step's recipe names its input by."""
     st = path.stat()
     return f"{st.st_size}-{st.st_mtime_ns}"
 
@@ -506,7 +478,7 @@ def _stamp(path: Path) -> str:
 def _maps_stamp(d: DensePaths, names: list[str], kind: str) -> str:
     h = hashlib.sha256()
     for n in names:
-        h.update(f"{n}:{_stamp(d.depth_map(n, kind))}".encode())
+        h.update(f"{n}:{stamp(d.depth_map(n, kind))}".encode())
     return h.hexdigest()
 
 

@@ -11,7 +11,7 @@ import io
 
 import numpy as np
 
-from ..sfm.frame import Frame
+from ..model.frame import Frame
 
 #: One colour per model (largest first), then gray for the rest.
 MODEL_COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b")

@@ -7,8 +7,8 @@ from pathlib import Path
 from ..core import atomic
 from ..core.options import ReportOptions
 from ..core.workspace import Workspace
-from ..sfm.mapping import read_models
-from ..sfm.viewgraph import capture_order, inliers_between, model_of, read_links
+from ..match.viewgraph import capture_order, inliers_between, model_of, read_links
+from ..model.sparse import read_models
 from . import charts
 from .html import Section, document, esc, paragraph, picture, table
 from .scene import scene_of

@@ -13,10 +13,10 @@ from ..core.executor import Executor
 from ..core.options import ReportOptions
 from ..core.workspace import Workspace
 from ..image.batch import scan_inputs
+from ..match.viewgraph import read_links
+from ..model.report import load_report
+from ..model.sparse import read_models
 from ..select.selection import read_selection
-from ..sfm.mapping import read_models
-from ..sfm.report import load_report
-from ..sfm.viewgraph import read_links
 from .html import document
 from .sections import SECTIONS, Sources
 

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..sfm.frame import Frame, camera_axes, frame_of, points_of
+from ..model.frame import Frame, camera_axes, frame_of, points_of
 
 
 @dataclass

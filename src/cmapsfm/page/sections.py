@@ -19,11 +19,11 @@ from ..dense.stereo import read_colmap_array
 from ..image.imageio import read_image
 from ..image.sift import extractor, match, resize_long_side, verified_matches
 from ..image.variants import variant_gray
+from ..match.matching import verified_points
+from ..match.viewgraph import capture_order, inliers_between, model_of
+from ..model.frame import frame_of
+from ..model.report import Report, detail_rows, load_report
 from ..select.selection import read_tournaments
-from ..sfm.frame import frame_of
-from ..sfm.matching import verified_points
-from ..sfm.report import Report, detail_rows, load_report
-from ..sfm.viewgraph import capture_order, inliers_between, model_of
 from . import charts, image_panels, viewer
 from .html import Section, esc, paragraph, picture, table
 from .scene import Scene, scene_of

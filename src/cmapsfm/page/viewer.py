@@ -4,7 +4,7 @@ three.js (MIT, pinned in ``tools/viewer/package.json``) and ``tools/viewer/viewe
 bundled into ``assets/viewer.min.js``, which the page inlines; the model goes in as base64
 arrays: points as uint16 steps across their box (6 bytes a point, 3 more for its colour),
 cameras as frusta of line segments, the weakest link's two cameras apart so they are drawn in
-red. Coordinates are the page's view frame (:func:`cmapsfm.sfm.frame.frame_of`): x right, y up.
+red. Coordinates are the page's view frame (:func:`cmapsfm.model.frame.frame_of`): x right, y up.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from importlib import resources
 
 import numpy as np
 
-from ..sfm.frame import Frame
+from ..model.frame import Frame
 from .charts import subsample
 from .html import esc
 from .scene import Scene

@@ -1,3 +1,3 @@
-"""Sparse Structure-from-Motion of one variant: cameras from the originals, features, matching,
-mapping, the view graph, repairs and merges, the per-image choice, the report and ground
-truth. Independent of :mod:`cmapsfm.select`."""
+"""Sparse Structure-from-Motion of one variant from its features and matches: mapping
+(incremental, global, clustered and merged), the rails a model must pass, the repairs of a split
+model, the check against the originals, and the ``reconstruct`` stage that drives them."""

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from ..core import atomic
 from ..core.workspace import Workspace
-from .report import Report
+from ..model.report import Report
 
 #: Features-recipe keys that name the variant rather than how features were made.
 _VARIANT_KEYS = ("variant", "enhance", "candidates")

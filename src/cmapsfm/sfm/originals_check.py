@@ -18,9 +18,9 @@ from ..core.errors import NoBaselineError, TooFewMatchesError
 from ..core.executor import Executor
 from ..core.options import EnhanceOptions, FeatureOptions, ReconstructOptions
 from ..core.workspace import Workspace
+from ..model.report import save_report
 from . import measurements
 from .reconstruct import ReconstructResult, build_model
-from .report import save_report
 
 log = logging.getLogger(__name__)
 

@@ -27,14 +27,15 @@ from ..core.state import StageState
 from ..core.workspace import ModelPaths, Workspace
 from ..image.batch import readable_images, scan_inputs
 from ..image.variants import PER_IMAGE, check_variant
+from ..match.features import extract_variant_features, features_of, features_recipe, import_cameras
+from ..match.matching import pair_counts
+from ..match.pairing import match_pairs
+from ..match.per_image import choose_per_image, copy_features
+from ..model.report import Attempt, Report, build_report, save_report
+from ..model.sparse import read_models, write_models
 from . import measurements, usable
-from .features import extract_variant_features, features_of, features_recipe, import_cameras
-from .mapping import map_sparse, mapper_for, read_models, write_models
-from .matching import pair_counts
-from .pairing import match_pairs
-from .per_image import choose_per_image, copy_features
+from .mapping import map_sparse, mapper_for
 from .repair import FIRST, hopeless, is_whole, methods_of, no_baseline, repair
-from .report import Attempt, Report, build_report, save_report
 
 log = logging.getLogger(__name__)
 

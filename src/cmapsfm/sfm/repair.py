@@ -90,19 +90,19 @@ from ..core.executor import Executor
 from ..core.graph import component_sizes
 from ..core.options import ReconstructOptions
 from ..core.workspace import ModelPaths
+from ..match.matching import match_database, tried_pairs, user_vocab_tree
+from ..match.pairing import transitive_pairs
+from ..match.retrieval import similar_pairs
+from ..match.viewgraph import capture_breaks, capture_order, model_of, part_of, read_links
+from ..model.groundtruth import similarity
+from ..model.report import Attempt
 from .clusters import map_clusters
-from .groundtruth import similarity
 from .mapping import run_mapper
-from .matching import match_database, tried_pairs, user_vocab_tree
 from .merge import merge_clusters, merge_models
-from .pairing import transitive_pairs
 from .panorama import turning
-from .report import Attempt
-from .retrieval import similar_pairs
 from .rotations import untrusted
 from .tracks import unscaled
 from .usable import min_model_size
-from .viewgraph import capture_breaks, capture_order, model_of, part_of, read_links
 
 log = logging.getLogger(__name__)
 

@@ -2,7 +2,7 @@
 
 The second survey's model is moved into the first's (:mod:`cmapsfm.survey.register`); both
 clouds (dense when there is one, else the sparse points) are cut into one grid of the first
-survey's plan (:mod:`cmapsfm.dense.ortho`: its axes, the highest point of each cell, holes
+survey's plan (:mod:`cmapsfm.survey.ortho`: its axes, the highest point of each cell, holes
 filled within ``fill`` cells), and the second's heights less the first's are the difference.
 
 Where the surveys show the same ground most of the plan does not move, so the difference's
@@ -34,12 +34,12 @@ from ..core.executor import Executor
 from ..core.geotiff import write_geotiff
 from ..core.options import ChangeOptions, OrthoOptions
 from ..core.workspace import Workspace
-from ..dense.ortho import Grid, fill_holes, hillshade, implied_gsd, plan_grid, rasterize
 from ..image.imageio import write_image
-from ..sfm.frame import points_of
-from ..sfm.mapping import read_models
-from ..sfm.scale import crs, plan_axes, units
+from ..model.frame import points_of
+from ..model.sparse import read_models
 from . import register
+from .ortho import Grid, fill_holes, hillshade, implied_gsd, plan_grid, rasterize
+from .scale import crs, plan_axes, units
 
 log = logging.getLogger(__name__)
 

@@ -4,7 +4,7 @@ by the markers both saw, or by their own features.
 - **Control points**: two models that ``scale --gcp`` put into the control points' frame
   are in one frame already (the identity).
 - **Markers**: each marker's four corners, triangulated in both models
-  (:func:`cmapsfm.sfm.markers.marker_corners`), are the correspondences.
+  (:func:`cmapsfm.survey.markers.marker_corners`), are the correspondences.
 - **Features**: each model's 3D points carry the SIFT descriptor of one of their
   observations (read from the database, in up to :data:`MAX_IMAGES` registered images spread
   over the survey); each point of the second survey is matched to its nearest in the first's
@@ -27,8 +27,8 @@ from ..core.colmap import pycolmap
 from ..core.errors import TooFewMatchesError, WorkspaceError
 from ..core.executor import Executor
 from ..core.similarity import Similarity
-from ..sfm.groundtruth import similarity
-from ..sfm.markers import marker_corners
+from ..model.groundtruth import similarity
+from .markers import marker_corners
 
 #: Registered images whose points and descriptors a survey brings to the feature match.
 MAX_IMAGES = 120

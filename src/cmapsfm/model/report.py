@@ -11,8 +11,8 @@ from typing import Any
 from ..core.colmap import pycolmap
 from ..core.cost import CostMeter
 from ..core.workspace import ModelPaths
-from .matching import pair_counts
-from .viewgraph import describe_breaks, link_health, read_links
+from ..match.matching import pair_counts
+from ..match.viewgraph import describe_breaks, link_health, read_links
 
 
 @dataclass

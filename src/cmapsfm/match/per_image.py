@@ -47,7 +47,7 @@ def choose_per_image(ws: Workspace, names: list[str], candidates: list[str],
     ``ws.per_image_choice`` with every image's link strength under every candidate.
 
     A candidate's scratch database made from another recipe
-    (:func:`cmapsfm.sfm.features.features_recipe`) is made again.
+    (:func:`cmapsfm.match.features.features_recipe`) is made again.
     """
     order = capture_order(names)
     strength: dict[str, dict[str, int]] = {}

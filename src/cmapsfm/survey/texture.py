@@ -24,11 +24,15 @@ import numpy as np
 
 from ..core import atomic
 from ..core.colmap import pycolmap
+from ..core.cost import CostMeter
 from ..core.errors import OptionsError, TooFewMatchesError, WorkspaceError
 from ..core.options import DenseOptions
 from ..core.ply import face_count
-from ..core.workspace import DensePaths
+from ..core.state import StageState
+from ..core.workspace import DensePaths, ModelPaths, Workspace
+from ..dense.stage import STEPS, stamp
 from ..image.imageio import read_image, write_image
+from ..model.report import save_report
 from .ortho import nearest_fill
 
 #: Most views painted from: spread evenly over the model's images in name order (each view
@@ -52,6 +56,8 @@ REMAP_WIDTH = 4096
 
 @dataclass
 class TextureResult:
+    """The textured mesh: its files, size, the views painted from, and each step's seconds."""
+
     obj: Path
     glb: Path
     faces: int
@@ -62,6 +68,11 @@ class TextureResult:
     covered: float  # share of the chart texels some view painted
     preview_view: str  # the view whose camera ``preview.jpg`` renders from
     seconds: dict
+
+    def summary(self) -> dict:
+        """The ``--json`` object's ``textured`` entry."""
+        return {"obj": str(self.obj), "glb": str(self.glb), "faces": self.faces,
+                "texture_size": self.texture_size, "views": self.views}
 
 
 def open3d():
@@ -75,6 +86,41 @@ def open3d():
         raise OptionsError(f"textured meshes need Open3D, which failed to import: {err}"
                            f"{hint}") from None
     return o3d
+
+
+def texture(ws: Workspace, opts: DenseOptions | None = None) -> TextureResult:
+    """The ``--texture`` step after ``dense``: simplify, unwrap and paint dense's mesh, unless
+    done for this mesh, these cameras and settings (recorded with dense's steps, so a new mesh
+    forgets it); the record in ``dense/textured/texture.json``, and in the report's dense part
+    beside dense's own steps.
+
+    Raises
+    ------
+    WorkspaceError
+        No mesh yet (``dense --mesh``), or an empty one after simplification.
+    """
+    opts = opts or DenseOptions()
+    d = ws.dense_paths
+    if not d.mesh.exists():
+        raise WorkspaceError("no mesh yet: run 'cmapsfm dense -w WS --texture' first", d.mesh)
+    state = StageState.load(d.state_file, STEPS)
+    recipe = {"mesh": stamp(d.mesh), "cameras": stamp(ModelPaths.images_file(d.sparse)),
+              "faces": opts.texture_faces, "size": opts.texture_size}
+    costs = CostMeter(prefix="dense")
+    with costs.stage("texture"):
+        if not state.current("texture", recipe) or not d.texture_report.exists() or \
+                not d.textured_glb.exists():
+            texture_mesh(d, opts)
+            state.record("texture", recipe)
+    record = atomic.read_json(d.texture_report)
+    result = TextureResult(**{**record, "obj": Path(record["obj"]), "glb": Path(record["glb"])})
+    paths = ws.models()
+    report = paths.load_report()
+    if report.get("dense"):
+        part = {**report["dense"], "textured": result.summary()}
+        part["stages"] = {**part.get("stages", {}), "texture": vars(costs.stages["texture"])}
+        save_report(paths, "dense", {"dense_points": report.get("dense_points"), "dense": part})
+    return result
 
 
 def texture_mesh(d: DensePaths, opts: DenseOptions) -> TextureResult:

@@ -1,6 +1,6 @@
 """``ortho``: a site plan, looking straight down the model's up: an orthomosaic and a height map.
 
-Up is the model's frame (:func:`cmapsfm.sfm.frame.frame_of`: the normal of the plane the
+Up is the model's frame (:func:`cmapsfm.model.frame.frame_of`: the normal of the plane the
 cameras move over, else the scene's floor), as the page's views have it; the plan's x is the
 frame's ``right``, its y ``forward`` (north, up in the picture), its height ``up``. Each cell
 takes the colour and height of its highest point (what a camera straight above would see), from
@@ -31,11 +31,11 @@ from ..core.geotiff import world_file, write_geotiff
 from ..core.options import OrthoOptions
 from ..core.workspace import Workspace
 from ..image.imageio import write_image
-from ..sfm.frame import Frame, points_of
-from ..sfm.mapping import read_models
-from ..sfm.scale import crs as plan_crs
-from ..sfm.scale import plan_axes
-from ..sfm.scale import units as model_units
+from ..model.frame import Frame, points_of
+from ..model.sparse import read_models
+from .scale import crs as plan_crs
+from .scale import plan_axes
+from .scale import units as model_units
 
 #: Percentiles of the plan's extent: stray points far out do not make an empty plan.
 EXTENT_PERCENTILES = (0.5, 99.5)

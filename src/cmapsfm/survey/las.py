@@ -1,6 +1,6 @@
 """The dense cloud (else the sparse points) as LAS or LAZ, in the site plan's frame.
 
-The points are given in the plan's axes (x east, y north, z up: :func:`cmapsfm.sfm.scale.
+The points are given in the plan's axes (x east, y north, z up: :func:`cmapsfm.survey.scale.
 plan_axes`), the frame of ``ortho``'s GeoTIFFs, so CloudCompare, QGIS, PDAL and Metashape lay
 the cloud over the rasters. LAS 1.4, point format 7 (16-bit RGB), a local engineering CRS as a
 WKT record; coordinates at a resolution of a millionth of the cloud's extent. LAZ is compressed
@@ -17,7 +17,7 @@ import numpy as np
 from ..core import atomic
 from ..core.geotiff import crs_wkt
 from ..core.ply import read_cloud
-from .frame import Frame, points_of
+from ..model.frame import Frame, points_of
 
 #: Coordinates are stored as integers of this share of the extent (LAS's scale).
 RESOLUTION = 1e-6

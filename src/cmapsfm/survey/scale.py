@@ -3,12 +3,12 @@
 ``--markers DICT --marker-size S``: ArUco or AprilTag markers (OpenCV's ``cv2.aruco``) are found
 in the ORIGINAL image of every registered view; each corner seen in two or more views is
 triangulated through the model's cameras (linear least squares on the undistorted rays), and
-kept if it reprojects within :data:`cmapsfm.sfm.markers.MAX_REPROJECTION_PX` in every view. Each
+kept if it reprojects within :data:`cmapsfm.survey.markers.MAX_REPROJECTION_PX` in every view. Each
 marker with its four corners gives four side lengths; the factor is ``S`` over their median, and
 the residual is their spread after scaling (standard deviation over ``S``), which says how far
 the scale can be trusted. ``--distance 'IMG:X,Y IMG:X,Y METRES'``: each end is the model's point
 whose observation in ``IMG`` lies nearest the pixel ``(X, Y)`` of the original image (within
-:data:`cmapsfm.sfm.markers.NEAREST_PX`), and the factor makes the two points ``METRES`` apart.
+:data:`cmapsfm.survey.markers.NEAREST_PX`), and the factor makes the two points ``METRES`` apart.
 
 The factor scales every model in ``sparse/`` about the origin (a similarity: cameras, points
 and their colours kept), the dense workspace's undistorted model, fused cloud, mesh and
@@ -17,7 +17,7 @@ every later output (exports, the page, ``ortho``) is in metres; ``reports/scale.
 how. The depth maps are not rescaled: a later ``dense`` computes them again from the scaled
 model. A second call measures the scaled model again: with the same markers its factor is 1.
 
-``--gcp FILE``: ground control points (:mod:`cmapsfm.sfm.control`): the model is moved onto
+``--gcp FILE``: ground control points (:mod:`cmapsfm.survey.control`): the model is moved onto
 them by a similarity (scale, rotation and translation), applied to the same parts; its check
 points' errors are the survey's accuracy, and the site plan then takes the control points' axes.
 """
@@ -40,9 +40,9 @@ from ..core.geotiff import crs_wkt
 from ..core.options import ScaleOptions
 from ..core.similarity import Similarity
 from ..core.workspace import Workspace
+from ..model.frame import Frame, plan_frame
+from ..model.sparse import read_models, write_models
 from .control import fit, locate, read_gcp
-from .frame import Frame, plan_frame
-from .mapping import read_models, write_models
 from .markers import PIXEL, marker_corners, marker_dictionary, marker_sides, nearest_point
 
 log = logging.getLogger(__name__)

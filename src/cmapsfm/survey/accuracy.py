@@ -23,8 +23,8 @@ import numpy as np
 
 from ..core import atomic, ply
 from ..core.workspace import TruthPaths, Workspace
-from ..sfm.groundtruth import load_ground_truth, model_poses, similarity
-from ..sfm.mapping import read_models
+from ..model.groundtruth import load_ground_truth, model_poses, similarity
+from ..model.sparse import read_models
 from ..simulate.seafloor import Seafloor
 from ..simulate.truth import read_albedo, read_height
 

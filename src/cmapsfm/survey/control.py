@@ -7,7 +7,7 @@ marker's centre, the mean of its four triangulated corners) or ``"IMG:X,Y"``, qu
 comma (the model point observed nearest that pixel of an original image, as ``--distance``
 finds it).
 
-The fit is the weighted similarity (Umeyama 1991: :func:`cmapsfm.sfm.groundtruth.similarity`)
+The fit is the weighted similarity (Umeyama 1991: :func:`cmapsfm.model.groundtruth.similarity`)
 from the control points' model positions to their coordinates. A control point whose residual
 exceeds :data:`OUTLIER_FACTOR` times the others' median (and :data:`OUTLIER_FLOOR_M`) is named
 and left out, and the fit made again; one that the model does not see is named. The check
@@ -26,7 +26,7 @@ import numpy as np
 from ..core.errors import InputError
 from ..core.executor import Executor
 from ..core.similarity import Similarity
-from .groundtruth import similarity
+from ..model.groundtruth import similarity
 from .markers import PIXEL, marker_corners, nearest_point, parse_pixel
 
 #: A control point fits "far worse than the rest" beyond this many times their median residual.

@@ -11,7 +11,7 @@
   the camera centres (red, ``camera`` = 1), binary little-endian.
 - ``obj``, ``glb``: the textured mesh of ``dense --texture`` (Blender, MeshLab, Sketchfab).
 - ``las``, ``laz``: ``export/cloud.las`` or ``.laz``, the dense cloud (else the sparse points)
-  in the site plan's frame, over ``ortho``'s GeoTIFFs (:mod:`cmapsfm.sfm.las`).
+  in the site plan's frame, over ``ortho``'s GeoTIFFs (:mod:`cmapsfm.survey.las`).
 """
 
 from __future__ import annotations
@@ -29,8 +29,8 @@ from ..core.colmap import pycolmap
 from ..core.errors import WorkspaceError
 from ..core.options import ExportOptions
 from ..core.workspace import Workspace
+from ..model.sparse import read_models
 from .las import write_las
-from .mapping import read_models
 from .scale import crs, plan_axes, units
 
 #: OpenCV camera axes (x right, y down, z forward) to OpenGL's (x right, y up, z back).
