@@ -1,8 +1,8 @@
 """The benchmarks' result rows: one JSON object a line in ``benchmarks/results/<name>.jsonl``.
 
 A benchmark that measures a target appends each row as it finishes (:func:`append`), stamped
-with the day, the commit, the cores and the load it ran under, so that a row says when, on
-what and how quietly it was measured. ``docs/make_performance.py`` writes the performance
+with the day, the commit, the cores and the load it ended under, so that a row says when and
+on what it was measured. ``docs/make_performance.py`` writes the performance
 page's table of today's figures from these files alone; rows that came before the stamp are
 dated by the commit that added them.
 """
@@ -26,8 +26,9 @@ def _git(*args: str) -> str:
 
 def stamp() -> dict:
     """When and where a row is measured: the UTC day, the commit (``+`` when the package's
-    sources differ from it), the cores, and the 1-minute load average as the row ends (above
-    the cores: something else ran beside it)."""
+    sources differ from it), the cores, and the 1-minute load average as the row ends (the
+    benchmark's own work included). A row measured beside other work is marked by hand with
+    ``"contended"``, saying what ran beside it."""
     commit = _git("rev-parse", "--short", "HEAD")
     if commit and _git("status", "--porcelain", "--", "src"):
         commit += "+"

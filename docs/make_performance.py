@@ -7,8 +7,8 @@ result files (``benchmarks/results/*.jsonl``), one row per target of the open is
 Each target reads the latest rows that measure it. A target no result file holds a row for
 says so and names the benchmark that would measure it; nothing is typed in by hand. A row's
 date is its own stamp (``benchmarks/results.py``) or, for rows written before the stamp, the
-day of the commit that added it; a load average above the cores marks a run that shared the
-machine.
+day of the commit that added it; a row marked ``contended`` shared the machine with other
+work.
 """
 
 from __future__ import annotations
@@ -258,9 +258,8 @@ TARGETS = (
 
 def _when(rows: list[dict]) -> str:
     days = sorted({r["date"] for r in rows})
-    loads = [r for r in rows if "load" in r and r["load"] > r.get("cores", 2) + 0.5]
     text = days[0] if len(days) == 1 else f"{days[0]} to {days[-1]}"
-    return text + (" (shared machine)" if loads or any(r.get("contended") for r in rows) else "")
+    return text + (" (shared machine)" if any(r.get("contended") for r in rows) else "")
 
 
 def table() -> str:
