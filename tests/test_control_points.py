@@ -1,7 +1,8 @@
-"""``cmapsfm scale --gcp``: a simulated plot's markers, surveyed where the simulator laid them,
-put the model into the survey's frame. The check points, left out of the fit, must land within
-a fraction of the ground sampling distance; a blundered control point and one the model never
-saw are named, not used; the site plan then lies in the control points' frame."""
+"""``cmapsfm scale --gcp``: a simulated plot's markers, surveyed where the simulator laid them in
+UTM-sized coordinates, put the model into the survey's frame. The check points, left out of the
+fit, must land within a fraction of the ground sampling distance; a blundered control point and
+one the model never saw are named, not used; the site plan and the LAS cloud then lie in the
+control points' frame, to the millimetre, while the model keeps small coordinates."""
 
 from __future__ import annotations
 
@@ -20,6 +21,10 @@ from cmapsfm.model.groundtruth import load_ground_truth
 pytestmark = pytest.mark.slow
 
 BLUNDER_M = 0.3
+#: The plot's place in the control points' frame: a UTM easting and northing, a height.
+PLACE = np.array([512_000.0, 5_210_000.0, 30.0])
+#: Where the model's origin lies there: whole kilometres.
+ORIGIN = np.array([512_000.0, 5_210_000.0, 0.0])
 
 
 def _cli(*args) -> subprocess.CompletedProcess:
@@ -44,10 +49,10 @@ def surveyed(tmp_path_factory):
     markers = (plot / "truth" / "markers.csv").read_text().splitlines()[1:]
     assert len(markers) == 16
     for k, row in enumerate(markers):
-        marker, x, y, z = row.split(",")[:4]
-        x = float(x) + (BLUNDER_M if k == 4 else 0.0)
-        rows.append(f"{marker},{x},{y},{z},0.002,{int(k % 3 == 2)}")
-    rows.append("49,1.0,1.0,0.0,0.002,0")  # the dictionary has it; the plot does not
+        marker, *xyz = row.split(",")[:4]
+        x, y, z = np.array(xyz, float) + PLACE + [BLUNDER_M if k == 4 else 0.0, 0, 0]
+        rows.append(f"{marker},{x:.4f},{y:.4f},{z:.4f},0.002,{int(k % 3 == 2)}")
+    rows.append(f"49,{PLACE[0] + 1},{PLACE[1] + 1},{PLACE[2]},0.002,0")  # not on the plot
     gcp = root / "gcp.csv"
     gcp.write_text("\n".join(rows) + "\n")
     done = _cli("scale", "-w", ws, "--gcp", gcp, "--markers", "4X4_50", "--crs", "EPSG:32633",
@@ -66,12 +71,17 @@ def test_check_points_land_within_a_fraction_of_a_pixel_and_blunders_are_named(s
     assert abs(np.linalg.norm(control["points"]["4"]["error_m"]) - BLUNDER_M) < 0.01
     assert control["check_rmse_m"]["points"] == 5
     assert control["check_rmse_m"]["total"] < 0.5 * gsd
+    np.testing.assert_array_equal(control["offset"], ORIGIN)
     # The cameras are now where the truth has them across the plot. Their heights keep the
     # focal length's error: over near-flat ground a nadir survey cannot tell a shorter focal
     # length from a lower camera, so the height is off by the altitude times that error.
     model = pycolmap.Reconstruction(str(ws / "sparse" / "0"))
     truth = load_ground_truth(plot / "truth")
     ours = np.array([im.projection_center() for im in model.images.values()])
+    # the model holds the coordinates less the origin: small enough for float32 files
+    assert np.abs(ours).max() < 100 and np.abs(model.points3D[next(iter(
+        model.points3D))].xyz).max() < 100
+    ours = ours + ORIGIN - PLACE
     true = np.array([truth[im.name].C for im in model.images.values()])
     assert len(ours) == 24 and np.median(np.linalg.norm((ours - true)[:, :2], axis=1)) < gsd
     f_model = model.cameras[1].params[0]
@@ -95,21 +105,29 @@ def test_the_site_plan_lies_in_the_control_points_frame(surveyed):
             rasterio.open(plot / "truth" / "height.tif") as truth:
         heights, t = ours.read(1), ours.transform
         rows, cols = np.nonzero(np.isfinite(heights))
-        x, y = t.c + (cols + 0.5) * t.a, t.f - (rows + 0.5) * t.a
+        # the GeoTIFF's transform is in the control points' frame: less the plot's place, the
+        # truth's
+        x, y = t.c + (cols + 0.5) * t.a - PLACE[0], t.f - (rows + 0.5) * t.a - PLACE[1]
         true = np.array(list(truth.sample(zip(x, y))))[:, 0]
         assert ours.crs.to_epsg() == 32633  # the control points' CRS, as --crs named it
     inside = (np.abs(x) < 0.8) & (np.abs(y) < 0.8)
     assert inside.sum() > 10_000
-    assert np.median(np.abs(heights[rows, cols] - true)[inside]) < 2 * gsd
+    assert np.median(np.abs(heights[rows, cols] - PLACE[2] - true)[inside]) < 2 * gsd
     exported = _cli("export", "-w", ws, "--format", "laz", "-q", "--json")
     assert exported.returncode == 0, exported.stderr
     import laspy
     from rasterio.crs import CRS
 
-    with laspy.open(json.loads(exported.stdout)["paths"][0]) as cloud:
-        wkt = [v.string for v in cloud.header.vlrs
-               if isinstance(v, laspy.vlrs.known.WktCoordinateSystemVlr)]
+    cloud = laspy.read(json.loads(exported.stdout)["paths"][0])
+    wkt = [v.string for v in cloud.header.vlrs
+           if isinstance(v, laspy.vlrs.known.WktCoordinateSystemVlr)]
     assert len(wkt) == 1 and CRS.from_wkt(wkt[0]).to_epsg() == 32633
+    # every point where the model has it, plus the origin, to a tenth of a millimetre
+    model = pycolmap.Reconstruction(str(ws / "sparse" / "0"))
+    xyz = np.array([p.xyz for p in model.points3D.values()]) + ORIGIN
+    las = np.column_stack([cloud.x, cloud.y, cloud.z])
+    assert len(las) == len(xyz) and np.abs(las.mean(0) - PLACE).max() < 5
+    np.testing.assert_allclose(np.sort(las, axis=0), np.sort(xyz, axis=0), rtol=0, atol=1e-4)
 
 
 def test_control_files_that_cannot_fit_are_one_line_naming_the_file(surveyed, tmp_path):

@@ -4,6 +4,7 @@ measured is an error naming the file."""
 
 import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -185,3 +186,26 @@ def test_a_call_stopped_while_scaling_finishes_with_its_own_factor(tmp_path, sce
     fused = ply.read_vertices(d.fused)
     for c in "xyz":
         assert np.allclose(fused[c], unscaled[c] * first["factor"], rtol=1e-5)
+
+
+def test_control_points_in_utm_coordinates_fit_a_model_about_whole_kilometres():
+    from cmapsfm.core.similarity import Similarity
+    from cmapsfm.survey.control import ControlPoint, fit
+
+    rng = np.random.default_rng(3)
+    model = rng.uniform(-2.0, 2.0, (8, 3))
+    turn = np.radians(30.0)
+    rotation = np.array([[np.cos(turn), -np.sin(turn), 0], [np.sin(turn), np.cos(turn), 0],
+                         [0, 0, 1]])
+    place = np.array([512_345.678, 5_210_987.654, 12.0])
+    xyz = Similarity(2.5, rotation, np.array([3.0, 4.0, 1.0])).points(model) + place
+    points = [ControlPoint(str(k), tuple(p), 0.002, k == 7) for k, p in enumerate(xyz)]
+    fitted = fit(points, {str(k): m for k, m in enumerate(model)}, Path("gcp.csv"))
+    assert fitted.offset == (512_000.0, 5_211_000.0, 0.0)
+    assert fitted.check_rmse_m["points"] == 1 and fitted.check_rmse_m["total"] < 1e-6
+    moved = fitted.move.points(model)
+    np.testing.assert_allclose(moved + fitted.offset, xyz, rtol=0, atol=1e-6)
+    # what COLMAP's float32 PLY files keep of the moved model: a tenth of a millimetre here,
+    # where the control points' own coordinates would keep half a metre
+    assert np.abs(moved.astype(np.float32) + np.array(fitted.offset) - xyz).max() < 1e-4
+    assert np.abs(xyz.astype(np.float32) - xyz).max() > 0.1

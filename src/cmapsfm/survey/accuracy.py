@@ -27,6 +27,7 @@ from ..model.groundtruth import load_ground_truth, model_poses, similarity
 from ..model.sparse import read_models
 from ..simulate.seafloor import Seafloor
 from ..simulate.truth import read_albedo, read_height
+from .scale import plan_offset
 
 #: Distances (in GSD) the cloud is scored at.
 TAUS = (2, 5)
@@ -129,8 +130,10 @@ def _plan_points(ws: Workspace) -> tuple[np.ndarray, np.ndarray, np.ndarray, flo
         mosaic = np.moveaxis(src.read([1, 2, 3]), 0, -1)
     rows, cols = height.shape
     gsd = float(t.a)
-    x = t.c + (np.arange(cols) + 0.5) * gsd
-    y = t.f - (np.arange(rows) + 0.5) * gsd
+    offset = plan_offset(ws)  # the GeoTIFFs' frame less the model's: control points' origin
+    x = t.c - offset[0] + (np.arange(cols) + 0.5) * gsd
+    y = t.f - offset[1] - (np.arange(rows) + 0.5) * gsd
+    height -= offset[2]
     axes = {k: np.asarray(v) for k, v in info["axes"].items()}
     plane = x[None, :, None] * axes["x"] + y[:, None, None] * axes["y"]
     level = np.nanmedian(height) if np.isfinite(height).any() else 0.0

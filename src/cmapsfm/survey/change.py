@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -39,7 +39,7 @@ from ..model.frame import points_of
 from ..model.sparse import read_models
 from . import register
 from .ortho import Grid, fill_holes, hillshade, implied_gsd, plan_grid, rasterize
-from .scale import crs, plan_axes, units
+from .scale import crs, plan_axes, plan_offset, units
 
 log = logging.getLogger(__name__)
 
@@ -128,9 +128,10 @@ def change(ws: Workspace, first: Workspace, opts: ChangeOptions | None = None, *
             f"registered ({reg.method}), need {100 * MIN_OVERLAP:g}%: nothing to compare")
     difference = np.where(both, height_b - height_a, np.nan).astype(np.float32)
     measured = _measure(difference, both, grid.cell, opts)
-    regions = _locate(measured.pop("areas"), difference, grid)
-    unit = units(first)
-    write_geotiff(paths.difference, difference, cell=grid.cell, corner=grid.corner, units=unit,
+    unit, offset = units(first), plan_offset(first)
+    corner = (grid.corner[0] + offset[0], grid.corner[1] + offset[1])  # in the CRS, 64 bits
+    regions = _locate(measured.pop("areas"), difference, replace(grid, corner=corner))
+    write_geotiff(paths.difference, difference, cell=grid.cell, corner=corner, units=unit,
                   nodata=float("nan"), tags={"what": "second survey's height less the first's"},
                   crs=crs(first))
     write_image(paths.picture, picture(difference, height_a, filled_a, grid.cell,
@@ -140,7 +141,7 @@ def change(ws: Workspace, first: Workspace, opts: ChangeOptions | None = None, *
                           measured["threshold"], measured["spread"], measured["median"],
                           first_compared, second_compared, regions,
                           {"clouds": {"first": kind_a, "second": kind_b},
-                           "size": [grid.width, grid.height], "upper_left": list(grid.corner),
+                           "size": [grid.width, grid.height], "upper_left": list(corner),
                            "axes": {"x": frame.right.tolist(), "y": frame.forward.tolist(),
                                     "up": frame.up.tolist()}})
     result.seconds = time.perf_counter() - start
@@ -166,7 +167,8 @@ def _register(ws: Workspace, rec_b, first: Workspace, rec_a, opts: ChangeOptions
     fitted = [atomic.read_json(w.scale_report) for w in (first, ws)]
     if all(f.get("georeferenced") and not f.get("pending") for f in fitted) and \
             fitted[0].get("crs", "") == fitted[1].get("crs", ""):
-        return register.identity(len(fitted[1].get("control", {}).get("points", {})))
+        return register.identity(len(fitted[1].get("control", {}).get("points", {})),
+                                 plan_offset(ws) - plan_offset(first))
     return register.by_features(rec_b, ws.database_path, rec_a, first.database_path, gsd)
 
 

@@ -13,6 +13,11 @@ exceeds :data:`OUTLIER_FACTOR` times the others' median (and :data:`OUTLIER_FLOO
 and left out, and the fit made again; one that the model does not see is named. The check
 points' errors, in the fitted frame, are the survey's accuracy as Metashape and OpenDroneMap
 report it (RMSE in x, y, z and in all).
+
+The model is fitted onto the coordinates less an offset (:func:`origin`: their mean to the
+nearest :data:`ORIGIN_STEP` metres), so that a model in UTM or national grid coordinates keeps
+millimetres in the 32-bit floats of COLMAP's PLY clouds and meshes; the GeoTIFFs, the LAS/LAZ
+cloud and the change map add it back in 64 bits.
 """
 
 from __future__ import annotations
@@ -34,6 +39,8 @@ OUTLIER_FACTOR = 5.0
 #: ... and beyond this many metres (a fit to a few millimetres does not reject at 2 mm).
 OUTLIER_FLOOR_M = 0.01
 TRUE = {"1", "yes", "true", "y", "check"}
+#: The model's origin in the control points' frame is a multiple of this many metres.
+ORIGIN_STEP = 1000.0
 
 
 @dataclass(frozen=True)
@@ -108,19 +115,28 @@ def locate(rec, images: Path, points: list[ControlPoint], markers: str,
 
 @dataclass
 class ControlFit:
+    #: From the model onto the control points' coordinates less ``offset``.
     move: Similarity
     points: dict[str, dict]
     control_rmse_m: float
     check_rmse_m: dict[str, float] | None
+    offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def summary(self) -> dict:
         return {"points": self.points, "control_rmse_m": round(self.control_rmse_m, 5),
-                "check_rmse_m": self.check_rmse_m}
+                "check_rmse_m": self.check_rmse_m, "offset": list(self.offset)}
+
+
+def origin(points: list[ControlPoint]) -> np.ndarray:
+    """Where the model's origin lies in the control points' frame: their mean, to the nearest
+    :data:`ORIGIN_STEP` (zero for a site grid of a few hundred metres about its own origin)."""
+    return np.round(np.mean([p.xyz for p in points], axis=0) / ORIGIN_STEP) * ORIGIN_STEP
 
 
 def fit(points: list[ControlPoint], found: dict[str, np.ndarray], source: Path) -> ControlFit:
-    """Fit the model onto the control points it sees, reject those that fit far worse, and
-    measure the check points; see the module docstring."""
+    """Fit the model onto the control points it sees less their :func:`origin`, reject those
+    that fit far worse, and measure the check points; see the module docstring."""
+    offset = origin(points)
     status = {p.id: ("check" if p.check else "control") if p.id in found else "not seen"
               for p in points}
     use = [p for p in points if status[p.id] == "control"]
@@ -130,7 +146,7 @@ def fit(points: list[ControlPoint], found: dict[str, np.ndarray], source: Path) 
                              f"seen: {_names(status, 'not seen')}; rejected: "
                              f"{_names(status, 'rejected')})", source)
         src = np.array([found[p.id] for p in use])
-        dst = np.array([p.xyz for p in use])
+        dst = np.array([p.xyz for p in use]) - offset
         spread = np.linalg.svd(src - src.mean(0), compute_uv=False)
         if spread[1] <= 1e-12 * max(spread[0], 1e-300):
             raise InputError("control points: the points are collinear or coincide: no "
@@ -150,14 +166,15 @@ def fit(points: list[ControlPoint], found: dict[str, np.ndarray], source: Path) 
     for p in points:
         record = {"use": status[p.id], "xyz": list(p.xyz)}
         if p.id in found:
-            error = move.points(found[p.id][None])[0] - np.asarray(p.xyz)
+            error = move.points(found[p.id][None])[0] - (np.asarray(p.xyz) - offset)
             record["error_m"] = [round(float(e), 5) for e in error]
             if status[p.id] == "check":
                 checks.append(error)
         out[p.id] = record
     control = residual if len(residual) else np.zeros(1)
     return ControlFit(move, out, float(np.sqrt(np.mean(control ** 2))),
-                      _rmse(np.array(checks)) if checks else None)
+                      _rmse(np.array(checks)) if checks else None,
+                      tuple(float(v) for v in offset))
 
 
 def _rmse(errors: np.ndarray) -> dict[str, float]:

@@ -12,6 +12,10 @@
 - ``obj``, ``glb``: the textured mesh of ``dense --texture`` (Blender, MeshLab, Sketchfab).
 - ``las``, ``laz``: ``export/cloud.las`` or ``.laz``, the dense cloud (else the sparse points)
   in the site plan's frame, over ``ortho``'s GeoTIFFs (:mod:`cmapsfm.survey.las`).
+
+After ``scale --gcp`` the LAS/LAZ cloud is in the control points' coordinates; the other
+formats hold the model's, which are those less ``control.offset`` of ``reports/scale.json``
+(whole kilometres: :mod:`cmapsfm.survey.scale`).
 """
 
 from __future__ import annotations
@@ -31,7 +35,7 @@ from ..core.options import ExportOptions
 from ..core.workspace import Workspace
 from ..model.sparse import read_models
 from .las import write_las
-from .scale import crs, plan_axes, units
+from .scale import crs, plan_axes, plan_offset, units
 
 #: OpenCV camera axes (x right, y down, z forward) to OpenGL's (x right, y up, z back).
 _OPENCV_TO_OPENGL = np.diag([1.0, -1.0, -1.0, 1.0])
@@ -95,7 +99,7 @@ def export(ws: Workspace, opts: ExportOptions | None = None) -> ExportResult:
         fused = ws.dense_paths.fused
         path = ws.export_file(f"cloud.{opts.format}")
         written, source = write_las(model, fused if fused.exists() else None, path,
-                                    plan_axes(ws, model), units(ws), crs(ws))
+                                    plan_axes(ws, model), units(ws), crs(ws), plan_offset(ws))
         return ExportResult(opts.format, [path], model.num_reg_images(), written,
                             time.perf_counter() - start, source)
     images, sparse = undistort(ws, opts)

@@ -23,15 +23,17 @@ from ..model.frame import Frame, points_of
 RESOLUTION = 1e-6
 
 
-def write_las(rec, dense: Path | None, path: Path, frame: Frame, units: str, crs: str = ""
-              ) -> tuple[int, str]:
+def write_las(rec, dense: Path | None, path: Path, frame: Frame, units: str, crs: str = "",
+              offset: np.ndarray | None = None) -> tuple[int, str]:
     """Write ``dense`` (a PLY cloud; None: ``rec``'s sparse points) to ``path`` (``.las`` or
-    ``.laz``) in the axes of ``frame``, in ``crs`` (empty: the plan's local CRS); ``(points
-    written, "dense" or "sparse")``."""
+    ``.laz``) in the axes of ``frame`` moved by ``offset`` (the plan's origin in ``crs``, added
+    in 64 bits), in ``crs`` (empty: the plan's local CRS); ``(points written, "dense" or
+    "sparse")``."""
     import laspy
 
     xyz, rgb = read_cloud(dense) if dense is not None else points_of(rec)
-    plan = xyz @ np.column_stack([frame.right, frame.forward, frame.up])
+    plan = xyz.astype(np.float64) @ np.column_stack([frame.right, frame.forward, frame.up])
+    plan += np.zeros(3) if offset is None else offset
     header = laspy.LasHeader(point_format=7, version="1.4")
     lo = plan.min(axis=0) if len(plan) else np.zeros(3)
     extent = float(np.ptp(plan, axis=0).max()) if len(plan) else 1.0

@@ -34,7 +34,7 @@ from ..image.imageio import write_image
 from ..model.frame import Frame, points_of
 from ..model.sparse import read_models
 from .scale import crs as plan_crs
-from .scale import plan_axes
+from .scale import plan_axes, plan_offset
 from .scale import units as model_units
 
 #: Percentiles of the plan's extent: stray points far out do not make an empty plan.
@@ -257,8 +257,10 @@ def ortho(ws: Workspace, opts: OrthoOptions | None = None) -> OrthoResult:
     frame = plan_axes(ws, rec)
     gsd = opts.gsd or implied_gsd(rec)
     grid = plan_grid(xyz, frame, gsd, opts.max_size)
-    corner, gsd = grid.corner, grid.cell
+    offset = plan_offset(ws)  # the control points' frame's origin, in 64 bits
+    corner, gsd = (grid.corner[0] + offset[0], grid.corner[1] + offset[1]), grid.cell
     colour, heights, filled = fill_holes(*rasterize(xyz, rgb, frame, grid), opts.fill)
+    heights = heights + np.float32(offset[2])
     units = model_units(ws)
     lo, hi = (float(np.nanmin(heights)), float(np.nanmax(heights))) if filled.any() \
         else (0.0, 0.0)

@@ -69,9 +69,11 @@ class Registration:
         return out
 
 
-def identity(count: int) -> Registration:
-    """Both models in the control points' frame already."""
-    return Registration(Similarity(1.0), "control points", count, count, 0.0)
+def identity(count: int, shift: np.ndarray) -> Registration:
+    """Both models in the control points' frame already, each less its own origin there:
+    the second moved by ``shift``, its origin less the first's."""
+    return Registration(Similarity(1.0, np.eye(3), np.asarray(shift, float)), "control points",
+                        count, count, 0.0)
 
 
 def by_markers(rec_b, images_b: Path, rec_a, images_a: Path, dictionary: str, gsd: float,

@@ -20,6 +20,9 @@ model. A second call measures the scaled model again: with the same markers its 
 ``--gcp FILE``: ground control points (:mod:`cmapsfm.survey.control`): the model is moved onto
 them by a similarity (scale, rotation and translation), applied to the same parts; its check
 points' errors are the survey's accuracy, and the site plan then takes the control points' axes.
+The models, clouds and meshes hold the control points' coordinates less an offset
+(``control.offset`` in ``reports/scale.json``: whole kilometres, zero near the origin), which
+the GeoTIFFs, LAS/LAZ and the change map add back.
 """
 
 from __future__ import annotations
@@ -200,6 +203,16 @@ def crs(ws: Workspace) -> str:
     record = atomic.read_json(ws.scale_report)
     return record.get("crs", "") if record.get("georeferenced") and not record.get("pending") \
         else ""
+
+
+def plan_offset(ws: Workspace) -> np.ndarray:
+    """Where the model's origin lies in the control points' frame once ``--gcp`` has fitted it
+    (:func:`cmapsfm.survey.control.origin`), which the site plan, LAS and change add back;
+    zero otherwise."""
+    record = atomic.read_json(ws.scale_report)
+    if not record.get("georeferenced") or record.get("pending"):
+        return np.zeros(3)
+    return np.asarray(record.get("control", {}).get("offset", (0.0, 0.0, 0.0)), float)
 
 
 def plan_axes(ws: Workspace, rec) -> Frame:
