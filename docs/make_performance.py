@@ -214,6 +214,13 @@ def check_points(rows):
     return Figure(text.lstrip("; "), worst <= 1.5, rows)
 
 
+def soak(rows):
+    r = rows[-1] if rows else None
+    return r and Figure(f"{r['cases']:,} cases, {r['failing']} failing, in {r['seconds']:.0f} s",
+                        r["cases"] >= 1000 and r["failing"] == 0 and not r["pytest_failed"],
+                        [r])
+
+
 TARGETS = (
     Target(39, "1,000 frames, clear water: every frame in one model",
            "benchmarks/reef_plot.py --frames 1000", "reef_plot", reef_whole),
@@ -253,6 +260,8 @@ TARGETS = (
            "benchmarks/change.py", "change", change_unchanged),
     Target(41, "check-point error within 1.5x of the true error",
            "benchmarks/check_points.py", "check_points", check_points),
+    Target(42, "1,000 generated corruptions (images, videos, config files, workspaces): none "
+           "ends in a traceback, a hang or a changed input", "benchmarks/soak.py", "soak", soak),
 )
 
 

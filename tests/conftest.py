@@ -17,6 +17,12 @@ def digest_tree(folder: Path) -> dict[str, str]:
             for p in sorted(folder.rglob("*")) if p.is_file()}
 
 
+def examples(ci: int, soak: int) -> int:
+    """Cases a generated test runs: ``ci`` in the suite, ``soak`` with ``CMAPSFM_SOAK=1`` (the
+    soak profile: 1,000 generated corruptions in all, in ``test_corrupted_*_fuzzed.py``)."""
+    return soak if os.environ.get("CMAPSFM_SOAK") == "1" else ci
+
+
 def copy_samples(dst: Path, count: int = 4) -> Path:
     """The first ``count`` sample frames copied into the new folder ``dst``."""
     dst.mkdir()

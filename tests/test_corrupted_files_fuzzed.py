@@ -1,9 +1,13 @@
 """Hostile input, generated: byte-level corruptions of real JPEG, PNG and TIFF files in random
-folder layouts, fed to ``enhance`` and ``reconstruct``.
+folder layouts, fed to ``enhance`` and ``reconstruct`` (and, in ``test_corrupted_inputs_fuzzed``,
+videos, config files and workspaces).
 
 Whatever the damage: the exit code is 0 or 3, a failure is one line on stderr naming the file,
 there is never a traceback or an internal error, the inputs are unchanged, and once the file is
 put right a rerun finishes and reuses what the first run finished.
+
+CI runs a few of each kind; ``CMAPSFM_SOAK=1`` runs the soak profile, 1,000 cases in all over
+the two files (``conftest.examples``).
 """
 
 from __future__ import annotations
@@ -16,7 +20,7 @@ from pathlib import Path
 import cv2
 import pytest
 from click.testing import CliRunner
-from conftest import SAMPLES, digest_tree
+from conftest import SAMPLES, digest_tree, examples
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -116,7 +120,7 @@ def _check(result, folder: Path, before: dict, bad_name: str) -> None:
     assert digest_tree(folder) == before  # inputs untouched, whatever happened
 
 
-@settings(max_examples=100, deadline=None, derandomize=True, database=None,
+@settings(max_examples=examples(100, 500), deadline=None, derandomize=True, database=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 @given(case=layout(SMALL), on_error=st.sampled_from(["fail", "skip"]))
 def test_enhance_survives_damaged_files(tmp_path_factory, case, on_error):
@@ -140,7 +144,7 @@ def test_enhance_survives_damaged_files(tmp_path_factory, case, on_error):
 
 
 @pytest.mark.slow
-@settings(max_examples=20, deadline=None, derandomize=True, database=None,
+@settings(max_examples=examples(20, 100), deadline=None, derandomize=True, database=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 @given(case=layout(SMALL))
 def test_reconstruct_survives_damaged_files(tmp_path_factory, case):

@@ -103,6 +103,7 @@ class Context:
 
     def __init__(self, config: Path | None, flags: dict[str, dict[str, Any]], as_json: bool,
                  verbose: bool, quiet: bool) -> None:
+        self.config_file = config
         self.config = options.load_config(config)
         self.flags = flags
         self.as_json = as_json
@@ -111,7 +112,8 @@ class Context:
 
     def opts(self, stage: str) -> Any:
         """``stage``'s options: defaults < config file < environment < this command's flags."""
-        return options.resolve(stage, self.config, self.flags.get(stage))
+        return options.resolve(stage, self.config, self.flags.get(stage),
+                               config_file=self.config_file)
 
     def pipeline_options(self) -> options.PipelineOptions:
         """Every stage's options, for the commands that drive several (run, compare)."""

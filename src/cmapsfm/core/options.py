@@ -692,6 +692,8 @@ def load_config(path: str | Path | None) -> dict[str, dict[str, Any]]:
         text = path.read_text(encoding="utf-8")
     except OSError as err:
         raise OptionsError(f"cannot read config file: {err.strerror}", path) from None
+    except UnicodeDecodeError as err:
+        raise OptionsError(f"config file is not UTF-8 text (byte {err.start})", path) from None
     try:
         if path.suffix.lower() == ".toml":
             data = tomllib.loads(text)
@@ -729,15 +731,23 @@ def resolve(
     config: Mapping[str, Mapping[str, Any]] | None = None,
     flags: Mapping[str, Any] | None = None,
     environ: Mapping[str, str] | None = None,
+    config_file: str | Path | None = None,
 ) -> Any:
     """Build the options of ``stage``: defaults < config table < environment < flags.
 
-    ``flags`` entries whose value is ``None`` (a flag not given) are ignored.
+    ``flags`` entries whose value is ``None`` (a flag not given) are ignored. A bad value in
+    the config table is an :class:`OptionsError` naming ``config_file``.
     """
     cls = STAGES[stage]
     values: dict[str, Any] = {}
-    for key, value in (config or {}).get(stage, {}).items():
-        values[key] = _coerce(cls, key, value, f"config [{stage}]", f"config [{stage}] {key}")
+    try:
+        for key, value in (config or {}).get(stage, {}).items():
+            values[key] = _coerce(cls, key, value, f"config [{stage}]",
+                                  f"config [{stage}] {key}")
+        if values:
+            cls(**values)  # the file's values alone: a check that fails is the file's
+    except OptionsError as err:
+        raise OptionsError(str(err), config_file) from None
     env = _from_environ(stage, cls, os.environ if environ is None else environ)
     for key, value in env.items():
         variable = f"CMAPSFM_{stage.upper()}_{key.upper()}"

@@ -459,7 +459,7 @@ class Workspace(_Layout):
         if self.options_path.exists():
             try:
                 data = tomllib.loads(self.options_path.read_text(encoding="utf-8"))
-            except (OSError, tomllib.TOMLDecodeError):
+            except (OSError, ValueError):  # not TOML, not UTF-8
                 data = {}  # a damaged record is replaced, never trusted
         data[stage] = to_dict(opts)
         atomic.write_text(self.options_path, tomli_w.dumps(data))
