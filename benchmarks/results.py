@@ -24,6 +24,11 @@ def _git(*args: str) -> str:
     return done.stdout.strip() if done.returncode == 0 else ""
 
 
+def today() -> str:
+    """The UTC day, ``YYYY-MM-DD``."""
+    return datetime.datetime.now(datetime.timezone.utc).date().isoformat()
+
+
 def stamp() -> dict:
     """When and where a row is measured: the UTC day, the commit (``+`` when the package's
     sources differ from it), the cores, and the 1-minute load average as the row ends (the
@@ -32,8 +37,8 @@ def stamp() -> dict:
     commit = _git("rev-parse", "--short", "HEAD")
     if commit and _git("status", "--porcelain", "--", "src"):
         commit += "+"
-    return {"date": datetime.datetime.now(datetime.timezone.utc).date().isoformat(),
-            "commit": commit, "cores": os.cpu_count(), "load": round(os.getloadavg()[0], 2)}
+    return {"date": today(), "commit": commit, "cores": os.cpu_count(),
+            "load": round(os.getloadavg()[0], 2)}
 
 
 def path_of(name: str) -> Path:

@@ -54,7 +54,7 @@ def _dates(name: str) -> list[str]:
     path = results.path_of(name)
     done = subprocess.run(["git", "-C", str(ROOT), "blame", "--line-porcelain", "--",
                            str(path.relative_to(ROOT))], capture_output=True, text=True)
-    days, today = [], results.stamp()["date"]
+    days, today = [], results.today()
     for line in done.stdout.splitlines():
         if line.startswith("committer-time "):
             stamp = datetime.datetime.fromtimestamp(int(line.split()[1]), datetime.timezone.utc)
@@ -68,7 +68,7 @@ def rows_of(name: str) -> list[dict]:
     rows = results.read(results.path_of(name))
     days = _dates(name)
     for k, row in enumerate(rows):
-        row.setdefault("date", days[k] if k < len(days) else results.stamp()["date"])
+        row.setdefault("date", days[k] if k < len(days) else results.today())
     return rows
 
 
@@ -276,7 +276,9 @@ def table() -> str:
              "|---:|---|---|---|---|---|"]
     cache: dict[str, list[dict]] = {}
     for t in TARGETS:
-        rows = cache.setdefault(t.results, rows_of(t.results))
+        if t.results not in cache:  # one read (and one git blame) per results file
+            cache[t.results] = rows_of(t.results)
+        rows = cache[t.results]
         fig = t.figure(rows) if rows else None
         if fig is None:
             lines.append(f"| {t.issue} | {t.target} | not measured | `{t.benchmark}` | - | - |")

@@ -197,22 +197,25 @@ def units(ws: Workspace) -> str:
     return "m" if record and not record.get("pending") else "model units"
 
 
+def _georeferenced(ws: Workspace) -> dict:
+    """``reports/scale.json`` once ``--gcp`` has put the model in the control points' frame
+    (applied in full); ``{}`` otherwise."""
+    record = atomic.read_json(ws.scale_report)
+    return record if record.get("georeferenced") and not record.get("pending") else {}
+
+
 def crs(ws: Workspace) -> str:
     """The CRS ``--gcp --crs`` named for the control points' coordinates, once the model is
     in them; empty: the plan's local CRS."""
-    record = atomic.read_json(ws.scale_report)
-    return record.get("crs", "") if record.get("georeferenced") and not record.get("pending") \
-        else ""
+    return _georeferenced(ws).get("crs", "")
 
 
 def plan_offset(ws: Workspace) -> np.ndarray:
     """Where the model's origin lies in the control points' frame once ``--gcp`` has fitted it
     (:func:`cmapsfm.survey.control.origin`), which the site plan, LAS and change add back;
     zero otherwise."""
-    record = atomic.read_json(ws.scale_report)
-    if not record.get("georeferenced") or record.get("pending"):
-        return np.zeros(3)
-    return np.asarray(record.get("control", {}).get("offset", (0.0, 0.0, 0.0)), float)
+    offset = _georeferenced(ws).get("control", {}).get("offset", (0.0, 0.0, 0.0))
+    return np.asarray(offset, float)
 
 
 def plan_axes(ws: Workspace, rec) -> Frame:
