@@ -214,6 +214,21 @@ def check_points(rows):
     return Figure(text.lstrip("; "), worst <= 1.5, rows)
 
 
+def ties(rows):
+    latest = {(r["dataset"], r["tolerance"]): r for r in rows if r.get("tie_frames")}
+    if not latest:
+        return None
+    tied = [r for r in latest.values() if r["tie"]]
+    if not tied:
+        return Figure(f"no tie on {len(latest)} set(s)", None, list(latest.values()))
+    worst = {rule: max(r[f"{rule}_gap"] for r in tied) for rule in ("tracks", "fixed")}
+    tolerances = "/".join(sorted({f"{r['tolerance']:g}" for r in tied}))
+    text = (f"{len(tied)} of {len(latest)} set(s) tied (tolerance {tolerances}): the tracks' "
+            f"pick at most {worst['tracks']:.1f}% under the best, the fixed order's "
+            f"{worst['fixed']:.1f}%")
+    return Figure(text, worst["tracks"] <= 2.0, tied)
+
+
 def soak(rows):
     r = rows[-1] if rows else None
     return r and Figure(f"{r['cases']:,} cases, {r['failing']} failing, in {r['seconds']:.0f} s",
@@ -251,7 +266,7 @@ TARGETS = (
     Target(40, "the race at most 60 s on 70 real 1500x1500 frames, the best found in 18 of 20 "
            "replays", "benchmarks/select_colormap.py", "select_colormap", lambda rows: None),
     Target(40, "after a tie, the model within 2% of the best tied candidate's points",
-           "benchmarks/selection_validity.py", "ties", lambda rows: None),
+           "benchmarks/ties.py", "ties", ties),
     Target(41, "a repeat survey registered within 2 GSD", "benchmarks/change.py", "change",
            change_registration),
     Target(41, "volume change within 10% of the truth", "benchmarks/change.py", "change",

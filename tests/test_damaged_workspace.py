@@ -22,18 +22,18 @@ pytestmark = pytest.mark.slow
 
 def _reconstruct(ws: Path) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "cmapsfm.cli", "reconstruct", "-w", str(ws),
-                           "--variant", "original", "-q", "--json"], capture_output=True,
-                          text=True, timeout=600)
+                           "--variant", "original", "-j", "1", "-q", "--json"],
+                          capture_output=True, text=True, timeout=600)
 
 
 @pytest.fixture(scope="module")
 def built(tmp_path_factory):
     root = tmp_path_factory.mktemp("damaged")
-    # all 12 frames: on 4 of them COLMAP's mapper sometimes builds no model (then a smaller one)
-    images = copy_samples(root / "images", 12)
+    # one thread: mapping is then repeatable, so the recovered model must be the same one
+    images = copy_samples(root / "images", 6)
     ws = root / "ws"
     done = subprocess.run([sys.executable, "-m", "cmapsfm.cli", "reconstruct", str(images),
-                           "-w", str(ws), "--variant", "original", "-q", "--json"],
+                           "-w", str(ws), "--variant", "original", "-j", "1", "-q", "--json"],
                           capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     return ws, json.loads(done.stdout)
@@ -70,5 +70,5 @@ def test_damage_is_named_in_one_line_and_doing_what_it_says_recovers(built, tmp_
     again = _reconstruct(ws)
     assert again.returncode == 0, again.stderr
     summary = json.loads(again.stdout)
-    assert summary["registered_images"] == reference["registered_images"] == 12
-    assert abs(summary["points3D"] - reference["points3D"]) <= 0.02 * reference["points3D"]
+    assert summary["registered_images"] == reference["registered_images"] == 6
+    assert summary["points3D"] == reference["points3D"]

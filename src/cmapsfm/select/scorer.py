@@ -9,9 +9,12 @@ them.
 
 from __future__ import annotations
 
+import itertools
 import time
 from collections import OrderedDict
 from dataclasses import dataclass
+
+import numpy as np
 
 from ..core.errors import InputError
 from ..core.executor import Executor, LocalExecutor
@@ -19,7 +22,8 @@ from ..core.options import EnhanceOptions, FeatureOptions, SelectOptions
 from ..core.workspace import Workspace
 from ..image.enhance import pixel_signature
 from ..image.extract import VariantFeatures
-from ..image.sift import Features, match, verified_inliers
+from ..image.sift import Features, match, verified_inliers, verified_matches
+from .settle import consistent_tracks
 from .tournament import PairScore
 
 #: Memory the feature cache may use before it forgets the least recently used feature sets.
@@ -72,9 +76,12 @@ class PairScorer:
         self._signature = (f"select:{opts.max_size},{opts.max_features},{opts.first_octave},"
                            f"{pixel_signature(enhance_opts)},{_density_signature(density)}")
         self._ledger = ws.ledger("select")
+        done = self._ledger.load()
         self._scores: dict[str, PairScore] = {
             key: PairScore(rec["matches"], rec["inliers"])
-            for key, rec in self._ledger.load().items()}
+            for key, rec in done.items() if "tracks" not in rec}
+        self._tracks: dict[str, int] = {key: rec["tracks"] for key, rec in done.items()
+                                        if "tracks" in rec}
         self._own = executor is None
         self._pool = executor or LocalExecutor()
 
@@ -101,26 +108,10 @@ class PairScorer:
                     self.timing.pairs_reused += 1
                 else:
                     todo.setdefault(key, (i, c, pair))
-        needed = list(dict.fromkeys((n, c) for _, c, pair in todo.values() for n in pair
-                                    if (n, c) not in self._features))
-        fresh: dict[tuple[str, str], Features] = {}
-        for outcome in self._pool.map(self._extract, needed):
-            extracted = outcome.get()
-            name_c = needed[outcome.index]
-            fresh[name_c] = extracted.features
-            self._sizes[name_c[0]] = extracted.size
-            self.timing.prepare += extracted.prepare_seconds
-            self.timing.extract += extracted.extract_seconds
-            self.timing.extractions += 1
-
-        def features(name: str, c: str) -> Features:
-            return fresh[(name, c)] if (name, c) in fresh else self._features[(name, c)]
-
+        features = self._features_of([(n, c) for _, c, pair in todo.values() for n in pair])
         keys = list(todo)
-        items = [(features(pair[0], c), features(pair[1], c), self._sizes[pair[0]],
+        items = [(features[(pair[0], c)], features[(pair[1], c)], self._sizes[pair[0]],
                   self._sizes[pair[1]]) for _, c, pair in todo.values()]
-        for name_c, feats in fresh.items():
-            self._remember(name_c, feats)
         records = []
         for outcome in self._pool.map(_score_pair, items):
             score, (match_s, verify_s) = outcome.get()
@@ -136,6 +127,43 @@ class PairScorer:
         for i, (pair, candidates) in enumerate(requests):  # a request repeated within the call
             for c in candidates:
                 out[i].setdefault(c, self._scores[self._key(pair, c)])
+        return out
+
+    def tracks(self, frames: list[str], candidate: str) -> int:
+        """Tracks seen in 3 or more of ``frames`` under ``candidate``, from the verified
+        matches of every pair of them (:func:`.settle.consistent_tracks`), computed on the
+        executor; kept in the ledger like the pairs' scores."""
+        key = f"{self._signature}|tracks|" + "|".join(
+            f"{n}:{self._stamp(n)}" for n in frames) + f"|{candidate}"
+        if key not in self._tracks:
+            pairs = list(itertools.combinations(range(len(frames)), 2))
+            features = self._features_of([(n, candidate) for n in frames])
+            feats = [features[(n, candidate)] for n in frames]
+            items = [(feats[i], feats[j], self._sizes[frames[i]], self._sizes[frames[j]])
+                     for i, j in pairs]
+            found: dict[tuple[int, int], np.ndarray] = {}
+            for outcome in self._pool.map(_verify_pair, items):
+                found[pairs[outcome.index]] = outcome.get()
+            self._tracks[key] = consistent_tracks([len(f) for f in feats], found)
+            self._ledger.append([{"key": key, "tracks": self._tracks[key]}])
+        return self._tracks[key]
+
+    def _features_of(self, wanted: list[tuple[str, str]]) -> dict[tuple[str, str], Features]:
+        """The features of each ``(image, candidate)``, extracting on the executor those not
+        cached (held here until returned, whatever the cache forgets meanwhile)."""
+        wanted = list(dict.fromkeys(wanted))
+        needed = [key for key in wanted if key not in self._features]
+        out = {key: self._features[key] for key in wanted if key in self._features}
+        for outcome in self._pool.map(self._extract, needed):
+            extracted = outcome.get()
+            name_c = needed[outcome.index]
+            out[name_c] = extracted.features
+            self._sizes[name_c[0]] = extracted.size
+            self.timing.prepare += extracted.prepare_seconds
+            self.timing.extract += extracted.extract_seconds
+            self.timing.extractions += 1
+        for key in needed:
+            self._remember(key, out[key])
         return out
 
     def _key(self, pair: tuple[str, str], candidate: str) -> str:
@@ -173,6 +201,12 @@ def _score_pair(item) -> tuple[PairScore, tuple[float, float]]:
     t1 = time.perf_counter()
     inliers = verified_inliers(feats_a, feats_b, matches, size_a, size_b)
     return PairScore(int(len(matches)), int(inliers)), (t1 - t0, time.perf_counter() - t1)
+
+
+def _verify_pair(item) -> np.ndarray:
+    """Worker side: the verified matches of two feature sets."""
+    feats_a, feats_b, size_a, size_b = item
+    return verified_matches(feats_a, feats_b, match(feats_a, feats_b), size_a, size_b)
 
 
 def _density_signature(density: FeatureOptions) -> str:

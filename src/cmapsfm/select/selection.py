@@ -31,6 +31,7 @@ from ..image.variants import NO_COLORMAP, variant_gray
 from .evidence import Evidence, Question
 from .plot import draw_tournament
 from .scorer import PairScorer, Timing
+from .settle import Settlement, crown, settle
 from .tournament import Round, Tournament, agreement, run_race, run_tournament
 
 log = logging.getLogger(__name__)
@@ -66,6 +67,8 @@ class SelectionResult:
     reused_seconds: float | None = None
     #: Whether any model is possible, when a race asked (see ``model_size``).
     evidence: Evidence | None = None
+    #: How the race's tie was settled by the tracks (``None``: no tie, or the fixed order).
+    settlement: Settlement | None = None
 
     def cost(self) -> str:
         """``23 rounds in 61.0 s``, or ``reused: 23 rounds from an earlier run, 61 s``."""
@@ -195,12 +198,16 @@ def _select(ws: Workspace, opts: SelectOptions, enhance_opts: EnhanceOptions,
                         names, candidates, scorer.evaluate, seed=seed, drop=opts.drop,
                         keep=opts.keep, score=opts.score, hardest_first=hardest,
                         on_round=record))
+        settlement = settle(names, tournaments[0], opts.tie_frames, scorer.tracks) \
+            if opts.tie_frames and len(tournaments) == 1 and not question.no else None
+        if settlement:
+            crown(tournaments[0], settlement.winner)
         timing = scorer.timing.plus(coarse.timing) if coarse else scorer.timing
 
     ranking = _overall_ranking(tournaments)
     winner, seconds = ranking[0]["name"], time.perf_counter() - start
     verdict = verdict_against_no_colormap(tournaments, winner, opts.score, opts.evidence_floor,
-                                          question.no)
+                                          question.no, settlement)
     written.append(f"\nwinner: {winner}\n{verdict}\n")
     atomic.write_text(rounds_txt, "".join(written))
     record = {"winner": winner, "verdict": verdict, "score": opts.score, "ranking": ranking,
@@ -209,11 +216,14 @@ def _select(ws: Workspace, opts: SelectOptions, enhance_opts: EnhanceOptions,
               "no_evidence": all(t.no_evidence for t in tournaments)}
     if question.answer is not None:
         record["evidence"] = question.answer.to_dict()
+    if settlement:
+        record["tie_settled"] = settlement.to_dict()
     reused = _write_records(ws, tournaments, record)
     return SelectionResult(ranking_path=ws.selection_file("ranking.json"), winner=winner,
                            ranking=ranking, tournaments=tournaments, verdict=verdict,
                            seconds=seconds, timing=timing, failures=failures,
-                           reused_seconds=reused, evidence=question.answer)
+                           reused_seconds=reused, evidence=question.answer,
+                           settlement=settlement)
 
 
 def _write_records(ws: Workspace, tournaments: list[Tournament], record: dict) -> float | None:
@@ -342,9 +352,11 @@ def tie_order(image: Path, candidates: list[str],
 
 
 def verdict_against_no_colormap(tournaments: list[Tournament], winner: str, score: str,
-                                floor: int = 30, no_model: Evidence | None = None) -> str:
+                                floor: int = 30, no_model: Evidence | None = None,
+                                settlement: Settlement | None = None) -> str:
     """One plain sentence: does the winner beat using no colormap, and by how much; for a
-    tie, who was tied and why the winner was taken; for ``no_model``, why none is possible."""
+    tie, who was tied and how the winner was taken (``settlement``: by the tracks, else by
+    the fixed order); for ``no_model``, why none is possible."""
     what = "ratio-test matches" if score == "matches" else "verified inlier matches"
     tie = tournaments[0].tie if len(tournaments) == 1 else []
     if no_model is not None:
@@ -360,10 +372,11 @@ def verdict_against_no_colormap(tournaments: list[Tournament], winner: str, scor
     if tie:
         pairs = sum(1 for r in tournaments[0].rounds if not r.coarse)
         kind = {"original": "the originals", "enhanced": "the enhanced images"}
+        how = settlement.sentence() if settlement else (
+            "a tie goes to the originals, then the enhanced images, then the colormap that "
+            "changes the fewest gray levels")
         return (f"A tie: {', '.join(tie)} gave {what} within the race's tolerance of each "
-                f"other over {pairs} pairs; {kind.get(winner, winner)} taken (a tie goes to "
-                "the originals, then the enhanced images, then the colormap that changes the "
-                "fewest gray levels).")
+                f"other over {pairs} pairs; {kind.get(winner, winner)} taken ({how}).")
     if winner in NO_COLORMAP:
         kind = "the original images" if winner == "original" else "the enhanced images"
         return f"No colormap wins: {kind} gave the most {what}; reconstruct from them."
