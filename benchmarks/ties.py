@@ -4,12 +4,13 @@ For each dataset the race runs with its defaults (or a wider ``--tolerance``, so
 tie); where it ties, every tied candidate is reconstructed with the build's defaults
 (``compare``) and each rule's pick is set beside the best model (most registered images, then
 points): the fixed order (the originals, the enhanced images, the colormap that changes the
-fewest gray levels) and the tracks on a short run of frames (``--tie-frames``, the default
-rule). Target (issue 40): after a tie, the model within 2% of the best tied candidate's points
-on every set where the race ties. Each set writes a row to ``results/ties.jsonl``.
+fewest gray levels) and the tracks on the race's runs of frames, which take the tie from the
+fixed order's pick only by more than ``--tie-margin`` (the default rule). Target (issue 40):
+after a tie, the model within 2% of the best tied candidate's points on every set where the race
+ties. Each set writes a row to ``results/ties.jsonl``.
 
     python benchmarks/ties.py [--datasets samples strecha_fountain-P11 ...] [--max-images 30]
-        [--tolerance 0.02] [--tie-frames 6] [--reconstruct-size 3200]
+        [--tolerance 0.02] [--tie-margin 0.02] [--reconstruct-size 3200]
 """
 
 from __future__ import annotations
@@ -35,21 +36,24 @@ from cmapsfm.select.selection import parse_candidates, select_colormap, tie_orde
 
 def one_set(name: str, folder: Path, scratch: Path, args) -> dict:
     ws = Workspace.create(scratch / "ws", folder)
-    opts = SelectOptions(tolerance=args.tolerance, tie_frames=args.tie_frames)
+    opts = SelectOptions(tolerance=args.tolerance, tie_margin=args.tie_margin)
     start = time.perf_counter()
     selection = select_colormap(ws, opts)
     race_s = time.perf_counter() - start
     row = {"dataset": name, "images": len(scan_images(folder).names),
-           "tolerance": args.tolerance, "tie_frames": args.tie_frames,
+           "tolerance": args.tolerance, "tie_margin": args.tie_margin,
            "race_s": round(race_s, 1), "winner": selection.winner,
            "tie": list(selection.tournaments[0].tie)}
     if not row["tie"]:
         return row
-    first = sequence_order(scan_images(folder).names, None)[0]
-    prefer = tie_order(ws.input_path(first), parse_candidates(opts.candidates))
-    row["fixed"] = min(row["tie"], key=prefer.index)
+    settled = selection.settlement
+    if settled:
+        row.update(fixed=settled.fixed, tracks_counts=settled.tracks, runs=settled.runs)
+    else:
+        first = sequence_order(scan_images(folder).names, None)[0]
+        prefer = tie_order(ws.input_path(first), parse_candidates(opts.candidates))
+        row.update(fixed=min(row["tie"], key=prefer.index), tracks_counts={}, runs=[])
     row["tracks"] = selection.winner
-    row["tracks_counts"] = selection.settlement.tracks if selection.settlement else {}
     built = compare(ws, CompareOptions(variants=",".join(row["tie"])),
                     stages=PipelineOptions(reconstruct=ReconstructOptions(
                         max_image_size=args.reconstruct_size)))
@@ -71,7 +75,7 @@ def main() -> None:
         "subvo_pool", "dive70"])
     parser.add_argument("--max-images", type=int, default=30)
     parser.add_argument("--tolerance", type=float, default=0.02)
-    parser.add_argument("--tie-frames", type=int, default=6)
+    parser.add_argument("--tie-margin", type=float, default=0.02)
     parser.add_argument("--reconstruct-size", type=int, default=3200)
     parser.add_argument("--rows", type=Path, default=results.path_of("ties"))
     args = parser.parse_args()

@@ -214,8 +214,22 @@ def check_points(rows):
     return Figure(text.lstrip("; "), worst <= 1.5, rows)
 
 
+def race_at_size(rows):
+    latest = {r["dataset"]: r for r in rows
+              if r["images"] == 70 and r["schedule"] == "race" and r["max_size"] == 1024}
+    if not latest:
+        return None
+    kind = {"plot": "simulated, 1500x1500", "crops": "crops, 1500x1500",
+            "dive": "real, 1280x720"}
+    text = "; ".join(f"{d} ({kind.get(d.rstrip('0123456789'), '')}) {r['wall_s']:.0f} s"
+                     for d, r in sorted(latest.items()))
+    at_size = [r["wall_s"] for d, r in latest.items() if not d.startswith("dive")]
+    return Figure(text + "; the replays not measured by it",
+                  False if not at_size or max(at_size) > 60 else None, list(latest.values()))
+
+
 def ties(rows):
-    latest = {(r["dataset"], r["tolerance"]): r for r in rows if r.get("tie_frames")}
+    latest = {(r["dataset"], r["tolerance"]): r for r in rows if "tie_margin" in r}
     if not latest:
         return None
     tied = [r for r in latest.values() if r["tie"]]
@@ -264,7 +278,8 @@ TARGETS = (
            "registered images or points", "benchmarks/run_vs_colmap.py", "run_vs_colmap",
            run_small),
     Target(40, "the race at most 60 s on 70 real 1500x1500 frames, the best found in 18 of 20 "
-           "replays", "benchmarks/select_colormap.py", "select_colormap", lambda rows: None),
+           "replays", "benchmarks/select_colormap.py --datasets plot70 dive70",
+           "select_colormap", race_at_size),
     Target(40, "after a tie, the model within 2% of the best tied candidate's points",
            "benchmarks/ties.py", "ties", ties),
     Target(41, "a repeat survey registered within 2 GSD", "benchmarks/change.py", "change",

@@ -13,7 +13,7 @@ from cmapsfm.core.options import FeatureOptions, SelectOptions
 from cmapsfm.core.workspace import Workspace
 from cmapsfm.image.imageio import read_image, write_image
 from cmapsfm.select.selection import select_colormap
-from cmapsfm.select.settle import consistent_tracks, tie_window
+from cmapsfm.select.settle import consistent_tracks, played_runs
 from cmapsfm.select.tournament import PairScore, Round, Tournament
 
 
@@ -29,15 +29,16 @@ def test_tracks_in_three_views_count_and_contradictions_do_not():
         consistent_tracks([1, 1], {(0, 1): [[0, 1]]})
 
 
-def test_the_window_is_centred_on_the_tied_candidates_weakest_pair():
+def test_the_runs_are_the_consecutive_frames_the_race_played_at_full_size():
     names = [f"f{i:02d}" for i in range(20)]
-    rounds = [Round(k, (names[i], names[i + 1]),
-                    {c: PairScore(900, inliers) for c in ("a", "b")}, {}, [], coarse=coarse)
-              for k, (i, inliers, coarse) in enumerate([(3, 500, False), (12, 90, False),
-                                                        (16, 10, True), (7, 400, False)])]
+    played = [(3, False), (4, False), (5, False), (12, False), (16, True), (17, True),
+              (18, True), (8, False), (9, False)]
+    rounds = [Round(k, (names[i], names[i + 1]), {c: PairScore(900, 400) for c in "ab"}, {}, [],
+                    coarse=coarse) for k, (i, coarse) in enumerate(played)]
     t = Tournament(seed=0, score="inliers", candidates=["a", "b"], rounds=rounds, tie=["a", "b"])
-    assert tie_window(names, t, 6) == names[10:16]  # f12-f13 (a coarse round is not judged)
-    assert tie_window(names[:14], t, 6) == names[8:14]  # kept inside the sequence
+    # f12-f13 alone has no third view; the coarse run is not judged
+    assert played_runs(names, t) == [names[3:7], names[8:11]]
+    assert played_runs(names, t, longest=3) == [names[3:6], names[8:11]]  # f05-f06 cut off
 
 
 def _murky(folder, count):
@@ -58,20 +59,21 @@ def test_a_tie_on_murky_frames_goes_to_the_candidate_with_more_tracks(tmp_path):
     ws = Workspace.create(tmp_path / "ws", images)
     opts = SelectOptions(candidates="original,enhanced", max_size=400, coarse_size=0,
                          min_pairs=2, max_rounds=4, tolerance=50.0, far_behind=0,
-                         confidence=1e6, evidence_floor=0, tie_frames=5)
+                         confidence=1e6, evidence_floor=0)
     run = dict(executor=LocalExecutor(1), feature_opts=FeatureOptions(min_features=0))
     result = select_colormap(ws, opts, **run)
     record = json.loads(ws.selection_file("ranking.json").read_text())
     settled = record["tie_settled"]
     tracks = settled["tracks"]
-    assert set(tracks) == {"original", "enhanced"} and len(settled["frames"]) == 5
-    assert tracks["enhanced"] > 3 * tracks["original"] and tracks["enhanced"] > 50
+    assert set(tracks) == {"original", "enhanced"} and settled["fixed"] == "original"
+    assert settled["runs"] and all(len(run) >= 3 for run in settled["runs"])
+    assert tracks["enhanced"] > 3 * tracks["original"] and tracks["enhanced"] > 20
     assert result.winner == record["winner"] == settled["winner"] == "enhanced"
     assert result.tournaments[0].tie == ["enhanced", "original"]
-    assert "settled by the tracks seen in 3 or more of 5 consecutive frames" in result.verdict
+    assert "tracks seen in 3 or more frames of" in result.verdict
     # by the fixed order, the same race takes the originals
     fixed = select_colormap(Workspace.create(tmp_path / "fixed", images),
-                            SelectOptions(**{**vars(opts), "tie_frames": 0}), **run)
+                            SelectOptions(**{**vars(opts), "tie_tracks": False}), **run)
     assert fixed.winner == "original" and "tie_settled" not in json.loads(
         (tmp_path / "fixed" / "selection" / "ranking.json").read_text())
     # a rerun settles it again from the ledger: nothing extracted, nothing matched

@@ -181,12 +181,16 @@ class SelectOptions:
         8, "race: rounds that must link at --coarse-size before the rest are played at "
         "--max-size; at most --max-rounds minus --min-pairs are coarse, so the full-size "
         "rounds can still judge the originals.")
-    tie_frames: int = option(
-        6, "race: a tie is settled by the tracks each tied candidate's verified matches make "
-        "on this many consecutive frames around the weakest pair played (seen in 3 or more "
-        "of them, one keypoint in each: what triangulation keeps); 0: by the fixed order "
-        "(the originals, the enhanced images, the colormap that changes the fewest gray "
-        "levels).")
+    tie_tracks: bool = option(
+        True, "race: a tie is put to the tracks each tied candidate's verified matches make "
+        "on the runs of consecutive frames the race played (seen in 3 or more frames, one "
+        "keypoint in each: what triangulation keeps); another candidate takes it from the "
+        "fixed order's pick (the originals, the enhanced images, the colormap that changes "
+        "the fewest gray levels) only by more than --tie-margin.")
+    tie_margin: float = option(
+        0.02, "race: the log-ratio of tracks by which a tied candidate must beat the fixed "
+        "order's pick to take the tie (0.02: about 2% more); on a few short runs, a few "
+        "percent is noise.")
     run_length: int = option(3, "race: pairs are drawn in runs of this many consecutive pairs, "
                                 "which share images and so features (1: each pair at random).")
     repeats: int = option(1, "Tournaments to run, with seeds seed, seed+1, ...; reports agreement.")
@@ -213,13 +217,12 @@ class SelectOptions:
                "select.min_pairs must be >= 2 and <= select.max_rounds")
         _check(self.confidence >= 0, "select.confidence must be >= 0")
         _check(self.tolerance >= 0, "select.tolerance must be >= 0")
+        _check(self.tie_margin >= 0, "select.tie_margin must be >= 0")
         _check(self.coarse_confidence >= 0, "select.coarse_confidence must be >= 0")
         _check(self.coarse_margin >= 0, "select.coarse_margin must be >= 0")
         _check(self.far_behind >= 0, "select.far_behind must be >= 0")
         _check(self.evidence_floor >= 0, "select.evidence_floor must be >= 0")
         _check(self.run_length >= 1, "select.run_length must be >= 1")
-        _check(self.tie_frames == 0 or self.tie_frames >= 3,
-               "select.tie_frames must be 0 or >= 3")
         _check(self.coarse_rounds >= 0, "select.coarse_rounds must be >= 0")
         _check(self.coarse_size == 0 or self.coarse_size >= 64,
                "select.coarse_size must be 0 or >= 64")

@@ -150,7 +150,6 @@ def _select(ws: Workspace, opts: SelectOptions, enhance_opts: EnhanceOptions,
     names = [n for n in sequence_order(scan_inputs(ws).names, opts.order) if n in good]
     ws.save_options("enhance", enhance_opts)
     ws.save_options("select", opts)
-
     ws.clear_partial(ws.selection_dir)
     rounds_txt = ws.selection_file("rounds.txt")
     written = [_header(opts, candidates, names)]  # the whole file is rewritten each round
@@ -159,13 +158,7 @@ def _select(ws: Workspace, opts: SelectOptions, enhance_opts: EnhanceOptions,
                                    _round_count(len(candidates), opts.drop, opts.keep))
     tournaments: list[Tournament] = []
     ws.save_options("features", density)
-    # Coarse rounds only where they can drop someone (--min-pairs pairs); the full-size rounds
-    # may replay their pairs, so a short sequence is still ranked at full size.
-    coarse_size = min(opts.coarse_size or opts.max_size, opts.max_size)
-    coarse = PairScorer(ws, replace(opts, max_size=coarse_size), enhance_opts, executor,
-                        coarse_density(density, coarse_size / opts.max_size)) \
-        if opts.schedule == "race" and coarse_size < opts.max_size \
-        and len(names) - 1 >= opts.min_pairs else None
+    coarse = _coarse_scorer(ws, opts, enhance_opts, executor, density, len(names))
     with PairScorer(ws, opts, enhance_opts, executor, density) as scorer:
         hardest = _hardest_pairs(ws, scorer, names) if opts.pairs == "hard" else None
         prefer = tie_order(ws.input_path(names[0]), candidates, enhance_opts)
@@ -198,10 +191,7 @@ def _select(ws: Workspace, opts: SelectOptions, enhance_opts: EnhanceOptions,
                         names, candidates, scorer.evaluate, seed=seed, drop=opts.drop,
                         keep=opts.keep, score=opts.score, hardest_first=hardest,
                         on_round=record))
-        settlement = settle(names, tournaments[0], opts.tie_frames, scorer.tracks) \
-            if opts.tie_frames and len(tournaments) == 1 and not question.no else None
-        if settlement:
-            crown(tournaments[0], settlement.winner)
+        settlement = _settled(names, tournaments, opts, scorer) if not question.no else None
         timing = scorer.timing.plus(coarse.timing) if coarse else scorer.timing
 
     ranking = _overall_ranking(tournaments)
@@ -224,6 +214,30 @@ def _select(ws: Workspace, opts: SelectOptions, enhance_opts: EnhanceOptions,
                            seconds=seconds, timing=timing, failures=failures,
                            reused_seconds=reused, evidence=question.answer,
                            settlement=settlement)
+
+
+def _coarse_scorer(ws: Workspace, opts: SelectOptions, enhance_opts: EnhanceOptions,
+                   executor: Executor, density: FeatureOptions, images: int
+                   ) -> PairScorer | None:
+    """The scorer of the race's coarse rounds, only where they can drop someone (--min-pairs
+    pairs); the full-size rounds may replay their pairs, so a short sequence is still ranked
+    at full size."""
+    size = min(opts.coarse_size or opts.max_size, opts.max_size)
+    if opts.schedule != "race" or size >= opts.max_size or images - 1 < opts.min_pairs:
+        return None
+    return PairScorer(ws, replace(opts, max_size=size), enhance_opts, executor,
+                      coarse_density(density, size / opts.max_size))
+
+
+def _settled(names: list[str], tournaments: list[Tournament], opts: SelectOptions,
+             scorer: PairScorer) -> Settlement | None:
+    """A single race's tie settled by the tracks (its winner crowned), or ``None``."""
+    if not opts.tie_tracks or len(tournaments) != 1:
+        return None
+    settlement = settle(names, tournaments[0], opts.tie_margin, scorer.tracks)
+    if settlement:
+        crown(tournaments[0], settlement.winner)
+    return settlement
 
 
 def _write_records(ws: Workspace, tournaments: list[Tournament], record: dict) -> float | None:

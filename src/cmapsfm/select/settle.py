@@ -1,15 +1,18 @@
-"""A tie in inliers settled by what the model needs: the tracks each tied candidate makes.
+"""A tie in inliers put to what the model needs: the tracks each tied candidate makes.
 
 Inliers within the race's tolerance over a few pairs do not make models within it (on a wreck,
-a 1% tie settled by a fixed order cost 6.6% of the points). Triangulation keeps features that
-are found again in a third view, so each tied candidate matches every pair of a short run of
-consecutive frames, around the weakest link the race played, and is scored by its tracks seen
-in at least three of those frames with one keypoint in each: three-view consistent. The most
-such tracks wins; equal counts keep the race's order.
+a 1% tie settled by a fixed order cost 6.6% of the points). Triangulation keeps features found
+again in a third view, so each tied candidate matches every pair of the runs of consecutive
+frames the race played at full size (their features are at hand) and is counted by its tracks
+seen in three or more frames of a run, one keypoint in each: three-view consistent. The fixed
+order's pick (the originals, the enhanced images, the colormap that changes the fewest gray
+levels) keeps the tie unless another candidate's tracks beat its own by more than a margin
+(``--tie-margin``): on a few short runs, a few percent is noise (``benchmarks/ties.py``).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 from typing import Callable, Sequence
 
@@ -22,10 +25,12 @@ from .tournament import Tournament
 
 @dataclass(frozen=True)
 class Settlement:
-    """How a tie was settled: the frames, each tied candidate's tracks, the winner."""
+    """How a tie was put to the tracks: the runs of frames, each tied candidate's tracks over
+    them, the fixed order's pick and the winner."""
 
-    frames: list[str]
+    runs: list[list[str]]
     tracks: dict[str, int]
+    fixed: str
     winner: str
 
     def to_dict(self) -> dict:
@@ -34,8 +39,12 @@ class Settlement:
     def sentence(self) -> str:
         counts = ", ".join(f"{c} {n:,}" for c, n in
                            sorted(self.tracks.items(), key=lambda kv: -kv[1]))
-        return (f"settled by the tracks seen in 3 or more of {len(self.frames)} consecutive "
-                f"frames, {self.frames[0]} to {self.frames[-1]}: {counts}")
+        frames = sum(len(r) for r in self.runs)
+        how = f"{self.winner} ahead of {self.fixed}, the fixed order's pick, by more than the " \
+            "margin" if self.winner != self.fixed else \
+            f"none ahead of {self.fixed}, the fixed order's pick, by more than the margin"
+        return (f"tracks seen in 3 or more frames of {len(self.runs)} run(s) of consecutive "
+                f"frames ({frames} frames): {counts}; {how}")
 
 
 def consistent_tracks(keypoints: Sequence[int],
@@ -79,43 +88,48 @@ def consistent_tracks(keypoints: Sequence[int],
     return int(kept.sum())
 
 
-def tie_window(names: Sequence[str], tournament: Tournament, frames: int) -> list[str]:
-    """``frames`` consecutive names around the pair the tied candidates verified least on
-    (their summed inliers, at full size), where a model breaks first."""
-    tied = tournament.tie
-    played = [r for r in tournament.rounds if not r.coarse and all(c in r.scores for c in tied)]
+def played_runs(names: Sequence[str], tournament: Tournament, longest: int = 6
+                ) -> list[list[str]]:
+    """The runs of consecutive frames the race played at full size with every tied candidate
+    (at least 3 frames, cut into pieces of at most ``longest``), in sequence order."""
     index = {n: i for i, n in enumerate(names)}
-    weakest = min(played, key=lambda r: sum(r.scores[c].inliers for c in tied)) \
-        if played else None
-    centre = index[weakest.pair[0]] if weakest else len(names) // 2
-    start = min(max(0, centre - (frames - 2) // 2), max(0, len(names) - frames))
-    return list(names[start:start + frames])
+    pairs = sorted({index[r.pair[0]] for r in tournament.rounds if not r.coarse
+                    and all(c in r.scores for c in tournament.tie)
+                    and index[r.pair[1]] == index[r.pair[0]] + 1})
+    runs: list[list[int]] = []
+    for i in pairs:
+        if runs and runs[-1][-1] == i and len(runs[-1]) < longest:
+            runs[-1].append(i + 1)
+        else:
+            runs.append([i, i + 1])
+    return [[names[i] for i in run] for run in runs if len(run) >= 3]
 
 
-def settle(names: Sequence[str], tournament: Tournament, frames: int,
+def settle(names: Sequence[str], tournament: Tournament, margin: float,
            tracks: Callable[[list[str], str], int]) -> Settlement | None:
-    """Settle ``tournament``'s tie by the tracks each tied candidate makes on a short run.
+    """Put ``tournament``'s tie to the tracks of each tied candidate on the race's runs.
 
     Parameters
     ----------
     names : the images in sequence order.
-    tournament : a finished race (``tournament.tie`` in the race's order; empty: no tie).
-    frames : consecutive frames the tracks are counted on (at least 3).
+    tournament : a finished race; ``tournament.tie`` in the fixed order (empty: no tie).
+    margin : another candidate takes the tie from the fixed order's pick only when its
+        tracks' log-ratio to that pick's exceeds it.
     tracks : ``(frames, candidate) -> tracks seen in 3 or more of them``
         (:meth:`.PairScorer.tracks`).
 
     Returns
     -------
-    Settlement, or ``None`` without a tie or with fewer than 3 images.
+    Settlement, or ``None`` without a tie or without a run of 3 frames the race played.
     """
-    if frames < 3:
-        raise ValueError("a tie is settled on at least 3 frames")
-    if len(tournament.tie) < 2 or len(names) < 3:
+    runs = played_runs(names, tournament) if len(tournament.tie) >= 2 else []
+    if not runs:
         return None
-    window = tie_window(names, tournament, frames)
-    counts = {c: tracks(window, c) for c in tournament.tie}
-    winner = max(tournament.tie, key=lambda c: (counts[c], -tournament.tie.index(c)))
-    return Settlement(frames=window, tracks=counts, winner=winner)
+    counts = {c: sum(tracks(run, c) for run in runs) for c in tournament.tie}
+    fixed = tournament.tie[0]
+    best = max(tournament.tie, key=lambda c: (counts[c], -tournament.tie.index(c)))
+    ahead = math.log1p(counts[best]) - math.log1p(counts[fixed]) > margin
+    return Settlement(runs=runs, tracks=counts, fixed=fixed, winner=best if ahead else fixed)
 
 
 def crown(tournament: Tournament, winner: str) -> None:
