@@ -48,7 +48,8 @@ def one_set(name: str, folder: Path, scratch: Path, args) -> dict:
         return row
     settled = selection.settlement
     if settled:
-        row.update(fixed=settled.fixed, tracks_counts=settled.tracks, runs=settled.runs)
+        row.update(fixed=settled.fixed, tracks_counts=settled.tracks, runs=settled.runs,
+                   settle_s=settled.seconds)
     else:
         first = sequence_order(scan_images(folder).names, None)[0]
         prefer = tie_order(ws.input_path(first), parse_candidates(opts.candidates))

@@ -13,6 +13,7 @@ import pytest
 from conftest import SAMPLES, copy_samples
 
 from cmapsfm.core import errors
+from cmapsfm.core.workspace import Workspace
 
 pytestmark = pytest.mark.slow
 
@@ -63,11 +64,15 @@ def test_enhance_stops_on_a_full_disk_and_resumes(small_disk, tmp_path):
     for name in kept:  # whole files, as a run with room writes them
         assert (disk / "ws" / "enhanced" / name).read_bytes() == \
             (tmp_path / "reference" / "enhanced" / name).read_bytes()
+    # A file is renamed into place before its ledger line, so the ledger names only whole
+    # files; one a worker finished as the other hit the full disk may lack its line.
+    recorded = Workspace.open(disk / "ws").ledger("enhance").load()
+    assert set(recorded) <= set(kept) and len(kept) - len(recorded) <= 2  # the jobs in flight
     size(100)
     again = _cli("enhance", SAMPLES, "-w", disk / "ws", "-q", "--json")
     assert again.returncode == 0, again.stderr
     summary = json.loads(again.stdout)
-    assert summary["skipped"] == len(kept) and summary["written"] == 12 - len(kept)
+    assert summary["skipped"] == len(recorded) and summary["written"] == 12 - len(recorded)
 
 
 def test_reconstruct_stops_on_a_full_database_and_resumes(small_disk, tmp_path):

@@ -79,4 +79,5 @@ def test_a_tie_on_murky_frames_goes_to_the_candidate_with_more_tracks(tmp_path):
     # a rerun settles it again from the ledger: nothing extracted, nothing matched
     again = select_colormap(ws, opts, **run)
     assert again.winner == "enhanced" and again.timing.extractions == 0
-    assert json.loads(ws.selection_file("ranking.json").read_text())["tie_settled"] == settled
+    again_settled = json.loads(ws.selection_file("ranking.json").read_text())["tie_settled"]
+    assert {**again_settled, "seconds": 0} == {**settled, "seconds": 0}

@@ -13,6 +13,7 @@ levels) keeps the tie unless another candidate's tracks beat its own by more tha
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import asdict, dataclass
 from typing import Callable, Sequence
 
@@ -32,6 +33,7 @@ class Settlement:
     tracks: dict[str, int]
     fixed: str
     winner: str
+    seconds: float = 0.0
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -125,11 +127,13 @@ def settle(names: Sequence[str], tournament: Tournament, margin: float,
     runs = played_runs(names, tournament) if len(tournament.tie) >= 2 else []
     if not runs:
         return None
+    start = time.perf_counter()
     counts = {c: sum(tracks(run, c) for run in runs) for c in tournament.tie}
     fixed = tournament.tie[0]
     best = max(tournament.tie, key=lambda c: (counts[c], -tournament.tie.index(c)))
     ahead = math.log1p(counts[best]) - math.log1p(counts[fixed]) > margin
-    return Settlement(runs=runs, tracks=counts, fixed=fixed, winner=best if ahead else fixed)
+    return Settlement(runs=runs, tracks=counts, fixed=fixed, winner=best if ahead else fixed,
+                      seconds=round(time.perf_counter() - start, 3))
 
 
 def crown(tournament: Tournament, winner: str) -> None:
