@@ -16,7 +16,6 @@ ties. Each set writes a row to ``results/ties.jsonl``.
 from __future__ import annotations
 
 import argparse
-import time
 from pathlib import Path
 
 import results
@@ -30,19 +29,17 @@ from cmapsfm.core.options import (
     SelectOptions,
 )
 from cmapsfm.core.workspace import Workspace
-from cmapsfm.image.imageio import scan_images, sequence_order
-from cmapsfm.select.selection import parse_candidates, select_colormap, tie_order
+from cmapsfm.image.imageio import scan_images
+from cmapsfm.select.selection import select_colormap
 
 
 def one_set(name: str, folder: Path, scratch: Path, args) -> dict:
     ws = Workspace.create(scratch / "ws", folder)
     opts = SelectOptions(tolerance=args.tolerance, tie_margin=args.tie_margin)
-    start = time.perf_counter()
     selection = select_colormap(ws, opts)
-    race_s = time.perf_counter() - start
     row = {"dataset": name, "images": len(scan_images(folder).names),
            "tolerance": args.tolerance, "tie_margin": args.tie_margin,
-           "race_s": round(race_s, 1), "winner": selection.winner,
+           "race_s": round(selection.seconds, 1), "winner": selection.winner,
            "tie": list(selection.tournaments[0].tie)}
     if not row["tie"]:
         return row
@@ -50,10 +47,8 @@ def one_set(name: str, folder: Path, scratch: Path, args) -> dict:
     if settled:
         row.update(fixed=settled.fixed, tracks_counts=settled.tracks, runs=settled.runs,
                    settle_s=settled.seconds)
-    else:
-        first = sequence_order(scan_images(folder).names, None)[0]
-        prefer = tie_order(ws.input_path(first), parse_candidates(opts.candidates))
-        row.update(fixed=min(row["tie"], key=prefer.index), tracks_counts={}, runs=[])
+    else:  # not put to the tracks: the tie is in the fixed order, its pick first
+        row.update(fixed=row["tie"][0], tracks_counts={}, runs=[])
     row["tracks"] = selection.winner
     built = compare(ws, CompareOptions(variants=",".join(row["tie"])),
                     stages=PipelineOptions(reconstruct=ReconstructOptions(
