@@ -42,7 +42,9 @@ def logs_to(path: Path | None, verbose: bool = False) -> None:
     """Send COLMAP's own log beside ``path`` (or to stderr when ``verbose``).
 
     glog adds a timestamp and process id to every log file's name (``colmap-<time>.<pid>``);
-    :func:`link_latest_log` then points ``path`` at the newest.
+    :func:`link_latest_log` then points ``path`` at the newest. That one file holds every
+    severity; glog's own files for warnings and errors, which it would write into the
+    system's temp folder, are turned off.
     """
     if verbose or path is None:
         pycolmap.logging.minloglevel = 0 if verbose else 2
@@ -55,6 +57,8 @@ def logs_to(path: Path | None, verbose: bool = False) -> None:
     pycolmap.logging.minloglevel = 0
     pycolmap.logging.set_log_destination(pycolmap.logging.INFO,
                                          str(path.with_name(path.stem + "-")))
+    for severity in (pycolmap.logging.WARNING, pycolmap.logging.ERROR, pycolmap.logging.FATAL):
+        pycolmap.logging.set_log_destination(severity, "")
 
 
 @contextlib.contextmanager
