@@ -1,7 +1,7 @@
 """A clip with nothing to reconstruct: how fast ``cmapsfm run`` says no, against plain
 pycolmap's whole run on the same frames, one run each, back to back.
 
-    python benchmarks/hopeless.py [--clip tiles|turning|still] [--plain-overlap 10]
+    python benchmarks/hopeless.py [--clip tiles|turning|still|moving] [--plain-overlap 10]
         [--rows results/hopeless.jsonl]
 
 The clips, 1280 x 720:
@@ -10,7 +10,10 @@ The clips, 1280 x 720:
   two frames share a view: every pair holds only chance matches;
 - ``turning`` (everything links, nothing has depth): 30 frames of a camera turning 40° on the
   spot over a SUBVO frame (``cmapsfm.testing.turning_clip``);
-- ``still``: one SUBVO frame 30 times, each with its own noise.
+- ``still``: one SUBVO frame 30 times, each with its own noise;
+- ``moving`` (open water): a still camera over blue water with drifting particles, and an
+  animal textured from a SUBVO frame swimming across it, its body bending as it goes
+  (``cmapsfm.testing.moving_clip``), 30 frames.
 
 Plain pycolmap: SIFT, sequential matching
 (``--plain-overlap`` neighbours, quadratic), incremental mapping (``reconstruct.py``'s
@@ -39,7 +42,7 @@ from cmapsfm.core.options import ReconstructOptions
 from cmapsfm.core.workspace import Workspace
 from cmapsfm.image.imageio import read_image, write_image
 from cmapsfm.pipeline import run
-from cmapsfm.testing import still_clip, turning_clip
+from cmapsfm.testing import moving_clip, still_clip, turning_clip
 
 #: (dataset, image, tiles across, tiles down): one image of each set, cut into tiles.
 SOURCES = (("strecha_fountain-P11", "0000.jpg", 3, 2), ("opensfm_lund", "01.jpg", 3, 2),
@@ -72,12 +75,14 @@ def clip(kind: str, into: Path) -> Path:
     if kind == "turning":
         return turning_clip(frame, into, frames=30, width=1280, height=720, focal=900.0,
                             yaw_deg=40.0)
+    if kind == "moving":
+        return moving_clip(frame, into, frames=30, width=1280, height=720)
     return still_clip(frame, into, frames=30, width=1280, height=720)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--clip", choices=("tiles", "turning", "still"), default="tiles")
+    parser.add_argument("--clip", choices=("tiles", "turning", "still", "moving"), default="tiles")
     parser.add_argument("--plain-overlap", type=int, default=10)
     parser.add_argument("--rows", type=Path, default=results.path_of("hopeless"))
     args = parser.parse_args()

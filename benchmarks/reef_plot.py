@@ -2,7 +2,8 @@
 frames, clear and murky, each reconstructed by four pipelines against the truth.
 
     python benchmarks/reef_plot.py [--frames 250 500 1000 2000] [--water clear turbid]
-        [--pipelines cmapsfm plain global hierarchical] [--rows results/reef_plot.jsonl]
+        [--pipelines cmapsfm plain global hierarchical clustered incremental covering]
+        [--rows results/reef_plot.jsonl]
         [--work DIR] [--textures DIR] [--limit 7200] [--width 1280 --height 720]
         [--camera-model SIMPLE_RADIAL] [--table]
 
@@ -14,6 +15,11 @@ frames, clear and murky, each reconstructed by four pipelines against the truth.
 - ``global``: pycolmap's ``global_mapping`` (the GLOMAP route) on plain's matched database.
 - ``hierarchical``: ``pycolmap.hierarchical_mapping`` (COLMAP's clustered mapper), likewise.
   These two report their own mapping plus plain's features and matching.
+- ``clustered``, ``incremental``, ``covering``: cmapsfm's matched database mapped again by
+  cmapsfm's own mapper (``--mapper clustered``: clusters on a local pool of one worker a core;
+  ``incremental``: COLMAP's incremental mapper on every core; ``covering``: that mapper with
+  ``--global-ba-points covering``); they report their mapping plus cmapsfm's other stages, so
+  the mapping defaults can be set by what mapping costs at each size.
 
 Each pipeline runs in a child process whose tree is sampled twice a second (peak memory, CPU
 seconds: ``scale.measure_command``); past ``--limit`` seconds it is killed and its row says
@@ -37,7 +43,8 @@ import results
 from bench_inputs import DATASETS
 from scale import measure_command
 
-PIPELINES = ("cmapsfm", "plain", "global", "hierarchical")
+PIPELINES = ("cmapsfm", "plain", "global", "hierarchical", "clustered", "incremental",
+             "covering")
 
 
 def _stage(out: Path, name: str) -> None:
@@ -148,6 +155,47 @@ def _run_mapper(kind: str, plot: Path, out: Path) -> dict:
             **_accuracy(out / "best" if best else None, plot)}
 
 
+def _run_remap(pipeline: str, plot: Path, out: Path, camera_model: str) -> dict:
+    """cmapsfm's matched database mapped again by cmapsfm's mapper as ``pipeline`` says."""
+    import sqlite3
+
+    from reconstruct import _stage_clock
+
+    from cmapsfm.core.executor import LocalExecutor, resolve_jobs
+    from cmapsfm.core.options import ReconstructOptions
+    from cmapsfm.core.workspace import ModelPaths
+    from cmapsfm.sfm.mapping import map_sparse
+
+    built = out.parent / "cmapsfm"
+    if not (built / "row.json").exists():
+        raise SystemExit(f"{pipeline} needs cmapsfm's matched database: run cmapsfm first")
+    with sqlite3.connect(built / "ws" / "database.db") as src, \
+            sqlite3.connect(out / "database.db") as dst:
+        src.backup(dst)  # with what the write-ahead log holds
+    paths = ModelPaths(out, (plot / "images",))
+    opts = ReconstructOptions(
+        camera_model=camera_model, mapper="clustered" if pipeline == "clustered" else
+        "incremental", global_ba_points="covering" if pipeline == "covering" else "all")
+    images = len(list((plot / "images").iterdir()))
+    _stage(out, "mapping")
+    lap = _stage_clock()
+    with LocalExecutor() as executor:
+        models = map_sparse(paths, plot / "images", opts, resolve_jobs(0), images,
+                            executor=executor).models
+    mapping = lap()
+    shared = json.loads((built / "row.json").read_text())
+    stages = {k: v for k, v in shared["stages"].items() if k != "mapping"}
+    stages["mapping"] = mapping
+    best = models[0] if models else None
+    return {"stages": stages, "pairs": shared["pairs"],
+            "registered": best.num_reg_images() if best else 0, "models": len(models),
+            "points": best.num_points3D() if best else 0,
+            "shared_seconds": sum(v["seconds"] for v in stages.values() if v is not mapping),
+            "shared_cpu": sum(v.get("cpu_seconds", 0.0) for v in stages.values()
+                              if v is not mapping),
+            **_accuracy(paths.model_dir(0) if best else None, plot)}
+
+
 def _largest(sparse: Path) -> Path | None:
     from cmapsfm.core.colmap import pycolmap
 
@@ -165,10 +213,12 @@ def _one(pipeline: str, plot: Path, out: Path, camera_model: str) -> None:
         row = _run_cmapsfm(plot, out, camera_model)
     elif pipeline == "plain":
         row = _run_plain(plot, out, camera_model)
+    elif pipeline in ("clustered", "incremental", "covering"):
+        row = _run_remap(pipeline, plot, out, camera_model)
     else:
         row = _run_mapper(pipeline, plot, out)
     row.update(wall=time.perf_counter() - start + row.pop("shared_seconds", 0.0),
-               cpu=time.process_time() - cpu, shared_cpu=row.pop("shared_cpu", 0.0))
+               cpu=time.process_time() - cpu)
     (out / "row.json").write_text(json.dumps(row, default=str))
     print(json.dumps(row, default=str))
 
@@ -252,8 +302,9 @@ def main() -> None:
                             args.camera_model], args.limit)}
                 if "unfinished" in row:
                     row["stood_at"] = (out / "stage.txt").read_text()
-                if "cpu" in row:  # plain's features and matching, for global and hierarchical
-                    row["cpu"] += row.pop("shared_cpu", 0.0)
+                if "shared_cpu" in row:  # a mapper alone: the tree's CPU is its mapping's
+                    row["stages"]["mapping"]["cpu_seconds"] = row["cpu"]
+                    row["cpu"] += row.pop("shared_cpu")
                 rows.append(results.append(args.rows, row))
                 print(f"{frames} frames, {water}, {pipeline}: " + json.dumps(
                     {k: row.get(k) for k in ("wall", "registered", "models", "points",

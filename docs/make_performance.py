@@ -136,15 +136,15 @@ def reef_murky(rows):
 
 
 def hopeless(rows):
-    clips = {c: _latest(rows, clip=c) for c in ("tiles", "turning", "still")}
+    clips = {c: _latest(rows, clip=c) for c in ("tiles", "turning", "still", "moving")}
     found = [r for r in clips.values() if r]
     if not found:
         return None
-    text = ", ".join(f"{r['clip']} {r['ratio']:.2f}x" + ("" if r["said_no"] else " (no no)")
+    text = ", ".join(f"{r['clip']} {r['ratio']:.2f}x" + ("" if r["said_no"] else
+                                                        " (a model kept, not a no)")
                      for r in found)
-    met = all(r["said_no"] and r["ratio"] <= 1.0 for r in found)
-    return Figure(text + "; the open-water clip (something moving) is not built",
-                  False if not met else None, found)
+    met = all(r["said_no"] and r["ratio"] <= 1.0 for r in found) and bool(clips["moving"])
+    return Figure(text, met, found)
 
 
 def run_small(rows):

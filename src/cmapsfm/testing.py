@@ -496,3 +496,44 @@ def still_clip(source: np.ndarray, folder: str | Path, *, frames: int = 10,
         write_image(out / f"still_{i:02d}.jpg",
                     np.clip(view + rng.normal(0, 3, view.shape), 0, 255).astype(np.uint8))
     return out
+
+
+def moving_clip(source: np.ndarray, folder: str | Path, *, frames: int = 30,
+                width: int = 640, height: int = 480, seed: int = 2) -> Path:
+    """Open water with something swimming through it: a still camera over blue water (a
+    gradient with faint haze), an animal textured from the photo ``source`` ((H, W, 3) uint8)
+    crossing the view while its body undulates, and drifting particles; each frame with its
+    own sensor noise. Consecutive frames match on the animal, which moves and bends, so no
+    camera motion explains them; ``swim_KK.jpg`` in ``folder`` (made)."""
+    rng = np.random.default_rng(seed)
+    rows = np.linspace(0.0, 1.0, height)[:, None, None]
+    water = (np.array([40.0, 120.0, 170.0]) * (1 - rows) + np.array([15.0, 60.0, 90.0]) * rows)
+    haze = cv2.GaussianBlur(rng.normal(0, 40, (height, width)), (0, 0), width / 20)[..., None]
+    water = np.broadcast_to(water, (height, width, 3)) + haze
+    body_w, body_h = width * 2 // 5, height // 4
+    skin = cv2.resize(source, (body_w, body_h), interpolation=cv2.INTER_AREA).astype(float)
+    yy, xx = np.mgrid[0:body_h, 0:body_w]
+    shape = ((xx - body_w / 2) / (body_w / 2)) ** 2 + ((yy - body_h / 2) / (body_h / 2)) ** 2
+    alpha = np.clip((1 - shape) * 6, 0, 1)[..., None]
+    particles = np.column_stack([rng.uniform(0, width, 200), rng.uniform(0, height, 200)])
+    drift = np.column_stack([rng.normal(0.5, 2, 200), rng.normal(3, 1.5, 200)])
+    radii = rng.uniform(1, 2.5, 200).round().astype(int)
+    out = Path(folder)
+    out.mkdir(parents=True)
+    for i in range(frames):
+        t = i / max(frames - 1, 1)
+        # the body bends along its whole length: two waves run from head to tail, a cycle
+        # every 5 frames, so no one rigid motion carries a frame's matches onto the next's
+        wave = 0.1 * body_h * np.sin(2 * np.pi * (2 * xx / body_w - i / 5))
+        bent = cv2.remap(skin, xx.astype(np.float32), (yy + wave).astype(np.float32),
+                         cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+        x0 = int((0.05 + 0.5 * t) * width)
+        y0 = int(height / 3 + 0.05 * height * np.sin(2 * np.pi * t))
+        view = water.copy()
+        patch = view[y0:y0 + body_h, x0:x0 + body_w]
+        patch[:] = alpha * bent + (1 - alpha) * patch
+        for (px, py), r in zip((particles + i * drift) % [width, height], radii):
+            cv2.circle(view, (int(px), int(py)), int(r), (220, 230, 230), -1)
+        write_image(out / f"swim_{i:02d}.jpg",
+                    np.clip(view + rng.normal(0, 2, view.shape), 0, 255).astype(np.uint8))
+    return out

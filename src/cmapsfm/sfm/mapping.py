@@ -33,9 +33,10 @@ class MappingResult:
     seconds: float = 0.0
 
 
-#: ``--mapper auto`` maps clustered past this many clusters' worth of images
-#: (``benchmarks/scale_mapping.py``: 0.42x the incremental mapper's time at 1,000 synthetic
-#: views, 0.55x at 250; on real surveys it is measured only up to 220 frames).
+#: ``--mapper auto`` maps clustered past this many clusters' worth of images. At 1,000 frames
+#: of a simulated reef plot (``benchmarks/reef_plot.py``) clusters took 0.70x the incremental
+#: mapper's time on 2 workers but 9.3 GB against 7.1; past that, the incremental mapper's
+#: growth (exponent 1.87 from 500 to 1,000 frames) rules it out.
 AUTO_CLUSTERS = 5
 
 
@@ -88,6 +89,8 @@ def run_mapper(paths: ModelPaths, source: Path, opts: ReconstructOptions, thread
             options.num_threads = threads
             options.min_model_size = min_size
             options.random_seed = opts.seed
+            options.mapper.ba_global_ignore_redundant_points3D = (
+                opts.global_ba_points == "covering")
             if relaxed:
                 relax(options)
             with progress.bar("mapping (registered images)", num_images) as advance:

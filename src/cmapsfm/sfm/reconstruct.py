@@ -386,4 +386,6 @@ def recipes(ws: Workspace, variant: str, opts: ReconstructOptions,
                "repair": opts.repair, "repair_window": opts.repair_window}
     if mapper == "clustered":
         mapping.update(cluster_size=opts.cluster_size, cluster_overlap=opts.cluster_overlap)
+    if opts.global_ba_points != "all":
+        mapping["global_ba_points"] = opts.global_ba_points
     return {"features": features, "matching": matching, "mapping": mapping}
