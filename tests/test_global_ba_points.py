@@ -48,3 +48,14 @@ def test_covering_points_leave_redundant_ones_out_and_keep_the_true_cameras(tmp_
     for scores in (every, covering):
         assert scores["registered"] == [40]
         assert scores["centre_error_max_fraction"] < 0.01, scores
+
+
+def test_auto_leaves_redundant_points_out_from_a_thousand_images():
+    from cmapsfm.core.options import ReconstructOptions
+    from cmapsfm.sfm.mapping import global_ba_points_for
+
+    opts = ReconstructOptions()
+    assert opts.global_ba_points == "auto"
+    assert global_ba_points_for(opts, 999) == "all"
+    assert global_ba_points_for(opts, 1000) == "covering"
+    assert global_ba_points_for(ReconstructOptions(global_ba_points="all"), 5000) == "all"

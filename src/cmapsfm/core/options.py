@@ -275,11 +275,11 @@ class ReconstructOptions:
         "cut into overlapping clusters of --cluster-size images, each mapped incrementally as "
         "a task on the executor (Dask workers too), then joined; auto: incremental, clustered "
         "past 5 x --cluster-size images.")
-    global_ba_points: Literal["all", "covering"] = option(
-        "all", "incremental (the whole set's mapping, not a cluster's): the points each global "
-        "bundle adjustment refines with the cameras; covering: first only those that add to "
-        "their images' coverage, then the rest with the cameras held (COLMAP's "
-        "ba_global_ignore_redundant_points3D).")
+    global_ba_points: Literal["auto", "all", "covering"] = option(
+        "auto", "incremental (the whole set's mapping, not a cluster's): the points each "
+        "global bundle adjustment refines with the cameras; covering: first only those that "
+        "add to their images' coverage, then the rest with the cameras held (COLMAP's "
+        "ba_global_ignore_redundant_points3D); auto: covering from 1,000 images.")
     cluster_size: int = option(200, "clustered: most images a cluster is cut to.")
     cluster_overlap: int = option(
         30, "clustered: outside images each cluster takes (those linked into it most), "

@@ -40,6 +40,21 @@ class MappingResult:
 AUTO_CLUSTERS = 5
 
 
+#: ``--global-ba-points auto`` leaves redundant points out of global bundle adjustment from
+#: this many images: at 1,000 frames of the reef plot the mapping took 0.71x the time, peaked at
+#: 5.4 GB against 7.1 and came 0.0065% of the diagonal from the true cameras against 0.0142%
+#: (``benchmarks/reef_plot.py --pipelines incremental covering``); smaller sets are not
+#: measured, and keep COLMAP's default.
+COVERING_FROM = 1000
+
+
+def global_ba_points_for(opts: ReconstructOptions, images: int) -> str:
+    """What ``opts.global_ba_points`` means for a set of ``images`` images."""
+    if opts.global_ba_points != "auto":
+        return opts.global_ba_points
+    return "covering" if images >= COVERING_FROM else "all"
+
+
 def mapper_for(opts: ReconstructOptions, images: int) -> str:
     """The mapper ``opts.mapper`` means for a set of ``images`` images."""
     if opts.mapper != "auto":
@@ -90,7 +105,7 @@ def run_mapper(paths: ModelPaths, source: Path, opts: ReconstructOptions, thread
             options.min_model_size = min_size
             options.random_seed = opts.seed
             options.mapper.ba_global_ignore_redundant_points3D = (
-                opts.global_ba_points == "covering")
+                global_ba_points_for(opts, num_images) == "covering")
             if relaxed:
                 relax(options)
             with progress.bar("mapping (registered images)", num_images) as advance:

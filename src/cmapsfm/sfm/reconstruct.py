@@ -34,7 +34,7 @@ from ..match.per_image import choose_per_image, copy_features
 from ..model.report import Attempt, Report, build_report, save_report
 from ..model.sparse import read_models, write_models
 from . import measurements, usable
-from .mapping import map_sparse, mapper_for
+from .mapping import global_ba_points_for, map_sparse, mapper_for
 from .repair import FIRST, hopeless, is_whole, methods_of, no_baseline, repair
 
 log = logging.getLogger(__name__)
@@ -386,6 +386,7 @@ def recipes(ws: Workspace, variant: str, opts: ReconstructOptions,
                "repair": opts.repair, "repair_window": opts.repair_window}
     if mapper == "clustered":
         mapping.update(cluster_size=opts.cluster_size, cluster_overlap=opts.cluster_overlap)
-    if opts.global_ba_points != "all":
-        mapping["global_ba_points"] = opts.global_ba_points
+    points = global_ba_points_for(opts, len(image_names(ws)))
+    if points != "all":
+        mapping["global_ba_points"] = points
     return {"features": features, "matching": matching, "mapping": mapping}
