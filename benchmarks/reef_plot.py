@@ -140,19 +140,27 @@ def _run_mapper(kind: str, plot: Path, out: Path) -> dict:
         models = pycolmap.hierarchical_mapping(out / "database.db", plot / "images",
                                                out / "sparse", options)
     mapping = lap()
-    shared = json.loads((plain / "row.json").read_text())
-    stages = {k: v for k, v in shared["stages"].items() if k != "mapping"}
-    stages["mapping"] = mapping
     best = max(models.values(), key=lambda m: m.num_reg_images()) if models else None
     if best is not None:
         (out / "best").mkdir()
         best.write(str(out / "best"))
+    return _mapping_row(plain, mapping, len(models), best, out / "best", plot)
+
+
+def _mapping_row(shared_run: Path, mapping: dict, models: int, best, best_dir: Path,
+                 plot: Path) -> dict:
+    """The row of a mapper run on another pipeline's database (``shared_run``): that run's
+    other stages with this ``mapping``, and the largest model ``best`` (in ``best_dir``)."""
+    shared = json.loads((shared_run / "row.json").read_text())
+    stages = {k: v for k, v in shared["stages"].items() if k != "mapping"}
+    stages["mapping"] = mapping
     return {"stages": stages, "pairs": shared["pairs"],
-            "registered": best.num_reg_images() if best else 0, "models": len(models),
+            "registered": best.num_reg_images() if best else 0, "models": models,
             "points": best.num_points3D() if best else 0,
             "shared_seconds": sum(v["seconds"] for v in stages.values() if v is not mapping),
-            "shared_cpu": sum(v["cpu_seconds"] for v in stages.values() if v is not mapping),
-            **_accuracy(out / "best" if best else None, plot)}
+            "shared_cpu": sum(v.get("cpu_seconds", 0.0) for v in stages.values()
+                              if v is not mapping),
+            **_accuracy(best_dir if best else None, plot)}
 
 
 def _run_remap(pipeline: str, plot: Path, out: Path, camera_model: str) -> dict:
@@ -182,18 +190,8 @@ def _run_remap(pipeline: str, plot: Path, out: Path, camera_model: str) -> dict:
     with LocalExecutor() as executor:
         models = map_sparse(paths, plot / "images", opts, resolve_jobs(0), images,
                             executor=executor).models
-    mapping = lap()
-    shared = json.loads((built / "row.json").read_text())
-    stages = {k: v for k, v in shared["stages"].items() if k != "mapping"}
-    stages["mapping"] = mapping
-    best = models[0] if models else None
-    return {"stages": stages, "pairs": shared["pairs"],
-            "registered": best.num_reg_images() if best else 0, "models": len(models),
-            "points": best.num_points3D() if best else 0,
-            "shared_seconds": sum(v["seconds"] for v in stages.values() if v is not mapping),
-            "shared_cpu": sum(v.get("cpu_seconds", 0.0) for v in stages.values()
-                              if v is not mapping),
-            **_accuracy(paths.model_dir(0) if best else None, plot)}
+    return _mapping_row(built, lap(), len(models), models[0] if models else None,
+                        paths.model_dir(0), plot)
 
 
 def _largest(sparse: Path) -> Path | None:

@@ -8,6 +8,9 @@ import textwrap
 
 from conftest import ROOT
 
+from cmapsfm.core.options import ReconstructOptions
+from cmapsfm.sfm.mapping import global_ba_points_for
+
 # Maps a 40-view synthetic sequence with COLMAP's verbose log in a file, prints the accuracy.
 _MAP = textwrap.dedent("""
     import json, sys
@@ -51,9 +54,6 @@ def test_covering_points_leave_redundant_ones_out_and_keep_the_true_cameras(tmp_
 
 
 def test_auto_leaves_redundant_points_out_from_a_thousand_images():
-    from cmapsfm.core.options import ReconstructOptions
-    from cmapsfm.sfm.mapping import global_ba_points_for
-
     opts = ReconstructOptions()
     assert opts.global_ba_points == "auto"
     assert global_ba_points_for(opts, 999) == "all"

@@ -381,12 +381,13 @@ def recipes(ws: Workspace, variant: str, opts: ReconstructOptions,
         matching["max_distance"] = opts.spatial_max_distance
     if opts.matcher in ("vocabtree", "auto") or opts.loop_detection:
         matching["vocab_tree"] = opts.vocab_tree
-    mapper = mapper_for(opts, len(image_names(ws))) if opts.mapper == "auto" else opts.mapper
+    images = len(image_names(ws))  # one scan of the inputs for both "auto"s
+    mapper = mapper_for(opts, images)
     mapping = {"mapper": mapper, "min_model_size": opts.min_model_size, "seed": opts.seed,
                "repair": opts.repair, "repair_window": opts.repair_window}
     if mapper == "clustered":
         mapping.update(cluster_size=opts.cluster_size, cluster_overlap=opts.cluster_overlap)
-    points = global_ba_points_for(opts, len(image_names(ws)))
+    points = global_ba_points_for(opts, images)
     if points != "all":
         mapping["global_ba_points"] = points
     return {"features": features, "matching": matching, "mapping": mapping}
