@@ -250,6 +250,26 @@ def soak(rows):
                         [r])
 
 
+def preempt(rows):
+    r = rows[-1] if rows else None
+    if r is None:
+        return None
+    same = r["stopped"]["registered"] == r["faultless"]["registered"]
+    beyond = r["redone_s"] - r["running_steps_s"]
+    text = (f"{r['frames']} frames, {len(r['stops'])} stops (SIGTERM and SIGKILL): "
+            f"{r['redone_s']:.0f} s redone of a {r['faultless_s']:.0f} s run, the steps running "
+            f"at the stops had run {r['running_steps_s']:.0f} s; "
+            f"{r['stopped']['registered']}/{r['frames']} registered, "
+            f"{r['stopped']['points']:,} points (faultless {r['faultless']['points']:,})")
+    return Figure(text, same and beyond <= RESTART_S * len(r["stops"]), [r])
+
+
+#: What a rerun may spend beyond the work that was running when it was stopped: starting
+#: Python, finding the race, the enhanced images and the features done (3-4 s on the build
+#: machine), and the mapping's own run-to-run spread.
+RESTART_S = 10.0
+
+
 TARGETS = (
     Target(39, "1,000 frames, clear water: every frame in one model",
            "benchmarks/reef_plot.py --frames 1000", "reef_plot", reef_whole),
@@ -290,6 +310,9 @@ TARGETS = (
            "benchmarks/change.py", "change", change_unchanged),
     Target(41, "check-point error within 1.5x of the true error",
            "benchmarks/check_points.py", "check_points", check_points),
+    Target(42, "preempted and killed at random points of a few hundred frames: the model as "
+           "good as a faultless run's, nothing redone but the steps running at the stops",
+           "benchmarks/preempt.py --frames 300", "preempt", preempt),
     Target(42, "1,000 generated corruptions (images, videos, config files, workspaces): none "
            "ends in a traceback, a hang or a changed input", "benchmarks/soak.py", "soak", soak),
 )

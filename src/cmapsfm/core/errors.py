@@ -65,6 +65,11 @@ class NoBaselineError(TooFewMatchesError):
     frames can give them depth."""
 
 
+class NoOneSceneError(TooFewMatchesError):
+    """The images link strongly, but their matches follow no one camera motion: something
+    moves in front of the camera. Other features of the same frames find the same motion."""
+
+
 class ClusterError(CmapsfmError):
     """The Dask cluster cannot be reached, has no workers, or cannot run the tasks."""
 

@@ -113,6 +113,11 @@ class Executor(ABC):
         """Free what idle workers hold before work that stays in this process (a local pool
         starts again on the next ``map``; a Dask cluster is kept)."""
 
+    def take_notes(self) -> list[str]:
+        """What the workers' faults cost since the last call (tasks run again after their
+        worker was lost), a sentence each, for the report; none locally."""
+        return []
+
     def __enter__(self) -> "Executor":
         return self
 
@@ -280,6 +285,7 @@ class DaskExecutor(Executor):
         self.retries = retries
         self.threads = resolve_jobs(jobs)
         self._cluster = None
+        self._notes: list[str] = []
         try:
             if not scheduler:
                 # The preload loads pycolmap in each worker's main thread, where cmapsfm
@@ -329,6 +335,7 @@ class DaskExecutor(Executor):
         done = distributed.as_completed()
         submitted: set = set()  # what an interrupt must cancel
         item_of: dict = {}  # a task's item, to submit again when its scattered input is lost
+        index_of: dict = {}  # every key submitted (unique: pure=False), to the item's index
 
         def tracked(item):
             future = self._submit(fn, item)
@@ -347,13 +354,36 @@ class DaskExecutor(Executor):
         try:
             for future, i in _windowed(items, tracked, IN_FLIGHT_PER_WORKER * self.workers,
                                        next_done):
-                value, error = self._result(future, fn, item_of.pop(future.key))
+                index_of[future.key] = i
+                value, error = self._result(future, fn, item_of.pop(future.key), index_of, i)
                 yield Outcome(i, value, error)
                 future.release()
             finished = True
         finally:
             if not finished:
                 self.client.cancel(list(submitted))
+        self._note_lost_workers(fn, index_of)
+
+    def _note_lost_workers(self, fn: Callable[[Any], Any], index_of: dict) -> None:
+        """Name the tasks of this ``map`` that a worker held when it left the cluster: Dask
+        ran them again elsewhere (the scheduler's own ``remove-worker`` events)."""
+        what = getattr(fn, "__name__", type(fn).__name__)
+        for _, event in self.client.get_events("all"):
+            if not isinstance(event, dict) or event.get("action") != "remove-worker":
+                continue
+            tasks = sorted(index_of[k] for k in event.get("processing-tasks", ())
+                           if k in index_of)
+            if tasks:
+                how = "left" if event.get("expected") else "was lost"
+                note = (f"Dask worker {event.get('worker')} {how} holding {len(tasks)} "
+                        f"{what} task(s) (item {', '.join(map(str, tasks))}): run again "
+                        "elsewhere")
+                log.warning("%s", note)
+                self._notes.append(note)
+
+    def take_notes(self) -> list[str]:
+        notes, self._notes = self._notes, []
+        return notes
 
     def _submit(self, fn: Callable[[Any], Any], item: Any):
         from dask.sizeof import sizeof
@@ -362,7 +392,8 @@ class DaskExecutor(Executor):
             item = self.client.scatter([item], hash=False)[0]  # worker, not the scheduler
         return self.client.submit(run_task, fn, item, pure=False, retries=self.retries)
 
-    def _result(self, future, fn: Callable[[Any], Any], item: Any) -> tuple:
+    def _result(self, future, fn: Callable[[Any], Any], item: Any, index_of: dict,
+                index: int) -> tuple:
         """A task's ``(value, error)``. Its input scattered to a worker that died is gone
         with it (data scattered has no lineage to compute it again), and Dask cancels the
         task: it is submitted again, ``retries`` times, before the run gives up."""
@@ -383,6 +414,7 @@ class DaskExecutor(Executor):
                 log.info("dask: a task's input was lost with its worker (%s); submitted again",
                          why)
                 future = self._submit(fn, item)
+                index_of[future.key] = index
             except distributed.KilledWorker as err:
                 raise ClusterError(f"Dask workers died {self.retries + 1} times running one "
                                    f"task (out of memory?): {err}") from None

@@ -14,7 +14,7 @@ import logging
 from typing import Sequence
 
 from ..core import atomic
-from ..core.errors import NoBaselineError, TooFewMatchesError
+from ..core.errors import NoBaselineError, NoOneSceneError, TooFewMatchesError
 from ..core.executor import Executor
 from ..core.options import EnhanceOptions, FeatureOptions, ReconstructOptions
 from ..core.workspace import Workspace
@@ -49,11 +49,16 @@ class OriginalsCheck:
         variant, other = self.variant, self.other
         if _whole(self.build(variant, defer=staged)):
             return self.built[variant]
-        if isinstance(self.built[variant], NoBaselineError):
-            # the frames' geometry, not their contrast: other features find the same
-            raise NoBaselineError(f"{self.built[variant]}; {variant_in_words(other)} not built "
-                                  "to check: frames that only turn or stand still hold no depth, "
+        failed = self.built[variant]
+        # the frames' geometry, not their contrast: other features find the same
+        if isinstance(failed, NoBaselineError):
+            raise NoBaselineError(f"{failed}; {variant_in_words(other)} not built to check: "
+                                  "frames that only turn or stand still hold no depth, "
                                   "whatever features are found on them") from None
+        if isinstance(failed, NoOneSceneError):
+            raise NoOneSceneError(f"{failed}; {variant_in_words(other)} not built to check: "
+                                  "other features of the same frames follow the same "
+                                  "motion") from None
         if not self.evidence and not isinstance(self.built[variant], ReconstructResult):
             # Every candidate was measured already (the race found no pair that links under
             # any) and this one made no model: another build would only say so again, slower.

@@ -20,7 +20,13 @@ from typing import Sequence
 from ..core import atomic
 from ..core.colmap import link_latest_log, logs_to, pycolmap
 from ..core.cost import CostMeter
-from ..core.errors import InputError, NoBaselineError, OptionsError, TooFewMatchesError
+from ..core.errors import (
+    InputError,
+    NoBaselineError,
+    NoOneSceneError,
+    OptionsError,
+    TooFewMatchesError,
+)
 from ..core.executor import Executor, using
 from ..core.options import EnhanceOptions, FeatureOptions, ReconstructOptions, to_dict
 from ..core.state import StageState
@@ -36,6 +42,7 @@ from ..model.sparse import read_models, write_models
 from . import measurements, usable
 from .mapping import global_ba_points_for, map_sparse, mapper_for
 from .repair import FIRST, hopeless, is_whole, methods_of, no_baseline, repair
+from .rigid import not_one_scene
 
 log = logging.getLogger(__name__)
 
@@ -269,7 +276,7 @@ def _report(b: _Build, models: list, waiting: list[str], notes: Sequence[str],
             candidates: Sequence[str], choice: dict[str, str]) -> Report:
     """The build's report, counted from the database and the models, written to ``reports/``
     (replacing the parts later stages added to an earlier one)."""
-    warnings = list(notes)
+    warnings = list(notes) + b.pool.take_notes()
     warnings += [f"a model the mapper made does not count and is kept in "
                  f"{b.paths.fragments.sparse_dir}: {why}" for why in b.state.get("fragments", [])]
     comparison = measurements.originals_do_better(
@@ -321,6 +328,8 @@ def _map_and_repair(b: _Build, pairs_verified: int, methods: list[str],
                                 b.pool).models
     else:
         models = sorted(built, key=lambda r: (-r.num_reg_images(), -r.num_points3D()))
+    if not earlier:  # a first mapping, before any repair: a rerun finds the same verdict
+        _one_scene(b, models)
     models, attempts, skipped = _repairs(b, models, methods)
     attempts = earlier + [dataclasses.asdict(a) for a in attempts]
     state.note("repair", attempts)
@@ -340,6 +349,18 @@ def _map_and_repair(b: _Build, pairs_verified: int, methods: list[str],
             f"the fragments are in {paths.fragments.sparse_dir}", b.ws.source)
     state.note("fragments", reasons)
     return kept
+
+
+def _one_scene(b: _Build, models: list) -> None:
+    """Fail when the models take turns along strong links (:mod:`.rigid`); the repairs join
+    weak links, and none is weak there. The models are kept in ``fragments/``."""
+    moving = not_one_scene(b.paths.database_path, b.names, models)
+    if moving:
+        b.state.note("hopeless", moving)
+        write_models(b.paths.fragments, models)
+        write_models(b.paths, [])
+        raise NoOneSceneError(f"no one scene: not repaired, since {moving}; the models are "
+                              f"in {b.paths.fragments.sparse_dir}", b.ws.source)
 
 
 def _repairs(b: _Build, models: list, methods: list[str]) -> tuple[list, list, str | None]:
