@@ -26,6 +26,14 @@ log = logging.getLogger(__name__)
 
 Built = ReconstructResult | TooFewMatchesError
 
+#: Failures of the frames' geometry, not their contrast, and why other features of the same
+#: frames would fail the same way: the other is not built to check.
+SAME_FOR_ANY_FEATURES: dict[type[TooFewMatchesError], str] = {
+    NoBaselineError: "frames that only turn or stand still hold no depth, whatever features "
+                     "are found on them",
+    NoOneSceneError: "other features of the same frames follow the same motion",
+}
+
 
 class OriginalsCheck:
     """Builds ``variant``, and ``other`` beside it when the variant's model is not whole."""
@@ -50,23 +58,18 @@ class OriginalsCheck:
         if _whole(self.build(variant, defer=staged)):
             return self.built[variant]
         failed = self.built[variant]
-        # the frames' geometry, not their contrast: other features find the same
-        if isinstance(failed, NoBaselineError):
-            raise NoBaselineError(f"{failed}; {variant_in_words(other)} not built to check: "
-                                  "frames that only turn or stand still hold no depth, "
-                                  "whatever features are found on them") from None
-        if isinstance(failed, NoOneSceneError):
-            raise NoOneSceneError(f"{failed}; {variant_in_words(other)} not built to check: "
-                                  "other features of the same frames follow the same "
-                                  "motion") from None
-        if not self.evidence and not isinstance(self.built[variant], ReconstructResult):
+        why = SAME_FOR_ANY_FEATURES.get(type(failed))
+        if why:
+            raise type(failed)(f"{failed}; {variant_in_words(other)} not built to check: "
+                               f"{why}") from None
+        if not self.evidence and not isinstance(failed, ReconstructResult):
             # Every candidate was measured already (the race found no pair that links under
             # any) and this one made no model: another build would only say so again, slower.
-            raise TooFewMatchesError(f"{self.built[variant]}; {variant_in_words(other)} not "
-                                     "built to check: the race found no pair that any "
-                                     "candidate links") from None
-        log.info("'%s' gave %s: building %s to check", variant,
-                 describe_build(self.built[variant]), variant_in_words(other))
+            raise TooFewMatchesError(f"{failed}; {variant_in_words(other)} not built to "
+                                     "check: the race found no pair that any candidate "
+                                     "links") from None
+        log.info("'%s' gave %s: building %s to check", variant, describe_build(failed),
+                 variant_in_words(other))
         self.build(other, defer=staged)
         if staged:  # the better first; the other only if that one stays broken
             for name in self.ranked():
