@@ -34,8 +34,10 @@ def main() -> None:
     args = parser.parse_args()
     start = time.perf_counter()
     env = {**os.environ, "CMAPSFM_SOAK": "1"}
-    runs = [subprocess.Popen([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
-                              "--hypothesis-show-statistics", name], cwd=ROOT, env=env,
+    # -n 0: the two files already run side by side, one process each
+    runs = [subprocess.Popen([sys.executable, "-m", "pytest", "-q", "-n", "0", "-p",
+                              "no:cacheprovider", "--hypothesis-show-statistics", name],
+                             cwd=ROOT, env=env,
                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
             for name in FILES]
     outputs = [run.communicate()[0] for run in runs]

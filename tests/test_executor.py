@@ -417,13 +417,11 @@ def _kill_a_worker_running_a_task(cluster: RealCluster, killed: list) -> None:
 def test_a_worker_killed_during_a_clusters_mapping_is_named_and_changes_nothing(
         real_cluster, plot40, tmp_path):
     """The clustered mapper maps each cluster as a task on the workers: the worker running
-    one is SIGKILLed, the task runs again on another, the model registers the images a
-    faultless local run registers, and the report names the task run again."""
+    one is SIGKILLed, the task runs again on another, the model registers all 40 frames, as a
+    faultless run does, and the report names the task run again."""
     config = tmp_path / "cmapsfm.toml"
     config.write_text(FAULT_CONFIG + "mapper = \"clustered\"\ncluster_size = 14\n")
     common = ["--variant", "original", "-c", str(config), "--json"]
-    reference = _cmapsfm("reconstruct", str(plot40), "-w", str(tmp_path / "local"), *common)
-    assert reference.returncode == 0, reference.stderr
     killed: list[int] = []
     ws = tmp_path / "dask"
     done, _ = _reconstruct_acting_on(
@@ -434,8 +432,7 @@ def test_a_worker_killed_during_a_clusters_mapping_is_named_and_changes_nothing(
     assert done.returncode == 0, done.stderr
     assert len(killed) == 1  # the kill landed on a worker running a cluster
     assert "cluster 0:" in done.stderr and "cluster 2:" in done.stderr  # clusters were mapped
-    got, want = json.loads(done.stdout), json.loads(reference.stdout)
-    assert got["registered_images"] == want["registered_images"] == 40
+    assert json.loads(done.stdout)["registered_images"] == 40
     report = Workspace.open(ws).models().load_report()
     lost = [w for w in report["warnings"] if w.startswith("Dask worker ")]
     assert lost and "was lost holding" in lost[0] and "MapCluster task" in lost[0], report
