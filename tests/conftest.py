@@ -11,16 +11,6 @@ SAMPLES = ROOT / "data" / "samples" / "images"
 DATASETS = ROOT.parent / "shared" / "datasets"
 
 
-#: Test files whose module fixtures take minutes (four simulated surveys built, with dense
-#: clouds; a Dask cluster and its plot): run first, so that no worker is left running one of
-#: them alone at the end of a parallel run.
-FIRST = ("test_change.py", "test_executor.py")
-
-
-def pytest_collection_modifyitems(items: list) -> None:
-    items.sort(key=lambda item: item.path.name not in FIRST)  # stable: the rest keep their order
-
-
 def digest_tree(folder: Path) -> dict[str, str]:
     """sha256 of every file below ``folder`` (the 'input unchanged' check)."""
     return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
