@@ -417,8 +417,8 @@ def _kill_a_worker_running_a_task(cluster: RealCluster, killed: list) -> None:
 def test_a_worker_killed_during_a_clusters_mapping_is_named_and_changes_nothing(
         real_cluster, plot40, tmp_path):
     """The clustered mapper maps each cluster as a task on the workers: the worker running
-    one is SIGKILLed, the task runs again on another, the model registers all 40 frames, as a
-    faultless run does, and the report names the task run again."""
+    one is SIGKILLed, the task runs again on another, the model still registers all 40
+    frames, and the report names the task run again."""
     config = tmp_path / "cmapsfm.toml"
     config.write_text(FAULT_CONFIG + "mapper = \"clustered\"\ncluster_size = 14\n")
     common = ["--variant", "original", "-c", str(config), "--json"]
