@@ -97,7 +97,9 @@ def _row(first, second, route: str, water: str, kind: str) -> dict:
         "compared_gained": sum(c.volume for c in seen if c.volume > 0),
         "compared_lost": -sum(c.volume for c in seen if c.volume < 0),
         "changes_compared": f"{len(seen)} of {len(changes)}",
-        "regions": len(got["regions"]), "unchanged_gsd": round(got["median_unchanged"] / gsd, 3),
+        "regions": len(got["regions"]),
+        "regions_at_edge": sum(r["at_edge"] for r in got["regions"]),
+        "unchanged_gsd": round(got["median_unchanged"] / gsd, 3),
         "spread_gsd": round(got["spread"] / gsd, 3), "first_compared": got["first_compared"]}
 
 
@@ -149,14 +151,19 @@ def table(rows: list[dict]) -> None:
         print(f"| {r['water']} | {r['kind']} | {r['route']} | {r['frames']} | "
               f"{100 * r['first_compared']:.0f}% | {r['registration_gsd']:.2f} | "
               f"{vs(r['gained'], r['compared_gained'])} | {vs(r['lost'], r['compared_lost'])} "
-              f"| {r['changes_compared']} | {r['regions']} | {r['unchanged_gsd']:+.2f} | "
+              f"| {r['changes_compared']} | {r['regions']} "
+              f"({r.get('regions_at_edge', '-')} at the edge) | "
+              f"{r['unchanged_gsd']:+.2f} | "
               f"{r['spread_gsd']:.2f} |")
+
+
+WATERS = ("clear", "coastal", "turbid")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--plot", type=float, default=3.0)
-    parser.add_argument("--water", nargs="+", default=["clear", "coastal", "turbid"])
+    parser.add_argument("--water", nargs="+", default=list(WATERS), choices=WATERS)
     parser.add_argument("--routes", nargs="+", default=["markers", "features"])
     parser.add_argument("--changes", type=int, default=3)
     parser.add_argument("--seed", type=int, default=7, help="the site's seed")
@@ -179,7 +186,8 @@ def main() -> None:
     if not (first[1] / "reports" / "scale.json").exists():
         _cli("scale", "-w", first[1], "--markers", "4X4_50", "--marker-size", side, "-q")
     rows = []
-    for k, water in enumerate(args.water):
+    for water in args.water:
+        k = WATERS.index(water)  # each water's surveys the same whichever are run
         changed = _survey(work, f"changed-{water}", size, "--site", first[0], "--changes",
                           args.changes, "--path", "spiral", "--water", water, "--seed",
                           100 + k)

@@ -6,9 +6,11 @@
 A simulated plot with 16 markers (24 frames of 640 x 360, GSD about 4 mm) is built once. Then,
 for each ``--noise`` (metres, one standard deviation per axis), a copy of its model is fitted
 to control points whose coordinates are the markers' true centres plus that much survey noise,
-every third marker a check point. The reported figure is the check points' RMSE against their
-surveyed (noisy) coordinates; the true one is against where the markers really are. The
-target: the reported figure within a factor of 1.5 of the true error.
+every third marker a check point, each coordinate's accuracy stated as that noise (0 for exact
+ones). The reported figure is the check points' RMSE against their surveyed (noisy)
+coordinates; the estimate is that error less what the stated accuracy explains
+(``cmapsfm.survey.control.estimated_error``); the true one is against where the markers
+really are. The target: the figure within a factor of 1.5 of the true error.
 """
 
 from __future__ import annotations
@@ -51,9 +53,9 @@ def main() -> None:
     gsd = json.loads((plot / "truth" / "survey.json").read_text())["gsd_m"]
     markers = [row.split(",") for row in
                (plot / "truth" / "markers.csv").read_text().splitlines()[1:]]
-    print("| survey noise (mm) | draw | reported check RMSE (mm) | true check RMSE (mm) | "
-          "reported / true |")
-    print("|---:|---:|---:|---:|---:|")
+    print("| survey noise (mm) | draw | check RMSE (mm) | estimate (mm) | true (mm) | "
+          "check RMSE / true | estimate / true |")
+    print("|---:|---:|---:|---:|---:|---:|---:|")
     for sigma in args.noise:
         for draw in range(args.seeds if sigma else 1):
             rng = np.random.default_rng(draw)
@@ -61,23 +63,28 @@ def main() -> None:
             rows = ["id,x,y,z,accuracy,check"]
             for k, m in enumerate(markers):
                 x, y, z = np.array(m[1:4], float) + noise[m[0]]
-                rows.append(f"{m[0]},{x},{y},{z},{max(sigma, 0.001)},{int(k % 3 == 2)}")
+                rows.append(f"{m[0]},{x},{y},{z},{sigma},{int(k % 3 == 2)}")
             ws = args.work / f"fit-{sigma}-{draw}"
             shutil.rmtree(ws, ignore_errors=True)
             shutil.copytree(built, ws)
             gcp = args.work / f"gcp-{sigma}-{draw}.csv"
             gcp.write_text("\n".join(rows) + "\n")
             done = _cli("scale", "-w", ws, "--gcp", gcp, "--markers", "4X4_50", "--json", "-q")
-            points = json.loads(done.stdout[done.stdout.index("{"):])["control"]["points"]
+            control = json.loads(done.stdout[done.stdout.index("{"):])["control"]
+            points = control["points"]
+            estimate = (control["estimated_error_m"] or {}).get("total")  # None: exact
             checks = [p for p, v in points.items() if v["use"] == "check"]
             reported = np.array([points[p]["error_m"] for p in checks])
             true = reported + np.array([noise[p] for p in checks])  # fitted less the truth
             r, t = (float(np.sqrt(np.mean(np.sum(e ** 2, axis=1)))) for e in (reported, true))
-            print(f"| {1000 * sigma:.1f} | {draw} | {1000 * r:.2f} | {1000 * t:.2f} | "
-                  f"{r / t:.2f} |", flush=True)
+            estimate = r if estimate is None else estimate
+            print(f"| {1000 * sigma:.1f} | {draw} | {1000 * r:.2f} | {1000 * estimate:.2f} | "
+                  f"{1000 * t:.2f} | {r / t:.2f} | {estimate / t:.2f} |", flush=True)
             results.append(args.rows, {"noise_mm": 1000 * sigma, "draw": draw,
                                        "reported_mm": round(1000 * r, 3),
+                                       "estimate_mm": round(1000 * estimate, 3),
                                        "true_mm": round(1000 * t, 3), "ratio": round(r / t, 3),
+                                       "estimate_ratio": round(estimate / t, 3),
                                        "checks": len(checks), "gsd_mm": round(1000 * gsd, 3)})
     print(f"\nGSD {1000 * gsd:.2f} mm; {len(markers)} markers, a third of them check points.")
 

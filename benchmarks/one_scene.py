@@ -6,14 +6,17 @@ one run each, so that a real set the check would call "no one scene" shows up.
 
 For each set: ``reconstruct --variant original --repair off`` (the check runs after the first
 mapping, before any repair), then the models' split along the capture order: consecutive
-registered pairs, those in two models though strongly linked, and their median inliers
-against the pairs within a model. A row is a false no when a set whose frames are one rigid
-scene is called moving; the clip (``hopeless.py --clip moving``) must be.
+pairs with a registered frame, those not in one model (in two, or one frame left out)
+though strongly linked, and their median inliers against the pairs within a model. A row is
+a false no when a set whose frames are one rigid scene is called moving; the moving clips
+(``hopeless.py --clip moving``, the test's, and the first 20 frames of each) must be.
 """
 
 from __future__ import annotations
 
 import argparse
+import re
+import shutil
 import tempfile
 import time
 from dataclasses import replace
@@ -28,9 +31,11 @@ from cmapsfm.core.errors import NoOneSceneError, TooFewMatchesError
 from cmapsfm.core.executor import LocalExecutor
 from cmapsfm.core.options import ReconstructOptions
 from cmapsfm.core.workspace import Workspace
+from cmapsfm.image.imageio import read_image
 from cmapsfm.model.sparse import read_models
 from cmapsfm.sfm.reconstruct import build_model
 from cmapsfm.sfm.rigid import interleaving
+from cmapsfm.testing import moving_clip
 
 DEFAULT = ["samples", "strecha_fountain-P11", "opensfm_lund", "middlebury_templeRing",
            "middlebury_dinoSparseRing", "subvo_pool"]
@@ -38,7 +43,7 @@ DEFAULT = ["samples", "strecha_fountain-P11", "opensfm_lund", "middlebury_temple
 
 def row(label: str, images: Path, scratch: Path, opts: ReconstructOptions, moving: bool,
         pool: LocalExecutor) -> dict:
-    ws = Workspace.create(scratch / f"ws-{label}", images)
+    ws = Workspace.create(scratch / ("ws-" + re.sub(r"\W+", "-", label)), images)
     start = time.perf_counter()
     said = ""
     try:
@@ -57,10 +62,11 @@ def row(label: str, images: Path, scratch: Path, opts: ReconstructOptions, movin
            "false_no": said == "no one scene" and not moving,
            "missed": moving and said != "no one scene"}
     if found is not None:
-        out.update(consecutive=found.consecutive, strong_crossings=found.strong_crossings,
-                   crossing_inliers=found.crossing_inliers, within_inliers=found.within_inliers)
+        out.update(consecutive=found.consecutive, strong_turns=found.strong_turns,
+                   turn_inliers=found.turn_inliers, within_inliers=found.within_inliers,
+                   left_out=found.left_out)
     print(f"{label:<32}{len(names):>7}  {str(out['models']):<18}{out.get('consecutive', '-'):>6}"
-          f"{out.get('strong_crossings', '-'):>8}{out.get('crossing_inliers', 0):>9.0f}"
+          f"{out.get('strong_turns', '-'):>8}{out.get('turn_inliers', 0):>9.0f}"
           f"{out.get('within_inliers', 0):>8.0f}{seconds:>8.0f}  {out['said']}", flush=True)
     return out
 
@@ -77,8 +83,8 @@ def main() -> None:
     parser.add_argument("--rows", type=Path, default=results.path_of("one_scene"))
     args = parser.parse_args()
     opts = ReconstructOptions(repair="off")
-    print(f"{'set':<32}{'images':>7}  {'models':<18}{'pairs':>6}{'strong x':>8}"
-          f"{'x inl':>9}{'in inl':>8}{'s':>8}  verdict")
+    print(f"{'set':<32}{'images':>7}  {'models':<18}{'pairs':>6}{'turns':>8}"
+          f"{'turn inl':>9}{'in inl':>8}{'s':>8}  verdict")
     with tempfile.TemporaryDirectory() as tmp, LocalExecutor() as pool:
         scratch = Path(tmp)
         rows = []
@@ -100,6 +106,19 @@ def main() -> None:
         if not args.no_clip:
             images = clip("moving", scratch / "moving" / "images")
             rows.append(row("moving clip", images, scratch / "moving", opts, True, pool))
+            # the test's clip (an animal textured from a sample) and the first 20 frames of
+            # each: fewer frames leave some out of the models instead of splitting them
+            sample = read_image(sorted(images_of("samples").glob("*.jpg"))[5])
+            test_clip = moving_clip(sample, scratch / "test-clip" / "images", frames=30,
+                                    width=1280, height=720)
+            rows.append(row("moving clip (test's)", test_clip, scratch / "test-clip", opts,
+                            True, pool))
+            for label, frames in (("moving clip", images), ("moving clip (test's)", test_clip)):
+                first = scratch / f"first20-{frames.parent.name}"
+                (first / "images").mkdir(parents=True)
+                for f in sorted(frames.iterdir())[:20]:
+                    shutil.copy2(f, first / "images" / f.name)
+                rows.append(row(f"{label}, first 20", first / "images", first, opts, True, pool))
     for r in rows:
         results.append(args.rows, r)
     false_no = [r["set"] for r in rows if r["false_no"]]

@@ -162,7 +162,13 @@ def run_small(rows):
     return Figure(text, False if worst["ratio"] > 1.3 or fewer else None, list(found.values()))
 
 
+def _latest_survey(rows):
+    """The latest row of each water, survey and route: a water run again replaces its own."""
+    return list({(r["water"], r["kind"], r["route"]): r for r in rows}.values())
+
+
 def change_registration(rows):
+    rows = _latest_survey(rows)
     if not rows:
         return None
     worst = max(rows, key=lambda r: r["registration_gsd"])
@@ -171,7 +177,7 @@ def change_registration(rows):
 
 
 def change_volume(rows):
-    changed = [r for r in rows if r["kind"] == "changed"]
+    changed = [r for r in _latest_survey(rows) if r["kind"] == "changed"]
     if not changed:
         return None
     errors = {(r["water"], r["route"]): max(abs(r["gained"] / r["compared_gained"] - 1),
@@ -186,7 +192,7 @@ def change_volume(rows):
 
 
 def change_unchanged(rows):
-    same = [r for r in rows if r["kind"] == "unchanged"]
+    same = [r for r in _latest_survey(rows) if r["kind"] == "unchanged"]
     if not same:
         return None
     worst = max(same, key=lambda r: abs(r["unchanged_gsd"]))
@@ -200,18 +206,28 @@ def change_unchanged(rows):
 
 
 def check_points(rows):
+    """The estimate (the check error less what the stated accuracy explains) where the rows
+    hold it, from the latest run that did; else the check RMSE."""
+    estimated = [r for r in rows if "estimate_ratio" in r]
+    if estimated:
+        rows = [r for r in estimated if r["commit"] == estimated[-1]["commit"]]
     if not rows:
         return None
+    key = "estimate_ratio" if estimated else "ratio"
+    within = [1 / 1.5 <= r[key] <= 1.5 for r in rows]
     noisy = [r for r in rows if r["noise_mm"] > 0]
-    exact = ", ".join(f"{r['ratio']:.2f}x" for r in rows if r["noise_mm"] == 0)
-    text = f"{exact} with exact coordinates" if exact else ""
+    exact = ", ".join(f"{r[key]:.2f}x" for r in rows if r["noise_mm"] == 0)
+    text = ("the estimate (`control.estimated_error_m`): " if estimated else "") + (
+        f"{exact} with exact coordinates" if exact else "")
     if noisy:
-        ratios = [r["ratio"] for r in noisy]
-        noise = [r["noise_mm"] for r in noisy]
-        text += (f"; {min(ratios):.1f}-{max(ratios):.1f}x with {min(noise):g}-{max(noise):g} mm "
-                 "of survey noise")
-    worst = max(max(r["ratio"], 1 / r["ratio"]) for r in rows)
-    return Figure(text.lstrip("; "), worst <= 1.5, rows)
+        ratios, noise = [r[key] for r in noisy], [r["noise_mm"] for r in noisy]
+        inside = sum(1 / 1.5 <= r <= 1.5 for r in ratios)
+        text += (f"; within 1.5x in {inside} of {len(noisy)} draws with {min(noise):g}-"
+                 f"{max(noise):g} mm of survey noise ({min(ratios):.2f}-{max(ratios):.2f}x)")
+        if estimated:
+            raw = [r["ratio"] for r in noisy]
+            text += f"; the check RMSE {min(raw):.1f}-{max(raw):.1f}x"
+    return Figure(text.lstrip("; "), all(within), rows)
 
 
 def race_at_size(rows):

@@ -1,5 +1,7 @@
 import json
+import logging
 import os
+import signal
 import subprocess
 import sys
 
@@ -38,6 +40,25 @@ def test_enhance_json_rerun_skips_and_input_unchanged(sample_images, tmp_path):
     changed = json.loads(run("enhance", "-w", ws, "--json", "--clahe-tiles", "8").stdout)
     assert changed["written"] == 4  # pixel options changed: all redone
     assert digest_tree(sample_images) == before
+
+
+def test_a_command_run_in_process_leaves_the_process_as_it_was(sample_images, tmp_path,
+                                                               caplog):
+    """The logger, the SIGTERM handler and the progress bars are the command's while it runs,
+    the host's (a notebook, a test) before and after."""
+    from cmapsfm.core import progress
+
+    logger = logging.getLogger("cmapsfm")
+    before = logger.handlers[:], logger.level, logger.propagate
+    handler = signal.getsignal(signal.SIGTERM)
+    result = run("enhance", sample_images, "-w", tmp_path / "ws", "--json")
+    assert result.exit_code == 0, result.output
+    assert "cmapsfm: " in result.stderr  # the command's own lines went to its stderr
+    assert (logger.handlers, logger.level, logger.propagate) == before
+    assert signal.getsignal(signal.SIGTERM) is handler and progress._enabled
+    with caplog.at_level(logging.INFO, logger="cmapsfm"):
+        logging.getLogger("cmapsfm.image").info("a line after the command")
+    assert "a line after the command" in caplog.text
 
 
 def test_changed_source_image_is_redone(sample_images, tmp_path):

@@ -71,6 +71,12 @@ def test_check_points_land_within_a_fraction_of_a_pixel_and_blunders_are_named(s
     assert abs(np.linalg.norm(control["points"]["4"]["error_m"]) - BLUNDER_M) < 0.01
     assert control["check_rmse_m"]["points"] == 5
     assert control["check_rmse_m"]["total"] < 0.5 * gsd
+    # the coordinates are exact though stated to 2 mm: the residuals are far inside what that
+    # accuracy gives, so the model's own error is not resolved, and the estimate is the 2 mm
+    # carried through a fit of 10 points (about 2 mm x sqrt(7/10))
+    estimate = control["estimated_error_m"]
+    assert estimate["at"] == "check points" and estimate["model"] == 0
+    assert 0.001 < estimate["total"] == estimate["from_control_accuracy"] < 0.002
     np.testing.assert_array_equal(control["offset"], ORIGIN)
     # The cameras are now where the truth has them across the plot. Their heights keep the
     # focal length's error: over near-flat ground a nadir survey cannot tell a shorter focal
@@ -92,6 +98,7 @@ def test_check_points_land_within_a_fraction_of_a_pixel_and_blunders_are_named(s
     assert abs(float(np.median(ours[:, 2] - true[:, 2])) - expected) < 0.25 * gsd
     page = (ws / "reports" / "report.html").read_text(encoding="utf-8")
     assert "check point(s)" in page and "rejected" in page
+    assert "not resolved below the stated accuracy" in page
 
 
 def test_the_site_plan_lies_in_the_control_points_frame(surveyed):

@@ -209,3 +209,52 @@ def test_control_points_in_utm_coordinates_fit_a_model_about_whole_kilometres():
     # where the control points' own coordinates would keep half a metre
     assert np.abs(moved.astype(np.float32) + np.array(fitted.offset) - xyz).max() < 1e-4
     assert np.abs(xyz.astype(np.float32) - xyz).max() > 0.1
+
+
+@pytest.mark.parametrize("survey_m, model_m", [(0.004, 0.0002), (0.0005, 0.003)])
+def test_the_estimated_error_is_the_models_not_the_check_points_survey_noise(survey_m, model_m):
+    """Markers on a 3 x 2 m plot, a third of them check points: the model places each with
+    its own error, the survey gives each coordinate its own noise, 20 draws. The check RMSE
+    against the surveyed coordinates holds both; the estimate, told the survey's accuracy,
+    finds the model's error against the markers' true places, whichever dominates. It is an
+    expectation: the fit's error in one draw comes from the control points' noise, which no
+    residual shows, so one draw's true error scatters about it."""
+    from cmapsfm.survey.control import ControlPoint, fit
+
+    rng = np.random.default_rng(11)
+    truth = np.column_stack([rng.uniform(0, 3, 45), rng.uniform(0, 2, 45),
+                             rng.normal(0, 0.05, 45)])
+    checks = [k for k in range(45) if k % 3 == 2]
+    rows = []
+    for _ in range(20):
+        model = truth + rng.normal(0, model_m, truth.shape)
+        surveyed = truth + rng.normal(0, survey_m, truth.shape)
+        points = [ControlPoint(str(k), tuple(p), survey_m, k in checks)
+                  for k, p in enumerate(surveyed)]
+        fitted = fit(points, {str(k): m for k, m in enumerate(model)}, Path("gcp.csv"))
+        assert fitted.estimated_error_m["at"] == "check points"
+        true = np.sqrt(np.mean(np.sum((fitted.move.points(model[checks]) - truth[checks]) ** 2,
+                                      axis=1)))
+        rows.append((fitted.estimated_error_m["total"], fitted.check_rmse_m["total"], true))
+    estimate, reported, true = np.array(rows).T
+    assert 0.8 < np.sqrt(np.mean(estimate ** 2) / np.mean(true ** 2)) < 1.25
+    assert np.mean((estimate / true > 1 / 1.5) & (estimate / true < 1.5)) >= 0.7
+    if survey_m > model_m:  # the check points measure their own survey's noise
+        assert np.all(reported / true > 1.5)
+
+
+def test_the_scale_line_of_a_control_fit_gives_its_errors_in_millimetres():
+    from cmapsfm.cli import _scale_spread
+    from cmapsfm.survey.control import ControlPoint, fit
+    from cmapsfm.survey.scale import ScaleResult
+
+    rng = np.random.default_rng(5)
+    truth = rng.uniform(0, 2, (9, 3))
+    points = [ControlPoint(str(k), tuple(p + rng.normal(0, 0.003, 3)), 0.003, k >= 6)
+              for k, p in enumerate(truth)]
+    fitted = fit(points, {str(k): p for k, p in enumerate(truth)}, Path("gcp.csv"))
+    line = _scale_spread(ScaleResult(fitted.move.scale, "control points gcp.csv", 6,
+                                     fitted.control_rmse_m, control=fitted.summary()))
+    assert f"6 control points fit to {1000 * fitted.control_rmse_m:.1f} mm RMSE" in line
+    assert f"3 check points: {1000 * fitted.check_rmse_m['total']:.1f} mm RMSE" in line
+    assert "estimated error" in line and "marker sides" not in line

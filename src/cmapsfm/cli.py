@@ -13,6 +13,7 @@ answer without loading pycolmap, OpenCV or numba.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import json
@@ -24,7 +25,7 @@ import threading
 import traceback
 import typing
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 import click
 
@@ -168,13 +169,23 @@ class Context:
             click.echo(message, err=True)
 
 
-def _setup_logging(verbose: bool, quiet: bool) -> None:
+@contextlib.contextmanager
+def _command_logging(verbose: bool, quiet: bool) -> Iterator[None]:
+    """The ``cmapsfm`` logger writes to stderr for one command, then is as it was: a command
+    run in-process (a notebook, a test, a host program) leaves no handlers behind, and so do
+    :func:`progress.shown` and :func:`_sigterm_raises`."""
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(logging.Formatter("cmapsfm: %(message)s"))
     root = logging.getLogger("cmapsfm")
+    before = root.handlers[:], root.level, root.propagate
     root.handlers[:] = [handler]
     root.setLevel(logging.DEBUG if verbose else logging.WARNING if quiet else logging.INFO)
     root.propagate = False
+    try:
+        yield
+    finally:
+        root.handlers[:], level, root.propagate = before
+        root.setLevel(level)
 
 
 class StageCommand(click.Command):
@@ -202,6 +213,20 @@ def _terminated(signum: int, frame: Any) -> None:
     raise errors.Terminated()
 
 
+@contextlib.contextmanager
+def _sigterm_raises() -> Iterator[None]:
+    """SIGTERM raises :class:`errors.Terminated` for one command (so it ends as a rerun
+    resumes), then is handled as before; only the main thread can set a handler."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    before = signal.signal(signal.SIGTERM, _terminated)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, before)
+
+
 def command(group: click.Group, name: str, *stages: str, exclude: tuple[str, ...] = (),
             **kwargs: Any) -> Callable:
     """A subcommand with the common flags, the flags of ``stages``' options, and the
@@ -219,10 +244,11 @@ def command(group: click.Group, name: str, *stages: str, exclude: tuple[str, ...
         @stage_flags(*stages, exclude=exclude)
         @functools.wraps(fn)
         def wrapper(config, as_json, verbose, quiet, **params):
-            _setup_logging(verbose, quiet)
-            if threading.current_thread() is threading.main_thread():
-                signal.signal(signal.SIGTERM, _terminated)
-            progress.set_enabled(not quiet and not as_json)
+            with _command_logging(verbose, quiet), progress.shown(not quiet and not as_json), \
+                    _sigterm_raises():
+                return _run(config, as_json, verbose, quiet, params)
+
+        def _run(config, as_json, verbose, quiet, params):
             try:
                 flags, rest = split_flags(params)
                 try:
@@ -556,10 +582,25 @@ def scale_cmd(ctx: Context, workspace: Path) -> None:
     with ctx.executor(ws) as executor:
         result = scale(ws, ctx.opts("scale"), executor=executor)
         page = report_page(ws, ctx.opts("report"), executor=executor)
-    spread = (f", sides within {100 * result.residual:.2f}% (1 sd) over {result.lengths} "
-              "marker sides" if result.method != "distance" else "")
     ctx.emit(result.summary(), f"scaled by {result.factor:.6g} to metres ({result.method}"
-             f"{spread}): " + ", ".join(result.rescaled) + f"\npage: {page.path}")
+             f"{_scale_spread(result)}): " + ", ".join(result.rescaled) + f"\npage: {page.path}")
+
+
+def _scale_spread(result) -> str:
+    """How well the scale is measured, in the method's own terms."""
+    if result.method == "distance":
+        return ""
+    if not result.control:
+        return (f", sides within {100 * result.residual:.2f}% (1 sd) over {result.lengths} "
+                "marker sides")
+    text = f", {result.lengths} control points fit to {1000 * result.residual:.1f} mm RMSE"
+    check, estimate = result.control["check_rmse_m"], result.control["estimated_error_m"]
+    if check:
+        text += f"; {check['points']} check points: {1000 * check['total']:.1f} mm RMSE"
+    if estimate:
+        text += (f"; estimated error {1000 * estimate['total']:.1f} mm at the "
+                 f"{estimate['at']}, less the points' stated accuracy")
+    return text
 
 
 @command(main, "ortho", "ortho")
@@ -613,9 +654,15 @@ def change_cmd(ctx: Context, workspace: Path) -> None:
              f"{reg['candidates']}, {reg['rms_gsd']:.2f} ground pixels rms); compared "
              f"{100 * result.first_compared:.0f}% of the first survey's plan and "
              f"{100 * result.second_compared:.0f}% of this one's: {len(result.regions)} "
-             f"change(s) over {result.threshold:.3g} {result.units}, {result.gained:.4g} "
-             f"{cubic} gained, {result.lost:.4g} lost -> {result.difference}\npage: "
-             f"{page.path}")
+             f"change(s) over {result.threshold:.3g} {result.units}{_at_edge(result.regions)}, "
+             f"{result.gained:.4g} {cubic} gained, {result.lost:.4g} lost -> "
+             f"{result.difference}\npage: {page.path}")
+
+
+def _at_edge(regions: list[dict]) -> str:
+    edge = sum(r["at_edge"] for r in regions)
+    return (f" ({edge} at the edge of the ground both cover: only their compared part is "
+            "counted, where the surveys' ground is thinnest)" if edge else "")
 
 
 @command(main, "compare", "compare", "reconstruct", "features", "input", "executor",

@@ -317,12 +317,17 @@ class ReconstructOptions:
     restarts: int = option(3, "Seeds (seed+1, seed+2, ...) the restart repair maps from.")
     repair_window: int = option(5, "Images on each side of a break whose pairs window matches.")
     seed: int = option(0, "Random seed of RANSAC and the mapper, for repeatable models.")
+    mapper_threads: int = option(
+        0, "Threads of mapping and repairs; 0: --jobs. With 1, the same --seed gives the same "
+        "model; with more, COLMAP's mapper sums in another order each run, and a model on a "
+        "knife's edge can split differently.")
     dense: bool = option(False, "Finish with 'dense' (its options from the config file's "
                                 "[dense] table).")
 
     def __post_init__(self) -> None:
         _check(self.repair_window >= 1, "reconstruct.repair_window must be >= 1")
         _check(self.restarts >= 1, "reconstruct.restarts must be >= 1")
+        _check(self.mapper_threads >= 0, "reconstruct.mapper_threads must be >= 0")
         _check(self.originals_margin >= 0, "reconstruct.originals_margin must be >= 0")
         _check(not self.loop_detection or self.matcher == "sequential",
                "reconstruct.loop_detection works with matcher = sequential only")

@@ -21,10 +21,15 @@ def wanted() -> bool:
 _enabled = True
 
 
-def set_enabled(enabled: bool) -> None:
-    """Turn bars off for this process (``--quiet``)."""
+@contextlib.contextmanager
+def shown(enabled: bool) -> Iterator[None]:
+    """Bars on or off (``--quiet``, ``--json``) for one command, then as they were."""
     global _enabled
-    _enabled = enabled
+    before, _enabled = _enabled, enabled
+    try:
+        yield
+    finally:
+        _enabled = before
 
 
 @contextlib.contextmanager

@@ -268,6 +268,16 @@ def _control_points(control: dict) -> str:
             f"out of the fit (x {1000 * check['x']:.1f}, y {1000 * check['y']:.1f}, z "
             f"{1000 * check['z']:.1f} mm): the survey's accuracy." if check else
             "no check points, so no independent accuracy (mark some with check=1)."))
+    estimate = control.get("estimated_error_m")
+    if estimate:
+        model = (f"{1000 * estimate['model']:.1f} mm the model's own" if estimate["model"] else
+                 "the model's own not resolved below the stated accuracy")
+        lead += paragraph(
+            f"Less what the points' stated accuracy explains, the survey's error at the "
+            f"{estimate['at']} is about <b>{1000 * estimate['total']:.1f} mm</b>: "
+            f"{1000 * estimate['from_control_accuracy']:.1f} mm from the control points' "
+            f"accuracy carried through the fit, {model}. The check points' RMSE holds their "
+            "own survey noise as well, which is not the model's.")
     rows = [(pid, p["use"], *([f"{1000 * e:.1f}" for e in p["error_m"]] if "error_m" in p
                               else ["", "", ""])) for pid, p in control["points"].items()]
     return lead + table(("point", "use", "x error (mm)", "y error (mm)", "z error (mm)"), rows,
@@ -388,7 +398,8 @@ def change_since(src: Sources) -> Section | None:
         return None
     reg, unit = record["registration"], record["units"]
     cubic = "m³" if unit == "m" else "cubic model units"
-    rows = [(r["kind"], f"{abs(r['volume']):.4g}", f"{r['area']:.3g}", f"{r['peak']:.3g}",
+    rows = [(r["kind"] + (" (at the edge)" if r.get("at_edge") else ""),
+             f"{abs(r['volume']):.4g}", f"{r['area']:.3g}", f"{r['peak']:.3g}",
              f"{r['plan_xy'][0]:.3f}, {r['plan_xy'][1]:.3f}") for r in record["regions"]]
     shown = picture(image_panels.jpeg(resize_long_side(read_image(paths.picture), 1200)),
                     "height difference", mime="image/jpeg",

@@ -160,6 +160,10 @@ class _Build:
     pool: Executor
     costs: CostMeter
 
+    @property
+    def map_threads(self) -> int:
+        return self.opts.mapper_threads or self.pool.threads
+
     def second_features(self, name: str):
         """Features of ``name`` from the other of the originals and the enhanced images
         (the pooled repair's second opinion)."""
@@ -324,7 +328,7 @@ def _map_and_repair(b: _Build, pairs_verified: int, methods: list[str],
             state.note("hopeless", flat)
             raise NoBaselineError(f"no depth: not mapped, since {flat}", b.ws.source)
         with b.costs.stage("mapping"):
-            models = map_sparse(paths, b.ws.source, b.opts, b.pool.threads, len(names),
+            models = map_sparse(paths, b.ws.source, b.opts, b.map_threads, len(names),
                                 b.pool).models
     else:
         models = sorted(built, key=lambda r: (-r.num_reg_images(), -r.num_points3D()))
@@ -376,7 +380,7 @@ def _repairs(b: _Build, models: list, methods: list[str]) -> tuple[list, list, s
             with b.costs.stage("repair"):  # also when there is no model at all
                 b.state.note("repairing", True)
                 repaired, attempts = repair(b.paths, b.ws.source, b.names, models, b.opts,
-                                            b.pool.threads, b.pool, b.second_features,
+                                            b.map_threads, b.pool, b.second_features,
                                             methods)
                 if repaired is not models:
                     write_models(b.paths, repaired)

@@ -11,8 +11,11 @@ change is a connected area of at least ``min_cells`` cells whose smoothed differ
 the level of detection (``threshold``, or three times that spread, and never less than a
 cell), and its volume is the difference summed over the area (grown by two cells, so its
 margin below the level is counted) times a cell's area. What the surveys do not both cover is
-named, not compared. Surveys that do not register, whose registered surfaces do not meet, or
-that share less than :data:`MIN_OVERLAP` of the first's plan are a clear no.
+named, not compared; a change that reaches the edge of where changes are looked for is
+marked ``at_edge``: only its compared part is counted, and an edge is where a survey's ground
+is thinnest and its holes filled, so its volume is the least sure. Surveys that do not
+register, whose registered surfaces do not meet, or that share less than
+:data:`MIN_OVERLAP` of the first's plan are a clear no.
 
 Writes ``WS/change/``: ``difference.tif`` (float32, NaN where not both surveys have ground,
 a Cloud-Optimized GeoTIFF in the first survey's plan frame), ``difference.png`` (the page's
@@ -130,7 +133,8 @@ def change(ws: Workspace, first: Workspace, opts: ChangeOptions | None = None, *
     measured = _measure(difference, both, grid.cell, opts)
     unit, offset = units(first), plan_offset(first)
     corner = (grid.corner[0] + offset[0], grid.corner[1] + offset[1])  # in the CRS, 64 bits
-    regions = _locate(measured.pop("areas"), difference, replace(grid, corner=corner))
+    regions = _locate(measured.pop("areas"), measured.pop("at_edge"), difference,
+                      replace(grid, corner=corner))
     write_geotiff(paths.difference, difference, cell=grid.cell, corner=corner, units=unit,
                   nodata=float("nan"), tags={"what": "second survey's height less the first's"},
                   crs=crs(first))
@@ -197,7 +201,10 @@ def _measure(difference: np.ndarray, both: np.ndarray, cell: float, opts: Change
     edge = np.ones((2 * EDGE_CELLS + 1,) * 2, np.uint8)
     covered = cv2.morphologyEx(both.astype(np.uint8), cv2.MORPH_CLOSE, edge)  # holes shut
     inside = both & cv2.erode(covered, edge, borderValue=0).astype(bool)
-    count = 0
+    # where the search stops: a change that reaches it goes on into ground not compared
+    rim = inside & ~cv2.erode(inside.astype(np.uint8), np.ones((3, 3), np.uint8),
+                              borderValue=0).astype(bool)
+    count, at_edge = 0, set()
     for sign in (1, -1):
         passing = (inside & (sign * smooth > threshold)).astype(np.uint8)
         n, labels, stats, _ = cv2.connectedComponentsWithStats(passing, connectivity=8)
@@ -205,16 +212,22 @@ def _measure(difference: np.ndarray, both: np.ndarray, cell: float, opts: Change
             if stats[k, cv2.CC_STAT_AREA] < opts.min_cells:
                 continue
             count += 1
-            area = cv2.dilate((labels == k).astype(np.uint8), grow).astype(bool) & both
+            core = labels == k
+            area = cv2.dilate(core.astype(np.uint8), grow).astype(bool) & both
             areas[area & (areas == 0)] = sign * count
+            if (core & rim).any():
+                at_edge.add(sign * count)
     unchanged = both & (areas == 0)
     return {"median": float(np.median(difference[unchanged])) if unchanged.any() else median,
-            "spread": spread, "threshold": float(threshold), "areas": areas}
+            "spread": spread, "threshold": float(threshold), "areas": areas,
+            "at_edge": at_edge}
 
 
-def _locate(areas: np.ndarray, difference: np.ndarray, grid: Grid) -> list[dict]:
-    """Each area of change: its volume (signed), area, largest height difference and centre
-    in the plan's coordinates (the GeoTIFF's); largest change first."""
+def _locate(areas: np.ndarray, at_edge: set[int], difference: np.ndarray, grid: Grid
+            ) -> list[dict]:
+    """Each area of change: its volume (signed), area, largest height difference, centre in
+    the plan's coordinates (the GeoTIFF's), and whether it reaches the edge of the ground
+    searched (``at_edge``: only its compared part counted); largest change first."""
     out = []
     for label in sorted(set(np.unique(areas)) - {0}):
         rows, cols = np.nonzero(areas == label)
@@ -223,7 +236,8 @@ def _locate(areas: np.ndarray, difference: np.ndarray, grid: Grid) -> list[dict]
         y = grid.corner[1] - (rows.mean() + 0.5) * grid.cell
         out.append({"kind": "gained" if label > 0 else "lost", "volume": volume,
                     "area": len(rows) * grid.cell ** 2, "plan_xy": [x, y],
-                    "peak": float(np.nanmax(np.abs(difference[rows, cols])))})
+                    "peak": float(np.nanmax(np.abs(difference[rows, cols]))),
+                    "at_edge": label in at_edge})
     return sorted(out, key=lambda r: -abs(r["volume"]))
 
 

@@ -1,18 +1,20 @@
 """Ground control points: the model fitted onto surveyed coordinates, check points held out.
 
 ``--gcp FILE`` is a CSV with a header row naming its columns: ``id, x, y, z`` and, optional,
-``accuracy`` (metres, the point's standard deviation: it weights the fit) and ``check`` (1, yes
-or true: a check point, left out of the fit). An ``id`` is a marker id of ``--markers`` (the
-marker's centre, the mean of its four triangulated corners) or ``"IMG:X,Y"``, quoted for its
-comma (the model point observed nearest that pixel of an original image, as ``--distance``
-finds it).
+``accuracy`` (metres, the point's standard deviation per axis: it weights the fit) and
+``check`` (1, yes or true: a check point, left out of the fit). An ``id`` is a marker id of
+``--markers`` (the marker's centre, the mean of its four triangulated corners) or
+``"IMG:X,Y"``, quoted for its comma (the model point observed nearest that pixel of an
+original image, as ``--distance`` finds it).
 
 The fit is the weighted similarity (Umeyama 1991: :func:`cmapsfm.model.groundtruth.similarity`)
 from the control points' model positions to their coordinates. A control point whose residual
 exceeds :data:`OUTLIER_FACTOR` times the others' median (and :data:`OUTLIER_FLOOR_M`) is named
 and left out, and the fit made again; one that the model does not see is named. The check
 points' errors, in the fitted frame, are the survey's accuracy as Metashape and OpenDroneMap
-report it (RMSE in x, y, z and in all).
+report it (RMSE in x, y, z and in all). Where the points state their accuracy, the error less
+what that accuracy explains is estimated too (:func:`estimated_error`): the check RMSE
+measures the check points' own survey noise as well as the model.
 
 The model is fitted onto the coordinates less an offset (:func:`origin`: their mean to the
 nearest :data:`ORIGIN_STEP` metres), so that a model in UTM or national grid coordinates keeps
@@ -41,6 +43,9 @@ OUTLIER_FLOOR_M = 0.01
 TRUE = {"1", "yes", "true", "y", "check"}
 #: The model's origin in the control points' frame is a multiple of this many metres.
 ORIGIN_STEP = 1000.0
+#: Draws of the control points' stated accuracy carried through the fit (seeded: the same
+#: points give the same estimate).
+DRAWS = 200
 
 
 @dataclass(frozen=True)
@@ -120,11 +125,14 @@ class ControlFit:
     points: dict[str, dict]
     control_rmse_m: float
     check_rmse_m: dict[str, float] | None
+    #: :func:`estimated_error`, when a point states its accuracy.
+    estimated_error_m: dict[str, float | str] | None = None
     offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def summary(self) -> dict:
         return {"points": self.points, "control_rmse_m": round(self.control_rmse_m, 5),
-                "check_rmse_m": self.check_rmse_m, "offset": list(self.offset)}
+                "check_rmse_m": self.check_rmse_m, "estimated_error_m": self.estimated_error_m,
+                "offset": list(self.offset)}
 
 
 def origin(points: list[ControlPoint]) -> np.ndarray:
@@ -172,9 +180,62 @@ def fit(points: list[ControlPoint], found: dict[str, np.ndarray], source: Path) 
                 checks.append(error)
         out[p.id] = record
     control = residual if len(residual) else np.zeros(1)
+    held_out = [p for p in points if status[p.id] == "check"]
+    estimate = None
+    if any(p.accuracy > 0 for p in use + held_out):
+        estimate = estimated_error(
+            move, src, dst, weights, np.array([p.accuracy for p in use]),
+            np.array([found[p.id] for p in held_out]).reshape(-1, 3),
+            np.array([p.accuracy for p in held_out]), np.array(checks).reshape(-1, 3))
     return ControlFit(move, out, float(np.sqrt(np.mean(control ** 2))),
-                      _rmse(np.array(checks)) if checks else None,
+                      _rmse(np.array(checks)) if checks else None, estimate,
                       tuple(float(v) for v in offset))
+
+
+def estimated_error(move: Similarity, src: np.ndarray, dst: np.ndarray, weights: np.ndarray,
+                    accuracy: np.ndarray, check_src: np.ndarray, check_accuracy: np.ndarray,
+                    check_errors: np.ndarray) -> dict[str, float | str]:
+    """The error of the fit ``move``, less what the points' stated accuracy explains.
+
+    A check point's error against its surveyed coordinates holds three parts: the fit's own
+    error (the control points' survey noise carried through the similarity), the model's
+    error, and the check point's survey noise, which is not the model's. Where the survey is
+    noisier than the model the last dominates, and the check RMSE overstates the model's
+    error several times (``benchmarks/check_points.py``). So: the first part by drawing the
+    control points' coordinates ``DRAWS`` times within their ``accuracy`` (metres, one
+    standard deviation per axis) and fitting again; the second from the residuals at every
+    point (controls (n, 3) ``src`` onto ``dst`` with ``weights``, checks (m, 3) ``check_src``
+    with ``check_errors``), less what the stated accuracies and the first part explain, over
+    their 3n - 7 + 3m degrees of freedom, where that excess is more than the accuracies' own
+    scatter explains (zero otherwise: the model's error is not resolved below the survey's).
+    The estimate is as good as the stated accuracies, and an expectation: the fit's error in
+    one survey comes from its control points' noise, which no residual shows.
+    """
+    at = check_src if len(check_src) else src
+    fitted = move.points(at)
+    rng = np.random.default_rng(0)
+    carried = np.zeros(len(at))
+    for _ in range(DRAWS):
+        drawn = dst + rng.normal(size=dst.shape) * accuracy[:, None]
+        carried += np.sum((Similarity(*similarity(src, drawn, weights)).points(at) - fitted) ** 2,
+                          axis=1)
+    carried /= DRAWS
+    n, m = len(src), len(check_src)
+    freedom = 3 * n - 7 + 3 * m
+    residual = float(np.sum((move.points(src) - dst) ** 2))
+    explained = (3 * n - 7) / n * float(np.sum(accuracy ** 2)) + 3 * float(
+        np.sum(check_accuracy ** 2)) + (float(np.sum(carried)) if m else 0.0)
+    # the stated accuracies' own scatter of that sum: an excess within twice it is noise, and
+    # clipping noise at zero would call it the model's error
+    scatter = np.sqrt(2 * ((3 * n - 7) / n * float(np.sum(accuracy ** 4)) +
+                           3 * float(np.sum(check_accuracy ** 4))))
+    excess = residual + float(np.sum(check_errors ** 2)) - explained
+    own = 3 * excess / freedom if freedom > 0 and excess > 2 * scatter else 0.0
+    fit_part = float(np.mean(carried))
+    return {"total": round(float(np.sqrt(fit_part + own)), 5),
+            "from_control_accuracy": round(float(np.sqrt(fit_part)), 5),
+            "model": round(float(np.sqrt(own)), 5),
+            "at": "check points" if m else "control points"}
 
 
 def _rmse(errors: np.ndarray) -> dict[str, float]:
