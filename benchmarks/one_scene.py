@@ -16,14 +16,13 @@ from __future__ import annotations
 
 import argparse
 import re
-import shutil
 import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
 
 import results
-from bench_inputs import each_dataset, every_nth, images_of
+from bench_inputs import each_dataset, every_nth, first_images, images_of
 from hopeless import clip
 from turbid import LEVELS, make_turbid
 
@@ -56,7 +55,7 @@ def row(label: str, images: Path, scratch: Path, opts: ReconstructOptions, movin
     paths = ws.models()
     models = read_models(paths) or read_models(paths.fragments)
     names = sorted(p.name for p in images.iterdir())
-    found = interleaving(paths.database_path, names, models) if models else None
+    found = interleaving(paths.database_path, names, models)
     out = {"set": label, "images": len(names), "models": [m.num_reg_images() for m in models],
            "said": said or "a model", "seconds": round(seconds, 1), "moving": moving,
            "false_no": said == "no one scene" and not moving,
@@ -115,10 +114,8 @@ def main() -> None:
                             True, pool))
             for label, frames in (("moving clip", images), ("moving clip (test's)", test_clip)):
                 first = scratch / f"first20-{frames.parent.name}"
-                (first / "images").mkdir(parents=True)
-                for f in sorted(frames.iterdir())[:20]:
-                    shutil.copy2(f, first / "images" / f.name)
-                rows.append(row(f"{label}, first 20", first / "images", first, opts, True, pool))
+                rows.append(row(f"{label}, first 20", first_images(frames, 20, first / "images"),
+                                first, opts, True, pool))
     for r in rows:
         results.append(args.rows, r)
     false_no = [r["set"] for r in rows if r["false_no"]]

@@ -205,6 +205,10 @@ def change_unchanged(rows):
     return Figure(text, abs(worst["unchanged_gsd"]) <= 1.0 and not any(found.values()), same)
 
 
+def _within_half_again(ratio: float) -> bool:
+    return 1 / 1.5 <= ratio <= 1.5
+
+
 def check_points(rows):
     """The estimate (the check error less what the stated accuracy explains) where the rows
     hold it, from the latest run that did; else the check RMSE."""
@@ -214,20 +218,19 @@ def check_points(rows):
     if not rows:
         return None
     key = "estimate_ratio" if estimated else "ratio"
-    within = [1 / 1.5 <= r[key] <= 1.5 for r in rows]
     noisy = [r for r in rows if r["noise_mm"] > 0]
     exact = ", ".join(f"{r[key]:.2f}x" for r in rows if r["noise_mm"] == 0)
     text = ("the estimate (`control.estimated_error_m`): " if estimated else "") + (
         f"{exact} with exact coordinates" if exact else "")
     if noisy:
         ratios, noise = [r[key] for r in noisy], [r["noise_mm"] for r in noisy]
-        inside = sum(1 / 1.5 <= r <= 1.5 for r in ratios)
+        inside = sum(map(_within_half_again, ratios))
         text += (f"; within 1.5x in {inside} of {len(noisy)} draws with {min(noise):g}-"
                  f"{max(noise):g} mm of survey noise ({min(ratios):.2f}-{max(ratios):.2f}x)")
         if estimated:
             raw = [r["ratio"] for r in noisy]
             text += f"; the check RMSE {min(raw):.1f}-{max(raw):.1f}x"
-    return Figure(text.lstrip("; "), all(within), rows)
+    return Figure(text.lstrip("; "), all(_within_half_again(r[key]) for r in rows), rows)
 
 
 def race_at_size(rows):
