@@ -19,7 +19,7 @@ import statistics
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..match.viewgraph import capture_order, inliers_between, model_of, read_links
+from ..match.viewgraph import capture_breaks, capture_order, inliers_between, model_of, read_links
 
 #: A turn (consecutive frames not in the same model: in two models, or one registered and the
 #: other not) is strong when it holds at least this share of the median verified inliers of
@@ -87,6 +87,11 @@ def interleaving(database: Path, names: list[str], models: list) -> Interleaving
 
 def not_one_scene(database: Path, names: list[str], models: list) -> str | None:
     """Why ``models`` cannot be one model of a rigid scene (:class:`Interleaving`), or
-    ``None``."""
-    found = interleaving(database, names, models)
+    ``None``. The database is read only where the capture order changes model (or leaves
+    one) often enough to take turns: a whole survey in one model costs nothing here."""
+    order, where = capture_order(names), model_of(models)
+    if len(capture_breaks(order, where)) < MIN_TURNS:
+        return None
+    found = interleaving_of(order, where, [m.num_reg_images() for m in models],
+                            read_links(database)[1])
     return found.sentence(len(names)) if found is not None and found.takes_turns() else None
