@@ -125,13 +125,19 @@ def reef_growth(rows):
 
 
 def reef_murky(rows):
+    """Every size measured in the first murky water where plain pycolmap fails at 250 frames."""
     for water in ("turbid", "coastal"):
-        r, p = _reef(250, water=water)(rows), _reef(250, "plain", water)(rows)
-        if r and p and (p["registered"] <= 0.8 * p["frames"] or p["models"] > 1):
-            return Figure(f"{water}, {r['frames']} frames: {r['registered']}/{r['frames']} in "
-                          f"{r['models']} model(s); plain {p['registered']}/{p['frames']} in "
-                          f"{p['models']}", r["registered"] == r["frames"] and r["models"] == 1,
-                          [r, p])
+        found = [(r, p) for n in (250, 500, 1000, 2000)
+                 if (r := _reef(n, water=water)(rows)) and (p := _reef(n, "plain", water)(rows))]
+        hard = [(r, p) for r, p in found
+                if p["registered"] <= 0.8 * p["frames"] or p["models"] > 1]
+        if hard and hard[0][0]["frames"] == 250:
+            text = f"{water}, " + "; ".join(
+                f"{r['frames']} frames: {r['registered']}/{r['frames']} in {r['models']} "
+                f"model(s), plain {p['registered']}/{p['frames']} in {p['models']}"
+                for r, p in hard)
+            met = all(r["registered"] == r["frames"] and r["models"] == 1 for r, _ in hard)
+            return Figure(text, met, [row for pair in hard for row in pair])
     return None
 
 

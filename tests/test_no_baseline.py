@@ -14,8 +14,14 @@ import pytest
 from conftest import SAMPLES
 
 from cmapsfm.core import errors
-from cmapsfm.image.imageio import read_image
-from cmapsfm.sfm.panorama import ROTATION_RESIDUAL, rotation_residuals
+from cmapsfm.core.executor import LocalExecutor
+from cmapsfm.core.options import EnhanceOptions, SelectOptions
+from cmapsfm.core.turning import ROTATION_RESIDUAL, rotation_residuals
+from cmapsfm.core.workspace import Workspace
+from cmapsfm.image.imageio import read_image, scan_images, sequence_order
+from cmapsfm.select.depth import Depth, DepthQuestion, spread
+from cmapsfm.select.scorer import PairScorer
+from cmapsfm.select.selection import read_selection, read_tournaments
 from cmapsfm.testing import still_clip, turning_clip
 
 WIDTH, HEIGHT, FOCAL = 640, 360, 450.0
@@ -79,10 +85,55 @@ def test_frames_without_depth_are_a_no_before_mapping(tmp_path, clip):
 
 
 @pytest.mark.slow
-def test_run_does_not_build_the_originals_to_check_a_turning_camera(tmp_path):
-    frames = _turning_clip(tmp_path / "clip")
+@pytest.mark.parametrize("clip", [_turning_clip, _still_clip])
+def test_run_says_no_depth_in_the_race_before_anything_is_built(tmp_path, clip):
+    frames = clip(tmp_path / "clip")
     done = _cli("run", frames, "-w", tmp_path / "ws")
     assert done.returncode == errors.TOO_FEW_MATCHES, done.stderr
     last = done.stderr.strip().splitlines()[-1]
-    assert "camera turning alone" in last and "not built to check" in last
-    assert "building the originals to check" not in done.stderr
+    assert last.startswith(f"cmapsfm: error: {frames}: no depth, nothing built. No depth: "
+                           "the race's first 3 consecutive pairs turned")
+    assert "are the camera turning alone or not moving" in last
+    assert "enhance: started" not in done.stderr and "mapping" not in done.stderr
+    ws = Workspace.open(tmp_path / "ws")
+    depth = read_selection(ws)["depth"]
+    assert depth["possible"] is False and depth["sampled"] == 10
+    assert depth["rotations"] >= 0.9 * depth["pairs"] >= 0.9 * 45
+    assert [len(t.rounds) for t in read_tournaments(ws)] == [3]
+    assert not ws.enhanced_dir.exists() and not (tmp_path / "ws" / "sparse").exists()
+    if clip is _turning_clip:  # in the frames' own pixels, not the race's
+        assert depth["focal"] == pytest.approx(FOCAL, rel=0.05)
+    else:
+        assert depth["still"] and "the views do not move" in last
+
+
+def test_a_survey_s_frames_hold_depth_wherever_the_race_asks(tmp_path):
+    """The samples, a dive's frames: no run of their consecutive pairs turns, and frames
+    spread along them move against each other."""
+    ws = Workspace.create(tmp_path / "ws", SAMPLES)
+    names = sequence_order(scan_images(SAMPLES).names, None)
+    opts = SelectOptions(max_size=512)
+    with PairScorer(ws, opts, EnhanceOptions(), LocalExecutor(1)) as scorer:
+        question = DepthQuestion(scorer, names, ["enhanced", "original"])
+        assert question.variant == "original"
+        runs = [list(zip(names[i:i + 3], names[i + 1:i + 4])) for i in range(len(names) - 3)]
+        assert not any(question.first_pairs_turn(run) for run in runs)
+        found = question.sampled()
+    assert found.possible and found.sampled == 10 and found.pairs >= 30
+    assert found.rotations == 0 and found.largest == 10
+
+
+def test_the_depth_rule_needs_nearly_every_sampled_pair_turning_and_few_frames_moved():
+    def depth(pairs, rotations, largest, sampled=10):
+        return Depth(images=30, sampled=sampled, pairs=pairs, rotations=rotations, focal=900.0,
+                     largest=largest, still=False, size=512, variant="original")
+
+    assert not depth(45, 45, 1).possible
+    assert not depth(45, 41, 4).possible  # 41 >= 0.9 x 45; 4 of 10 frames moved
+    assert depth(45, 40, 4).possible  # fewer than 90% turn
+    assert depth(45, 41, 5).possible  # half the frames sampled move against each other
+    assert depth(8, 8, 1).possible  # too few pairs verify to span the 10 frames sampled
+    assert not depth(9, 9, 1).possible
+    assert spread([f"{i}" for i in range(30)]) == ["0", "3", "6", "10", "13", "16", "19", "23",
+                                                     "26", "29"]
+    assert spread(["a", "b", "c"]) == ["a", "b", "c"]

@@ -9,6 +9,7 @@ from cmapsfm.select.selection import tie_order, verdict_against_no_colormap
 from cmapsfm.select.tournament import (
     PairSchedule,
     PairScore,
+    Tournament,
     agreement,
     run_race,
     run_tournament,
@@ -317,6 +318,26 @@ def test_a_race_whose_first_run_links_nowhere_asks_once_whether_a_model_is_possi
     blank = run_race(LONG, list(means), lambda pair, rest: {c: PairScore(9, 0) for c in rest},
                      min_pairs=8, run=3, probe=probe(False))
     assert asked == [False, True, False] and len(blank.rounds) == 1 and blank.no_evidence
+
+
+def test_a_race_asks_once_after_its_first_run_whether_the_frames_hold_depth():
+    linked = {"original": 300.0, "enhanced": 320.0, "bone": 200.0}  # every pair verifies
+    asked = []
+
+    def depth(answer):
+        return lambda played: asked.append(list(played)) or answer
+
+    no = run_race(LONG, list(linked), table(linked, 0.3), min_pairs=8, run=3, depth=depth(False))
+    assert len(no.rounds) == 3 and no.no_depth and not no.no_evidence
+    assert asked == [[r.pair for r in no.rounds]]
+    assert Tournament.from_dict(no.to_dict()).no_depth
+    yes = run_race(LONG, list(linked), table(linked, 0.3), min_pairs=8, run=3, depth=depth(True))
+    assert len(asked) == 2 and len(asked[1]) == 3 and not yes.no_depth and len(yes.rounds) > 3
+    # A race that stopped for want of evidence is not asked.
+    means = {"original": 12.0, "enhanced": 9.0, "bone": 6.0}
+    run_race(LONG, list(means), table(means, 0.3), min_pairs=8, run=3,
+             probe=lambda: False, depth=depth(False))
+    assert len(asked) == 2
 
 
 def test_a_race_with_a_clear_winner_is_no_tie():

@@ -14,7 +14,7 @@ import logging
 from dataclasses import dataclass
 from typing import Literal
 
-from .core.errors import OptionsError, TooFewMatchesError
+from .core.errors import NoBaselineError, OptionsError, TooFewMatchesError
 from .core.executor import Executor, using
 from .core.options import EnhanceOptions, FeatureOptions, PipelineOptions, SelectOptions
 from .core.workspace import Workspace
@@ -125,11 +125,13 @@ def select(ws: Workspace, opts: PipelineOptions | None = None, *,
 
 def _no_model_possible(ws: Workspace) -> dict:
     """The selection's record; a :class:`TooFewMatchesError` when it weighed the set and
-    found no model possible."""
+    found no model possible, a :class:`NoBaselineError` when its frames hold no depth."""
     record = read_selection(ws)
     if record.get("evidence", {}).get("possible") is False:
         raise TooFewMatchesError(f"too few matches, nothing built. {record['verdict']}",
                                  ws.source)
+    if record.get("depth", {}).get("possible") is False:
+        raise NoBaselineError(f"no depth, nothing built. {record['verdict']}", ws.source)
     return record
 
 
@@ -214,9 +216,9 @@ def run(ws: Workspace, opts: PipelineOptions | None = None, *,
         if start == "enhance":
             if opts.reconstruct.variant == "auto":  # the race makes its own enhanced images
                 selection = select(ws, opts, executor=pool)
+                _no_model_possible(ws)  # a no is the error line, with the verdict in it
                 log.info("selected: %s (%s). %s", selection.winner, selection.cost(),
                          selection.verdict)
-                _no_model_possible(ws)
             enhanced = enhance(ws, opts.enhance, on_error=on_error, executor=pool)
             log.info("enhanced %d images: %d written, %d already done, %d failed, in %.1f s",
                      enhanced.images, enhanced.written, enhanced.skipped, enhanced.failed,

@@ -176,16 +176,33 @@ def verified_matches(a: Features, b: Features, matches: np.ndarray,
     ``size_*`` are ``(width, height)``; cameras are SIMPLE_RADIAL with COLMAP's default focal
     guess (1.2 x the longer side), as the reconstruction would start from without EXIF.
     """
+    return verified_geometry(a, b, matches, size_a, size_b)[0]
+
+
+def verified_geometry(a: Features, b: Features, matches: np.ndarray,
+                      size_a: tuple[int, int], size_b: tuple[int, int]
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`verified_matches` and the homography (3, 3) COLMAP fitted from ``a``'s pixels to
+    ``b``'s (NaNs when fewer than 15 matches verify)."""
+    none = np.zeros((0, 2), np.uint32), np.full((3, 3), np.nan)
     if len(matches) < 15:  # COLMAP's default min_num_inliers
-        return np.zeros((0, 2), np.uint32)
+        return none
     cams = [pycolmap.Camera.create_from_model_id(0, pycolmap.CameraModelId.SIMPLE_RADIAL,
-                                   1.2 * max(w, h), w, h) for w, h in (size_a, size_b)]
+                                   guessed_focal(w, h), w, h) for w, h in (size_a, size_b)]
     options = pycolmap.TwoViewGeometryOptions()
     options.ransac.random_seed = 0  # COLMAP's default (-1) seeds from the clock: not repeatable
     geometry = pycolmap.estimate_two_view_geometry(
         cams[0], a.xy, cams[1], b.xy,
         matches.astype(np.uint32), options)
-    return np.asarray(geometry.inlier_matches, np.uint32).reshape(-1, 2)
+    inliers = np.asarray(geometry.inlier_matches, np.uint32).reshape(-1, 2)
+    if len(inliers) == 0:
+        return none
+    return inliers, np.asarray(geometry.H, float)
+
+
+def guessed_focal(width: int, height: int) -> float:
+    """COLMAP's focal length guess without EXIF: 1.2 x the longer side, in pixels."""
+    return 1.2 * max(width, height)
 
 
 def resize_long_side(img: np.ndarray, max_size: int) -> np.ndarray:

@@ -22,7 +22,7 @@ from ..core.options import EnhanceOptions, FeatureOptions, SelectOptions
 from ..core.workspace import Workspace
 from ..image.enhance import pixel_signature
 from ..image.extract import VariantFeatures
-from ..image.sift import Features, match, verified_inliers, verified_matches
+from ..image.sift import Features, match, verified_geometry, verified_inliers, verified_matches
 from .settle import consistent_tracks
 from .tournament import PairScore
 
@@ -148,6 +148,18 @@ class PairScorer:
             self._ledger.append([{"key": key, "tracks": self._tracks[key]}])
         return self._tracks[key]
 
+    def homographies(self, pairs: list[tuple[str, str]], candidate: str
+                     ) -> list[tuple[np.ndarray, tuple[int, int], tuple[int, int]]]:
+        """Each pair's homography under ``candidate`` (NaNs where it does not verify), with
+        the two images' sizes ``(width, height)`` at this scorer's size; on the executor."""
+        features = self._features_of([(n, candidate) for pair in pairs for n in pair])
+        items = [(features[(a, candidate)], features[(b, candidate)], self._sizes[a],
+                  self._sizes[b]) for a, b in pairs]
+        found: list[np.ndarray] = [np.full((3, 3), np.nan)] * len(pairs)
+        for outcome in self._pool.map(_homography, items):
+            found[outcome.index] = outcome.get()
+        return [(H, self._sizes[a], self._sizes[b]) for H, (a, b) in zip(found, pairs)]
+
     def _features_of(self, wanted: list[tuple[str, str]]) -> dict[tuple[str, str], Features]:
         """The features of each ``(image, candidate)``, extracting on the executor those not
         cached (held here until returned, whatever the cache forgets meanwhile)."""
@@ -207,6 +219,12 @@ def _verify_pair(item) -> np.ndarray:
     """Worker side: the verified matches of two feature sets."""
     feats_a, feats_b, size_a, size_b = item
     return verified_matches(feats_a, feats_b, match(feats_a, feats_b), size_a, size_b)
+
+
+def _homography(item) -> np.ndarray:
+    """Worker side: the homography COLMAP's verification fitted to two feature sets."""
+    feats_a, feats_b, size_a, size_b = item
+    return verified_geometry(feats_a, feats_b, match(feats_a, feats_b), size_a, size_b)[1]
 
 
 def _density_signature(density: FeatureOptions) -> str:

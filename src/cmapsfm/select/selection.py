@@ -28,6 +28,7 @@ from ..image.colormaps import COLORMAPS, check_name
 from ..image.imageio import read_image, sequence_order
 from ..image.sift import resize_long_side
 from ..image.variants import NO_COLORMAP, variant_gray
+from .depth import Depth, DepthQuestion
 from .evidence import Evidence, Question
 from .plot import draw_tournament
 from .scorer import PairScorer, Timing
@@ -69,6 +70,8 @@ class SelectionResult:
     evidence: Evidence | None = None
     #: How the race's tie was settled by the tracks (``None``: no tie, or the fixed order).
     settlement: Settlement | None = None
+    #: What frames spread along the set showed, when the race's first pairs all turned.
+    depth: Depth | None = None
 
     def cost(self) -> str:
         """``23 rounds in 61.0 s``, or ``reused: 23 rounds from an earlier run, 61 s``."""
@@ -111,7 +114,9 @@ def select_colormap(ws: Workspace, opts: SelectOptions | None = None, *,
     model_size : int, optional
         Images a usable model needs. With it, a race whose first run of pairs links under no
         candidate asks whether any model is possible (:func:`.evidence.weigh`), and stops
-        with ``result.evidence`` (and ``ranking.json``'s ``evidence``) saying no when none is.
+        with ``result.evidence`` (and ``ranking.json``'s ``evidence``) saying no when none is;
+        and one whose first run of pairs all turn asks whether the frames hold depth
+        (:class:`.depth.DepthQuestion`), and stops with ``result.depth`` (``depth``) when not.
     executor : Executor, optional
         Candidate evaluations run on it; a local pool of one worker per core by default.
 
@@ -163,9 +168,10 @@ def _select(ws: Workspace, opts: SelectOptions, enhance_opts: EnhanceOptions,
         hardest = _hardest_pairs(ws, scorer, names) if opts.pairs == "hard" else None
         prefer = tie_order(ws.input_path(names[0]), candidates, enhance_opts)
         question = Question(coarse or scorer, names, candidates, model_size or 0)
+        depth = DepthQuestion(coarse or scorer, names, candidates)
         with progress.bar("select-colormap", rounds_total) as advance:
             for r in range(opts.repeats):
-                if question.no:
+                if question.no or depth.no:
                     break
                 seed = opts.seed + r
 
@@ -185,19 +191,21 @@ def _select(ws: Workspace, opts: SelectOptions, enhance_opts: EnhanceOptions,
                         far_behind=opts.far_behind, run=opts.run_length,
                         floor=opts.evidence_floor, full_size_only=["original"],
                         hardest_first=hardest, prefer=prefer, on_round=record,
-                        probe=question if model_size else None))
+                        probe=question if model_size else None,
+                        depth=depth if model_size else None))
                 else:
                     tournaments.append(run_tournament(
                         names, candidates, scorer.evaluate, seed=seed, drop=opts.drop,
                         keep=opts.keep, score=opts.score, hardest_first=hardest,
                         on_round=record))
-        settlement = _settled(names, tournaments, opts, scorer) if not question.no else None
+        settlement = _settled(names, tournaments, opts, scorer) \
+            if not (question.no or depth.no) else None
         timing = scorer.timing.plus(coarse.timing) if coarse else scorer.timing
 
     ranking = _overall_ranking(tournaments)
     winner, seconds = ranking[0]["name"], time.perf_counter() - start
     verdict = verdict_against_no_colormap(tournaments, winner, opts.score, opts.evidence_floor,
-                                          question.no, settlement)
+                                          question.no, settlement, depth.no)
     written.append(f"\nwinner: {winner}\n{verdict}\n")
     atomic.write_text(rounds_txt, "".join(written))
     record = {"winner": winner, "verdict": verdict, "score": opts.score, "ranking": ranking,
@@ -206,6 +214,8 @@ def _select(ws: Workspace, opts: SelectOptions, enhance_opts: EnhanceOptions,
               "no_evidence": all(t.no_evidence for t in tournaments)}
     if question.answer is not None:
         record["evidence"] = question.answer.to_dict()
+    if depth.answer is not None:
+        record["depth"] = depth.answer.to_dict()
     if settlement:
         record["tie_settled"] = settlement.to_dict()
     reused = _write_records(ws, tournaments, record)
@@ -213,7 +223,7 @@ def _select(ws: Workspace, opts: SelectOptions, enhance_opts: EnhanceOptions,
                            ranking=ranking, tournaments=tournaments, verdict=verdict,
                            seconds=seconds, timing=timing, failures=failures,
                            reused_seconds=reused, evidence=question.answer,
-                           settlement=settlement)
+                           settlement=settlement, depth=depth.answer)
 
 
 def _coarse_scorer(ws: Workspace, opts: SelectOptions, enhance_opts: EnhanceOptions,
@@ -367,10 +377,11 @@ def tie_order(image: Path, candidates: list[str],
 
 def verdict_against_no_colormap(tournaments: list[Tournament], winner: str, score: str,
                                 floor: int = 30, no_model: Evidence | None = None,
-                                settlement: Settlement | None = None) -> str:
+                                settlement: Settlement | None = None,
+                                no_depth: Depth | None = None) -> str:
     """One plain sentence: does the winner beat using no colormap, and by how much; for a
     tie, who was tied and how the winner was taken (``settlement``: by the tracks, else by
-    the fixed order); for ``no_model``, why none is possible."""
+    the fixed order); for ``no_model`` or ``no_depth``, why none is possible."""
     what = "ratio-test matches" if score == "matches" else "verified inlier matches"
     tie = tournaments[0].tie if len(tournaments) == 1 else []
     if no_model is not None:
@@ -378,6 +389,10 @@ def verdict_against_no_colormap(tournaments: list[Tournament], winner: str, scor
         return (f"No model is possible: {no_model.sentence()}; and no candidate of "
                 f"{len(tournaments[0].candidates)} verifies {floor} on the {played} "
                 f"consecutive pair{'s' * (played != 1)} the race played.")
+    if no_depth is not None:
+        played = len(tournaments[0].rounds)
+        return (f"No depth: the race's first {played} consecutive pair"
+                f"{'s' * (played != 1)} turned, and {no_depth.sentence()}.")
     if all(t.no_evidence for t in tournaments):
         return (f"No evidence: no candidate verified {floor} inliers on any of the "
                 f"{len(tournaments[0].rounds)} pairs played, so the race stopped; {winner} had "

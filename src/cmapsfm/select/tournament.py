@@ -140,6 +140,8 @@ class Tournament:
     tie: list[str] = field(default_factory=list)
     #: The race stopped because no candidate reached the evidence floor on any pair played.
     no_evidence: bool = False
+    #: The race stopped because its ``depth`` probe found the frames hold no baseline.
+    no_depth: bool = False
 
     @property
     def winner(self) -> str:
@@ -158,7 +160,7 @@ class Tournament:
         return {"seed": self.seed, "score": self.score, "candidates": self.candidates,
                 "winner": self.winner,
                 "ranking": [asdict(s) for s in self.ranking], "tie": list(self.tie),
-                "no_evidence": self.no_evidence,
+                "no_evidence": self.no_evidence, "no_depth": self.no_depth,
                 "rounds": [r.to_dict() for r in self.rounds]}
 
     @classmethod
@@ -167,7 +169,8 @@ class Tournament:
         return cls(seed=d["seed"], score=d["score"], candidates=list(d["candidates"]),
                    rounds=[Round.from_dict(r) for r in d["rounds"]],
                    ranking=[Standing(**s) for s in d["ranking"]], tie=list(d.get("tie", [])),
-                   no_evidence=bool(d.get("no_evidence", False)))
+                   no_evidence=bool(d.get("no_evidence", False)),
+                   no_depth=bool(d.get("no_depth", False)))
 
 
 class PairSchedule:
@@ -309,6 +312,7 @@ def run_race(names: Sequence[str], candidates: Sequence[str],
              far_behind: float = 0.0, full_size_only: Sequence[str] = (), run: int = 1,
              floor: int = 30, hardest_first: Sequence[int] | None = None,
              prefer: Sequence[str] = (), probe: Callable[[], bool] | None = None,
+             depth: Callable[[list[tuple[str, str]]], bool] | None = None,
              on_round: Callable[[Round], None] | None = None) -> Tournament:
     """Race ``candidates`` over pairs of ``names`` (see the module docstring).
 
@@ -341,6 +345,9 @@ def run_race(names: Sequence[str], candidates: Sequence[str],
     probe : callable, optional
         ``() -> bool``: is a model possible at all? Asked once, when :meth:`_Race.nothing_links`;
         a no stops the race there, with :attr:`Tournament.no_evidence`.
+    depth : callable, optional
+        ``(pairs played) -> bool``: may the frames hold depth? Asked once, after the first
+        ``run`` of pairs; a no stops the race there, with :attr:`Tournament.no_depth`.
     run, hardest_first, on_round
         See :class:`PairSchedule`; ``on_round`` is called with each :class:`Round`.
 
@@ -377,8 +384,11 @@ def run_race(names: Sequence[str], candidates: Sequence[str],
         if probe is not None and race.nothing_links(scores, len(result.rounds), run):
             race.no_evidence = not probe()
             probe = None  # asked once
+        if depth is not None and not race.stopped and len(result.rounds) >= min(run, pairs):
+            race.no_depth = not depth([r.pair for r in result.rounds])
+            depth = None  # asked once
     result.ranking, result.tie = race.ranking(prefer)
-    result.no_evidence = race.no_evidence
+    result.no_evidence, result.no_depth = race.no_evidence, race.no_depth
     return result
 
 
@@ -414,6 +424,7 @@ class _Race:
         # and the race has no evidence to drop anybody with; it stops.
         self.linked_rounds = 0
         self.no_evidence = False
+        self.no_depth = False
 
     def nothing_links(self, scores: dict[str, PairScore], played: int, run: int) -> bool:
         """Whether to ask if a model is possible at all: no candidate reached the floor on
@@ -423,8 +434,8 @@ class _Race:
 
     @property
     def stopped(self) -> bool:
-        """Within tolerance of each other, or no evidence to drop anybody with."""
-        return self.close or self.no_evidence
+        """Within tolerance of each other, no evidence to drop anybody with, or no depth."""
+        return self.close or self.no_evidence or self.no_depth
 
     def totals(self, members: list[str]) -> dict[str, int | float]:
         """Totals over the full-size rounds once there are any (the coarse ones only filter)."""

@@ -89,6 +89,7 @@ from ..core.colmap import pycolmap
 from ..core.executor import Executor
 from ..core.graph import component_sizes
 from ..core.options import ReconstructOptions
+from ..core.turning import TURNING_SHARE
 from ..core.workspace import ModelPaths
 from ..match.matching import match_database, tried_pairs, user_vocab_tree
 from ..match.pairing import transitive_pairs
@@ -180,10 +181,6 @@ def no_baseline(database: Path, names: list[str], opts: ReconstructOptions) -> s
             f"{len(names)} images, fewer than a usable model needs ({size}); a panorama or a "
             "still view holds no depth to triangulate")
 
-
-#: Least share of the verified pairs that are rotations for a set to be called a panorama:
-#: an image that only turned from one of a survey's is registered through the survey's points.
-TURNING_SHARE = 0.9
 
 #: ``--repair auto``'s repairs, in the order it tries them.
 AUTO = ("merge", "bridge", "window", "global", "loops", "pooled", "relaxed", "restart")
