@@ -394,6 +394,25 @@ def test_workers_killed_during_extraction_and_matching_change_nothing(real_clust
     assert got["registered_images"] == want["registered_images"] == 40
 
 
+@pytest.mark.slow
+def test_inputs_sent_just_after_a_worker_is_killed_reach_a_live_one(real_cluster):
+    """A task's input over SCATTER_BYTES goes to a worker the scheduler still counts as
+    running; sent the instant after a SIGKILL, the send to the dead one fails until the
+    scheduler removes it, and is sent again rather than ending the run."""
+    import psutil
+
+    items = [np.full(3 << 20, k, np.uint8) for k in range(4)]  # 3 MiB each: scattered
+    with DaskExecutor(real_cluster.address, timeout=60) as executor:
+        executor.client.wait_for_workers(2, timeout=60)
+        for _ in range(3):
+            worker = _worker_processes(real_cluster)[0]
+            worker.kill()
+            got = sorted((o.index, o.get()) for o in executor.map(np.max, items))
+            assert got == [(0, 0), (1, 1), (2, 2), (3, 3)]
+            assert not psutil.pid_exists(worker.pid) or worker.status() == "zombie"
+            executor.client.wait_for_workers(2, timeout=60)  # the nanny starts it again
+
+
 def _kill_a_worker_running_a_task(cluster: RealCluster, killed: list) -> None:
     """SIGKILL the worker process that holds a task the scheduler says is running."""
     import distributed

@@ -389,8 +389,28 @@ class DaskExecutor(Executor):
         from dask.sizeof import sizeof
 
         if sizeof(item) > SCATTER_BYTES:  # e.g. a matching batch's features: sent to a
-            item = self.client.scatter([item], hash=False)[0]  # worker, not the scheduler
+            item = self._scatter(item)  # worker, not the scheduler
         return self.client.submit(run_task, fn, item, pure=False, retries=self.retries)
+
+    def _scatter(self, item: Any):
+        """``item`` onto a worker. The scheduler sends it to a worker it still counts as
+        running, so one killed a moment before fails the send (``CommClosedError``) until the
+        scheduler has removed it: the send is tried again, ``retries`` times."""
+        for attempt in range(self.retries + 1):
+            try:
+                return self.client.scatter([item], hash=False)[0]
+            except OSError as err:
+                if self.client.status != "running":
+                    raise _lost_scheduler(self.address) from None
+                if attempt == self.retries:
+                    raise ClusterError(f"a task's input could not be sent to a Dask worker "
+                                       f"{attempt + 1} times ({type(err).__name__}); rerun "
+                                       "the same command to resume (finished work is kept)",
+                                       self.address) from None
+                log.info("dask: sending a task's input failed (%s); sent again",
+                         type(err).__name__)
+                time.sleep(0.5 * (attempt + 1))
+        raise AssertionError("unreachable")  # pragma: no cover
 
     def _result(self, future, fn: Callable[[Any], Any], item: Any, index_of: dict,
                 index: int) -> tuple:
@@ -405,8 +425,7 @@ class DaskExecutor(Executor):
             except distributed.client.FutureCancelledError as err:
                 why = getattr(err, "reason", None) or str(err).splitlines()[0]
                 if "connection-lost" in str(why):
-                    raise ClusterError("lost the Dask scheduler; rerun the same command to "
-                                       "resume (finished work is kept)", self.address) from None
+                    raise _lost_scheduler(self.address) from None
                 if attempt == self.retries:
                     raise ClusterError(f"a Dask task was cancelled {attempt + 1} times ({why}); "
                                        "rerun the same command to resume (finished work is "
@@ -426,6 +445,11 @@ class DaskExecutor(Executor):
             client.close()
         if cluster is not None:
             cluster.close()
+
+
+def _lost_scheduler(address: str) -> ClusterError:
+    return ClusterError("lost the Dask scheduler; rerun the same command to resume (finished "
+                        "work is kept)", address)
 
 
 def _probe(paths: list[str]) -> tuple[str, list[str]]:
