@@ -12,8 +12,8 @@ compared with the first by each of ``--routes``. A row per comparison:
 
 - registration: the median distance between a marker corner as the first survey's model put it
   and as the registered second's did, in ground pixels (the target: at most 2);
-- volumes gained and lost against the truth's, over the changes whose centre lies on ground
-  both surveys cover (the target: within 10%); the control's volume;
+- volumes gained and lost against the truth's, over the changes at least half of whose
+  footprint lies on ground both surveys cover (the target: within 10%); the control's volume;
 - the median height difference of unchanged ground, in ground pixels (the target: within 1).
 
 Rows are appended to ``--rows``; ``--table`` prints the rows there.
@@ -104,9 +104,10 @@ def _row(first, second, route: str, water: str, kind: str) -> dict:
 
 
 def _compared(changes: list, got: dict, plot_a: Path, ws_a: Path) -> list:
-    """The changes whose centre lies on ground both surveys cover (the difference is set
-    there), found through the first survey's model: the world into it by its cameras, then
-    its plan's axes."""
+    """The changes at least half of whose footprint lies on ground both surveys cover (the
+    difference is set there), found through the first survey's model: the world into it by
+    its cameras, then its plan's axes. A footprint, not a centre: a grown head's top can be a
+    hole in one cloud while the rest of it is compared."""
     import rasterio
 
     from cmapsfm.core.colmap import pycolmap
@@ -123,13 +124,15 @@ def _compared(changes: list, got: dict, plot_a: Path, ws_a: Path) -> list:
     to_model = Similarity(scale, rotation, shift)
     axes = np.array([got["axes"]["x"], got["axes"]["y"]])
     with rasterio.open(got["difference"]) as tif:
+        compared = np.isfinite(tif.read(1))
+        cell = abs(tif.transform.a)
+        rows, cols = np.mgrid[0:tif.height, 0:tif.width]
         out = []
         for c in changes:
             x, y = axes @ to_model.points(np.array([[c.x, c.y, 0.0]]))[0]
             row, col = tif.index(x, y)
-            inside = 0 <= row < tif.height and 0 <= col < tif.width
-            if inside and np.isfinite(tif.read(1, window=((row, row + 1), (col, col + 1))))\
-                    .all():
+            disk = (rows - row) ** 2 + (cols - col) ** 2 <= (c.radius * scale / cell) ** 2
+            if disk.any() and compared[disk].mean() >= 0.5:
                 out.append(c)
     return out
 

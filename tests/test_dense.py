@@ -47,6 +47,25 @@ def points_of(path: Path) -> np.ndarray:
     return np.stack([v["x"], v["y"], v["z"]], axis=1)
 
 
+def dense_K(K):
+    """COLMAP's MVS puts pixel centres at integer coordinates."""
+    return K - np.array([[0, 0, 0.5], [0, 0, 0.5], [0, 0, 0]])
+
+
+def reference_and_sources(scene, gray):
+    """View 2 of the scene and four neighbours as source views, their pixels ``gray(view)``."""
+    from cmapsfm.dense.stereo import SourceView
+
+    views = scene["views"]
+    ref = views[2]
+    sources = []
+    for j in (1, 3, 0, 4):
+        R = views[j].R @ ref.R.T
+        sources.append(SourceView(gray(views[j]), dense_K(views[j].K), R,
+                                  views[j].t - R @ ref.t))
+    return ref, sources
+
+
 def test_colmap_array_round_trip(tmp_path):
     depth = np.random.default_rng(0).random((7, 5)).astype(np.float32)
     normals = np.random.default_rng(1).random((7, 5, 3)).astype(np.float32)
@@ -183,21 +202,12 @@ def test_patchmatch_beats_the_sweep_on_depth_and_slant(scene):
     import cv2
 
     from cmapsfm.dense.patchmatch import sweep_then_patchmatch
-    from cmapsfm.dense.stereo import SourceView, filter_depth, plane_sweep
+    from cmapsfm.dense.stereo import filter_depth, plane_sweep
 
     def gray(view):
         return cv2.cvtColor(view.image, cv2.COLOR_RGB2GRAY).astype(np.float32) / 255
 
-    def dense_K(K):  # COLMAP's MVS puts pixel centres at integer coordinates
-        return K - np.array([[0, 0, 0.5], [0, 0, 0.5], [0, 0, 0]])
-
-    views = scene["views"]
-    ref = views[2]
-    sources = []
-    for j in (1, 3, 0, 4):
-        R = views[j].R @ ref.R.T
-        sources.append(SourceView(gray(views[j]), dense_K(views[j].K), R,
-                                  views[j].t - R @ ref.t))
+    ref, sources = reference_and_sources(scene, gray)
     true = ref.depth
     near, far = true[true > 0].min() * 0.8, true.max() * 1.25
     swept, score = plane_sweep(gray(ref), dense_K(ref.K), sources,
@@ -217,3 +227,60 @@ def test_patchmatch_beats_the_sweep_on_depth_and_slant(scene):
     both = (depth > 0) & np.any(true_normals != 0, axis=-1)
     cos = np.sum(normals[both] * true_normals[both], axis=-1)
     assert np.median(np.degrees(np.arccos(np.clip(cos, -1, 1)))) < 5
+
+
+def test_noise_sigma_reads_the_noise_of_a_smooth_image():
+    """Immerkaer's estimate finds the added noise's standard deviation under smooth shading,
+    and nothing on a plane."""
+    from cmapsfm.dense.stereo import noise_sigma
+
+    y, x = np.mgrid[0:240, 0:320].astype(np.float32)
+    smooth = 0.4 + 0.2 * np.sin(x / 40) * np.cos(y / 55) + x / 3200
+    rng = np.random.default_rng(3)
+    for sigma in (0.002, 0.01, 0.03):
+        noisy = (smooth + rng.normal(0, sigma, smooth.shape)).astype(np.float32)
+        assert noise_sigma(noisy) == pytest.approx(sigma, rel=0.1)
+    assert noise_sigma((0.3 + x / 1000).astype(np.float32)) < 1e-5
+    with pytest.raises(ValueError, match="float32"):
+        noise_sigma(smooth.astype(np.float64))
+
+
+def test_faint_texture_gets_depth_where_the_noise_allows(scene):
+    """Murky views of the scene (8% of its contrast, under noise; half of each an empty flat
+    colour, open water): the fixed contrast floor leaves most of the scene without depth; a
+    floor from the image's own noise gives depth to most of it, accurate to 1%, and none to the
+    open water."""
+    import cv2
+
+    from cmapsfm.dense.stereo import MAX_TEXTURE_FLOOR, filter_depth, plane_sweep, texture_floor
+
+    rng = np.random.default_rng(5)
+
+    def murky(view):
+        g = 0.35 + 0.08 * cv2.cvtColor(view.image, cv2.COLOR_RGB2GRAY).astype(np.float32) / 255
+        g[:, 160:] = 0.35
+        return (g + rng.normal(0, 0.0015, g.shape)).astype(np.float32)
+
+    ref, sources = reference_and_sources(scene, murky)
+    image, true = murky(ref), ref.depth
+    planes = inverse_depth_planes(true[true > 0].min() * 0.8, true.max() * 1.25, 80)
+    floor = texture_floor(image, 1.0)
+    assert floor < MAX_TEXTURE_FLOOR / 4
+    assert texture_floor(image, 0.0) == MAX_TEXTURE_FLOOR
+    found = {}
+    for name, gate in (("fixed", MAX_TEXTURE_FLOOR), ("noise", floor)):
+        depth, score = plane_sweep(image, dense_K(ref.K), sources, planes, min_texture=gate)
+        found[name] = filter_depth(depth, score)
+    seen = true > 0
+    seen[:, 150:] = False  # the scene's half; the open water is from column 160 on
+
+    def covered(d):
+        return float(((d > 0) & seen).sum() / seen.sum())
+
+    def median_error(d):
+        m = (d > 0) & seen
+        return float(np.median(np.abs(d[m] - true[m]) / true[m]))
+
+    assert covered(found["noise"]) > max(0.5, 4 * covered(found["fixed"]))
+    assert median_error(found["noise"]) < 0.01
+    assert not (found["noise"][:, 170:] > 0).any()

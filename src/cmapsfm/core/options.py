@@ -361,6 +361,11 @@ class DenseOptions:
     patchmatch_iterations: int = option(2, "quality: PatchMatch iterations (each two passes).")
     window: int = option(7, "NCC window side in pixels (odd).")
     min_score: float = option(0.5, "Lowest NCC (mean of the best 2 sources) a depth keeps.")
+    texture_noise: float = option(
+        1.0, "A pixel is matched only where its window's variance exceeds this many times "
+        "the image's noise variance (estimated from its finest detail), capped at a standard "
+        "deviation of 2.55 gray levels, so that murky water's faint texture is matched; 0: "
+        "the fixed 2.55 alone.")
     min_num_pixels: int = option(
         3, "Fusion: fewest views of a fused point (COLMAP's 5 drops most points with few views).")
     max_reproj_error: float = option(2.0, "Fusion: largest reprojection error, pixels.")
@@ -387,6 +392,7 @@ class DenseOptions:
         _check(self.window >= 3 and self.window % 2 == 1, "dense.window must be odd and >= 3")
         _check(1 <= self.patchmatch_iterations <= 8, "dense.patchmatch_iterations must be 1..8")
         _check(-1 <= self.min_score < 1, "dense.min_score must be in [-1, 1)")
+        _check(self.texture_noise >= 0, "dense.texture_noise must be >= 0")
         _check(self.min_num_pixels >= 2, "dense.min_num_pixels must be >= 2")
         _check(self.fusion_threads >= 0, "dense.fusion_threads must be >= 0")
         _check(5 <= self.mesh_depth <= 14, "dense.mesh_depth must be in 5..14")

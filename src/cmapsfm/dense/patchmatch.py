@@ -17,7 +17,14 @@ import cv2
 import numpy as np
 from numba import njit
 
-from .stereo import SourceView, filter_depth, inverse_depth_planes, normals_from_depth, plane_sweep
+from .stereo import (
+    MAX_TEXTURE_FLOOR,
+    SourceView,
+    filter_depth,
+    inverse_depth_planes,
+    normals_from_depth,
+    plane_sweep,
+)
 
 _BAD = np.float32(2.0)  # cost of a window that leaves a source image (1 - NCC is in [0, 2])
 
@@ -230,7 +237,8 @@ def patchmatch(ref, srcs, sizes, Kinv, A, b, depth, normal, near, far, iteration
 def refine(ref: np.ndarray, K_ref: np.ndarray, sources: list, depth: np.ndarray,
            normals: np.ndarray, near: float, far: float, *, iterations: int = 2,
            window: int = 11, step: int = 2, best_k: int = 2, seed: int = 0,
-           min_texture: float = 1e-4) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+           min_texture: float = MAX_TEXTURE_FLOOR
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """PatchMatch from a seed ``depth`` (H, W) and ``normals`` (H, W, 3); see the module doc.
 
     Parameters
@@ -285,7 +293,8 @@ def _half(image: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def sweep_then_patchmatch(ref: np.ndarray, K_ref: np.ndarray, sources: list, near: float,
                           far: float, *, planes: int = 80, sweep_window: int = 7,
                           iterations: int = 2, window: int = 11, step: int = 2,
-                          best_k: int = 2, min_seed_score: float = 0.3, seed: int = 0
+                          best_k: int = 2, min_seed_score: float = 0.3, seed: int = 0,
+                          min_texture: float = MAX_TEXTURE_FLOOR
                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A half-resolution plane sweep seeds full-resolution PatchMatch (:func:`refine`).
 
@@ -300,7 +309,7 @@ def sweep_then_patchmatch(ref: np.ndarray, K_ref: np.ndarray, sources: list, nea
         half_sources.append(SourceView(image=img, K=K, R=s.R, t=s.t))
     depth, score = plane_sweep(ref_half, K_half, half_sources,
                                inverse_depth_planes(near, far, planes), window=sweep_window,
-                               best_k=best_k)
+                               best_k=best_k, min_texture=min_texture)
     depth = filter_depth(depth, score, min_score=min_seed_score)
     normals = normals_from_depth(depth, K_half)
     h, w = ref.shape
@@ -308,4 +317,4 @@ def sweep_then_patchmatch(ref: np.ndarray, K_ref: np.ndarray, sources: list, nea
     normals = cv2.resize(normals, (w, h), interpolation=cv2.INTER_NEAREST)
     depth[np.all(normals == 0, axis=-1)] = 0  # no normal, no seed: PatchMatch starts at random
     return refine(ref, K_ref, sources, depth, normals, near, far, iterations=iterations,
-                  window=window, step=step, best_k=best_k, seed=seed)
+                  window=window, step=step, best_k=best_k, seed=seed, min_texture=min_texture)

@@ -45,6 +45,7 @@ from .stereo import (
     normals_from_depth,
     plane_sweep,
     read_colmap_array,
+    texture_floor,
     write_colmap_array,
 )
 
@@ -136,7 +137,8 @@ def dense(ws: Workspace, opts: DenseOptions | None = None, *, verbose: bool = Fa
     recipe_depth = {"undistort": recipe_undistort, "quality": opts.quality,
                     "planes": planes_of(opts), "sources": opts.num_sources,
                     "patchmatch_iterations": opts.patchmatch_iterations,
-                    "window": opts.window, "min_score": opts.min_score}
+                    "window": opts.window, "min_score": opts.min_score,
+                    "texture_noise": opts.texture_noise}
     if not state.current("depth", recipe_depth):
         shutil.rmtree(d.depth_maps_dir, ignore_errors=True)
         shutil.rmtree(d.normal_maps_dir, ignore_errors=True)
@@ -342,17 +344,18 @@ class _DepthTask:
                                       t=t - R_rel @ t_ref))
         opts = self.opts
         image = _gray(d.images / ref.name)
+        floor = texture_floor(image, opts.texture_noise)
         if opts.quality == "quality":
             depth, normals, score = sweep_then_patchmatch(
                 image, K_ref, sources, plan["near"], plan["far"], planes=planes_of(opts),
                 sweep_window=opts.window, iterations=opts.patchmatch_iterations,
-                seed=plan["image_id"])
+                seed=plan["image_id"], min_texture=floor)
             depth = filter_depth(depth, score, min_score=opts.min_score)
             normals[depth == 0] = 0
         else:
             depths = inverse_depth_planes(plan["near"], plan["far"], planes_of(opts))
             depth, score = plane_sweep(image, K_ref, sources, depths, window=opts.window,
-                                       best_k=2)
+                                       best_k=2, min_texture=floor)
             depth = filter_depth(depth, score, min_score=opts.min_score)
             normals = normals_from_depth(depth, K_ref)
         depth[np.all(normals == 0, axis=-1)] = 0

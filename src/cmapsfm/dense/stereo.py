@@ -41,6 +41,59 @@ def inverse_depth_planes(near: float, far: float, count: int) -> np.ndarray:
     return 1.0 / np.linspace(1.0 / near, 1.0 / far, count)
 
 
+#: Immerkaer's operator: the difference of two Laplacians, blind to a smooth image's first two
+#: derivatives, so what it keeps of a plain surface is its noise.
+_NOISE_KERNEL = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], np.float32)
+
+#: The texture floor's upper bound: a 7 x 7 window's variance of 1e-4 is a standard deviation of
+#: 2.55 gray levels of 255.
+MAX_TEXTURE_FLOOR = 1e-4
+
+
+def noise_sigma(gray: np.ndarray) -> float:
+    """The standard deviation of an image's white noise, by Immerkaer's estimate ("Fast Noise
+    Variance Estimation", CVIU 1996).
+
+    Fine texture reads as noise, so the estimate is an upper bound on a textured image.
+
+    Parameters
+    ----------
+    gray : ndarray, shape (H, W) with H, W >= 3, float32 in [0, 1]
+
+    Returns
+    -------
+    sigma in the image's units (0 for a constant or linear ramp image)
+    """
+    if gray.ndim != 2 or gray.dtype != np.float32:
+        raise ValueError(f"expected a (H, W) float32 image, got {gray.dtype} {gray.shape}")
+    if min(gray.shape) < 3:
+        raise ValueError(f"need an image of at least 3 x 3 pixels, got {gray.shape}")
+    response = cv2.filter2D(gray, cv2.CV_32F, _NOISE_KERNEL)[1:-1, 1:-1]
+    return float(np.sqrt(np.pi / 2) / 6 * np.abs(response, dtype=np.float64).mean())
+
+
+def texture_floor(gray: np.ndarray, noise_factor: float) -> float:
+    """The least local variance a pixel of ``gray`` needs for a depth: ``noise_factor`` times
+    its noise's variance, at most :data:`MAX_TEXTURE_FLOOR`.
+
+    Zero-mean NCC is blind to contrast, so in murky water, where every surface's contrast is
+    faint, what limits a match is the noise, not a fixed contrast. With ``noise_factor`` 1 a
+    window is dropped only when it varies no more than noise alone; the matching score
+    (:func:`filter_depth`) and the speckle filter judge the rest, and on noise alone they keep
+    nothing.
+
+    Parameters
+    ----------
+    gray : ndarray, shape (H, W), float32 in [0, 1]
+    noise_factor : >= 0; 0 gives the fixed :data:`MAX_TEXTURE_FLOOR` (no estimate)
+    """
+    if noise_factor < 0:
+        raise ValueError(f"noise_factor must be >= 0, got {noise_factor}")
+    if noise_factor == 0:
+        return MAX_TEXTURE_FLOOR
+    return min(MAX_TEXTURE_FLOOR, noise_factor * noise_sigma(gray) ** 2)
+
+
 def plane_homography(K_ref: np.ndarray, src: SourceView, depth: float) -> np.ndarray:
     """Reference pixel -> source pixel through the fronto-parallel plane ``z = depth``."""
     n = np.array([[0.0, 0.0, 1.0]])
@@ -49,7 +102,7 @@ def plane_homography(K_ref: np.ndarray, src: SourceView, depth: float) -> np.nda
 
 def plane_sweep(ref: np.ndarray, K_ref: np.ndarray, sources: list[SourceView],
                 depths: np.ndarray, *, window: int = 7, best_k: int = 2,
-                min_texture: float = 1e-4) -> tuple[np.ndarray, np.ndarray]:
+                min_texture: float = MAX_TEXTURE_FLOOR) -> tuple[np.ndarray, np.ndarray]:
     """Depth and matching score per pixel of ``ref``.
 
     For every plane the sources are warped onto the reference by the plane's homography and
