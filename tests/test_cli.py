@@ -166,11 +166,12 @@ def test_select_colormap_json_in_parallel_and_single_image_error(sample_images, 
               "--candidates", "original,enhanced,bone,jet", "--seed", "5")
     assert out.exit_code == 0, out.output
     summary = json.loads(out.stdout)
-    assert set(summary) == {"winner", "ranking", "rounds", "seconds"}
+    assert set(summary) == {"winner", "verdict", "ranking", "rounds", "seconds"}
     assert summary["rounds"] == 3 and summary["winner"] == summary["ranking"][0]["name"]
     assert [r["name"] for r in summary["ranking"]][-1] == "jet"
     record = json.loads((ws / "selection" / "ranking.json").read_text())
     assert record["options"]["seed"] == 5 and record["winner"] == summary["winner"]
+    assert record["verdict"] == summary["verdict"] and summary["verdict"]
     assert "[select]" in (ws / "options.toml").read_text()
 
     single = tmp_path / "single"

@@ -5,6 +5,7 @@ mapping, in numbers, and not build the originals to check."""
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 
@@ -137,3 +138,16 @@ def test_the_depth_rule_needs_nearly_every_sampled_pair_turning_and_few_frames_m
     assert spread([f"{i}" for i in range(30)]) == ["0", "3", "6", "10", "13", "16", "19", "23",
                                                      "26", "29"]
     assert spread(["a", "b", "c"]) == ["a", "b", "c"]
+
+
+def test_select_colormap_alone_exits_with_run_s_code_on_a_clip_without_depth(tmp_path):
+    """``select-colormap`` on its own gives the same no as ``run``: its record and summary
+    written, then the verdict as the error line and exit 5."""
+    frames = _still_clip(tmp_path / "clip")
+    done = _cli("select-colormap", frames, "-w", tmp_path / "ws", "--json")
+    assert done.returncode == errors.TOO_FEW_MATCHES, done.stderr
+    last = done.stderr.strip().splitlines()[-1]
+    assert last.startswith(f"cmapsfm: error: {frames}: no depth, nothing built. No depth:")
+    summary = json.loads(done.stdout)
+    assert summary["verdict"] in last
+    assert read_selection(Workspace.open(tmp_path / "ws"))["depth"]["possible"] is False

@@ -417,9 +417,11 @@ def select_cmd(ctx: Context, images: Path | None, workspace: Path) -> None:
     pairs (verified inliers), and one is dropped only when it trails the leader with
     confidence over at least --min-pairs pairs; --schedule paper drops the worst running
     total every round (the paper's Algorithm 1). Writes WS/selection/ (rounds.txt,
-    rounds.json, ranking.json, tournament.png); 'reconstruct' takes the winner.
+    rounds.json, ranking.json, tournament.png); 'reconstruct' takes the winner. A set on
+    which no model is possible, or whose frames hold no depth, ends with exit 5 and the
+    verdict, as 'run' does.
     """
-    from .pipeline import select
+    from .pipeline import raise_if_no, select
 
     ws = ctx.workspace(images, workspace)
     with ctx.executor(ws) as executor:
@@ -429,6 +431,7 @@ def select_cmd(ctx: Context, images: Path | None, workspace: Path) -> None:
              f"winner: {result.winner}\n{result.verdict}\nranking: {top}, ...\n"
              f"{result.cost()} -> {result.ranking_path.parent}")
     _exit_if_failed(len(result.failures))
+    raise_if_no(ws)  # no model possible, or no depth: the exit code 'run' gives
 
 
 def _run_message(result) -> str:

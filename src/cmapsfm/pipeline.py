@@ -94,7 +94,7 @@ def reconstruct(ws: Workspace, opts: PipelineOptions | None = None, *,
                 log.info("no colormap selected yet: running select-colormap first")
                 winner = select(ws, opts, executor=pool).winner
             runner_up = _runner_up(ws)
-            evidence = not _no_model_possible(ws).get("no_evidence", False)
+            evidence = not raise_if_no(ws).get("no_evidence", False)
         candidates: list[str] = []
         if r.variant == PER_IMAGE:
             candidates = expand_variants(ws, r.per_image_candidates, select_opts=opts.select,
@@ -123,7 +123,7 @@ def select(ws: Workspace, opts: PipelineOptions | None = None, *,
                            model_size=needed, executor=executor)
 
 
-def _no_model_possible(ws: Workspace) -> dict:
+def raise_if_no(ws: Workspace) -> dict:
     """The selection's record; a :class:`TooFewMatchesError` when it weighed the set and
     found no model possible, a :class:`NoBaselineError` when its frames hold no depth."""
     record = read_selection(ws)
@@ -216,7 +216,7 @@ def run(ws: Workspace, opts: PipelineOptions | None = None, *,
         if start == "enhance":
             if opts.reconstruct.variant == "auto":  # the race makes its own enhanced images
                 selection = select(ws, opts, executor=pool)
-                _no_model_possible(ws)  # a no is the error line, with the verdict in it
+                raise_if_no(ws)  # a no is the error line, with the verdict in it
                 log.info("selected: %s (%s). %s", selection.winner, selection.cost(),
                          selection.verdict)
             enhanced = enhance(ws, opts.enhance, on_error=on_error, executor=pool)

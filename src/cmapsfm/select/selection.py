@@ -82,7 +82,7 @@ class SelectionResult:
 
     def summary(self) -> dict:
         """The ``--json`` object."""
-        out = {"winner": self.winner, "ranking": self.ranking,
+        out = {"winner": self.winner, "verdict": self.verdict, "ranking": self.ranking,
                "rounds": sum(len(t.rounds) for t in self.tournaments),
                "seconds": round(self.seconds, 3)}
         if len(self.tournaments) > 1:
