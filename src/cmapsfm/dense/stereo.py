@@ -41,8 +41,9 @@ def inverse_depth_planes(near: float, far: float, count: int) -> np.ndarray:
     return 1.0 / np.linspace(1.0 / near, 1.0 / far, count)
 
 
-#: Immerkaer's operator: the difference of two Laplacians, blind to a smooth image's first two
-#: derivatives, so what it keeps of a plain surface is its noise.
+#: Immerkaer's operator: the second difference along rows times that along columns, zero on
+#: planes, ramps and any shading that varies along one axis, so what it keeps of a smooth
+#: surface is its noise.
 _NOISE_KERNEL = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], np.float32)
 
 #: The texture floor's upper bound: a 7 x 7 window's variance of 1e-4 is a standard deviation of
